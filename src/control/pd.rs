@@ -1,0 +1,158 @@
+//! The PD boundary law of eq. (15), literally and with the feedforward of eq. (11).
+
+use nalgebra::Vector2;
+
+use crate::control::{Controller, static_equilibrium};
+use crate::error::{Error, Result, require_non_negative};
+use crate::model::{Arm, HModel, NoH, flatten_finite};
+
+/// The literal PD law of Theorem 1, eq. (15): `τ = −K1 e − K2 ė`, `e = κ − κ_d`,
+/// `K_j = k_j·I` for every segment.
+///
+/// Without the feedforward `τ_d` of eq. (11) this law does **not** reach `κ_d`: the arm
+/// settles where `EI*κ − (2/l)h(κ, 0) = −c*K1(κ − κ_d)`, see [`Pd::offset_equilibrium`].
+/// The paper's proof works on `Δτ = τ − τ_d` (eqs. 12, 14); use [`PdFeedforward`] for the
+/// law the proof is about.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Pd {
+    k1: f64,
+    k2: f64,
+    target: Vec<f64>,
+}
+
+impl Pd {
+    /// `τ = −k1 (κ − κ_d) − k2 κ̇` with one target `κ_d = (κ_θd, κ_qd)` per segment.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] for a negative or non-finite gain (`k1`, `k2`) or a
+    /// non-finite target entry.
+    pub fn new(k1: f64, k2: f64, target: &[Vector2<f64>]) -> Result<Self> {
+        require_non_negative("k1", k1)?;
+        require_non_negative("k2", k2)?;
+        Ok(Pd { k1, k2, target: flatten_finite("target", target)? })
+    }
+
+    /// The proportional gain `k1` (`K1 = k1·I`).
+    pub fn k1(&self) -> f64 {
+        self.k1
+    }
+
+    /// The derivative gain `k2` (`K2 = k2·I`).
+    pub fn k2(&self) -> f64 {
+        self.k2
+    }
+
+    /// The target `κ_d` in the flat layout `[κ_θ1d, κ_q1d, …]`.
+    pub fn target(&self) -> &[f64] {
+        &self.target
+    }
+
+    /// The equilibrium this law converges to on `arm` under `h` (MODEL.md §3): the root of
+    /// `(EI* + c*k1) κ − (2/l) h(κ, 0) = c*k1 κ_d`. With `h = 0` it is
+    /// `κ_ss = c*k1 κ_d / (EI* + c*k1) ≠ κ_d`. Whether the loop actually reaches it depends
+    /// on its stability (see the `stability` module).
+    ///
+    /// # Errors
+    /// [`Error::DimensionMismatch`] if the target does not fit `arm`;
+    /// [`Error::NoConvergence`] if no equilibrium is found near the linear one.
+    pub fn offset_equilibrium(&self, arm: &Arm, h: &dyn HModel) -> Result<Vec<Vector2<f64>>> {
+        self.check(arm)?;
+        // The equilibrium without h is the natural starting point, and exact when h = 0.
+        let guess: Vec<Vector2<f64>> = arm
+            .segments()
+            .iter()
+            .enumerate()
+            .map(|(i, s)| {
+                let stiff = s.effective_stiffness() + s.input_gain() * self.k1;
+                let scale = if stiff != 0.0 { s.input_gain() * self.k1 / stiff } else { 1.0 };
+                Vector2::new(self.target[2 * i], self.target[2 * i + 1]) * scale
+            })
+            .collect();
+        static_equilibrium(arm, h, self, &guess)
+    }
+
+    fn write_torque(&self, kappa: &[f64], dkappa: &[f64], tau: &mut [f64]) {
+        for k in 0..tau.len() {
+            tau[k] = -self.k1 * (kappa[k] - self.target[k]) - self.k2 * dkappa[k];
+        }
+    }
+}
+
+impl Controller for Pd {
+    fn torque(&self, _t: f64, kappa: &[f64], dkappa: &[f64], tau: &mut [f64]) {
+        self.write_torque(kappa, dkappa, tau);
+    }
+
+    fn check(&self, arm: &Arm) -> Result<()> {
+        arm.check_len("target", self.target.len() / 2)
+    }
+}
+
+/// PD with feedforward, `τ = τ_d − K1 e − K2 ė`: the law the proof of Theorem 1 analyses
+/// (eqs. 12, 14). `τ_d` solves the static balance (11),
+/// `EI* κ_d − (2/l) h_nom(κ_d, 0) = c* τ_d`, for a *nominal* h-model that may differ from
+/// the plant's true h; a mismatch leaves a residual offset.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PdFeedforward {
+    pd: Pd,
+    tau_d: Vec<f64>,
+}
+
+impl PdFeedforward {
+    /// Feedforward computed from eq. (11) with the nominal model `nominal`.
+    ///
+    /// # Errors
+    /// As [`Pd::new`]; [`Error::DimensionMismatch`] if the target does not fit `arm`;
+    /// [`Error::Unsupported`] if a segment has `c* = 0` (it cannot be actuated, so no `τ_d`
+    /// exists).
+    pub fn new(arm: &Arm, k1: f64, k2: f64, target: &[Vector2<f64>], nominal: &dyn HModel) -> Result<Self> {
+        let pd = Pd::new(k1, k2, target)?;
+        pd.check(arm)?;
+        nominal.check(arm)?;
+        let n2 = pd.target.len();
+        let h = nominal.eval(arm, &pd.target, &vec![0.0; n2]);
+        let mut tau_d = vec![0.0; n2];
+        for (i, s) in arm.segments().iter().enumerate() {
+            if s.input_gain() == 0.0 {
+                return Err(Error::Unsupported(format!(
+                    "segment {i} has c* = 0 (elastic = 0): no feedforward torque can hold a target"
+                )));
+            }
+            for k in 2 * i..2 * i + 2 {
+                tau_d[k] = (s.effective_stiffness() * pd.target[k] - 2.0 / s.length() * h[k]) / s.input_gain();
+            }
+        }
+        Ok(PdFeedforward { pd, tau_d })
+    }
+
+    /// Feedforward that ignores h: `τ_d = EI* κ_d / c*` (eq. 11 with `h_nom = 0`).
+    ///
+    /// # Errors
+    /// As [`PdFeedforward::new`].
+    pub fn linear(arm: &Arm, k1: f64, k2: f64, target: &[Vector2<f64>]) -> Result<Self> {
+        Self::new(arm, k1, k2, target, &NoH)
+    }
+
+    /// The PD part.
+    pub fn pd(&self) -> &Pd {
+        &self.pd
+    }
+
+    /// The feedforward torque `τ_d` (flat layout).
+    pub fn feedforward(&self) -> &[f64] {
+        &self.tau_d
+    }
+}
+
+impl Controller for PdFeedforward {
+    fn torque(&self, _t: f64, kappa: &[f64], dkappa: &[f64], tau: &mut [f64]) {
+        self.pd.write_torque(kappa, dkappa, tau);
+        for (t, d) in tau.iter_mut().zip(&self.tau_d) {
+            *t += d;
+        }
+    }
+
+    fn check(&self, arm: &Arm) -> Result<()> {
+        self.pd.check(arm)
+    }
+}

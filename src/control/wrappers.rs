@@ -1,0 +1,109 @@
+//! Controller wrappers: torque saturation and zero-order-hold sampling.
+
+use crate::control::Controller;
+use crate::error::{Result, require_positive};
+use crate::model::Arm;
+
+/// Clamps every torque component of the wrapped law to `[−limit, limit]`: each cable motor
+/// saturates on its own.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Saturated<C> {
+    inner: C,
+    limit: f64,
+}
+
+impl<C: Controller> Saturated<C> {
+    /// Saturates `inner` at `±limit` per component.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) unless `limit` is finite and > 0.
+    pub fn new(inner: C, limit: f64) -> Result<Self> {
+        Ok(Saturated { inner, limit: require_positive("limit", limit)? })
+    }
+
+    /// The torque limit.
+    pub fn limit(&self) -> f64 {
+        self.limit
+    }
+
+    /// The wrapped law.
+    pub fn inner(&self) -> &C {
+        &self.inner
+    }
+
+    fn clamp(&self, tau: &mut [f64]) {
+        for t in tau {
+            *t = t.clamp(-self.limit, self.limit);
+        }
+    }
+}
+
+impl<C: Controller> Controller for Saturated<C> {
+    fn torque(&self, t: f64, kappa: &[f64], dkappa: &[f64], tau: &mut [f64]) {
+        self.inner.torque(t, kappa, dkappa, tau);
+        self.clamp(tau);
+    }
+    fn sample_period(&self) -> Option<f64> {
+        self.inner.sample_period()
+    }
+    fn sample(&mut self, t: f64, kappa: &[f64], dkappa: &[f64], tau: &mut [f64]) {
+        self.inner.sample(t, kappa, dkappa, tau);
+        self.clamp(tau);
+    }
+    fn check(&self, arm: &Arm) -> Result<()> {
+        self.inner.check(arm)
+    }
+}
+
+/// Runs the wrapped continuous law as a discrete-time one: evaluated every `period`
+/// seconds and held in between (zero-order hold), as a digital controller does.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sampled<C> {
+    inner: C,
+    period: f64,
+}
+
+impl<C: Controller> Sampled<C> {
+    /// Samples `inner` every `period` seconds.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) unless `period` is finite and > 0.
+    pub fn new(inner: C, period: f64) -> Result<Self> {
+        Ok(Sampled { inner, period: require_positive("period", period)? })
+    }
+
+    /// The wrapped law.
+    pub fn inner(&self) -> &C {
+        &self.inner
+    }
+}
+
+impl<C: Controller> Controller for Sampled<C> {
+    fn torque(&self, t: f64, kappa: &[f64], dkappa: &[f64], tau: &mut [f64]) {
+        self.inner.torque(t, kappa, dkappa, tau);
+    }
+    fn sample_period(&self) -> Option<f64> {
+        Some(self.period)
+    }
+    fn sample(&mut self, t: f64, kappa: &[f64], dkappa: &[f64], tau: &mut [f64]) {
+        self.inner.sample(t, kappa, dkappa, tau);
+    }
+    fn check(&self, arm: &Arm) -> Result<()> {
+        self.inner.check(arm)
+    }
+}
+
+impl<C: Controller + ?Sized> Controller for Box<C> {
+    fn torque(&self, t: f64, kappa: &[f64], dkappa: &[f64], tau: &mut [f64]) {
+        (**self).torque(t, kappa, dkappa, tau);
+    }
+    fn sample_period(&self) -> Option<f64> {
+        (**self).sample_period()
+    }
+    fn sample(&mut self, t: f64, kappa: &[f64], dkappa: &[f64], tau: &mut [f64]) {
+        (**self).sample(t, kappa, dkappa, tau);
+    }
+    fn check(&self, arm: &Arm) -> Result<()> {
+        (**self).check(arm)
+    }
+}

@@ -1,0 +1,126 @@
+//! The crate's one error type.
+//!
+//! Every fallible public function returns [`Result<T>`](crate::Result). Input errors name
+//! the offending field and its value; a run that fails part-way returns
+//! [`Error::Diverged`], which carries the time of failure *and* the samples recorded before
+//! it, so nothing computed is lost.
+
+use crate::sim::Trajectory;
+
+/// Result alias used throughout the crate.
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+/// Everything that can go wrong in flexarm.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Error {
+    /// A scalar input is outside its admissible range (non-finite, negative, zero, …).
+    #[error("invalid `{field}` = {value}: {reason}")]
+    InvalidParameter {
+        /// Name of the field, with the segment index where it applies (`segments[1].length`).
+        field: String,
+        /// The rejected value.
+        value: f64,
+        /// What the value must satisfy.
+        reason: String,
+    },
+    /// A vector input has the wrong number of entries for the arm it is used with.
+    #[error("`{field}` has {found} entries, expected {expected}")]
+    DimensionMismatch {
+        /// Name of the field.
+        field: String,
+        /// Length the arm requires.
+        expected: usize,
+        /// Length that was supplied.
+        found: usize,
+    },
+    /// An arm must have at least one segment (`N ≥ 1`).
+    #[error("an arm needs at least one segment, got N = 0")]
+    NoSegments,
+    /// The operation is not available for this input (e.g. feedforward on an arm whose
+    /// segments cannot be actuated, `c* = 0`).
+    #[error("unsupported: {0}")]
+    Unsupported(String),
+    /// A nonlinear solve (static equilibrium, Newton iteration) did not converge.
+    #[error("no convergence: {0}")]
+    NoConvergence(String),
+    /// The integration failed part-way. `trajectory` holds every sample recorded before
+    /// `source.t`.
+    #[error("integration failed at t = {t}: {kind}", t = .source.t, kind = .source.kind)]
+    Diverged {
+        /// Where and why the integrator stopped.
+        source: IntegrationError,
+        /// The samples recorded up to the failure.
+        trajectory: Box<Trajectory>,
+    },
+}
+
+/// Why an integrator stopped before reaching the end of its span.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[error("at t = {t}: {kind}")]
+pub struct IntegrationError {
+    /// Time reached when the failure was detected (the start of the failing step).
+    pub t: f64,
+    /// The kind of failure.
+    pub kind: FailureKind,
+}
+
+/// The ways a run can fail; see [`IntegrationError`].
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize, thiserror::Error)]
+pub enum FailureKind {
+    /// The state or its derivative became NaN or infinite.
+    #[error("the state became non-finite")]
+    NonFiniteState,
+    /// The adaptive step size fell below the resolution of the time axis.
+    #[error("step size {h:e} underflowed")]
+    StepSizeUnderflow {
+        /// The step size that was rejected.
+        h: f64,
+    },
+    /// The run used up its step budget.
+    #[error("step limit of {max_steps} steps reached")]
+    StepLimit {
+        /// The budget (see the integrator's configuration).
+        max_steps: u64,
+    },
+    /// Newton's method failed in an implicit step that could not be retried with a smaller
+    /// step (fixed-step mode).
+    #[error("Newton's method did not converge")]
+    NewtonFailure,
+    /// `ode_solvers` reported stiffness. The adapter disables that test, so this is only
+    /// seen if a future version ignores the setting.
+    #[error("the ode_solvers stiffness test stopped the run")]
+    StiffnessDetected,
+    /// The system lacks the structure this integrator needs.
+    #[error("the system is not of the second-order form this integrator requires")]
+    StructureMismatch,
+}
+
+impl Error {
+    /// Shorthand for [`Error::InvalidParameter`].
+    pub(crate) fn invalid(field: impl Into<String>, value: f64, reason: impl Into<String>) -> Self {
+        Error::InvalidParameter { field: field.into(), value, reason: reason.into() }
+    }
+}
+
+/// Checks that `value` is finite and strictly positive.
+pub(crate) fn require_positive(field: &str, value: f64) -> Result<f64> {
+    if value.is_finite() && value > 0.0 {
+        Ok(value)
+    } else {
+        Err(Error::invalid(field, value, "must be finite and > 0"))
+    }
+}
+
+/// Checks that `value` is finite and non-negative.
+pub(crate) fn require_non_negative(field: &str, value: f64) -> Result<f64> {
+    if value.is_finite() && value >= 0.0 {
+        Ok(value)
+    } else {
+        Err(Error::invalid(field, value, "must be finite and >= 0"))
+    }
+}
+
+/// Checks that `value` is finite.
+pub(crate) fn require_finite(field: &str, value: f64) -> Result<f64> {
+    if value.is_finite() { Ok(value) } else { Err(Error::invalid(field, value, "must be finite")) }
+}

@@ -1,0 +1,146 @@
+//! The `ode_solvers` crate's Dopri5 behind this crate's [`Integrator`] trait.
+
+use std::cell::RefCell;
+
+use nalgebra::DVector;
+use ode_solvers::dop_shared::{IntegrationError as OdeError, OutputType};
+
+use crate::error::{FailureKind, IntegrationError, Result};
+use crate::integrate::{Integrator, OdeSystem, Stats, Tolerance, all_finite, hermite};
+
+/// `ode_solvers::Dopri5` as an [`Integrator`], for comparison with the native
+/// [`ExplicitRk::dopri5`](crate::integrate::ExplicitRk::dopri5).
+///
+/// One [`step`](Integrator::step) runs `ode_solvers` over the whole interval to `t_stop`;
+/// dense output is cubic Hermite on the accepted steps it reports through its `solout`
+/// hook. The adapter works around the crate's known defects:
+/// - its stiffness test (`n_stiff`) would abort long runs of the paper's closed loop, which
+///   sits on the explicit stability edge; it is disabled;
+/// - its dense output extrapolates the last sample at a grid-aligned end time; the adapter
+///   uses sparse (per-step) output and interpolates itself;
+/// - its step budget defaults to 100 000; the adapter lifts it.
+///
+/// It uses `ode_solvers`' own PI step-size controller (β = 0.04), so its step sequence
+/// differs from the native integrator's; at tight tolerances both agree to well below the
+/// tolerance. Each step allocates (the crate's API returns owned vectors).
+#[derive(Debug, Clone)]
+pub struct OdeSolversDopri5 {
+    tolerance: Tolerance,
+    points: Vec<(f64, Vec<f64>, Vec<f64>)>,
+    stats: Stats,
+}
+
+impl OdeSolversDopri5 {
+    /// Tolerances `rtol`, `atol`.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) for non-positive tolerances.
+    pub fn new(rtol: f64, atol: f64) -> Result<Self> {
+        Ok(OdeSolversDopri5 { tolerance: Tolerance::new(rtol, atol)?, points: Vec::new(), stats: Stats::default() })
+    }
+}
+
+struct Bridge<'a> {
+    sys: RefCell<&'a mut dyn OdeSystem>,
+    points: &'a mut Vec<(f64, Vec<f64>, Vec<f64>)>,
+}
+
+impl ode_solvers::System<f64, DVector<f64>> for Bridge<'_> {
+    fn system(&self, t: f64, y: &DVector<f64>, dy: &mut DVector<f64>) {
+        self.sys.borrow_mut().rhs(t, y.as_slice(), dy.as_mut_slice());
+    }
+
+    fn solout(&mut self, t: f64, y: &DVector<f64>, dy: &DVector<f64>) -> bool {
+        self.points.push((t, y.as_slice().to_vec(), dy.as_slice().to_vec()));
+        false
+    }
+}
+
+impl Integrator for OdeSolversDopri5 {
+    fn name(&self) -> &str {
+        "adapter-dopri5"
+    }
+
+    fn init(&mut self, sys: &mut dyn OdeSystem, t0: f64, y0: &[f64]) -> Result<(), IntegrationError> {
+        let mut f0 = vec![0.0; y0.len()];
+        sys.rhs(t0, y0, &mut f0);
+        self.stats.rhs_evals += 1;
+        if !all_finite(y0) || !all_finite(&f0) {
+            return Err(IntegrationError { t: t0, kind: FailureKind::NonFiniteState });
+        }
+        self.points = vec![(t0, y0.to_vec(), f0)];
+        Ok(())
+    }
+
+    fn step(&mut self, sys: &mut dyn OdeSystem, t_stop: f64) -> Result<(), IntegrationError> {
+        let Some((t, y, f)) = self.points.pop() else {
+            return Err(IntegrationError { t: f64::NAN, kind: FailureKind::NonFiniteState });
+        };
+        let mut points = vec![(t, y.clone(), f)];
+        let bridge = Bridge { sys: RefCell::new(sys), points: &mut points };
+        let tol = self.tolerance;
+        let mut solver = ode_solvers::Dopri5::from_param(
+            bridge,
+            t,
+            t_stop,
+            0.0,
+            DVector::from_vec(y),
+            tol.rtol(),
+            tol.atol(),
+            0.9,
+            0.04,
+            0.2,
+            10.0,
+            t_stop - t,
+            0.0,
+            u32::MAX,
+            u32::MAX,
+            OutputType::Sparse,
+        );
+        let outcome = solver.integrate();
+        drop(solver);
+        let reached = points.last().map_or(t, |p| p.0);
+        self.points = points;
+        match outcome {
+            Ok(s) => {
+                self.stats.rhs_evals += u64::from(s.num_eval);
+                self.stats.accepted_steps += u64::from(s.accepted_steps);
+                self.stats.rejected_steps += u64::from(s.rejected_steps);
+            }
+            Err(e) => {
+                let kind = match e {
+                    OdeError::MaxNumStepReached { n_step, .. } => FailureKind::StepLimit { max_steps: n_step.into() },
+                    OdeError::StepSizeUnderflow { .. } => FailureKind::StepSizeUnderflow { h: 0.0 },
+                    OdeError::StiffnessDetected { .. } => FailureKind::StiffnessDetected,
+                };
+                return Err(IntegrationError { t: reached, kind });
+            }
+        }
+        if !all_finite(self.y()) {
+            return Err(IntegrationError { t: reached, kind: FailureKind::NonFiniteState });
+        }
+        Ok(())
+    }
+
+    fn t(&self) -> f64 {
+        self.points.last().map_or(f64::NAN, |p| p.0)
+    }
+
+    fn y(&self) -> &[f64] {
+        self.points.last().map_or(&[], |p| &p.1)
+    }
+
+    fn interpolate(&self, t: f64, out: &mut [f64]) {
+        // The accepted step [t_k, t_k+1] containing t.
+        let k = self.points.partition_point(|p| p.0 < t).clamp(1, self.points.len().max(2) - 1);
+        let (Some(a), Some(b)) = (self.points.get(k - 1), self.points.get(k)) else {
+            out.copy_from_slice(self.y());
+            return;
+        };
+        hermite((a.0, &a.1, &a.2), (b.0, &b.1, &b.2), t, out);
+    }
+
+    fn stats(&self) -> Stats {
+        self.stats
+    }
+}

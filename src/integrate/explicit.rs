@@ -1,0 +1,274 @@
+//! One explicit Runge–Kutta engine, driven by a [`Tableau`], fixed-step or adaptive.
+
+use crate::error::{FailureKind, IntegrationError, Result};
+use crate::integrate::{
+    HermiteStep, Integrator, OdeSystem, Stats, StepControl, Tableau, Tolerance, all_finite, step_size::fixed_step,
+};
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Mode {
+    Fixed { dt: f64 },
+    Adaptive(StepControl),
+}
+
+/// An explicit Runge–Kutta integrator: one engine for every [`Tableau`], so RK4, fixed and
+/// adaptive Dormand–Prince share the same, tested loop.
+///
+/// Evaluation count: `1` at [`init`](Integrator::init) (`f(t0, y0)`), `+1` for the
+/// automatic first step of an adaptive run, then per attempted step `s − 1` stages, plus
+/// one evaluation of `f(t + h, y_new)` per accepted step for a non-FSAL tableau (it is the
+/// next step's first stage and feeds the dense output).
+#[derive(Debug, Clone)]
+pub struct ExplicitRk {
+    tableau: Tableau,
+    mode: Mode,
+    dense: HermiteStep,
+    stages: Vec<Vec<f64>>,
+    y_stage: Vec<f64>,
+    y_new: Vec<f64>,
+    err: Vec<f64>,
+    h: f64,
+    after_reject: bool,
+    attempts: u64,
+    stats: Stats,
+}
+
+impl ExplicitRk {
+    /// `tableau` with a fixed step `dt`.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) unless `dt` is finite and
+    /// > 0; [`Error::Unsupported`](crate::Error::Unsupported) for an inconsistent tableau.
+    pub fn fixed(tableau: Tableau, dt: f64) -> Result<Self> {
+        tableau.validate()?;
+        crate::error::require_positive("dt", dt)?;
+        Ok(Self::with_mode(tableau, Mode::Fixed { dt }))
+    }
+
+    /// `tableau` with adaptive steps under `control`.
+    ///
+    /// # Errors
+    /// [`Error::Unsupported`](crate::Error::Unsupported) if the tableau has no error
+    /// estimate or is inconsistent; [`Error::InvalidParameter`](crate::Error::InvalidParameter)
+    /// for bad safeguards.
+    pub fn adaptive(tableau: Tableau, control: StepControl) -> Result<Self> {
+        tableau.validate()?;
+        control.validate()?;
+        if tableau.e.is_none() {
+            return Err(crate::Error::Unsupported(format!("tableau {} has no error estimate", tableau.name)));
+        }
+        Ok(Self::with_mode(tableau, Mode::Adaptive(control)))
+    }
+
+    /// Classical RK4 with fixed step `dt`.
+    ///
+    /// # Errors
+    /// As [`ExplicitRk::fixed`].
+    pub fn rk4(dt: f64) -> Result<Self> {
+        Self::fixed(Tableau::RK4, dt)
+    }
+
+    /// Adaptive Dormand–Prince 5(4) with tolerances `rtol`, `atol` and default safeguards.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) for non-positive tolerances.
+    pub fn dopri5(rtol: f64, atol: f64) -> Result<Self> {
+        Self::adaptive(Tableau::DOPRI5, StepControl::new(Tolerance::new(rtol, atol)?))
+    }
+
+    /// Dormand–Prince 5 with a fixed step `dt` (no error control; for order studies).
+    ///
+    /// # Errors
+    /// As [`ExplicitRk::fixed`].
+    pub fn dopri5_fixed(dt: f64) -> Result<Self> {
+        Self::fixed(Tableau::DOPRI5, dt)
+    }
+
+    fn with_mode(tableau: Tableau, mode: Mode) -> Self {
+        ExplicitRk {
+            tableau,
+            mode,
+            dense: HermiteStep::default(),
+            stages: Vec::new(),
+            y_stage: Vec::new(),
+            y_new: Vec::new(),
+            err: Vec::new(),
+            h: 0.0,
+            after_reject: false,
+            attempts: 0,
+            stats: Stats::default(),
+        }
+    }
+
+    /// The tableau.
+    pub fn tableau(&self) -> &Tableau {
+        &self.tableau
+    }
+
+    /// The step size the next step will try.
+    pub fn next_step_size(&self) -> f64 {
+        self.h
+    }
+
+    /// Computes stages 1.. and `y_new` for step `h`; stage 0 is `dense.f1`.
+    fn attempt(&mut self, sys: &mut dyn OdeSystem, h: f64) {
+        let t = self.dense.t1;
+        let y = &self.dense.y1;
+        let s = self.tableau.stages();
+        let n = y.len();
+        for i in 1..s {
+            let row = self.tableau.a[i];
+            for m in 0..n {
+                let mut acc = row[0] * self.dense.f1[m];
+                for (j, &a) in row.iter().enumerate().skip(1) {
+                    acc += a * self.stages[j][m];
+                }
+                self.y_stage[m] = y[m] + h * acc;
+            }
+            sys.rhs(t + self.tableau.c[i] * h, &self.y_stage, &mut self.stages[i]);
+        }
+        self.stats.rhs_evals += s as u64 - 1;
+        let b = self.tableau.b;
+        for m in 0..n {
+            let mut acc = b[0] * self.dense.f1[m];
+            for (j, &bj) in b.iter().enumerate().skip(1) {
+                acc += bj * self.stages[j][m];
+            }
+            self.y_new[m] = y[m] + h * acc;
+        }
+        if let Some(e) = self.tableau.e {
+            for m in 0..n {
+                let mut acc = e[0] * self.dense.f1[m];
+                for (j, &ej) in e.iter().enumerate().skip(1) {
+                    acc += ej * self.stages[j][m];
+                }
+                self.err[m] = h * acc;
+            }
+        }
+    }
+
+    /// Makes the attempted step the current one.
+    fn accept(&mut self, sys: &mut dyn OdeSystem, t_new: f64) {
+        self.dense.advance();
+        self.dense.t1 = t_new;
+        std::mem::swap(&mut self.dense.y1, &mut self.y_new);
+        let s = self.tableau.stages();
+        if self.tableau.fsal {
+            std::mem::swap(&mut self.dense.f1, &mut self.stages[s - 1]);
+        } else {
+            sys.rhs(t_new, &self.dense.y1, &mut self.dense.f1);
+            self.stats.rhs_evals += 1;
+        }
+        self.stats.accepted_steps += 1;
+    }
+}
+
+impl Integrator for ExplicitRk {
+    fn name(&self) -> &str {
+        match self.mode {
+            Mode::Fixed { .. } if self.tableau.e.is_some() => match self.tableau.name {
+                "dopri5" => "dopri5-fixed",
+                other => other,
+            },
+            _ => self.tableau.name,
+        }
+    }
+
+    fn init(&mut self, sys: &mut dyn OdeSystem, t0: f64, y0: &[f64]) -> Result<(), IntegrationError> {
+        let n = y0.len();
+        let s = self.tableau.stages();
+        self.stages.resize_with(s, Vec::new);
+        for k in &mut self.stages {
+            k.resize(n, 0.0);
+        }
+        for v in [&mut self.y_stage, &mut self.y_new, &mut self.err] {
+            v.resize(n, 0.0);
+        }
+        let mut f0 = std::mem::take(&mut self.stages[0]);
+        sys.rhs(t0, y0, &mut f0);
+        self.stats.rhs_evals += 1;
+        if !all_finite(y0) || !all_finite(&f0) {
+            return Err(IntegrationError { t: t0, kind: FailureKind::NonFiniteState });
+        }
+        self.dense.reset(t0, y0, &f0);
+        self.stages[0] = f0;
+        self.after_reject = false;
+        if let Mode::Adaptive(control) = self.mode {
+            // A restart (sampled control) keeps the step size the run had reached.
+            if !(self.h > 0.0) {
+                let (y1, f1) = (&mut self.y_stage, &mut self.y_new);
+                self.h = control.initial_step(
+                    sys,
+                    t0,
+                    &self.dense.y1,
+                    &self.dense.f1,
+                    self.tableau.error_order,
+                    f64::INFINITY,
+                    y1,
+                    f1,
+                );
+                self.stats.rhs_evals += u64::from(control.first_step.is_none());
+            }
+        }
+        Ok(())
+    }
+
+    fn step(&mut self, sys: &mut dyn OdeSystem, t_stop: f64) -> Result<(), IntegrationError> {
+        let t = self.dense.t1;
+        match self.mode {
+            Mode::Fixed { dt } => {
+                let (h, t_new) = fixed_step(t, dt, t_stop);
+                self.attempt(sys, h);
+                if !all_finite(&self.y_new) {
+                    return Err(IntegrationError { t, kind: FailureKind::NonFiniteState });
+                }
+                self.accept(sys, t_new);
+                Ok(())
+            }
+            Mode::Adaptive(control) => loop {
+                self.attempts += 1;
+                if self.attempts > control.max_steps {
+                    return Err(IntegrationError { t, kind: FailureKind::StepLimit { max_steps: control.max_steps } });
+                }
+                let (h, t_new) = fixed_step(t, self.h.min(control.max_step), t_stop);
+                if h <= 10.0 * f64::EPSILON * t.abs().max(1e-300) {
+                    return Err(IntegrationError { t, kind: FailureKind::StepSizeUnderflow { h } });
+                }
+                self.attempt(sys, h);
+                let norm = control.tolerance.error_norm(&self.err, &self.dense.y1, &self.y_new);
+                if norm.is_finite() && norm <= 1.0 {
+                    let factor = control.factor(norm, self.tableau.error_order, self.after_reject);
+                    self.accept(sys, t_new);
+                    self.after_reject = false;
+                    // A step cut short by t_stop says nothing about the step size to try next.
+                    if h >= self.h {
+                        self.h = h * factor;
+                    } else {
+                        self.h = self.h.max(h * factor);
+                    }
+                    return Ok(());
+                }
+                self.stats.rejected_steps += 1;
+                self.after_reject = true;
+                let factor = if norm.is_finite() { control.factor(norm, self.tableau.error_order, false) } else { 0.1 };
+                self.h = h * factor;
+            },
+        }
+    }
+
+    fn t(&self) -> f64 {
+        self.dense.t1
+    }
+
+    fn y(&self) -> &[f64] {
+        &self.dense.y1
+    }
+
+    fn interpolate(&self, t: f64, out: &mut [f64]) {
+        self.dense.eval(t, out);
+    }
+
+    fn stats(&self) -> Stats {
+        self.stats
+    }
+}

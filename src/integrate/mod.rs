@@ -1,0 +1,230 @@
+//! Time integrators behind one trait.
+//!
+//! | integrator | kind | order | step |
+//! |---|---|---|---|
+//! | [`ExplicitRk::rk4`] | classical Runge–Kutta | 4 | fixed |
+//! | [`ExplicitRk::dopri5`] | Dormand–Prince 5(4), FSAL | 5 | adaptive |
+//! | [`ExplicitRk::dopri5_fixed`] | Dormand–Prince 5 | 5 | fixed |
+//! | [`SemiImplicitEuler`] | symplectic Euler for `ẍ = a(x, ẋ)` | 1 | fixed |
+//! | [`Sdirk4`] | L-stable SDIRK, Hairer–Wanner, Newton + faer LU | 4 | adaptive or fixed |
+//! | [`OdeSolversDopri5`] | adapter to the `ode_solvers` crate | 5 | adaptive |
+//!
+//! An [`Integrator`] advances an [`OdeSystem`] one step at a time and owns its state, like
+//! argmin's solvers; the [`Simulation`](crate::Simulation) owns the loop. Every integrator
+//! keeps [`Stats`]. Implement the trait to plug in your own.
+//!
+//! None of the native integrators runs a stiffness heuristic: a long run of the paper's
+//! closed loop, which sits near the explicit stability edge, is never aborted for it.
+
+mod adapter;
+mod explicit;
+mod linear;
+mod sdirk;
+mod step_size;
+mod symplectic;
+mod tableau;
+
+pub use adapter::OdeSolversDopri5;
+pub use explicit::ExplicitRk;
+pub use sdirk::Sdirk4;
+pub use step_size::{StepControl, Tolerance};
+pub use symplectic::SemiImplicitEuler;
+pub use tableau::Tableau;
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::IntegrationError;
+
+/// A first-order system `ẏ = f(t, y)`.
+///
+/// The right-hand side is in place (`dy` is overwritten) and takes `&mut self` so a system
+/// can keep scratch buffers: nothing needs to allocate inside a step.
+pub trait OdeSystem {
+    /// Length of `y`.
+    fn dim(&self) -> usize;
+
+    /// Writes `f(t, y)` into `dy`.
+    fn rhs(&mut self, t: f64, y: &[f64], dy: &mut [f64]);
+
+    /// `Some(n)` when `y = (x, v)` with `x, v` of length `n = dim/2` and `ẋ = v`: the
+    /// structure [`SemiImplicitEuler`] needs. `None` by default.
+    fn second_order_split(&self) -> Option<usize> {
+        None
+    }
+}
+
+impl<S: OdeSystem + ?Sized> OdeSystem for &mut S {
+    fn dim(&self) -> usize {
+        (**self).dim()
+    }
+    fn rhs(&mut self, t: f64, y: &[f64], dy: &mut [f64]) {
+        (**self).rhs(t, y, dy)
+    }
+    fn second_order_split(&self) -> Option<usize> {
+        (**self).second_order_split()
+    }
+}
+
+/// Work counters of a run. Counters accumulate over the integrator's lifetime (also across
+/// [`Integrator::init`] calls, which a sampled controller triggers at every sample).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Stats {
+    /// Right-hand-side evaluations, including those spent on Jacobians.
+    pub rhs_evals: u64,
+    /// Accepted steps.
+    pub accepted_steps: u64,
+    /// Rejected steps (error test failed, or Newton failed to converge).
+    pub rejected_steps: u64,
+    /// Jacobian evaluations (implicit methods).
+    pub jacobian_evals: u64,
+    /// LU factorisations (implicit methods).
+    pub lu_decompositions: u64,
+    /// Newton iterations over all stages (implicit methods).
+    pub newton_iterations: u64,
+}
+
+impl std::ops::AddAssign for Stats {
+    fn add_assign(&mut self, o: Stats) {
+        self.rhs_evals += o.rhs_evals;
+        self.accepted_steps += o.accepted_steps;
+        self.rejected_steps += o.rejected_steps;
+        self.jacobian_evals += o.jacobian_evals;
+        self.lu_decompositions += o.lu_decompositions;
+        self.newton_iterations += o.newton_iterations;
+    }
+}
+
+/// A one-step time integrator.
+///
+/// Protocol: [`init`](Integrator::init) once at `t0`, then [`step`](Integrator::step)
+/// repeatedly; each call advances by one accepted step that never passes `t_stop`, and
+/// lands on it exactly when the step reaches it. Between the previous and the current time,
+/// [`interpolate`](Integrator::interpolate) gives the dense output.
+pub trait Integrator {
+    /// A short name (`"dopri5"`, `"rk4"`, …).
+    fn name(&self) -> &str;
+
+    /// Starts (or restarts) at `(t0, y0)`. Allocates work space sized for `sys`.
+    ///
+    /// # Errors
+    /// [`IntegrationError`] if `y0` or `f(t0, y0)` is not finite, or `sys` lacks structure
+    /// the method needs.
+    fn init(&mut self, sys: &mut dyn OdeSystem, t0: f64, y0: &[f64]) -> Result<(), IntegrationError>;
+
+    /// Advances by one accepted step, not beyond `t_stop`.
+    ///
+    /// # Errors
+    /// [`IntegrationError`] on a non-finite state, step-size underflow or the step limit.
+    fn step(&mut self, sys: &mut dyn OdeSystem, t_stop: f64) -> Result<(), IntegrationError>;
+
+    /// The current time.
+    fn t(&self) -> f64;
+
+    /// The current state.
+    fn y(&self) -> &[f64];
+
+    /// Writes the state at `t`, which must lie in the last step `[t_prev, t]`, into `out`.
+    /// Native integrators use cubic Hermite interpolation on the step's end points and
+    /// derivatives (third order locally; error below the step's own for the tolerances
+    /// used).
+    fn interpolate(&self, t: f64, out: &mut [f64]);
+
+    /// `false` for integrators without dense output: the simulation then makes every
+    /// output time a step end (`t_stop`).
+    fn has_dense_output(&self) -> bool {
+        true
+    }
+
+    /// Work counters so far.
+    fn stats(&self) -> Stats;
+}
+
+impl<I: Integrator + ?Sized> Integrator for Box<I> {
+    fn name(&self) -> &str {
+        (**self).name()
+    }
+    fn init(&mut self, sys: &mut dyn OdeSystem, t0: f64, y0: &[f64]) -> Result<(), IntegrationError> {
+        (**self).init(sys, t0, y0)
+    }
+    fn step(&mut self, sys: &mut dyn OdeSystem, t_stop: f64) -> Result<(), IntegrationError> {
+        (**self).step(sys, t_stop)
+    }
+    fn t(&self) -> f64 {
+        (**self).t()
+    }
+    fn y(&self) -> &[f64] {
+        (**self).y()
+    }
+    fn interpolate(&self, t: f64, out: &mut [f64]) {
+        (**self).interpolate(t, out)
+    }
+    fn has_dense_output(&self) -> bool {
+        (**self).has_dense_output()
+    }
+    fn stats(&self) -> Stats {
+        (**self).stats()
+    }
+}
+
+/// The last accepted step's end points and derivatives, for cubic Hermite dense output.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct HermiteStep {
+    pub t0: f64,
+    pub y0: Vec<f64>,
+    pub f0: Vec<f64>,
+    pub t1: f64,
+    pub y1: Vec<f64>,
+    pub f1: Vec<f64>,
+}
+
+impl HermiteStep {
+    /// Resizes to `n` and places both ends at `(t, y, f)`.
+    pub fn reset(&mut self, t: f64, y: &[f64], f: &[f64]) {
+        self.t0 = t;
+        self.t1 = t;
+        for v in [&mut self.y0, &mut self.y1] {
+            v.clear();
+            v.extend_from_slice(y);
+        }
+        for v in [&mut self.f0, &mut self.f1] {
+            v.clear();
+            v.extend_from_slice(f);
+        }
+    }
+
+    /// Moves the current end to the start, ready to write a new end in `y1`, `f1`.
+    pub fn advance(&mut self) {
+        self.t0 = self.t1;
+        std::mem::swap(&mut self.y0, &mut self.y1);
+        std::mem::swap(&mut self.f0, &mut self.f1);
+    }
+
+    /// The cubic Hermite interpolant at `t ∈ [t0, t1]`.
+    pub fn eval(&self, t: f64, out: &mut [f64]) {
+        hermite((self.t0, &self.y0, &self.f0), (self.t1, &self.y1, &self.f1), t, out);
+    }
+}
+
+/// The cubic Hermite interpolant through `(t0, y0, f0)` and `(t1, y1, f1)` at `t`.
+pub(crate) fn hermite(start: (f64, &[f64], &[f64]), end: (f64, &[f64], &[f64]), t: f64, out: &mut [f64]) {
+    let ((t0, y0, f0), (t1, y1, f1)) = (start, end);
+    let h = t1 - t0;
+    if h == 0.0 {
+        out.copy_from_slice(y1);
+        return;
+    }
+    let s = (t - t0) / h;
+    let (s2, s3) = (s * s, s * s * s);
+    let h00 = 2.0 * s3 - 3.0 * s2 + 1.0;
+    let h10 = s3 - 2.0 * s2 + s;
+    let h01 = -2.0 * s3 + 3.0 * s2;
+    let h11 = s3 - s2;
+    for i in 0..out.len() {
+        out[i] = h00 * y0[i] + h * h10 * f0[i] + h01 * y1[i] + h * h11 * f1[i];
+    }
+}
+
+/// Whether every entry is finite.
+pub(crate) fn all_finite(v: &[f64]) -> bool {
+    v.iter().all(|x| x.is_finite())
+}

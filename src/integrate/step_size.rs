@@ -1,0 +1,163 @@
+//! Error norms and step-size control shared by the adaptive integrators.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Result, require_positive};
+use crate::integrate::OdeSystem;
+
+/// Relative and absolute tolerances of an adaptive integrator. A step is accepted when the
+/// RMS over components of `err_i / (atol + rtol·max(|y_i|, |y_i,new|))` is at most 1, as
+/// in Hairer's codes and scipy's `solve_ivp`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Tolerance {
+    rtol: f64,
+    atol: f64,
+}
+
+impl Tolerance {
+    /// `rtol`, `atol`, both finite and > 0.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) naming `rtol` or `atol`.
+    pub fn new(rtol: f64, atol: f64) -> Result<Self> {
+        Ok(Tolerance { rtol: require_positive("rtol", rtol)?, atol: require_positive("atol", atol)? })
+    }
+
+    /// The relative tolerance.
+    pub fn rtol(&self) -> f64 {
+        self.rtol
+    }
+
+    /// The absolute tolerance.
+    pub fn atol(&self) -> f64 {
+        self.atol
+    }
+
+    /// The scaled RMS norm of `err` for a step from `y0` to `y1`.
+    pub(crate) fn error_norm(&self, err: &[f64], y0: &[f64], y1: &[f64]) -> f64 {
+        let mut sum = 0.0;
+        for i in 0..err.len() {
+            let scale = self.atol + self.rtol * y0[i].abs().max(y1[i].abs());
+            sum += (err[i] / scale).powi(2);
+        }
+        (sum / err.len().max(1) as f64).sqrt()
+    }
+}
+
+/// Step-size control of an adaptive integrator: tolerances plus the classic safeguards.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct StepControl {
+    /// The tolerances.
+    pub tolerance: Tolerance,
+    /// Safety factor on the optimal step, `0.9`.
+    pub safety: f64,
+    /// Smallest step-size ratio between consecutive attempts, `0.2`.
+    pub min_factor: f64,
+    /// Largest step-size ratio between consecutive attempts, `10`.
+    pub max_factor: f64,
+    /// Largest step size, `∞`.
+    pub max_step: f64,
+    /// First step size; `None` selects it automatically (Hairer's algorithm, one extra
+    /// right-hand-side evaluation).
+    pub first_step: Option<f64>,
+    /// Budget of attempted steps before the run fails with
+    /// [`FailureKind::StepLimit`](crate::FailureKind::StepLimit), `10^8`.
+    pub max_steps: u64,
+}
+
+impl StepControl {
+    /// Default safeguards around `tolerance` (scipy's values).
+    pub fn new(tolerance: Tolerance) -> Self {
+        StepControl {
+            tolerance,
+            safety: 0.9,
+            min_factor: 0.2,
+            max_factor: 10.0,
+            max_step: f64::INFINITY,
+            first_step: None,
+            max_steps: 100_000_000,
+        }
+    }
+
+    /// Checks the safeguards (the tolerance is valid by construction).
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) naming the field.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |f: &str, v: f64, why: &str| Err(crate::Error::invalid(f, v, why));
+        if !(self.safety > 0.0 && self.safety <= 1.0) {
+            return bad("safety", self.safety, "must be in (0, 1]");
+        }
+        if !(self.min_factor > 0.0 && self.min_factor < 1.0) {
+            return bad("min_factor", self.min_factor, "must be in (0, 1)");
+        }
+        if !(self.max_factor > 1.0 && self.max_factor.is_finite()) {
+            return bad("max_factor", self.max_factor, "must be finite and > 1");
+        }
+        if !(self.max_step > 0.0) {
+            return bad("max_step", self.max_step, "must be > 0");
+        }
+        if let Some(h) = self.first_step {
+            require_positive("first_step", h)?;
+        }
+        Ok(())
+    }
+
+    /// The factor to multiply `h` by after a step with scaled error `err` from a method
+    /// whose error estimate has order `q` (exponent `1/(q+1)`). `after_reject` forbids
+    /// growth right after a rejection.
+    pub(crate) fn factor(&self, err: f64, q: u32, after_reject: bool) -> f64 {
+        let raw = if err == 0.0 { self.max_factor } else { self.safety * err.powf(-1.0 / (q as f64 + 1.0)) };
+        if err <= 1.0 {
+            let f = raw.min(self.max_factor);
+            if after_reject { f.min(1.0) } else { f }
+        } else {
+            raw.clamp(self.min_factor, 1.0)
+        }
+    }
+
+    /// Hairer's initial step (as scipy's `select_initial_step`), for a method whose error
+    /// estimate has order `q`. `f0 = f(t0, y0)`; `y1`, `f1` are scratch. One evaluation.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn initial_step(
+        &self,
+        sys: &mut dyn OdeSystem,
+        t0: f64,
+        y0: &[f64],
+        f0: &[f64],
+        q: u32,
+        span: f64,
+        y1: &mut [f64],
+        f1: &mut [f64],
+    ) -> f64 {
+        if let Some(h) = self.first_step {
+            return h.min(span).min(self.max_step);
+        }
+        let tol = &self.tolerance;
+        let n = y0.len().max(1) as f64;
+        let rms = |v: &mut dyn Iterator<Item = f64>| (v.map(|x| x * x).sum::<f64>() / n).sqrt();
+        let scale = |i: usize| tol.atol + tol.rtol * y0[i].abs();
+        let d0 = rms(&mut (0..y0.len()).map(|i| y0[i] / scale(i)));
+        let d1 = rms(&mut (0..y0.len()).map(|i| f0[i] / scale(i)));
+        let h0 = if d0 < 1e-5 || d1 < 1e-5 { 1e-6 } else { 0.01 * d0 / d1 };
+        let h0 = h0.min(span);
+        for i in 0..y0.len() {
+            y1[i] = y0[i] + h0 * f0[i];
+        }
+        sys.rhs(t0 + h0, y1, f1);
+        let d2 = rms(&mut (0..y0.len()).map(|i| (f1[i] - f0[i]) / scale(i))) / h0;
+        let h1 = if d1 <= 1e-15 && d2 <= 1e-15 {
+            (h0 * 1e-3).max(1e-6)
+        } else {
+            (0.01 / d1.max(d2)).powf(1.0 / (q as f64 + 1.0))
+        };
+        let h = (100.0 * h0).min(h1).min(span).min(self.max_step);
+        if h.is_finite() && h > 0.0 { h } else { h0 }
+    }
+}
+
+/// The step `h` to take from `t` with nominal size `dt`, ending at `t_new`: `t_stop` is hit
+/// exactly when the nominal step reaches it (or falls short of it by a sliver of `10⁻⁹ dt`).
+pub(crate) fn fixed_step(t: f64, dt: f64, t_stop: f64) -> (f64, f64) {
+    if t + dt >= t_stop - 1e-9 * dt { (t_stop - t, t_stop) } else { (dt, t + dt) }
+}

@@ -1,0 +1,82 @@
+//! # flexarm
+//!
+//! Simulate, control and certify hyper-redundant continuum arms: long, flexible,
+//! cable-driven manipulators made of `N` segments, after Ivanescu, Popescu, Popescu &
+//! Popescu, *Flexible Arm Manipulator Control for Industrial Tasks* (equation numbers below
+//! are the paper's).
+//!
+//! ## The model in one page
+//!
+//! Each segment `i = 1..N` of length `l` has a 2-vector state, the curvature at its terminal
+//! point `κ_i = (κ_θi, κ_qi)` (bending-angle and azimuth curvature, eq. 6), constant along
+//! the segment (lumped model). Its dynamics are (eq. 2)
+//!
+//! ```text
+//! I_p κ̈_i + b κ̇_i + EI* κ_i − (2/l) h_i(κ, κ̇) = c* τ_i,   EI* = EI/l − (l/2)c,  c* = lc/EI
+//! ```
+//!
+//! with cable torques `τ_i` (eq. 7) and an uncertain nonlinear term `h` (gravity,
+//! friction) bounded as in eqs. (8)–(9). The PD boundary law (eq. 15) is
+//! `τ = −K1 e − K2 ė`, `e = κ − κ_d`.
+//!
+//! | module | paper | what |
+//! |---|---|---|
+//! | [`model`] | eqs. 2–9 | [`Segment`](model::Segment), [`Arm`](model::Arm), h-models and their [`UncertaintyBound`](model::UncertaintyBound) |
+//! | [`control`] | eqs. 10–15 | [`Controller`](control::Controller), [`Pd`](control::Pd), [`PdFeedforward`](control::PdFeedforward), wrappers |
+//! | [`integrate`] | — | [`Integrator`](integrate::Integrator) trait, RK engine, SDIRK, adapter |
+//! | [`sim`] | Section V | [`Simulation`] builder, [`Trajectory`] |
+//! | [`observe`] | — | [`Observer`](observe::Observer) hooks |
+//!
+//! ## Where the crate departs from the printed paper
+//!
+//! - **Uncertainty classes** (eqs. 8–9) are applied to `Δh = h(κ, κ̇) − h(κ_d, 0)`, and the
+//!   crate supports the literal "both bounds" class and a Lipschitz "sum" class, because
+//!   the literal bounds on `h` forbid gravity (see [`model::UncertaintyClass`]).
+//! - **Control** (eq. 15): the theorem states the literal PD law but its proof uses
+//!   `Δτ = τ − τ_d` with `τ_d` from eq. (11). Both are provided; the literal one converges
+//!   to an offset equilibrium, which [`control::Pd::offset_equilibrium`] computes.
+//! - **Parameters**: the paper never prints `I_p`, `b` or `l`; the crate's default plant
+//!   is `EI = 2, c = 0.8, l = 0.5, I_p = 0.05, b = 0.5` ([`model::SegmentParams`]).
+//!
+//! ## Quick start
+//!
+//! ```
+//! use flexarm::prelude::*;
+//!
+//! let arm = Arm::paper(2)?; // two default segments
+//! let target = [Vector2::new(-PI / 14.0, -PI / 24.0); 2]; // Fig. 5
+//! let mut controller = PdFeedforward::linear(&arm, 20.0, 8.0, &target)?;
+//! let trajectory = Simulation::new(&arm, &NoH, &mut controller)
+//!     .integrator(ExplicitRk::dopri5(1e-8, 1e-10)?)
+//!     .time_span(0.0, 10.0)
+//!     .output_interval(0.01)
+//!     .run()?;
+//! let last = trajectory.len() - 1;
+//! assert!((trajectory.kappa(last, 1) - target[1]).norm() < 1e-6);
+//! # Ok::<(), flexarm::Error>(())
+//! ```
+#![warn(missing_docs)]
+
+pub mod control;
+pub mod error;
+pub mod integrate;
+pub mod model;
+pub mod observe;
+pub mod sim;
+
+pub use error::{Error, FailureKind, IntegrationError, Result};
+pub use sim::{ClosedLoop, Simulation, Trajectory};
+
+/// The names most programs need, in one import.
+pub mod prelude {
+    pub use crate::control::{Controller, Pd, PdFeedforward, Sampled, Saturated};
+    pub use crate::error::{Error, Result};
+    pub use crate::integrate::{ExplicitRk, Integrator, OdeSolversDopri5, Sdirk4, SemiImplicitEuler, Tolerance};
+    pub use crate::model::{
+        Arm, ArmState, Gravity, HModel, HSum, NoH, RandomAdmissible, Segment, SegmentParams, SineViscous,
+        UncertaintyBound, UncertaintyClass,
+    };
+    pub use crate::sim::{Simulation, Trajectory};
+    pub use nalgebra::Vector2;
+    pub use std::f64::consts::PI;
+}

@@ -1,0 +1,299 @@
+//! The nonlinear terms `h_i(κ, κ̇)` of eq. (2): gravity, friction, or your own.
+
+use nalgebra::Vector2;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::error::{Result, require_finite};
+use crate::model::arm::flatten_finite;
+use crate::model::{Arm, UncertaintyBound, UncertaintyClass};
+
+/// A nonlinear term `h(κ, κ̇)` of eq. (2), `I_p κ̈_i + b κ̇_i + EI* κ_i − (2/l) h_i = c* τ_i`.
+///
+/// `h_i` may read the whole arm's state (gravity on segment `i` depends on segments
+/// `1..i`), so the model sees all curvatures at once. Implementations also report the
+/// uncertainty bound they satisfy, so stability checks take it from the model rather than
+/// from a guess.
+///
+/// `kappa` and `dkappa` are laid out `[κ_θ1, κ_q1, κ_θ2, κ_q2, …]` (length `2N`).
+pub trait HModel: Send + Sync {
+    /// *Adds* `h(κ, κ̇)` to `h` (length `2N`, same layout). Adding rather than writing lets
+    /// models be summed without scratch space. Must not allocate: it runs in every
+    /// right-hand-side evaluation.
+    fn accumulate(&self, arm: &Arm, kappa: &[f64], dkappa: &[f64], h: &mut [f64]);
+
+    /// The bound `Δh = h(κ, κ̇) − h(κ_d, 0)` satisfies on `arm` (MODEL.md §2), for every
+    /// target `κ_d` unless the model's docs say otherwise.
+    fn bound(&self, arm: &Arm) -> UncertaintyBound;
+
+    /// Checks that the model can be used with `arm` (e.g. a model built for `N` segments).
+    ///
+    /// # Errors
+    /// [`Error::DimensionMismatch`](crate::Error::DimensionMismatch) by default never.
+    fn check(&self, arm: &Arm) -> Result<()> {
+        let _ = arm;
+        Ok(())
+    }
+
+    /// Evaluates `h(κ, κ̇)` into a new vector; convenient outside hot loops.
+    fn eval(&self, arm: &Arm, kappa: &[f64], dkappa: &[f64]) -> Vec<f64> {
+        let mut h = vec![0.0; kappa.len()];
+        self.accumulate(arm, kappa, dkappa, &mut h);
+        h
+    }
+}
+
+impl<T: HModel + ?Sized> HModel for &T {
+    fn accumulate(&self, arm: &Arm, kappa: &[f64], dkappa: &[f64], h: &mut [f64]) {
+        (**self).accumulate(arm, kappa, dkappa, h)
+    }
+    fn bound(&self, arm: &Arm) -> UncertaintyBound {
+        (**self).bound(arm)
+    }
+    fn check(&self, arm: &Arm) -> Result<()> {
+        (**self).check(arm)
+    }
+}
+
+impl<T: HModel + ?Sized> HModel for Box<T> {
+    fn accumulate(&self, arm: &Arm, kappa: &[f64], dkappa: &[f64], h: &mut [f64]) {
+        (**self).accumulate(arm, kappa, dkappa, h)
+    }
+    fn bound(&self, arm: &Arm) -> UncertaintyBound {
+        (**self).bound(arm)
+    }
+    fn check(&self, arm: &Arm) -> Result<()> {
+        (**self).check(arm)
+    }
+}
+
+/// `h ≡ 0`: the linear plant.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct NoH;
+
+impl HModel for NoH {
+    fn accumulate(&self, _: &Arm, _: &[f64], _: &[f64], _: &mut [f64]) {}
+    fn bound(&self, _: &Arm) -> UncertaintyBound {
+        UncertaintyBound::zero()
+    }
+}
+
+/// Per component `h = a·sin(l·κ) + μ·κ̇`: a restoring/destabilising elastic nonlinearity
+/// plus viscous friction, applied to every curvature component of every segment.
+///
+/// Bound: `|sin x − sin y| ≤ |x − y|` gives `‖Δh‖ ≤ |a|·max l·‖e‖ + |μ|·‖ė‖`, class `Sum`
+/// (it is not of class `Both`: at `e = 0` the friction term is non-zero).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SineViscous {
+    a: f64,
+    mu: f64,
+}
+
+impl SineViscous {
+    /// `h = a·sin(l·κ) + μ·κ̇` per component.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) if `a` or `mu` is not finite.
+    pub fn new(a: f64, mu: f64) -> Result<Self> {
+        Ok(SineViscous { a: require_finite("a", a)?, mu: require_finite("mu", mu)? })
+    }
+
+    /// The amplitude `a`.
+    pub fn a(&self) -> f64 {
+        self.a
+    }
+
+    /// The viscous coefficient `μ`.
+    pub fn mu(&self) -> f64 {
+        self.mu
+    }
+}
+
+impl HModel for SineViscous {
+    fn accumulate(&self, arm: &Arm, kappa: &[f64], dkappa: &[f64], h: &mut [f64]) {
+        for (i, seg) in arm.segments().iter().enumerate() {
+            let l = seg.length();
+            for k in 2 * i..2 * i + 2 {
+                h[k] += self.a * (l * kappa[k]).sin() + self.mu * dkappa[k];
+            }
+        }
+    }
+
+    fn bound(&self, arm: &Arm) -> UncertaintyBound {
+        let l_max = arm.segments().iter().map(|s| s.length()).fold(0.0, f64::max);
+        UncertaintyBound::sum(self.a.abs() * l_max, self.mu.abs()).unwrap_or_else(|_| UncertaintyBound::zero())
+    }
+}
+
+/// Coupled gravity: segment `i` feels the inclination `θ_i = Σ_{j ≤ i} l_j κ_θj` of its
+/// terminal point built up by segments `1..i` (MODEL.md §6: θ is continuous across joints
+/// and linear inside each segment), `h_θi = g·sin θ_i`, `h_qi = 0`.
+///
+/// `g > 0` pulls the arm away from the vertical (gravity on an upright arm destabilises);
+/// `g < 0` models a hanging arm. One evaluation is a prefix sum: `O(N)`, not `O(N²)`.
+///
+/// Bound: `|sin θ − sin θ_d| ≤ |θ − θ_d|` and `θ − θ_d = L·D_l·e_θ` with `L` the
+/// lower-triangular matrix of ones, so `‖Δh‖ ≤ |g|·max l·‖L‖₂·‖e‖` with the closed form
+/// `‖L‖₂ = 1 / (2 sin(π/(4N+2)))` (the inverse of `L` is bidiagonal; its Gram matrix is the
+/// tridiagonal matrix with known eigenvalues `4 sin²((2k−1)π/(4N+2))`). Class `Sum`, `η2 = 0`.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Gravity {
+    g: f64,
+}
+
+impl Gravity {
+    /// Gravity of strength `g` (N·m per unit `sin θ`, in the units of `h`).
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) if `g` is not finite.
+    pub fn new(g: f64) -> Result<Self> {
+        Ok(Gravity { g: require_finite("g", g)? })
+    }
+
+    /// The strength `g`.
+    pub fn g(&self) -> f64 {
+        self.g
+    }
+
+    /// `‖L‖₂` for the `n × n` lower-triangular matrix of ones (see the type's docs).
+    pub fn prefix_sum_norm(n: usize) -> f64 {
+        0.5 / (std::f64::consts::PI / (4.0 * n as f64 + 2.0)).sin()
+    }
+}
+
+impl HModel for Gravity {
+    fn accumulate(&self, arm: &Arm, kappa: &[f64], _: &[f64], h: &mut [f64]) {
+        let mut theta = 0.0;
+        for (i, seg) in arm.segments().iter().enumerate() {
+            theta += seg.length() * kappa[2 * i];
+            h[2 * i] += self.g * theta.sin();
+        }
+    }
+
+    fn bound(&self, arm: &Arm) -> UncertaintyBound {
+        let l_max = arm.segments().iter().map(|s| s.length()).fold(0.0, f64::max);
+        let eta1 = self.g.abs() * l_max * Gravity::prefix_sum_norm(arm.n_segments());
+        UncertaintyBound::sum(eta1, 0.0).unwrap_or_else(|_| UncertaintyBound::zero())
+    }
+}
+
+/// The sum of two h-models; its bound is the sum of theirs ([`UncertaintyBound::plus`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HSum<A, B>(pub A, pub B);
+
+impl<A: HModel, B: HModel> HModel for HSum<A, B> {
+    fn accumulate(&self, arm: &Arm, kappa: &[f64], dkappa: &[f64], h: &mut [f64]) {
+        self.0.accumulate(arm, kappa, dkappa, h);
+        self.1.accumulate(arm, kappa, dkappa, h);
+    }
+    fn bound(&self, arm: &Arm) -> UncertaintyBound {
+        self.0.bound(arm).plus(&self.1.bound(arm))
+    }
+    fn check(&self, arm: &Arm) -> Result<()> {
+        self.0.check(arm)?;
+        self.1.check(arm)
+    }
+}
+
+/// A seeded, random h that satisfies a given bound around a given target `κ_d`, with
+/// `h(κ_d, 0) = 0`: a test model for "any admissible h".
+///
+/// With `φ_k(x) = sin(ω_k x)/ω_k` and `ψ_k(x) = tanh(ω'_k x)/ω'_k` (so `|φ_k(x)| ≤ |x|`),
+/// random signs and magnitudes `d_k ∈ [−1, 1]` and random permutations `π` that couple
+/// segments, let `u = D₁ φ(e)_π` and `v = D₂ ψ(ė)_π'`. Then
+/// - `Sum`: `Δh = η1 u + η2 v`, so `‖Δh‖ ≤ η1‖e‖ + η2‖ė‖`;
+/// - `Both`: `Δh = s·min(η1‖e‖, η2‖ė‖)·w/max(‖w‖, ε)` with `w = u + v`, `s ∈ [0.5, 1]`.
+///
+/// Each evaluation is `O(N)`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RandomAdmissible {
+    bound: UncertaintyBound,
+    target: Vec<f64>,
+    freq_e: Vec<f64>,
+    freq_de: Vec<f64>,
+    gain_e: Vec<f64>,
+    gain_de: Vec<f64>,
+    perm_e: Vec<usize>,
+    perm_de: Vec<usize>,
+    scale: f64,
+}
+
+impl RandomAdmissible {
+    /// A random h satisfying `bound` around `target` (one `κ_d` per segment), drawn from
+    /// `seed`.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) for a non-finite target.
+    pub fn new(bound: UncertaintyBound, target: &[Vector2<f64>], seed: u64) -> Result<Self> {
+        let target = flatten_finite("target", target)?;
+        let n = target.len();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let draw = |lo: f64, hi: f64, rng: &mut ChaCha8Rng| (0..n).map(|_| rng.random_range(lo..hi)).collect();
+        let freq_e = draw(0.2, 5.0, &mut rng);
+        let freq_de = draw(0.2, 5.0, &mut rng);
+        let gain_e = draw(-1.0, 1.0, &mut rng);
+        let gain_de = draw(-1.0, 1.0, &mut rng);
+        let shuffled = |rng: &mut ChaCha8Rng| {
+            let mut p: Vec<usize> = (0..n).collect();
+            for i in (1..n).rev() {
+                p.swap(i, rng.random_range(0..=i));
+            }
+            p
+        };
+        let perm_e = shuffled(&mut rng);
+        let perm_de = shuffled(&mut rng);
+        let scale = rng.random_range(0.5..=1.0);
+        Ok(RandomAdmissible { bound, target, freq_e, freq_de, gain_e, gain_de, perm_e, perm_de, scale })
+    }
+
+    /// The target `κ_d` this model is built around (flat layout).
+    pub fn target(&self) -> &[f64] {
+        &self.target
+    }
+
+    fn u(&self, k: usize, kappa: &[f64]) -> f64 {
+        let j = self.perm_e[k];
+        let w = self.freq_e[k];
+        self.gain_e[k] * (w * (kappa[j] - self.target[j])).sin() / w
+    }
+
+    fn v(&self, k: usize, dkappa: &[f64]) -> f64 {
+        let j = self.perm_de[k];
+        let w = self.freq_de[k];
+        self.gain_de[k] * (w * dkappa[j]).tanh() / w
+    }
+}
+
+impl HModel for RandomAdmissible {
+    fn accumulate(&self, _: &Arm, kappa: &[f64], dkappa: &[f64], h: &mut [f64]) {
+        let (eta1, eta2) = (self.bound.eta1(), self.bound.eta2());
+        match self.bound.class() {
+            UncertaintyClass::Sum => {
+                for (k, hk) in h.iter_mut().enumerate() {
+                    *hk += eta1 * self.u(k, kappa) + eta2 * self.v(k, dkappa);
+                }
+            }
+            UncertaintyClass::Both => {
+                let (mut e2, mut de2, mut w2) = (0.0, 0.0, 0.0);
+                for k in 0..h.len() {
+                    e2 += (kappa[k] - self.target[k]).powi(2);
+                    de2 += dkappa[k].powi(2);
+                    w2 += (self.u(k, kappa) + self.v(k, dkappa)).powi(2);
+                }
+                let m = self.scale * self.bound.max_magnitude(e2.sqrt(), de2.sqrt());
+                let c = m / w2.sqrt().max(1e-12);
+                for (k, hk) in h.iter_mut().enumerate() {
+                    *hk += c * (self.u(k, kappa) + self.v(k, dkappa));
+                }
+            }
+        }
+    }
+
+    fn bound(&self, _: &Arm) -> UncertaintyBound {
+        self.bound
+    }
+
+    fn check(&self, arm: &Arm) -> Result<()> {
+        arm.check_len("RandomAdmissible target", self.target.len() / 2)
+    }
+}

@@ -1,0 +1,453 @@
+//! The closed loop as an ODE, and the [`Simulation`] builder that owns the time loop.
+
+use nalgebra::Vector2;
+use serde::{Deserialize, Serialize};
+
+use crate::control::Controller;
+use crate::error::{Error, IntegrationError, Result, require_finite, require_positive};
+use crate::integrate::{ExplicitRk, Integrator, OdeSystem, Stats};
+use crate::model::{Arm, ArmState, HModel};
+use crate::observe::{Observer, Sample, TrajectoryRecorder};
+
+/// The closed loop `I_p κ̈ + b κ̇ + EI* κ − (2/l) h(κ, κ̇) = c* τ` (eq. 2) as a first-order
+/// system on the state layout of [`Arm`], with `τ` from a controller or held constant
+/// (zero-order hold between the samples of a discrete-time controller).
+pub struct ClosedLoop<'a> {
+    arm: &'a Arm,
+    h: &'a dyn HModel,
+    controller: Option<&'a dyn Controller>,
+    h_buf: Vec<f64>,
+    tau: Vec<f64>,
+}
+
+impl<'a> ClosedLoop<'a> {
+    /// The loop closed by the continuous-time law `controller`.
+    ///
+    /// # Errors
+    /// [`Error::DimensionMismatch`] if `h` or `controller` do not fit `arm`.
+    pub fn new(arm: &'a Arm, h: &'a dyn HModel, controller: &'a dyn Controller) -> Result<Self> {
+        h.check(arm)?;
+        controller.check(arm)?;
+        Ok(Self::build(arm, h, Some(controller)))
+    }
+
+    /// The plant driven by a torque held constant at `torque()` (initially zero); set it
+    /// with [`ClosedLoop::held_torque_mut`].
+    ///
+    /// # Errors
+    /// [`Error::DimensionMismatch`] if `h` does not fit `arm`.
+    pub fn with_held_torque(arm: &'a Arm, h: &'a dyn HModel) -> Result<Self> {
+        h.check(arm)?;
+        Ok(Self::build(arm, h, None))
+    }
+
+    fn build(arm: &'a Arm, h: &'a dyn HModel, controller: Option<&'a dyn Controller>) -> Self {
+        let n2 = 2 * arm.n_segments();
+        ClosedLoop { arm, h, controller, h_buf: vec![0.0; n2], tau: vec![0.0; n2] }
+    }
+
+    /// The held torque (only used when built with [`ClosedLoop::with_held_torque`]).
+    pub fn held_torque_mut(&mut self) -> &mut [f64] {
+        &mut self.tau
+    }
+
+    /// The torque applied at `(t, y)`, written into `tau`.
+    pub fn torque(&self, t: f64, y: &[f64], tau: &mut [f64]) {
+        let n2 = self.tau.len();
+        match self.controller {
+            Some(c) => c.torque(t, &y[..n2], &y[n2..], tau),
+            None => tau.copy_from_slice(&self.tau),
+        }
+    }
+}
+
+impl OdeSystem for ClosedLoop<'_> {
+    fn dim(&self) -> usize {
+        2 * self.tau.len()
+    }
+
+    fn rhs(&mut self, t: f64, y: &[f64], dy: &mut [f64]) {
+        let n2 = self.tau.len();
+        let (kappa, dkappa) = y.split_at(n2);
+        self.h_buf.fill(0.0);
+        self.h.accumulate(self.arm, kappa, dkappa, &mut self.h_buf);
+        if let Some(c) = self.controller {
+            c.torque(t, kappa, dkappa, &mut self.tau);
+        }
+        let (dpos, dvel) = dy.split_at_mut(n2);
+        dpos.copy_from_slice(dkappa);
+        for (i, s) in self.arm.segments().iter().enumerate() {
+            let inv_ip = 1.0 / s.inertia_density();
+            let two_over_l = 2.0 / s.length();
+            let (b, ei, cs) = (s.damping(), s.effective_stiffness(), s.input_gain());
+            for k in 2 * i..2 * i + 2 {
+                dvel[k] = (cs * self.tau[k] + two_over_l * self.h_buf[k] - b * dkappa[k] - ei * kappa[k]) * inv_ip;
+            }
+        }
+    }
+
+    fn second_order_split(&self) -> Option<usize> {
+        Some(self.tau.len())
+    }
+}
+
+/// Sampled output of a run: times, states and the torques applied.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Trajectory {
+    n_segments: usize,
+    times: Vec<f64>,
+    states: Vec<Vec<f64>>,
+    torques: Vec<Vec<f64>>,
+    stats: Stats,
+}
+
+impl Trajectory {
+    pub(crate) fn empty(n_segments: usize) -> Self {
+        Trajectory { n_segments, ..Default::default() }
+    }
+
+    pub(crate) fn push(&mut self, t: f64, kappa: &[f64], dkappa: &[f64], torque: &[f64]) {
+        self.times.push(t);
+        let mut y = Vec::with_capacity(kappa.len() + dkappa.len());
+        y.extend_from_slice(kappa);
+        y.extend_from_slice(dkappa);
+        self.states.push(y);
+        self.torques.push(torque.to_vec());
+    }
+
+    pub(crate) fn set_stats(&mut self, stats: Stats) {
+        self.stats = stats;
+    }
+
+    /// Number of segments `N`.
+    pub fn n_segments(&self) -> usize {
+        self.n_segments
+    }
+
+    /// Number of samples.
+    pub fn len(&self) -> usize {
+        self.times.len()
+    }
+
+    /// `true` when nothing was recorded.
+    pub fn is_empty(&self) -> bool {
+        self.times.is_empty()
+    }
+
+    /// Sample times.
+    pub fn times(&self) -> &[f64] {
+        &self.times
+    }
+
+    /// State `k` as a flat vector (layout of [`Arm`]).
+    pub fn state(&self, k: usize) -> &[f64] {
+        &self.states[k]
+    }
+
+    /// Torques of sample `k`, `[τ_θ1, τ_q1, …]`.
+    pub fn torques(&self, k: usize) -> &[f64] {
+        &self.torques[k]
+    }
+
+    /// `κ_i` at sample `k`.
+    pub fn kappa(&self, k: usize, i: usize) -> Vector2<f64> {
+        Vector2::new(self.states[k][2 * i], self.states[k][2 * i + 1])
+    }
+
+    /// `κ̇_i` at sample `k`.
+    pub fn dkappa(&self, k: usize, i: usize) -> Vector2<f64> {
+        let o = 2 * self.n_segments;
+        Vector2::new(self.states[k][o + 2 * i], self.states[k][o + 2 * i + 1])
+    }
+
+    /// `τ_i` at sample `k`.
+    pub fn torque(&self, k: usize, i: usize) -> Vector2<f64> {
+        Vector2::new(self.torques[k][2 * i], self.torques[k][2 * i + 1])
+    }
+
+    /// The last recorded state, if any.
+    pub fn final_state(&self) -> Option<ArmState> {
+        self.states.last().and_then(|y| ArmState::from_vec(y.clone()).ok())
+    }
+
+    /// The integrator's work counters for the run.
+    pub fn stats(&self) -> Stats {
+        self.stats
+    }
+}
+
+/// Most output samples a run may record (`(t_end − t0)/output_interval`).
+pub const MAX_SAMPLES: f64 = 1e8;
+
+/// A closed-loop run: arm, h-model, controller, integrator, time span and output sampling.
+/// Owns the time loop and streams samples to observers; [`Simulation::run`] returns the
+/// [`Trajectory`].
+///
+/// Defaults: adaptive Dormand–Prince with `rtol = 1e-8`, `atol = 1e-10`; `t ∈ [0, 10]`;
+/// output every 0.01 s (samples at `t0, t0 + Δ, …` and at `t_end`); the vertical arm at rest.
+///
+/// ```
+/// use flexarm::prelude::*;
+/// let arm = Arm::paper(2)?;
+/// let target = [Vector2::new(-PI / 14.0, -PI / 24.0); 2];
+/// let mut pd = PdFeedforward::linear(&arm, 20.0, 8.0, &target)?;
+/// let traj = Simulation::new(&arm, &NoH, &mut pd).time_span(0.0, 10.0).run()?;
+/// assert!((traj.kappa(traj.len() - 1, 0) - target[0]).norm() < 1e-6);
+/// # Ok::<(), flexarm::Error>(())
+/// ```
+pub struct Simulation<'a> {
+    arm: &'a Arm,
+    h: &'a dyn HModel,
+    controller: &'a mut dyn Controller,
+    integrator: Box<dyn Integrator + 'a>,
+    t0: f64,
+    t_end: f64,
+    output_interval: f64,
+    initial: Option<ArmState>,
+    observers: Vec<&'a mut dyn Observer>,
+}
+
+impl<'a> Simulation<'a> {
+    /// A run of `arm` with nonlinear term `h` under `controller`, with the defaults above.
+    pub fn new(arm: &'a Arm, h: &'a dyn HModel, controller: &'a mut dyn Controller) -> Self {
+        Simulation {
+            arm,
+            h,
+            controller,
+            // Valid tolerances: this cannot fail.
+            integrator: Box::new(ExplicitRk::dopri5(1e-8, 1e-10).expect("valid default tolerances")),
+            t0: 0.0,
+            t_end: 10.0,
+            output_interval: 0.01,
+            initial: None,
+            observers: Vec::new(),
+        }
+    }
+
+    /// The integrator to use.
+    pub fn integrator(mut self, integrator: impl Integrator + 'a) -> Self {
+        self.integrator = Box::new(integrator);
+        self
+    }
+
+    /// The integrator to use, already boxed (e.g. chosen at run time).
+    pub fn boxed_integrator(mut self, integrator: Box<dyn Integrator + 'a>) -> Self {
+        self.integrator = integrator;
+        self
+    }
+
+    /// Integrate over `[t0, t_end]`.
+    pub fn time_span(mut self, t0: f64, t_end: f64) -> Self {
+        self.t0 = t0;
+        self.t_end = t_end;
+        self
+    }
+
+    /// Spacing of output samples.
+    pub fn output_interval(mut self, dt: f64) -> Self {
+        self.output_interval = dt;
+        self
+    }
+
+    /// Initial state (default: vertical, at rest).
+    pub fn initial_state(mut self, state: ArmState) -> Self {
+        self.initial = Some(state);
+        self
+    }
+
+    /// Streams every sample to `observer` as well.
+    pub fn observe(mut self, observer: &'a mut dyn Observer) -> Self {
+        self.observers.push(observer);
+        self
+    }
+
+    /// Validates the set-up and runs it.
+    ///
+    /// # Errors
+    /// - [`Error::InvalidParameter`] for a non-finite `t0`, `t_end ≤ t0`, a non-positive
+    ///   `output_interval`, more than [`MAX_SAMPLES`] samples, or a non-finite initial state;
+    /// - [`Error::DimensionMismatch`] if the initial state, `h` or the controller do not fit
+    ///   the arm;
+    /// - [`Error::Diverged`] if the integrator fails part-way; it carries the samples
+    ///   recorded up to the failure.
+    pub fn run(self) -> Result<Trajectory> {
+        let Simulation { arm, h, controller, mut integrator, t0, t_end, output_interval, initial, mut observers } =
+            self;
+        require_finite("t0", t0)?;
+        if !(t_end.is_finite() && t_end > t0) {
+            return Err(Error::invalid("t_end", t_end, format!("must be finite and > t0 = {t0}")));
+        }
+        require_positive("output_interval", output_interval)?;
+        let span = t_end - t0;
+        if span / output_interval > MAX_SAMPLES {
+            return Err(Error::invalid(
+                "output_interval",
+                output_interval,
+                format!("gives more than {MAX_SAMPLES:e} samples over {span} s"),
+            ));
+        }
+        let y0 = initial.map_or_else(|| ArmState::at_rest(arm.n_segments()).into_vec(), ArmState::into_vec);
+        if y0.len() != arm.state_dim() {
+            return Err(Error::DimensionMismatch {
+                field: "initial".into(),
+                expected: arm.state_dim(),
+                found: y0.len(),
+            });
+        }
+        if let Some(i) = y0.iter().position(|v| !v.is_finite()) {
+            return Err(Error::invalid(format!("initial[{i}]"), y0[i], "must be finite"));
+        }
+        h.check(arm)?;
+        controller.check(arm)?;
+        let period = match controller.sample_period() {
+            Some(p) => Some(require_positive("sample_period", p)?),
+            None => None,
+        };
+
+        let mut recorder = TrajectoryRecorder::new();
+        recorder.on_start(arm, t0);
+        for o in observers.iter_mut() {
+            o.on_start(arm, t0);
+        }
+        let grid = Grid::new(t0, t_end, output_interval);
+        let mut run = Run { arm, integrator: &mut *integrator, recorder, observers, grid, next_out: 0 };
+        let outcome = match period {
+            None => {
+                let c: &dyn Controller = controller;
+                let mut sys = ClosedLoop::build(arm, h, Some(c));
+                run.continuous(&mut sys, &y0)
+            }
+            Some(p) => {
+                let mut sys = ClosedLoop::build(arm, h, None);
+                run.sampled(&mut sys, controller, &y0, p)
+            }
+        };
+        let stats = run.integrator.stats();
+        let t_reached = outcome.err().map_or(t_end, |e| e.t);
+        run.recorder.on_finish(t_reached, &stats);
+        for o in run.observers.iter_mut() {
+            o.on_finish(t_reached, &stats);
+        }
+        let trajectory = run.recorder.into_trajectory();
+        match outcome {
+            Ok(()) => Ok(trajectory),
+            Err(source) => Err(Error::Diverged { source, trajectory: Box::new(trajectory) }),
+        }
+    }
+}
+
+/// Output times `t0 + kΔ`, then `t_end`.
+struct Grid {
+    t0: f64,
+    dt: f64,
+    t_end: f64,
+    count: usize,
+}
+
+impl Grid {
+    fn new(t0: f64, t_end: f64, dt: f64) -> Self {
+        let k_max = ((t_end - t0) / dt * (1.0 + 1e-12)).floor() as usize;
+        let count = if t0 + k_max as f64 * dt < t_end - 1e-9 * dt { k_max + 2 } else { k_max + 1 };
+        Grid { t0, dt, t_end, count }
+    }
+
+    fn time(&self, k: usize) -> Option<f64> {
+        (k < self.count).then(|| if k + 1 == self.count { self.t_end } else { self.t0 + k as f64 * self.dt })
+    }
+}
+
+struct Run<'r, 'a> {
+    arm: &'a Arm,
+    integrator: &'r mut (dyn Integrator + 'a),
+    recorder: TrajectoryRecorder,
+    observers: Vec<&'a mut dyn Observer>,
+    grid: Grid,
+    next_out: usize,
+}
+
+impl Run<'_, '_> {
+    fn emit(&mut self, t: f64, y: &[f64], torque: &[f64]) {
+        let n2 = 2 * self.arm.n_segments();
+        let sample = Sample { t, kappa: &y[..n2], dkappa: &y[n2..], torque };
+        self.recorder.on_sample(&sample);
+        for o in self.observers.iter_mut() {
+            o.on_sample(&sample);
+        }
+    }
+
+    /// Emits every output time `< t_limit` (or `≤` when `inclusive`) inside the last step.
+    fn emit_until(&mut self, sys: &ClosedLoop<'_>, t_limit: f64, inclusive: bool, y: &mut [f64], tau: &mut [f64]) {
+        let t_now = self.integrator.t();
+        while let Some(t) = self.grid.time(self.next_out) {
+            let due = if inclusive { t <= t_limit } else { t < t_limit };
+            if !due {
+                break;
+            }
+            if t == t_now {
+                y.copy_from_slice(self.integrator.y());
+            } else {
+                self.integrator.interpolate(t, y);
+            }
+            sys.torque(t, y, tau);
+            self.emit(t, y, tau);
+            self.next_out += 1;
+        }
+    }
+
+    /// Where the next step must end at the latest: `limit`, or the next output time for an
+    /// integrator without dense output.
+    fn next_stop(&self, limit: f64) -> f64 {
+        let mut stop = limit;
+        if !self.integrator.has_dense_output() {
+            if let Some(t) = self.grid.time(self.next_out) {
+                stop = stop.min(t);
+            }
+        }
+        stop
+    }
+
+    fn continuous(&mut self, sys: &mut ClosedLoop<'_>, y0: &[f64]) -> Result<(), IntegrationError> {
+        let t_end = self.grid.t_end;
+        self.integrator.init(sys, self.grid.t0, y0)?;
+        let (mut y, mut tau) = (vec![0.0; y0.len()], vec![0.0; y0.len() / 2]);
+        self.emit_until(sys, self.grid.t0, true, &mut y, &mut tau);
+        while self.integrator.t() < t_end {
+            let stop = self.next_stop(t_end);
+            self.integrator.step(sys, stop)?;
+            self.emit_until(sys, self.integrator.t(), true, &mut y, &mut tau);
+        }
+        Ok(())
+    }
+
+    fn sampled(
+        &mut self,
+        sys: &mut ClosedLoop<'_>,
+        controller: &mut dyn Controller,
+        y0: &[f64],
+        period: f64,
+    ) -> Result<(), IntegrationError> {
+        let (t0, t_end) = (self.grid.t0, self.grid.t_end);
+        let n2 = y0.len() / 2;
+        let (mut y, mut tau) = (y0.to_vec(), vec![0.0; n2]);
+        let mut k = 0u64;
+        loop {
+            let t_sample = t0 + k as f64 * period;
+            controller.sample(t_sample, &y[..n2], &y[n2..], sys.held_torque_mut());
+            // The right-hand side jumps at a sample: restart the integrator there.
+            self.integrator.init(sys, t_sample, &y)?;
+            self.emit_until(sys, t_sample, true, &mut y, &mut tau);
+            k += 1;
+            let t_next = (t0 + k as f64 * period).min(t_end);
+            while self.integrator.t() < t_next {
+                let stop = self.next_stop(t_next);
+                self.integrator.step(sys, stop)?;
+                let inclusive = self.integrator.t() < t_next || t_next == t_end;
+                self.emit_until(sys, self.integrator.t(), inclusive, &mut y, &mut tau);
+            }
+            if t_next >= t_end {
+                return Ok(());
+            }
+            y.copy_from_slice(self.integrator.y());
+        }
+    }
+}
