@@ -16,7 +16,7 @@ fn main() -> Result<()> {
     let traj = Simulation::new(&arm, &NoH, &mut with_ff).time_span(0.0, 10.0).run()?;
     let last = traj.len() - 1;
     println!("Fig. 5 ({}), PD with feedforward (eq. 11 + 15):", if caption { "caption" } else { "text" });
-    for i in 0..arm.n_segments() {
+    for (i, goal) in target.iter().enumerate() {
         let k = traj.kappa(last, i);
         println!(
             "  segment {}: kappa = ({:+.9}, {:+.9}) 1/m, target ({:+.9}, {:+.9})",

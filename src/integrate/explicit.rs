@@ -195,7 +195,7 @@ impl Integrator for ExplicitRk {
         self.after_reject = false;
         if let Mode::Adaptive(control) = self.mode {
             // A restart (sampled control) keeps the step size the run had reached.
-            if !(self.h > 0.0) {
+            if self.h.is_nan() || self.h <= 0.0 {
                 let (y1, f1) = (&mut self.y_stage, &mut self.y_new);
                 self.h = control.initial_step(
                     sys,

@@ -258,7 +258,7 @@ impl Integrator for Sdirk4 {
         self.jac_fresh = false;
         self.after_reject = false;
         if let Mode::Adaptive(control) = self.mode {
-            if !(self.h > 0.0) {
+            if self.h.is_nan() || self.h <= 0.0 {
                 self.h = control.initial_step(sys, t0, y0, &f0, 3, f64::INFINITY, &mut self.z, &mut self.r);
                 self.stats.rhs_evals += u64::from(control.first_step.is_none());
             }

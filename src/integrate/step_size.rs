@@ -94,7 +94,7 @@ impl StepControl {
         if !(self.max_factor > 1.0 && self.max_factor.is_finite()) {
             return bad("max_factor", self.max_factor, "must be finite and > 1");
         }
-        if !(self.max_step > 0.0) {
+        if self.max_step.is_nan() || self.max_step <= 0.0 {
             return bad("max_step", self.max_step, "must be > 0");
         }
         if let Some(h) = self.first_step {
