@@ -23,8 +23,8 @@ fn main() -> Result<()> {
             i + 1,
             k.x,
             k.y,
-            target[i].x,
-            target[i].y
+            goal.x,
+            goal.y
         );
     }
 
