@@ -26,6 +26,7 @@
 //! | [`integrate`] | — | [`Integrator`](integrate::Integrator) trait, RK engine, SDIRK, adapter |
 //! | [`sim`] | Section V | [`Simulation`] builder, [`Trajectory`] |
 //! | [`observe`] | — | [`Observer`](observe::Observer) hooks |
+//! | [`montecarlo`] | — | seeded Monte Carlo studies, serial or parallel (feature `parallel`) |
 //!
 //! ## Where the crate departs from the printed paper
 //!
@@ -63,6 +64,7 @@ pub mod control;
 pub mod error;
 pub mod integrate;
 pub mod model;
+pub mod montecarlo;
 pub mod observe;
 pub mod sim;
 

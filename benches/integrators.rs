@@ -1,0 +1,128 @@
+//! Criterion benchmarks of issue 5. Ids are stable so results can be tracked over time:
+//!
+//! - `fig5/<integrator>/<setting>`: one full fig5-bench run (2 segments, `t ∈ [0, 10]`,
+//!   from rest) per iteration, integrator driven directly on a [`ClosedLoop`] (fresh
+//!   integrator and work space per run, as a user would pay for them), plus
+//!   `fig5/simulation-dopri5/rtol1e-6`: the same through [`Simulation`] with output every
+//!   0.1 s;
+//! - `scaling/dopri5/N` and `scaling/dopri5-gravity/N`: the fig5-bench arm with `N`
+//!   identical segments, without and with coupled gravity, throughput in segment-steps;
+//! - `montecarlo/dopri5/10000` (rayon, feature `parallel`) and
+//!   `montecarlo/dopri5-serial/10000`: 10 000 perturbed fig5-bench runs.
+//!
+//! Run everything with `cargo bench --features parallel --bench integrators`
+//! (without the feature the parallel Monte Carlo id is skipped).
+
+use std::f64::consts::PI;
+use std::hint::black_box;
+use std::time::Duration;
+
+use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+use flexarm::ClosedLoop;
+use flexarm::Simulation;
+use flexarm::control::{Controller, PdFeedforward};
+use flexarm::integrate::Stats;
+use flexarm::integrate::{ExplicitRk, Integrator, OdeSolversDopri5, Sdirk4, SemiImplicitEuler};
+use flexarm::model::{Arm, Gravity, HModel, HSum, SineViscous};
+use flexarm::montecarlo::MonteCarlo;
+use nalgebra::Vector2;
+
+const T_END: f64 = 10.0;
+
+/// Gravity strength of the coupled scaling case (upright arm, destabilising).
+const GRAVITY: f64 = 0.2;
+
+fn plant(n: usize) -> (Arm, PdFeedforward, SineViscous) {
+    let arm = Arm::paper(n).expect("n > 0");
+    let target = vec![Vector2::new(-PI / 14.0, -PI / 24.0); n];
+    let ctrl = PdFeedforward::linear(&arm, 20.0, 8.0, &target).expect("valid gains");
+    (arm, ctrl, SineViscous::new(-0.3, -0.1).expect("finite"))
+}
+
+/// One run from rest to `T_END` with a fresh copy of `proto`; returns the final `κ_θ1` and
+/// the work counters.
+fn run<I: Integrator + Clone>(proto: &I, arm: &Arm, h: &dyn HModel, ctrl: &dyn Controller) -> (f64, Stats) {
+    let mut integ = proto.clone();
+    let mut sys = ClosedLoop::new(arm, h, ctrl).expect("dimensions fit");
+    integ.init(&mut sys, 0.0, &vec![0.0; arm.state_dim()]).expect("finite start");
+    while integ.t() < T_END {
+        integ.step(&mut sys, T_END).expect("stable run");
+    }
+    (integ.y()[0], integ.stats())
+}
+
+fn bench_one<I: Integrator + Clone>(
+    c: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
+    id: &str,
+    proto: I,
+) {
+    let (arm, ctrl, h) = plant(2);
+    c.bench_function(id, |b| b.iter(|| black_box(run(&proto, &arm, &h, &ctrl))));
+}
+
+fn fig5(c: &mut Criterion) {
+    let mut g = c.benchmark_group("fig5");
+    bench_one(&mut g, "dopri5/rtol1e-6", ExplicitRk::dopri5(1e-6, 1e-9).unwrap());
+    bench_one(&mut g, "dopri5/rtol1e-10", ExplicitRk::dopri5(1e-10, 1e-12).unwrap());
+    bench_one(&mut g, "rk4/dt1e-3", ExplicitRk::rk4(1e-3).unwrap());
+    bench_one(&mut g, "dopri5-fixed/dt1e-2", ExplicitRk::dopri5_fixed(1e-2).unwrap());
+    bench_one(&mut g, "semi-implicit-euler/dt1e-3", SemiImplicitEuler::new(1e-3).unwrap());
+    bench_one(&mut g, "implicit/rtol1e-6", Sdirk4::new(1e-6, 1e-9).unwrap());
+    bench_one(&mut g, "adapter-dopri5/rtol1e-6", OdeSolversDopri5::new(1e-6, 1e-9).unwrap());
+    let (arm, mut ctrl, h) = plant(2);
+    g.bench_function("simulation-dopri5/rtol1e-6", |b| {
+        b.iter(|| {
+            let traj = Simulation::new(&arm, &h, &mut ctrl)
+                .integrator(ExplicitRk::dopri5(1e-6, 1e-9).unwrap())
+                .time_span(0.0, T_END)
+                .output_interval(0.1)
+                .run()
+                .expect("stable run");
+            black_box(traj.kappa(traj.len() - 1, 0))
+        })
+    });
+    g.finish();
+}
+
+fn scaling(c: &mut Criterion) {
+    let mut g = c.benchmark_group("scaling");
+    let proto = ExplicitRk::dopri5(1e-6, 1e-9).unwrap();
+    for with_gravity in [false, true] {
+        let name = if with_gravity { "dopri5-gravity" } else { "dopri5" };
+        for n in [2usize, 100, 1000, 10_000, 100_000] {
+            let (arm, ctrl, sv) = plant(n);
+            let h: Box<dyn HModel> =
+                if with_gravity { Box::new(HSum(sv, Gravity::new(GRAVITY).unwrap())) } else { Box::new(sv) };
+            // Steps are deterministic: count them once to express throughput per segment-step.
+            let (_, stats) = run(&proto, &arm, &*h, &ctrl);
+            let steps = stats.accepted_steps + stats.rejected_steps;
+            g.throughput(Throughput::Elements(steps * n as u64));
+            if n >= 10_000 {
+                g.sample_size(10);
+            } else {
+                g.sample_size(30);
+            }
+            g.bench_with_input(BenchmarkId::new(name, n), &n, |b, _| {
+                b.iter(|| black_box(run(&proto, &arm, &*h, &ctrl)))
+            });
+        }
+    }
+    g.finish();
+}
+
+fn montecarlo(c: &mut Criterion) {
+    let mut g = c.benchmark_group("montecarlo");
+    g.sample_size(10);
+    let study = MonteCarlo::fig5_bench(10_000, 2024);
+    #[cfg(feature = "parallel")]
+    g.bench_function("dopri5/10000", |b| b.iter(|| black_box(study.run_parallel().expect("valid study"))));
+    g.bench_function("dopri5-serial/10000", |b| b.iter(|| black_box(study.run_serial().expect("valid study"))));
+    g.finish();
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().warm_up_time(Duration::from_secs(1)).measurement_time(Duration::from_secs(3));
+    targets = fig5, scaling, montecarlo
+}
+criterion_main!(benches);
