@@ -18,6 +18,40 @@ pub struct ClosedLoop<'a> {
     controller: Option<&'a dyn Controller>,
     h_buf: Vec<f64>,
     tau: Vec<f64>,
+    /// Per-segment coefficients of eq. (2), precomputed once: the right-hand side runs in
+    /// every stage of every step, and recomputing `1/I_p` and `2/l` there cost two
+    /// divisions per segment per evaluation. One entry when every segment is the same.
+    coef: Vec<SegmentCoefficients>,
+}
+
+/// The constants of eq. (2) for one segment, in the form the right-hand side uses.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct SegmentCoefficients {
+    input_gain: f64,
+    two_over_l: f64,
+    damping: f64,
+    effective_stiffness: f64,
+    inv_ip: f64,
+}
+
+impl SegmentCoefficients {
+    fn of(s: &crate::model::Segment) -> Self {
+        SegmentCoefficients {
+            input_gain: s.input_gain(),
+            two_over_l: 2.0 / s.length(),
+            damping: s.damping(),
+            effective_stiffness: s.effective_stiffness(),
+            inv_ip: 1.0 / s.inertia_density(),
+        }
+    }
+
+    /// `κ̈` of one component (eq. 2), with exactly the operation order of the textbook
+    /// formula `(c*τ + (2/l)h − bκ̇ − EI*κ)/I_p` (with `1/I_p` as a product).
+    #[inline(always)]
+    fn accel(&self, tau: f64, h: f64, dkappa: f64, kappa: f64) -> f64 {
+        (self.input_gain * tau + self.two_over_l * h - self.damping * dkappa - self.effective_stiffness * kappa)
+            * self.inv_ip
+    }
 }
 
 impl<'a> ClosedLoop<'a> {
@@ -43,7 +77,12 @@ impl<'a> ClosedLoop<'a> {
 
     fn build(arm: &'a Arm, h: &'a dyn HModel, controller: Option<&'a dyn Controller>) -> Self {
         let n2 = 2 * arm.n_segments();
-        ClosedLoop { arm, h, controller, h_buf: vec![0.0; n2], tau: vec![0.0; n2] }
+        let coef = if arm.is_uniform() {
+            vec![SegmentCoefficients::of(&arm.segments()[0])]
+        } else {
+            arm.segments().iter().map(SegmentCoefficients::of).collect()
+        };
+        ClosedLoop { arm, h, controller, h_buf: vec![0.0; n2], tau: vec![0.0; n2], coef }
     }
 
     /// The held torque (only used when built with [`ClosedLoop::with_held_torque`]).
@@ -76,12 +115,21 @@ impl OdeSystem for ClosedLoop<'_> {
         }
         let (dpos, dvel) = dy.split_at_mut(n2);
         dpos.copy_from_slice(dkappa);
-        for (i, s) in self.arm.segments().iter().enumerate() {
-            let inv_ip = 1.0 / s.inertia_density();
-            let two_over_l = 2.0 / s.length();
-            let (b, ei, cs) = (s.damping(), s.effective_stiffness(), s.input_gain());
-            for k in 2 * i..2 * i + 2 {
-                dvel[k] = (cs * self.tau[k] + two_over_l * self.h_buf[k] - b * dkappa[k] - ei * kappa[k]) * inv_ip;
+        let (tau, hb, kappa, dkappa) = (&self.tau[..n2], &self.h_buf[..n2], &kappa[..n2], &dkappa[..n2]);
+        if let [c] = self.coef[..] {
+            // Uniform arm: one flat loop over all components, free of per-segment loads
+            // and bounds checks, which the compiler vectorises.
+            let dvel = &mut dvel[..n2];
+            for k in 0..n2 {
+                dvel[k] = c.accel(tau[k], hb[k], dkappa[k], kappa[k]);
+            }
+        } else {
+            let rows = dvel.chunks_exact_mut(2).zip(tau.chunks_exact(2)).zip(hb.chunks_exact(2));
+            let rows = rows.zip(dkappa.chunks_exact(2)).zip(kappa.chunks_exact(2)).zip(&self.coef);
+            for (((((dv, t), hh), dk), k), c) in rows {
+                for j in 0..2 {
+                    dv[j] = c.accel(t[j], hh[j], dk[j], k[j]);
+                }
             }
         }
     }

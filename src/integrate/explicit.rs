@@ -113,37 +113,22 @@ impl ExplicitRk {
     /// Computes stages 1.. and `y_new` for step `h`; stage 0 is `dense.f1`.
     fn attempt(&mut self, sys: &mut dyn OdeSystem, h: f64) {
         let t = self.dense.t1;
-        let y = &self.dense.y1;
         let s = self.tableau.stages();
-        let n = y.len();
         for i in 1..s {
-            let row = self.tableau.a[i];
-            for m in 0..n {
-                let mut acc = row[0] * self.dense.f1[m];
-                for (j, &a) in row.iter().enumerate().skip(1) {
-                    acc += a * self.stages[j][m];
-                }
-                self.y_stage[m] = y[m] + h * acc;
-            }
+            combine::<true>(
+                &mut self.y_stage,
+                &self.dense.y1,
+                h,
+                self.tableau.a[i],
+                &self.dense.f1,
+                &self.stages[1..i],
+            );
             sys.rhs(t + self.tableau.c[i] * h, &self.y_stage, &mut self.stages[i]);
         }
         self.stats.rhs_evals += s as u64 - 1;
-        let b = self.tableau.b;
-        for m in 0..n {
-            let mut acc = b[0] * self.dense.f1[m];
-            for (j, &bj) in b.iter().enumerate().skip(1) {
-                acc += bj * self.stages[j][m];
-            }
-            self.y_new[m] = y[m] + h * acc;
-        }
+        combine::<true>(&mut self.y_new, &self.dense.y1, h, self.tableau.b, &self.dense.f1, &self.stages[1..s]);
         if let Some(e) = self.tableau.e {
-            for m in 0..n {
-                let mut acc = e[0] * self.dense.f1[m];
-                for (j, &ej) in e.iter().enumerate().skip(1) {
-                    acc += ej * self.stages[j][m];
-                }
-                self.err[m] = h * acc;
-            }
+            combine::<false>(&mut self.err, &self.dense.y1, h, e, &self.dense.f1, &self.stages[1..s]);
         }
     }
 
@@ -270,5 +255,59 @@ impl Integrator for ExplicitRk {
 
     fn stats(&self) -> Stats {
         self.stats
+    }
+}
+
+/// `out = y + h·Σ_j coef_j k_j` (`ADD_Y`) or `out = h·Σ_j coef_j k_j`, with `k_0 = first`
+/// and `k_j = rest[j − 1]`, summed in the order `j = 0, 1, …` exactly as the plain loop
+/// would, so results are bit-for-bit those of the textbook formula.
+///
+/// Hot path of every explicit step (one call per stage). The stage count is dispatched to a
+/// const-generic kernel so the sum over `j` is unrolled, every slice is cut to `out.len()`
+/// once (no bounds checks inside the loop) and the loop over components vectorises;
+/// this more than halves the instruction count of a fig5-bench step against the generic
+/// `stages[j][m]` loop.
+fn combine<const ADD_Y: bool>(out: &mut [f64], y: &[f64], h: f64, coef: &[f64], first: &[f64], rest: &[Vec<f64>]) {
+    debug_assert!(coef.len() <= rest.len() + 1);
+    match coef.len() {
+        1 => combine_k::<1, ADD_Y>(out, y, h, coef, first, rest),
+        2 => combine_k::<2, ADD_Y>(out, y, h, coef, first, rest),
+        3 => combine_k::<3, ADD_Y>(out, y, h, coef, first, rest),
+        4 => combine_k::<4, ADD_Y>(out, y, h, coef, first, rest),
+        5 => combine_k::<5, ADD_Y>(out, y, h, coef, first, rest),
+        6 => combine_k::<6, ADD_Y>(out, y, h, coef, first, rest),
+        7 => combine_k::<7, ADD_Y>(out, y, h, coef, first, rest),
+        _ => {
+            // Tableaus with more stages than the kernels cover: the generic loop.
+            for m in 0..out.len() {
+                let mut acc = coef[0] * first[m];
+                for (j, &a) in coef.iter().enumerate().skip(1) {
+                    acc += a * rest[j - 1][m];
+                }
+                out[m] = if ADD_Y { y[m] + h * acc } else { h * acc };
+            }
+        }
+    }
+}
+
+#[inline(always)]
+fn combine_k<const K: usize, const ADD_Y: bool>(
+    out: &mut [f64],
+    y: &[f64],
+    h: f64,
+    coef: &[f64],
+    first: &[f64],
+    rest: &[Vec<f64>],
+) {
+    let n = out.len();
+    let y = &y[..n];
+    let ks: [&[f64]; K] = std::array::from_fn(|j| if j == 0 { &first[..n] } else { &rest[j - 1][..n] });
+    let c: [f64; K] = std::array::from_fn(|j| coef[j]);
+    for m in 0..n {
+        let mut acc = c[0] * ks[0][m];
+        for j in 1..K {
+            acc += c[j] * ks[j][m];
+        }
+        out[m] = if ADD_Y { y[m] + h * acc } else { h * acc };
     }
 }

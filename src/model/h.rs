@@ -111,10 +111,32 @@ impl SineViscous {
 
 impl HModel for SineViscous {
     fn accumulate(&self, arm: &Arm, kappa: &[f64], dkappa: &[f64], h: &mut [f64]) {
-        for (i, seg) in arm.segments().iter().enumerate() {
-            let l = seg.length();
-            for k in 2 * i..2 * i + 2 {
-                h[k] += self.a * (l * kappa[k]).sin() + self.mu * dkappa[k];
+        // Hot path (every right-hand-side evaluation): `sin` through libm was a third of a
+        // fig5-bench step and cannot vectorise. Work in blocks of `SIN_BLOCK` components:
+        // when every argument of a block lies in |x| ≤ π/4 (the normal case: curvatures
+        // below π/(2l)), evaluate fdlibm's kernel polynomial, branch-free so the block
+        // vectorises; otherwise fall back to `f64::sin` for the block. Both are accurate
+        // to < 1 ulp, so results agree with the plain loop up to rounding.
+        let (a, mu) = (self.a, self.mu);
+        let blocks = h.chunks_mut(SIN_BLOCK).zip(kappa.chunks(SIN_BLOCK)).zip(dkappa.chunks(SIN_BLOCK));
+        for (((hb, kb), db), sb) in blocks.zip(arm.segments().chunks(SIN_BLOCK / 2)) {
+            let m = hb.len().min(kb.len()).min(db.len()).min(2 * sb.len());
+            let mut x = [0.0; SIN_BLOCK];
+            for j in 0..m {
+                x[j] = sb[j / 2].length() * kb[j];
+            }
+            let mut sx = [0.0; SIN_BLOCK];
+            if x.iter().fold(true, |ok, v| ok & (v.abs() <= std::f64::consts::FRAC_PI_4)) {
+                for j in 0..SIN_BLOCK {
+                    sx[j] = kernel_sin(x[j]);
+                }
+            } else {
+                for j in 0..m {
+                    sx[j] = x[j].sin();
+                }
+            }
+            for j in 0..m {
+                hb[j] += a * sx[j] + mu * db[j];
             }
         }
     }
@@ -123,6 +145,27 @@ impl HModel for SineViscous {
         let l_max = arm.segments().iter().map(|s| s.length()).fold(0.0, f64::max);
         UncertaintyBound::sum(self.a.abs() * l_max, self.mu.abs()).unwrap_or_else(|_| UncertaintyBound::zero())
     }
+}
+
+/// Components per block of [`SineViscous::accumulate`] (4 segments).
+const SIN_BLOCK: usize = 8;
+
+/// `sin x` for `|x| ≤ π/4`: the minimax polynomial of fdlibm's `__kernel_sin` (error below
+/// 1 ulp on that interval). Straight-line code, so a loop over it vectorises.
+#[inline(always)]
+// The coefficients as fdlibm prints them (they round to the intended doubles).
+#[allow(clippy::excessive_precision)]
+fn kernel_sin(x: f64) -> f64 {
+    const S1: f64 = -1.666_666_666_666_663_243_48e-1;
+    const S2: f64 = 8.333_333_333_322_489_461_24e-3;
+    const S3: f64 = -1.984_126_982_985_794_931_34e-4;
+    const S4: f64 = 2.755_731_370_707_006_767_89e-6;
+    const S5: f64 = -2.505_076_025_340_686_341_95e-8;
+    const S6: f64 = 1.589_690_995_211_550_102_21e-10;
+    let z = x * x;
+    let v = z * x;
+    let r = S2 + z * (S3 + z * (S4 + z * (S5 + z * S6)));
+    x + v * (S1 + z * r)
 }
 
 /// Coupled gravity: segment `i` feels the inclination `θ_i = Σ_{j ≤ i} l_j κ_θj` of its
@@ -164,9 +207,9 @@ impl Gravity {
 impl HModel for Gravity {
     fn accumulate(&self, arm: &Arm, kappa: &[f64], _: &[f64], h: &mut [f64]) {
         let mut theta = 0.0;
-        for (i, seg) in arm.segments().iter().enumerate() {
-            theta += seg.length() * kappa[2 * i];
-            h[2 * i] += self.g * theta.sin();
+        for ((hh, k), seg) in h.chunks_exact_mut(2).zip(kappa.chunks_exact(2)).zip(arm.segments()) {
+            theta += seg.length() * k[0];
+            hh[0] += self.g * theta.sin();
         }
     }
 
@@ -295,5 +338,39 @@ impl HModel for RandomAdmissible {
 
     fn check(&self, arm: &Arm) -> Result<()> {
         arm.check_len("RandomAdmissible target", self.target.len() / 2)
+    }
+}
+
+#[cfg(test)]
+mod kernel_sin_tests {
+    use super::*;
+
+    /// Distance in units in the last place between two finite doubles of the same sign.
+    fn ulps(a: f64, b: f64) -> u64 {
+        (a.to_bits() as i64 - b.to_bits() as i64).unsigned_abs()
+    }
+
+    #[test]
+    fn kernel_sin_is_within_one_ulp_of_libm_on_its_interval() {
+        let n = 200_000;
+        for i in 0..=n {
+            let x = std::f64::consts::FRAC_PI_4 * (2.0 * i as f64 / n as f64 - 1.0);
+            let (fast, libm) = (kernel_sin(x), x.sin());
+            assert!(fast == libm || ulps(fast, libm) <= 1, "x = {x}: {fast} vs {libm}");
+        }
+    }
+
+    #[test]
+    fn sine_viscous_blocks_match_the_plain_formula_inside_and_outside_the_fast_range() {
+        let arm = Arm::paper(7).unwrap();
+        let h = SineViscous::new(-0.3, -0.1).unwrap();
+        // Block 1 within |lκ| ≤ π/4, block 2 with a large argument (fallback), tail of 6.
+        let kappa: Vec<f64> = (0..14).map(|k| if k == 9 { 40.0 } else { 0.1 * k as f64 - 0.6 }).collect();
+        let dkappa: Vec<f64> = (0..14).map(|k| 0.05 * k as f64).collect();
+        let got = h.eval(&arm, &kappa, &dkappa);
+        for k in 0..14 {
+            let want = -0.3 * (0.5 * kappa[k]).sin() - 0.1 * dkappa[k];
+            assert!((got[k] - want).abs() <= 4.0 * f64::EPSILON * want.abs().max(1.0), "{k}");
+        }
     }
 }
