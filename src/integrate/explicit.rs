@@ -110,25 +110,27 @@ impl ExplicitRk {
         self.h
     }
 
-    /// Computes stages 1.. and `y_new` for step `h`; stage 0 is `dense.f1`.
-    fn attempt(&mut self, sys: &mut dyn OdeSystem, h: f64) {
+    /// Computes stages 1.. and `y_new` for step `h`; stage 0 is `dense.f1`. With a
+    /// `tolerance` (adaptive mode) returns the step's scaled error norm, else `0`.
+    fn attempt(&mut self, sys: &mut dyn OdeSystem, h: f64, tolerance: Option<&Tolerance>) -> f64 {
         let t = self.dense.t1;
         let s = self.tableau.stages();
         for i in 1..s {
-            combine::<true>(
-                &mut self.y_stage,
-                &self.dense.y1,
-                h,
-                self.tableau.a[i],
-                &self.dense.f1,
-                &self.stages[1..i],
-            );
+            combine(&mut self.y_stage, &self.dense.y1, h, self.tableau.a[i], &self.dense.f1, &self.stages[1..i]);
             sys.rhs(t + self.tableau.c[i] * h, &self.y_stage, &mut self.stages[i]);
         }
         self.stats.rhs_evals += s as u64 - 1;
-        combine::<true>(&mut self.y_new, &self.dense.y1, h, self.tableau.b, &self.dense.f1, &self.stages[1..s]);
-        if let Some(e) = self.tableau.e {
-            combine::<false>(&mut self.err, &self.dense.y1, h, e, &self.dense.f1, &self.stages[1..s]);
+        let (y, f1, rest) = (&self.dense.y1, &self.dense.f1, &self.stages[1..s]);
+        match (self.tableau.e, tolerance) {
+            (Some(e), Some(tol)) => {
+                combine_with_error(&mut self.y_new, &mut self.err, y, h, self.tableau.b, e, f1, rest);
+                tol.error_norm(&self.err, y, &self.y_new)
+            }
+            _ => {
+                // Fixed steps need no error estimate.
+                combine(&mut self.y_new, y, h, self.tableau.b, f1, rest);
+                0.0
+            }
         }
     }
 
@@ -203,7 +205,7 @@ impl Integrator for ExplicitRk {
         match self.mode {
             Mode::Fixed { dt } => {
                 let (h, t_new) = fixed_step(t, dt, t_stop);
-                self.attempt(sys, h);
+                self.attempt(sys, h, None);
                 if !all_finite(&self.y_new) {
                     return Err(IntegrationError { t, kind: FailureKind::NonFiniteState });
                 }
@@ -219,8 +221,7 @@ impl Integrator for ExplicitRk {
                 if h <= 10.0 * f64::EPSILON * t.abs().max(1e-300) {
                     return Err(IntegrationError { t, kind: FailureKind::StepSizeUnderflow { h } });
                 }
-                self.attempt(sys, h);
-                let norm = control.tolerance.error_norm(&self.err, &self.dense.y1, &self.y_new);
+                let norm = self.attempt(sys, h, Some(&control.tolerance));
                 if norm.is_finite() && norm <= 1.0 {
                     let factor = control.factor(norm, self.tableau.error_order, self.after_reject);
                     self.accept(sys, t_new);
@@ -258,47 +259,44 @@ impl Integrator for ExplicitRk {
     }
 }
 
-/// `out = y + h·Σ_j coef_j k_j` (`ADD_Y`) or `out = h·Σ_j coef_j k_j`, with `k_0 = first`
-/// and `k_j = rest[j − 1]`, summed in the order `j = 0, 1, …` exactly as the plain loop
-/// would, so results are bit-for-bit those of the textbook formula.
+/// `out = y + h·Σ_j coef_j k_j` with `k_0 = first` and `k_j = rest[j − 1]`, summed in the
+/// order `j = 0, 1, …` exactly as the plain loop would, so results are bit-for-bit those of
+/// the textbook formula.
 ///
 /// Hot path of every explicit step (one call per stage). The stage count is dispatched to a
 /// const-generic kernel so the sum over `j` is unrolled, every slice is cut to `out.len()`
 /// once (no bounds checks inside the loop) and the loop over components vectorises;
-/// this more than halves the instruction count of a fig5-bench step against the generic
-/// `stages[j][m]` loop.
-fn combine<const ADD_Y: bool>(out: &mut [f64], y: &[f64], h: f64, coef: &[f64], first: &[f64], rest: &[Vec<f64>]) {
-    debug_assert!(coef.len() <= rest.len() + 1);
+/// with the other changes this more than halves the instruction count of a fig5-bench
+/// step against the generic `stages[j][m]` loop.
+fn combine(out: &mut [f64], y: &[f64], h: f64, coef: &[f64], first: &[f64], rest: &[Vec<f64>]) {
     match coef.len() {
-        1 => combine_k::<1, ADD_Y>(out, y, h, coef, first, rest),
-        2 => combine_k::<2, ADD_Y>(out, y, h, coef, first, rest),
-        3 => combine_k::<3, ADD_Y>(out, y, h, coef, first, rest),
-        4 => combine_k::<4, ADD_Y>(out, y, h, coef, first, rest),
-        5 => combine_k::<5, ADD_Y>(out, y, h, coef, first, rest),
-        6 => combine_k::<6, ADD_Y>(out, y, h, coef, first, rest),
-        7 => combine_k::<7, ADD_Y>(out, y, h, coef, first, rest),
+        1 => combine_k::<1>(out, y, h, coef, first, rest),
+        2 => combine_k::<2>(out, y, h, coef, first, rest),
+        3 => combine_k::<3>(out, y, h, coef, first, rest),
+        4 => combine_k::<4>(out, y, h, coef, first, rest),
+        5 => combine_k::<5>(out, y, h, coef, first, rest),
+        6 => combine_k::<6>(out, y, h, coef, first, rest),
+        7 => combine_k::<7>(out, y, h, coef, first, rest),
         _ => {
             // Tableaus with more stages than the kernels cover: the generic loop.
             for m in 0..out.len() {
-                let mut acc = coef[0] * first[m];
-                for (j, &a) in coef.iter().enumerate().skip(1) {
-                    acc += a * rest[j - 1][m];
-                }
-                out[m] = if ADD_Y { y[m] + h * acc } else { h * acc };
+                out[m] = y[m] + h * dot(coef, first, rest, m);
             }
         }
     }
 }
 
+/// `Σ_j coef_j k_j[m]` in order, for the generic fallbacks.
+fn dot(coef: &[f64], first: &[f64], rest: &[Vec<f64>], m: usize) -> f64 {
+    let mut acc = coef[0] * first[m];
+    for (j, &a) in coef.iter().enumerate().skip(1) {
+        acc += a * rest[j - 1][m];
+    }
+    acc
+}
+
 #[inline(always)]
-fn combine_k<const K: usize, const ADD_Y: bool>(
-    out: &mut [f64],
-    y: &[f64],
-    h: f64,
-    coef: &[f64],
-    first: &[f64],
-    rest: &[Vec<f64>],
-) {
+fn combine_k<const K: usize>(out: &mut [f64], y: &[f64], h: f64, coef: &[f64], first: &[f64], rest: &[Vec<f64>]) {
     let n = out.len();
     let y = &y[..n];
     let ks: [&[f64]; K] = std::array::from_fn(|j| if j == 0 { &first[..n] } else { &rest[j - 1][..n] });
@@ -308,6 +306,61 @@ fn combine_k<const K: usize, const ADD_Y: bool>(
         for j in 1..K {
             acc += c[j] * ks[j][m];
         }
-        out[m] = if ADD_Y { y[m] + h * acc } else { h * acc };
+        out[m] = y[m] + h * acc;
+    }
+}
+
+/// `y_new = y + h·Σ b_j k_j` and `err = h·Σ e_j k_j` in one pass over the stages (same
+/// operations and order as two [`combine`]-style passes): at large N a step is
+/// memory-bound, and this saves reading every stage vector a second time.
+#[allow(clippy::too_many_arguments)]
+fn combine_with_error(
+    y_new: &mut [f64],
+    err: &mut [f64],
+    y: &[f64],
+    h: f64,
+    b: &[f64],
+    e: &[f64],
+    first: &[f64],
+    rest: &[Vec<f64>],
+) {
+    match b.len().max(e.len()) {
+        4 => combine_with_error_k::<4>(y_new, err, y, h, b, e, first, rest),
+        5 => combine_with_error_k::<5>(y_new, err, y, h, b, e, first, rest),
+        6 => combine_with_error_k::<6>(y_new, err, y, h, b, e, first, rest),
+        7 => combine_with_error_k::<7>(y_new, err, y, h, b, e, first, rest),
+        _ => {
+            for m in 0..y_new.len() {
+                y_new[m] = y[m] + h * dot(b, first, rest, m);
+                err[m] = h * dot(e, first, rest, m);
+            }
+        }
+    }
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn combine_with_error_k<const K: usize>(
+    y_new: &mut [f64],
+    err: &mut [f64],
+    y: &[f64],
+    h: f64,
+    b: &[f64],
+    e: &[f64],
+    first: &[f64],
+    rest: &[Vec<f64>],
+) {
+    let n = y_new.len();
+    let (y, err) = (&y[..n], &mut err[..n]);
+    let ks: [&[f64]; K] = std::array::from_fn(|j| if j == 0 { &first[..n] } else { &rest[j - 1][..n] });
+    let (cb, ce): ([f64; K], [f64; K]) = (std::array::from_fn(|j| b[j]), std::array::from_fn(|j| e[j]));
+    for m in 0..n {
+        let (mut acc, mut er) = (cb[0] * ks[0][m], ce[0] * ks[0][m]);
+        for j in 1..K {
+            acc += cb[j] * ks[j][m];
+            er += ce[j] * ks[j][m];
+        }
+        y_new[m] = y[m] + h * acc;
+        err[m] = h * er;
     }
 }

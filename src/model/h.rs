@@ -112,31 +112,47 @@ impl SineViscous {
 impl HModel for SineViscous {
     fn accumulate(&self, arm: &Arm, kappa: &[f64], dkappa: &[f64], h: &mut [f64]) {
         // Hot path (every right-hand-side evaluation): `sin` through libm was a third of a
-        // fig5-bench step and cannot vectorise. Work in blocks of `SIN_BLOCK` components:
-        // when every argument of a block lies in |x| ≤ π/4 (the normal case: curvatures
-        // below π/(2l)), evaluate fdlibm's kernel polynomial, branch-free so the block
-        // vectorises; otherwise fall back to `f64::sin` for the block. Both are accurate
-        // to < 1 ulp, so results agree with the plain loop up to rounding.
+        // fig5-bench step and cannot vectorise. Work in blocks of 4 segments: when every
+        // argument of a block lies in |x| ≤ π/4 (the normal case: curvatures below
+        // π/(4l)), evaluate fdlibm's kernel polynomial, branch-free so the block
+        // vectorises; otherwise use `f64::sin` for the block. Both are accurate to < 1 ulp,
+        // so results agree with the plain loop `h += a·sin(lκ) + μκ̇` up to rounding.
         let (a, mu) = (self.a, self.mu);
+        let term = |x: f64, dk: f64| a * x + mu * dk;
         let blocks = h.chunks_mut(SIN_BLOCK).zip(kappa.chunks(SIN_BLOCK)).zip(dkappa.chunks(SIN_BLOCK));
         for (((hb, kb), db), sb) in blocks.zip(arm.segments().chunks(SIN_BLOCK / 2)) {
-            let m = hb.len().min(kb.len()).min(db.len()).min(2 * sb.len());
-            let mut x = [0.0; SIN_BLOCK];
-            for j in 0..m {
-                x[j] = sb[j / 2].length() * kb[j];
-            }
-            let mut sx = [0.0; SIN_BLOCK];
-            if x.iter().fold(true, |ok, v| ok & (v.abs() <= std::f64::consts::FRAC_PI_4)) {
-                for j in 0..SIN_BLOCK {
-                    sx[j] = kernel_sin(x[j]);
+            if let (Ok(hb), Ok(kb), Ok(db), Ok(sb)) = (
+                <&mut [f64; SIN_BLOCK]>::try_from(&mut *hb),
+                <&[f64; SIN_BLOCK]>::try_from(kb),
+                <&[f64; SIN_BLOCK]>::try_from(db),
+                <&[crate::model::Segment; SIN_BLOCK / 2]>::try_from(sb),
+            ) {
+                let mut x = [0.0; SIN_BLOCK];
+                for (j, seg) in sb.iter().enumerate() {
+                    let l = seg.length();
+                    x[2 * j] = l * kb[2 * j];
+                    x[2 * j + 1] = l * kb[2 * j + 1];
+                }
+                if x.iter().fold(true, |ok, v| ok & (v.abs() <= std::f64::consts::FRAC_PI_4)) {
+                    for j in 0..SIN_BLOCK {
+                        hb[j] += term(kernel_sin(x[j]), db[j]);
+                    }
+                } else {
+                    for j in 0..SIN_BLOCK {
+                        hb[j] += term(x[j].sin(), db[j]);
+                    }
                 }
             } else {
-                for j in 0..m {
-                    sx[j] = x[j].sin();
+                // The last, partial block (all of it for N < 4), component by component.
+                let rows = hb.chunks_exact_mut(2).zip(kb.chunks_exact(2)).zip(db.chunks_exact(2));
+                for (((hh, k), dk), seg) in rows.zip(sb) {
+                    let l = seg.length();
+                    for j in 0..2 {
+                        let x = l * k[j];
+                        let sx = if x.abs() <= std::f64::consts::FRAC_PI_4 { kernel_sin(x) } else { x.sin() };
+                        hh[j] += term(sx, dk[j]);
+                    }
                 }
-            }
-            for j in 0..m {
-                hb[j] += a * sx[j] + mu * db[j];
             }
         }
     }
@@ -147,7 +163,7 @@ impl HModel for SineViscous {
     }
 }
 
-/// Components per block of [`SineViscous::accumulate`] (4 segments).
+/// Components per block of [`SineViscous::accumulate`] (4 segments, one cache line of `h`).
 const SIN_BLOCK: usize = 8;
 
 /// `sin x` for `|x| ≤ π/4`: the minimax polynomial of fdlibm's `__kernel_sin` (error below

@@ -1,0 +1,244 @@
+//! Work-precision diagram for fig5-bench (issue 5), the way SciMLBenchmarks draws them:
+//! for every integrator and a sweep of tolerances (or fixed steps), the error of the state at
+//! `t = 10` against a high-accuracy reference, against the wall-clock time of one run.
+//!
+//! The closed loop settles exponentially (slowest pole ≈ 3.4 /s), so by `t = 10` most of a
+//! method's transient error has decayed by `e^{-34}` and fixed-step methods all look exact.
+//! The example therefore also records the error at `t = 1`, mid-transient (every run is
+//! stopped exactly at `t = 1` on its way to `t = 10`), and plots both.
+//!
+//! fig5-bench: default plant, 2 segments, `κ_d = (−π/14, −π/24)` for both, `k1 = 20`,
+//! `k2 = 8`, PD with linear feedforward, `h = SineViscous(−0.3, −0.1)`, from rest,
+//! `t ∈ [0, 10]`.
+//!
+//! The reference is adaptive Dormand–Prince at `rtol = 1e-13`, cross-checked against SDIRK4
+//! at `rtol = 1e-11` and fixed-step RK4 at `dt = 1e-4` (their distances are printed) and
+//! against the published final `κ_1 = (−0.208397863149, −0.121555060172)`.
+//!
+//! Writes `out/work_precision/work_precision.csv` and `out/work_precision/work_precision.svg`.
+//! Run with `cargo run --release --example work_precision` (times depend on machine load).
+
+use std::error::Error;
+use std::f64::consts::PI;
+use std::fs;
+use std::io::Write;
+use std::time::Instant;
+
+use flexarm::ClosedLoop;
+use flexarm::control::PdFeedforward;
+use flexarm::integrate::{ExplicitRk, Integrator, OdeSolversDopri5, Sdirk4, SemiImplicitEuler, Stats};
+use flexarm::model::{Arm, SineViscous};
+use nalgebra::Vector2;
+use plotters::prelude::*;
+
+const T_END: f64 = 10.0;
+/// Mid-transient checkpoint.
+const T_MID: f64 = 1.0;
+const OUT_DIR: &str = "out/work_precision";
+/// Published final `κ` of segment 1 (issue 5).
+const PUBLISHED: [f64; 2] = [-0.208397863149, -0.121555060172];
+
+struct Problem {
+    arm: Arm,
+    ctrl: PdFeedforward,
+    h: SineViscous,
+}
+
+impl Problem {
+    fn fig5_bench() -> Result<Self, flexarm::Error> {
+        let arm = Arm::paper(2)?;
+        let target = [Vector2::new(-PI / 14.0, -PI / 24.0); 2];
+        let ctrl = PdFeedforward::linear(&arm, 20.0, 8.0, &target)?;
+        Ok(Problem { arm, ctrl, h: SineViscous::new(-0.3, -0.1)? })
+    }
+
+    /// One run with a fresh copy of `proto`: states at `T_MID` and `T_END`, work counters.
+    fn solve(&self, proto: &dyn Fn() -> Box<dyn Integrator>) -> Result<Solution, Box<dyn Error>> {
+        let mut integ = proto();
+        let mut sys = ClosedLoop::new(&self.arm, &self.h, &self.ctrl)?;
+        integ.init(&mut sys, 0.0, &vec![0.0; self.arm.state_dim()])?;
+        while integ.t() < T_MID {
+            integ.step(&mut sys, T_MID)?;
+        }
+        let mid = integ.y().to_vec();
+        while integ.t() < T_END {
+            integ.step(&mut sys, T_END)?;
+        }
+        Ok(Solution { mid, end: integ.y().to_vec(), stats: integ.stats() })
+    }
+
+    /// Median wall time of one run over enough repeats to fill ~0.1 s (at least 3).
+    fn time(&self, proto: &dyn Fn() -> Box<dyn Integrator>) -> Result<f64, Box<dyn Error>> {
+        let start = Instant::now();
+        self.solve(proto)?;
+        let once = start.elapsed().as_secs_f64();
+        let repeats = ((0.1 / once.max(1e-9)) as usize).clamp(3, 2000);
+        let mut times = Vec::with_capacity(repeats);
+        for _ in 0..repeats {
+            let start = Instant::now();
+            std::hint::black_box(self.solve(proto)?);
+            times.push(start.elapsed().as_secs_f64());
+        }
+        times.sort_by(f64::total_cmp);
+        Ok(times[times.len() / 2])
+    }
+}
+
+struct Solution {
+    mid: Vec<f64>,
+    end: Vec<f64>,
+    stats: Stats,
+}
+
+fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max)
+}
+
+type Maker = Box<dyn Fn() -> Box<dyn Integrator>>;
+
+/// `(integrator, setting label, maker)` for every point of the sweep.
+fn sweep() -> Vec<(&'static str, String, Maker)> {
+    let mut v: Vec<(&'static str, String, Maker)> = Vec::new();
+    let tols = |lo: i32, hi: i32| (lo..=hi).map(|k| 10f64.powi(-k));
+    for rtol in tols(3, 12) {
+        v.push((
+            "dopri5",
+            format!("rtol{rtol:e}"),
+            Box::new(move || Box::new(ExplicitRk::dopri5(rtol, rtol * 1e-3).unwrap())),
+        ));
+    }
+    for rtol in tols(3, 12) {
+        v.push((
+            "adapter-dopri5",
+            format!("rtol{rtol:e}"),
+            Box::new(move || Box::new(OdeSolversDopri5::new(rtol, rtol * 1e-3).unwrap())),
+        ));
+    }
+    for rtol in tols(3, 10) {
+        v.push((
+            "implicit",
+            format!("rtol{rtol:e}"),
+            Box::new(move || Box::new(Sdirk4::new(rtol, rtol * 1e-3).unwrap())),
+        ));
+    }
+    for dt in [4e-2, 2e-2, 1e-2, 5e-3, 2e-3, 1e-3, 5e-4] {
+        v.push(("rk4", format!("dt{dt:e}"), Box::new(move || Box::new(ExplicitRk::rk4(dt).unwrap()))));
+    }
+    for dt in [4e-2, 2e-2, 1e-2, 5e-3, 2e-3, 1e-3] {
+        v.push((
+            "dopri5-fixed",
+            format!("dt{dt:e}"),
+            Box::new(move || Box::new(ExplicitRk::dopri5_fixed(dt).unwrap())),
+        ));
+    }
+    for dt in [1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 3e-5] {
+        v.push((
+            "semi-implicit-euler",
+            format!("dt{dt:e}"),
+            Box::new(move || Box::new(SemiImplicitEuler::new(dt).unwrap())),
+        ));
+    }
+    v
+}
+
+struct Point {
+    integrator: &'static str,
+    setting: String,
+    error: f64,
+    error_mid: f64,
+    time: f64,
+    stats: Stats,
+}
+
+fn main() -> Result<(), Box<dyn Error>> {
+    let problem = Problem::fig5_bench()?;
+    let reference = problem.solve(&|| Box::new(ExplicitRk::dopri5(1e-13, 1e-15).unwrap()))?;
+    let sdirk = problem.solve(&|| Box::new(Sdirk4::new(1e-11, 1e-13).unwrap()))?;
+    let rk4 = problem.solve(&|| Box::new(ExplicitRk::rk4(1e-4).unwrap()))?;
+    println!("reference: dopri5 rtol 1e-13 ({} steps)", reference.stats.accepted_steps);
+    println!("  final kappa_1 = ({:.12}, {:.12})", reference.end[0], reference.end[1]);
+    println!("  vs published:      {:.2e}", max_abs_diff(&reference.end[..2], &PUBLISHED));
+    for (name, other) in [("sdirk4 rtol 1e-11", &sdirk), ("rk4 dt 1e-4", &rk4)] {
+        let (mid, end) = (max_abs_diff(&reference.mid, &other.mid), max_abs_diff(&reference.end, &other.end));
+        println!("  vs {name}: {mid:.2e} at t = {T_MID}, {end:.2e} at t = {T_END}");
+    }
+
+    let mut points = Vec::new();
+    for (integrator, setting, make) in sweep() {
+        let sol = problem.solve(&make)?;
+        // Floor at 1e-16: below it the reference itself is the error.
+        let error = max_abs_diff(&sol.end, &reference.end).max(1e-16);
+        let error_mid = max_abs_diff(&sol.mid, &reference.mid).max(1e-16);
+        let time = problem.time(&make)?;
+        println!(
+            "{integrator:>20} {setting:>10}: error(t=10) {error:9.2e}  error(t=1) {error_mid:9.2e}  time {:10.1} us  rhs {:>8}",
+            time * 1e6,
+            sol.stats.rhs_evals
+        );
+        points.push(Point { integrator, setting, error, error_mid, time, stats: sol.stats });
+    }
+
+    fs::create_dir_all(OUT_DIR)?;
+    let mut csv = fs::File::create(format!("{OUT_DIR}/work_precision.csv"))?;
+    writeln!(csv, "integrator,setting,error_t10,error_t1,time_s,rhs_evals,accepted_steps,rejected_steps")?;
+    for p in &points {
+        let s = p.stats;
+        writeln!(
+            csv,
+            "{},{},{:e},{:e},{:e},{},{},{}",
+            p.integrator, p.setting, p.error, p.error_mid, p.time, s.rhs_evals, s.accepted_steps, s.rejected_steps
+        )?;
+    }
+    plot(&points, &format!("{OUT_DIR}/work_precision.svg"))?;
+    println!("wrote {OUT_DIR}/work_precision.csv and {OUT_DIR}/work_precision.svg");
+    Ok(())
+}
+
+fn plot(points: &[Point], path: &str) -> Result<(), Box<dyn Error>> {
+    let root = SVGBackend::new(path, (1400, 650)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let (left, right) = root.split_horizontally(700);
+    panel(&left, points, "error at t = 10 (settled)", |p| p.error)?;
+    panel(&right, points, "error at t = 1 (mid-transient)", |p| p.error_mid)?;
+    root.present()?;
+    Ok(())
+}
+
+fn panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    points: &[Point],
+    title: &str,
+    error: impl Fn(&Point) -> f64,
+) -> Result<(), Box<dyn Error>>
+where
+    DB::ErrorType: 'static,
+{
+    let (emin, emax) = points.iter().fold((f64::INFINITY, 0.0f64), |(a, b), p| (a.min(error(p)), b.max(error(p))));
+    let (tmin, tmax) = points.iter().fold((f64::INFINITY, 0.0f64), |(a, b), p| (a.min(p.time), b.max(p.time)));
+    let mut chart = ChartBuilder::on(area)
+        .caption(format!("fig5-bench work-precision: {title}"), ("sans-serif", 18))
+        .margin(15)
+        .x_label_area_size(45)
+        .y_label_area_size(70)
+        .build_cartesian_2d((emin / 3.0..emax * 3.0).log_scale(), (tmin / 2.0..tmax * 2.0).log_scale())?;
+    chart
+        .configure_mesh()
+        .x_desc("max |y - y_ref| over the state")
+        .y_desc("time per run [s]")
+        .x_label_formatter(&|v| format!("{v:.0e}"))
+        .y_label_formatter(&|v| format!("{v:.0e}"))
+        .draw()?;
+    let names = ["dopri5", "adapter-dopri5", "implicit", "rk4", "dopri5-fixed", "semi-implicit-euler"];
+    let colours = [RED, BLUE, GREEN, MAGENTA, CYAN, BLACK];
+    for (name, colour) in names.iter().zip(colours) {
+        let mut series: Vec<(f64, f64)> =
+            points.iter().filter(|p| p.integrator == *name).map(|p| (error(p), p.time)).collect();
+        series.sort_by(|a, b| a.1.total_cmp(&b.1));
+        chart
+            .draw_series(LineSeries::new(series, colour.stroke_width(2)))?
+            .label(*name)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+    }
+    chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
+    Ok(())
+}
