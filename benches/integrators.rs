@@ -5,8 +5,9 @@
 //!   integrator and work space per run, as a user would pay for them), plus
 //!   `fig5/simulation-dopri5/rtol1e-6`: the same through [`Simulation`] with output every
 //!   0.1 s;
-//! - `scaling/dopri5/N` and `scaling/dopri5-gravity/N`: the fig5-bench arm with `N`
-//!   identical segments, without and with coupled gravity, throughput in segment-steps;
+//! - `scaling/dopri5/N`: the fig5-bench arm with `N` identical segments, throughput in
+//!   segment-steps; `scaling/rk4-gravity/N`: the same plus coupled [`Gravity`], fixed-step
+//!   RK4 (`dt = 1e-2`, `t ∈ [0, 1]`, the same 100 steps for every `N`);
 //! - `montecarlo/dopri5/10000` (rayon, feature `parallel`) and
 //!   `montecarlo/dopri5-serial/10000`: 10 000 perturbed fig5-bench runs.
 //!
@@ -39,14 +40,15 @@ fn plant(n: usize) -> (Arm, PdFeedforward, SineViscous) {
     (arm, ctrl, SineViscous::new(-0.3, -0.1).expect("finite"))
 }
 
-/// One run from rest to `T_END` with a fresh copy of `proto`; returns the final `κ_θ1` and
-/// the work counters.
-fn run<I: Integrator + Clone>(proto: &I, arm: &Arm, h: &dyn HModel, ctrl: &dyn Controller) -> (f64, Stats) {
+/// One run from rest to `t_end` with a fresh copy of `proto` (a fresh integrator: an
+/// adaptive one keeps its step size across `init`); returns the final `κ_θ1` and the work
+/// counters.
+fn run<I: Integrator + Clone>(proto: &I, arm: &Arm, h: &dyn HModel, ctrl: &dyn Controller, t_end: f64) -> (f64, Stats) {
     let mut integ = proto.clone();
     let mut sys = ClosedLoop::new(arm, h, ctrl).expect("dimensions fit");
     integ.init(&mut sys, 0.0, &vec![0.0; arm.state_dim()]).expect("finite start");
-    while integ.t() < T_END {
-        integ.step(&mut sys, T_END).expect("stable run");
+    while integ.t() < t_end {
+        integ.step(&mut sys, t_end).expect("stable run");
     }
     (integ.y()[0], integ.stats())
 }
@@ -57,7 +59,7 @@ fn bench_one<I: Integrator + Clone>(
     proto: I,
 ) {
     let (arm, ctrl, h) = plant(2);
-    c.bench_function(id, |b| b.iter(|| black_box(run(&proto, &arm, &h, &ctrl))));
+    c.bench_function(id, |b| b.iter(|| black_box(run(&proto, &arm, &h, &ctrl, T_END))));
 }
 
 fn fig5(c: &mut Criterion) {
@@ -87,25 +89,30 @@ fn fig5(c: &mut Criterion) {
 fn scaling(c: &mut Criterion) {
     let mut g = c.benchmark_group("scaling");
     let proto = ExplicitRk::dopri5(1e-6, 1e-9).unwrap();
-    for with_gravity in [false, true] {
-        let name = if with_gravity { "dopri5-gravity" } else { "dopri5" };
-        for n in [2usize, 100, 1000, 10_000, 100_000] {
-            let (arm, ctrl, sv) = plant(n);
-            let h: Box<dyn HModel> =
-                if with_gravity { Box::new(HSum(sv, Gravity::new(GRAVITY).unwrap())) } else { Box::new(sv) };
-            // Steps are deterministic: count them once to express throughput per segment-step.
-            let (_, stats) = run(&proto, &arm, &*h, &ctrl);
-            let steps = stats.accepted_steps + stats.rejected_steps;
-            g.throughput(Throughput::Elements(steps * n as u64));
-            if n >= 10_000 {
-                g.sample_size(10);
-            } else {
-                g.sample_size(30);
-            }
-            g.bench_with_input(BenchmarkId::new(name, n), &n, |b, _| {
-                b.iter(|| black_box(run(&proto, &arm, &*h, &ctrl)))
-            });
-        }
+    for n in [2usize, 100, 1000, 10_000, 100_000] {
+        let (arm, ctrl, h) = plant(n);
+        // Steps are deterministic: count them once to express throughput per segment-step.
+        let (_, stats) = run(&proto, &arm, &h, &ctrl, T_END);
+        g.throughput(Throughput::Elements((stats.accepted_steps + stats.rejected_steps) * n as u64));
+        g.sample_size(if n >= 10_000 { 10 } else { 30 });
+        g.bench_with_input(BenchmarkId::new("dopri5", n), &n, |b, _| {
+            b.iter(|| black_box(run(&proto, &arm, &h, &ctrl, T_END)))
+        });
+    }
+    // Coupled gravity (prefix sums over the chain). Its forcing on segment i oscillates
+    // ever faster with i (θ_i sums i curvatures), so an adaptive method needs more steps
+    // as N grows; fixed-step RK4 over [0, 1] (100 steps for every N) isolates the cost
+    // per step, which is what must stay linear in N.
+    let proto = ExplicitRk::rk4(1e-2).unwrap();
+    for n in [2usize, 100, 1000, 10_000, 100_000] {
+        let (arm, ctrl, sv) = plant(n);
+        let h = HSum(sv, Gravity::new(GRAVITY).unwrap());
+        let (_, stats) = run(&proto, &arm, &h, &ctrl, 1.0);
+        g.throughput(Throughput::Elements(stats.accepted_steps * n as u64));
+        g.sample_size(if n >= 10_000 { 10 } else { 30 });
+        g.bench_with_input(BenchmarkId::new("rk4-gravity", n), &n, |b, _| {
+            b.iter(|| black_box(run(&proto, &arm, &h, &ctrl, 1.0)))
+        });
     }
     g.finish();
 }
