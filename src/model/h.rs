@@ -143,15 +143,15 @@ impl HModel for SineViscous {
                     }
                 }
             } else {
-                // The last, partial block (all of it for N < 4), component by component.
-                let rows = hb.chunks_exact_mut(2).zip(kb.chunks_exact(2)).zip(db.chunks_exact(2));
-                for (((hh, k), dk), seg) in rows.zip(sb) {
-                    let l = seg.length();
-                    for j in 0..2 {
-                        let x = l * k[j];
-                        let sx = if x.abs() <= std::f64::consts::FRAC_PI_4 { kernel_sin(x) } else { x.sin() };
-                        hh[j] += term(sx, dk[j]);
-                    }
+                // The last, partial block (all of it for N < 4), component by component
+                // (plain indexing over cut slices: the zipped chunk iterators cost more than
+                // the arithmetic at this size).
+                let m = hb.len().min(kb.len()).min(db.len()).min(2 * sb.len());
+                let (hb, kb, db) = (&mut hb[..m], &kb[..m], &db[..m]);
+                for j in 0..m {
+                    let x = sb[j / 2].length() * kb[j];
+                    let sx = if x.abs() <= std::f64::consts::FRAC_PI_4 { kernel_sin(x) } else { x.sin() };
+                    hb[j] += term(sx, db[j]);
                 }
             }
         }
