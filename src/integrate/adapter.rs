@@ -3,21 +3,23 @@
 use std::cell::RefCell;
 
 use nalgebra::DVector;
+use ode_solvers::continuous_output_model::ContinuousOutputModel;
 use ode_solvers::dop_shared::{IntegrationError as OdeError, OutputType};
 
 use crate::error::{FailureKind, IntegrationError, Result};
-use crate::integrate::{Integrator, OdeSystem, Stats, Tolerance, all_finite, hermite};
+use crate::integrate::{Integrator, OdeSystem, Stats, Tolerance, all_finite};
 
 /// `ode_solvers::Dopri5` as an [`Integrator`], for comparison with the native
 /// [`ExplicitRk::dopri5`](crate::integrate::ExplicitRk::dopri5).
 ///
 /// One [`step`](Integrator::step) runs `ode_solvers` over the whole interval to `t_stop`;
-/// dense output is cubic Hermite on the accepted steps it reports through its `solout`
-/// hook. The adapter works around the crate's known defects:
+/// dense output is the crate's own continuous output model (Dopri5's fourth-order
+/// extension). The adapter works around the crate's known defects:
 /// - its stiffness test (`n_stiff`) would abort long runs of the paper's closed loop, which
 ///   sits on the explicit stability edge; it is disabled;
-/// - its dense output extrapolates the last sample at a grid-aligned end time; the adapter
-///   uses sparse (per-step) output and interpolates itself;
+/// - its fixed-grid dense output extrapolates the last sample at a grid-aligned end time;
+///   the adapter evaluates the continuous output model instead, and takes the end state
+///   from the last accepted step;
 /// - its step budget defaults to 100 000; the adapter lifts it.
 ///
 /// It uses `ode_solvers`' own PI step-size controller (β = 0.04), so its step sequence
@@ -27,6 +29,7 @@ use crate::integrate::{Integrator, OdeSystem, Stats, Tolerance, all_finite, herm
 pub struct OdeSolversDopri5 {
     tolerance: Tolerance,
     points: Vec<(f64, Vec<f64>, Vec<f64>)>,
+    model: ContinuousOutputModel<f64, DVector<f64>>,
     stats: Stats,
 }
 
@@ -36,7 +39,12 @@ impl OdeSolversDopri5 {
     /// # Errors
     /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) for non-positive tolerances.
     pub fn new(rtol: f64, atol: f64) -> Result<Self> {
-        Ok(OdeSolversDopri5 { tolerance: Tolerance::new(rtol, atol)?, points: Vec::new(), stats: Stats::default() })
+        Ok(OdeSolversDopri5 {
+            tolerance: Tolerance::new(rtol, atol)?,
+            points: Vec::new(),
+            model: ContinuousOutputModel::default(),
+            stats: Stats::default(),
+        })
     }
 }
 
@@ -95,9 +103,11 @@ impl Integrator for OdeSolversDopri5 {
             0.0,
             u32::MAX,
             u32::MAX,
-            OutputType::Sparse,
+            OutputType::Continuous,
         );
-        let outcome = solver.integrate();
+        let mut model = ContinuousOutputModel::default();
+        let outcome = solver.integrate_with_continuous_output_model(&mut model);
+        self.model = model;
         drop(solver);
         let reached = points.last().map_or(t, |p| p.0);
         self.points = points;
@@ -131,13 +141,10 @@ impl Integrator for OdeSolversDopri5 {
     }
 
     fn interpolate(&self, t: f64, out: &mut [f64]) {
-        // The accepted step [t_k, t_k+1] containing t.
-        let k = self.points.partition_point(|p| p.0 < t).clamp(1, self.points.len().max(2) - 1);
-        let (Some(a), Some(b)) = (self.points.get(k - 1), self.points.get(k)) else {
-            out.copy_from_slice(self.y());
-            return;
-        };
-        hermite((a.0, &a.1, &a.2), (b.0, &b.1, &b.2), t, out);
+        match self.model.evaluate(t) {
+            Some(y) if t < self.t() => out.copy_from_slice(y.as_slice()),
+            _ => out.copy_from_slice(self.y()),
+        }
     }
 
     fn stats(&self) -> Stats {

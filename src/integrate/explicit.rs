@@ -5,6 +5,9 @@ use crate::integrate::{
     HermiteStep, Integrator, OdeSystem, Stats, StepControl, Tableau, Tolerance, all_finite, step_size::fixed_step,
 };
 
+/// Most stages a tableau with a continuous extension may have.
+const MAX_STAGES: usize = 16;
+
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Mode {
     Fixed { dt: f64 },
@@ -40,7 +43,7 @@ impl ExplicitRk {
     /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) unless `dt` is finite and
     /// > 0; [`Error::Unsupported`](crate::Error::Unsupported) for an inconsistent tableau.
     pub fn fixed(tableau: Tableau, dt: f64) -> Result<Self> {
-        tableau.validate()?;
+        Self::check_tableau(&tableau)?;
         crate::error::require_positive("dt", dt)?;
         Ok(Self::with_mode(tableau, Mode::Fixed { dt }))
     }
@@ -52,7 +55,7 @@ impl ExplicitRk {
     /// estimate or is inconsistent; [`Error::InvalidParameter`](crate::Error::InvalidParameter)
     /// for bad safeguards.
     pub fn adaptive(tableau: Tableau, control: StepControl) -> Result<Self> {
-        tableau.validate()?;
+        Self::check_tableau(&tableau)?;
         control.validate()?;
         if tableau.e.is_none() {
             return Err(crate::Error::Unsupported(format!("tableau {} has no error estimate", tableau.name)));
@@ -82,6 +85,17 @@ impl ExplicitRk {
     /// As [`ExplicitRk::fixed`].
     pub fn dopri5_fixed(dt: f64) -> Result<Self> {
         Self::fixed(Tableau::DOPRI5, dt)
+    }
+
+    fn check_tableau(tableau: &Tableau) -> Result<()> {
+        tableau.validate()?;
+        if tableau.dense.is_some() && tableau.stages() > MAX_STAGES {
+            return Err(crate::Error::Unsupported(format!(
+                "tableau {}: dense output supports at most {MAX_STAGES} stages",
+                tableau.name
+            )));
+        }
+        Ok(())
     }
 
     fn with_mode(tableau: Tableau, mode: Mode) -> Self {
@@ -265,7 +279,45 @@ impl Integrator for ExplicitRk {
     }
 
     fn interpolate(&self, t: f64, out: &mut [f64]) {
-        self.dense.eval(t, out);
+        let Some(p) = self.tableau.dense else {
+            self.dense.eval(t, out);
+            return;
+        };
+        // The last accepted step's stages: k_0 = f0 and, for FSAL, k_{s-1} = f1 (moved
+        // there on acceptance); the others are still in place.
+        let d = &self.dense;
+        let h = d.t1 - d.t0;
+        if h == 0.0 {
+            out.copy_from_slice(&d.y1);
+            return;
+        }
+        let theta = (t - d.t0) / h;
+        let s = self.tableau.stages();
+        let mut weights = [0.0; MAX_STAGES];
+        for (w, row) in weights.iter_mut().zip(p) {
+            let mut power = 1.0;
+            for &c in row.iter() {
+                power *= theta;
+                *w += c * power;
+            }
+        }
+        out.copy_from_slice(&d.y0);
+        for j in 0..s {
+            if weights[j] == 0.0 {
+                continue;
+            }
+            let k = if j == 0 {
+                &d.f0
+            } else if self.tableau.fsal && j == s - 1 {
+                &d.f1
+            } else {
+                &self.stages[j]
+            };
+            let w = h * weights[j];
+            for (o, kj) in out.iter_mut().zip(k) {
+                *o += w * kj;
+            }
+        }
     }
 
     fn stats(&self) -> Stats {

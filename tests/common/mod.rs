@@ -1,0 +1,98 @@
+//! Shared references for the integration tests: closed-form solutions and helpers.
+#![allow(dead_code)]
+
+use flexarm::integrate::OdeSystem;
+use flexarm::prelude::*;
+
+/// Closed-form solution of `e'' + a1 e' + a0 e = 0`, `e(0) = e0`, `e'(0) = v0`:
+/// returns `(e(t), e'(t))`.
+pub fn second_order(a0: f64, a1: f64, e0: f64, v0: f64, t: f64) -> (f64, f64) {
+    let disc = a1 * a1 - 4.0 * a0;
+    if disc > 1e-12 {
+        let s = disc.sqrt();
+        let (r1, r2) = ((-a1 + s) / 2.0, (-a1 - s) / 2.0);
+        let c1 = (v0 - r2 * e0) / (r1 - r2);
+        let c2 = e0 - c1;
+        (c1 * (r1 * t).exp() + c2 * (r2 * t).exp(), c1 * r1 * (r1 * t).exp() + c2 * r2 * (r2 * t).exp())
+    } else if disc < -1e-12 {
+        let (al, w) = (-a1 / 2.0, (-disc).sqrt() / 2.0);
+        let b = (v0 - al * e0) / w;
+        let (c, sn, ex) = ((w * t).cos(), (w * t).sin(), (al * t).exp());
+        let e = ex * (e0 * c + b * sn);
+        let de = al * e + ex * (-e0 * w * sn + b * w * c);
+        (e, de)
+    } else {
+        let al = -a1 / 2.0;
+        let b = v0 - al * e0;
+        let ex = (al * t).exp();
+        ((e0 + b * t) * ex, (b + al * (e0 + b * t)) * ex)
+    }
+}
+
+/// The linear closed loop under PD with linear feedforward: per component
+/// `I_p ë + (b + c* k2) ė + (EI* + c* k1) e = 0`. Exact state at `t` from `y0`.
+pub fn linear_closed_loop_exact(arm: &Arm, k1: f64, k2: f64, target: &[Vector2<f64>], y0: &[f64], t: f64) -> Vec<f64> {
+    let n2 = 2 * arm.n_segments();
+    let mut y = vec![0.0; 2 * n2];
+    for (i, s) in arm.segments().iter().enumerate() {
+        let a0 = (s.effective_stiffness() + s.input_gain() * k1) / s.inertia_density();
+        let a1 = (s.damping() + s.input_gain() * k2) / s.inertia_density();
+        for c in 0..2 {
+            let k = 2 * i + c;
+            let (e, de) = second_order(a0, a1, y0[k] - target[i][c], y0[n2 + k], t);
+            y[k] = target[i][c] + e;
+            y[n2 + k] = de;
+        }
+    }
+    y
+}
+
+/// An underdamped, non-stiff arm for order studies: `I_p = 1`, `b = 0.2`, default `c, EI, l`.
+pub fn smooth_arm() -> Arm {
+    let seg = Segment::new(SegmentParams { inertia_density: 1.0, damping: 0.2, ..Default::default() }).unwrap();
+    Arm::uniform(2, seg).unwrap()
+}
+
+/// Counts right-hand-side calls independently of the integrator's own statistics.
+pub struct Counting<S> {
+    pub inner: S,
+    pub calls: u64,
+}
+
+impl<S: OdeSystem> OdeSystem for Counting<S> {
+    fn dim(&self) -> usize {
+        self.inner.dim()
+    }
+    fn rhs(&mut self, t: f64, y: &[f64], dy: &mut [f64]) {
+        self.calls += 1;
+        self.inner.rhs(t, y, dy)
+    }
+    fn second_order_split(&self) -> Option<usize> {
+        self.inner.second_order_split()
+    }
+}
+
+/// Integrates `sys` from `(t0, y0)` to `t_end` with `integ`, returning the final state.
+pub fn integrate_to(integ: &mut dyn Integrator, sys: &mut dyn OdeSystem, t0: f64, y0: &[f64], t_end: f64) -> Vec<f64> {
+    integ.init(sys, t0, y0).unwrap();
+    while integ.t() < t_end {
+        integ.step(sys, t_end).unwrap();
+    }
+    integ.y().to_vec()
+}
+
+/// Max-norm distance.
+pub fn max_diff(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max)
+}
+
+/// Least-squares slope of `log(err)` against `log(h)`.
+pub fn observed_order(hs: &[f64], errs: &[f64]) -> f64 {
+    let xs: Vec<f64> = hs.iter().map(|h| h.ln()).collect();
+    let ys: Vec<f64> = errs.iter().map(|e| e.ln()).collect();
+    let n = xs.len() as f64;
+    let (mx, my) = (xs.iter().sum::<f64>() / n, ys.iter().sum::<f64>() / n);
+    let num: f64 = xs.iter().zip(&ys).map(|(x, y)| (x - mx) * (y - my)).sum();
+    let den: f64 = xs.iter().map(|x| (x - mx).powi(2)).sum();
+    num / den
+}

@@ -1,0 +1,275 @@
+//! Every integrator against the closed-form solution of the linear closed loop (h = 0):
+//! observed orders, tolerance proportionality, exact evaluation counts, adapter agreement.
+
+mod common;
+
+use common::*;
+use flexarm::integrate::{OdeSystem, StepControl, Tableau};
+use flexarm::prelude::*;
+use flexarm::{ClosedLoop, FailureKind};
+
+const K1: f64 = 5.0;
+const K2: f64 = 1.0;
+
+fn targets() -> Vec<Vector2<f64>> {
+    vec![Vector2::new(-PI / 14.0, -PI / 24.0), Vector2::new(PI / 14.0, 0.3)]
+}
+
+fn initial() -> Vec<f64> {
+    // Off target and moving, so every component is excited.
+    vec![0.0, 0.1, -0.2, 0.0, 0.5, -0.3, 0.2, 0.4]
+}
+
+/// Error at `t_end = 2` of a fixed-step integrator built by `make(dt)`, for each `n` steps.
+fn fixed_step_errors(make: &dyn Fn(f64) -> Box<dyn Integrator>, steps: &[usize]) -> (Vec<f64>, Vec<f64>) {
+    let arm = smooth_arm();
+    let target = targets();
+    let pd = PdFeedforward::linear(&arm, K1, K2, &target).unwrap();
+    let y0 = initial();
+    let t_end = 2.0;
+    let exact = linear_closed_loop_exact(&arm, K1, K2, &target, &y0, t_end);
+    let mut hs = Vec::new();
+    let mut errs = Vec::new();
+    for &n in steps {
+        let dt = t_end / n as f64;
+        let mut sys = ClosedLoop::new(&arm, &NoH, &pd).unwrap();
+        let mut integ = make(dt);
+        let y = integrate_to(&mut *integ, &mut sys, 0.0, &y0, t_end);
+        assert_eq!(integ.stats().accepted_steps, n as u64, "a fixed-step run takes exactly n steps");
+        hs.push(dt);
+        errs.push(max_diff(&y, &exact));
+    }
+    (hs, errs)
+}
+
+fn assert_order(name: &str, make: &dyn Fn(f64) -> Box<dyn Integrator>, steps: &[usize], order: f64) {
+    let (hs, errs) = fixed_step_errors(make, steps);
+    let p = observed_order(&hs, &errs);
+    eprintln!("{name}: h = {hs:?}, errors = {errs:?}, observed order {p:.3}");
+    assert!((p - order).abs() <= 0.3, "{name}: observed order {p:.3}, expected {order}");
+}
+
+#[test]
+fn rk4_converges_with_order_four() {
+    assert_order("rk4", &|dt| Box::new(ExplicitRk::rk4(dt).unwrap()), &[20, 40, 80, 160], 4.0);
+}
+
+#[test]
+fn fixed_step_dormand_prince_converges_with_order_five() {
+    assert_order("dopri5-fixed", &|dt| Box::new(ExplicitRk::dopri5_fixed(dt).unwrap()), &[10, 20, 40, 80], 5.0);
+}
+
+#[test]
+fn semi_implicit_euler_converges_with_order_one() {
+    assert_order(
+        "semi-implicit-euler",
+        &|dt| Box::new(SemiImplicitEuler::new(dt).unwrap()),
+        &[400, 800, 1600, 3200],
+        1.0,
+    );
+}
+
+#[test]
+fn sdirk4_converges_with_order_four() {
+    assert_order("sdirk4", &|dt| Box::new(Sdirk4::fixed(dt).unwrap()), &[20, 40, 80, 160], 4.0);
+}
+
+/// scipy's `test_integrate` idea: the error, scaled by `atol + rtol |y|`, stays bounded
+/// as the tolerance changes, at every output sample (dense output included).
+fn assert_error_proportional_to_tolerance(make: &dyn Fn(f64) -> Box<dyn Integrator>, bound: f64) {
+    let arm = smooth_arm();
+    let target = targets();
+    let y0 = ArmState::from_vec(initial()).unwrap();
+    for tol in [1e-4, 1e-6, 1e-8, 1e-10] {
+        let mut pd = PdFeedforward::linear(&arm, K1, K2, &target).unwrap();
+        let traj = Simulation::new(&arm, &NoH, &mut pd)
+            .boxed_integrator(make(tol))
+            .time_span(0.0, 5.0)
+            .output_interval(0.05)
+            .initial_state(y0.clone())
+            .run()
+            .unwrap();
+        let mut worst: f64 = 0.0;
+        for (k, &t) in traj.times().iter().enumerate() {
+            let exact = linear_closed_loop_exact(&arm, K1, K2, &target, y0.as_slice(), t);
+            for (y, e) in traj.state(k).iter().zip(&exact) {
+                worst = worst.max((y - e).abs() / (tol + tol * e.abs()));
+            }
+        }
+        eprintln!("tol {tol:e}: worst scaled error {worst:.3}");
+        assert!(worst < bound, "tol {tol:e}: scaled error {worst} exceeds {bound}");
+    }
+}
+
+#[test]
+fn adaptive_dopri5_error_is_proportional_to_tolerance() {
+    assert_error_proportional_to_tolerance(&|tol| Box::new(ExplicitRk::dopri5(tol, tol).unwrap()), 10.0);
+}
+
+#[test]
+fn adaptive_sdirk4_error_is_proportional_to_tolerance() {
+    assert_error_proportional_to_tolerance(&|tol| Box::new(Sdirk4::new(tol, tol).unwrap()), 10.0);
+}
+
+#[test]
+fn adapter_error_is_proportional_to_tolerance() {
+    assert_error_proportional_to_tolerance(&|tol| Box::new(OdeSolversDopri5::new(tol, tol).unwrap()), 10.0);
+}
+
+fn fig5_loop() -> (Arm, PdFeedforward) {
+    let arm = Arm::paper(2).unwrap();
+    let target = [Vector2::new(-PI / 14.0, -PI / 24.0); 2];
+    let pd = PdFeedforward::linear(&arm, 20.0, 8.0, &target).unwrap();
+    (arm, pd)
+}
+
+#[test]
+fn dopri5_counts_six_evaluations_per_attempt_thanks_to_fsal() {
+    let (arm, pd) = fig5_loop();
+    let mut sys = Counting { inner: ClosedLoop::new(&arm, &NoH, &pd).unwrap(), calls: 0 };
+    // A loose tolerance from rest forces some rejections in the initial transient.
+    let mut integ = ExplicitRk::dopri5(1e-3, 1e-6).unwrap();
+    integrate_to(&mut integ, &mut sys, 0.0, &[0.0; 8], 10.0);
+    let s = integ.stats();
+    assert!(s.rejected_steps > 0, "the test needs rejected steps: {s:?}");
+    assert_eq!(s.rhs_evals, sys.calls, "stats must count every call");
+    // f(t0, y0), one call for the automatic first step, then 6 per attempted step.
+    assert_eq!(sys.calls, 2 + 6 * (s.accepted_steps + s.rejected_steps));
+}
+
+#[test]
+fn rk4_counts_four_evaluations_per_step() {
+    let (arm, pd) = fig5_loop();
+    let mut sys = Counting { inner: ClosedLoop::new(&arm, &NoH, &pd).unwrap(), calls: 0 };
+    let mut integ = ExplicitRk::rk4(1e-2).unwrap();
+    integrate_to(&mut integ, &mut sys, 0.0, &[0.0; 8], 1.0);
+    assert_eq!(integ.stats().accepted_steps, 100);
+    assert_eq!(sys.calls, 1 + 4 * 100);
+    assert_eq!(integ.stats().rhs_evals, sys.calls);
+}
+
+#[test]
+fn implicit_and_adapter_statistics_match_independent_counts() {
+    let (arm, pd) = fig5_loop();
+    for mut integ in [
+        Box::new(Sdirk4::new(1e-6, 1e-9).unwrap()) as Box<dyn Integrator>,
+        Box::new(OdeSolversDopri5::new(1e-6, 1e-9).unwrap()),
+        Box::new(SemiImplicitEuler::new(1e-3).unwrap()),
+    ] {
+        let mut sys = Counting { inner: ClosedLoop::new(&arm, &NoH, &pd).unwrap(), calls: 0 };
+        integrate_to(&mut *integ, &mut sys, 0.0, &[0.0; 8], 2.0);
+        assert_eq!(integ.stats().rhs_evals, sys.calls, "{}", integ.name());
+    }
+}
+
+#[test]
+fn adapter_and_native_dopri5_agree_on_fig5_run() {
+    let (arm, _) = fig5_loop();
+    let target = [Vector2::new(-PI / 14.0, -PI / 24.0); 2];
+    let run = |integ: Box<dyn Integrator>| {
+        let mut pd = PdFeedforward::linear(&arm, 20.0, 8.0, &target).unwrap();
+        Simulation::new(&arm, &NoH, &mut pd).boxed_integrator(integ).time_span(0.0, 10.0).run().unwrap()
+    };
+    let native = run(Box::new(ExplicitRk::dopri5(1e-11, 1e-13).unwrap()));
+    let adapter = run(Box::new(OdeSolversDopri5::new(1e-11, 1e-13).unwrap()));
+    assert_eq!(native.times(), adapter.times());
+    let mut worst: f64 = 0.0;
+    for k in 0..native.len() {
+        worst = worst.max(max_diff(native.state(k), adapter.state(k)));
+    }
+    eprintln!("adapter vs native: worst difference {worst:e}");
+    assert!(worst < 1e-8, "worst difference {worst:e}");
+}
+
+#[test]
+fn long_run_of_the_paper_loop_is_not_aborted_by_a_stiffness_heuristic() {
+    // 200 s of the Fig. 5 loop with a nonlinear h: ode_solvers' own stiffness test is
+    // disabled by the adapter; the native integrators have none.
+    let (arm, _) = fig5_loop();
+    let target = [Vector2::new(-PI / 14.0, -PI / 24.0); 2];
+    let h = SineViscous::new(-0.3, -0.1).unwrap();
+    for integ in [
+        Box::new(ExplicitRk::dopri5(1e-6, 1e-9).unwrap()) as Box<dyn Integrator>,
+        Box::new(OdeSolversDopri5::new(1e-6, 1e-9).unwrap()),
+    ] {
+        let name = integ.name().to_owned();
+        let mut pd = PdFeedforward::linear(&arm, 20.0, 8.0, &target).unwrap();
+        let traj = Simulation::new(&arm, &h, &mut pd)
+            .boxed_integrator(integ)
+            .time_span(0.0, 200.0)
+            .output_interval(1.0)
+            .run()
+            .unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(traj.times().last(), Some(&200.0), "{name}");
+    }
+}
+
+#[test]
+fn user_defined_tableau_runs_in_the_engine() {
+    // Heun's method (order 2) as a user tableau, checked by its observed order.
+    const HEUN: Tableau = Tableau {
+        name: "heun",
+        c: &[0.0, 1.0],
+        a: &[&[], &[1.0]],
+        b: &[0.5, 0.5],
+        e: None,
+        dense: None,
+        order: 2,
+        error_order: 2,
+        fsal: false,
+    };
+    assert_order("heun", &|dt| Box::new(ExplicitRk::fixed(HEUN, dt).unwrap()), &[100, 200, 400, 800], 2.0);
+}
+
+#[test]
+fn inconsistent_tableau_is_rejected() {
+    const BAD: Tableau = Tableau {
+        name: "bad",
+        c: &[0.0, 0.5],
+        a: &[&[], &[1.0]],
+        b: &[0.5, 0.5],
+        e: None,
+        dense: None,
+        order: 2,
+        error_order: 2,
+        fsal: false,
+    };
+    assert!(matches!(ExplicitRk::fixed(BAD, 0.1), Err(Error::Unsupported(_))));
+    assert!(matches!(
+        ExplicitRk::adaptive(Tableau::RK4, StepControl::new(Tolerance::new(1e-6, 1e-9).unwrap())),
+        Err(Error::Unsupported(_))
+    ));
+}
+
+#[test]
+fn semi_implicit_euler_refuses_a_first_order_system() {
+    struct Decay;
+    impl OdeSystem for Decay {
+        fn dim(&self) -> usize {
+            1
+        }
+        fn rhs(&mut self, _t: f64, y: &[f64], dy: &mut [f64]) {
+            dy[0] = -y[0];
+        }
+    }
+    let mut integ = SemiImplicitEuler::new(0.1).unwrap();
+    let err = integ.init(&mut Decay, 0.0, &[1.0]).unwrap_err();
+    assert_eq!(err.kind, FailureKind::StructureMismatch);
+}
+
+#[test]
+fn semi_implicit_euler_keeps_the_undamped_energy_bounded() {
+    // Undamped, unforced arm: E = ½ I_p κ̇² + ½ EI* κ² is conserved; symplectic Euler keeps
+    // its error bounded (O(h)) over 1000 periods instead of drifting.
+    let seg = Segment::new(SegmentParams { inertia_density: 1.0, damping: 0.0, ..Default::default() }).unwrap();
+    let arm = Arm::uniform(1, seg).unwrap();
+    let pd = Pd::new(0.0, 0.0, &[Vector2::zeros()]).unwrap();
+    let mut sys = ClosedLoop::new(&arm, &NoH, &pd).unwrap();
+    let energy = |y: &[f64]| 0.5 * (y[2] * y[2] + y[3] * y[3]) + 0.5 * 3.8 * (y[0] * y[0] + y[1] * y[1]);
+    let y0 = [0.1, -0.2, 0.0, 0.3];
+    let period = 2.0 * PI / 3.8f64.sqrt();
+    let mut integ = SemiImplicitEuler::new(period / 100.0).unwrap();
+    let y = integrate_to(&mut integ, &mut sys, 0.0, &y0, 1000.0 * period);
+    let drift = (energy(&y) - energy(&y0)).abs() / energy(&y0);
+    assert!(drift < 0.05, "relative energy error after 1000 periods: {drift}");
+}
