@@ -383,7 +383,8 @@ impl Run<'_, '_> {
             if !due {
                 break;
             }
-            if t == t_now {
+            if t >= t_now {
+                // At (or, within the sample tolerance, just past) the current time.
                 y.copy_from_slice(self.integrator.y());
             } else {
                 self.integrator.interpolate(t, y);
@@ -427,6 +428,9 @@ impl Run<'_, '_> {
         period: f64,
     ) -> Result<(), IntegrationError> {
         let (t0, t_end) = (self.grid.t0, self.grid.t_end);
+        // Output times within this distance of a sample instant count as that instant
+        // (both grids are computed as t0 + k·Δ and may differ in the last bit).
+        let eps = 1e-9 * period;
         let n2 = y0.len() / 2;
         let (mut y, mut tau) = (y0.to_vec(), vec![0.0; n2]);
         let mut k = 0u64;
@@ -435,14 +439,17 @@ impl Run<'_, '_> {
             controller.sample(t_sample, &y[..n2], &y[n2..], sys.held_torque_mut());
             // The right-hand side jumps at a sample: restart the integrator there.
             self.integrator.init(sys, t_sample, &y)?;
-            self.emit_until(sys, t_sample, true, &mut y, &mut tau);
+            self.emit_until(sys, t_sample + eps, true, &mut y, &mut tau);
             k += 1;
             let t_next = (t0 + k as f64 * period).min(t_end);
             while self.integrator.t() < t_next {
                 let stop = self.next_stop(t_next);
                 self.integrator.step(sys, stop)?;
-                let inclusive = self.integrator.t() < t_next || t_next == t_end;
-                self.emit_until(sys, self.integrator.t(), inclusive, &mut y, &mut tau);
+                if t_next == t_end {
+                    self.emit_until(sys, self.integrator.t(), true, &mut y, &mut tau);
+                } else {
+                    self.emit_until(sys, self.integrator.t().min(t_next - eps), false, &mut y, &mut tau);
+                }
             }
             if t_next >= t_end {
                 return Ok(());
