@@ -56,8 +56,6 @@
 //! # Ok::<(), flexarm::Error>(())
 //! ```
 #![warn(missing_docs)]
-// Numerical kernels index several arrays in lockstep; iterator chains would obscure them.
-#![allow(clippy::needless_range_loop)]
 
 pub mod control;
 pub mod error;

@@ -1,5 +1,5 @@
 //! Shared references for the integration tests: closed-form solutions and helpers.
-#![allow(dead_code, clippy::needless_range_loop)]
+#![allow(dead_code)]
 
 use flexarm::integrate::OdeSystem;
 use flexarm::prelude::*;

@@ -1,0 +1,78 @@
+//! The simulation loop: output grid, observers, serialisation.
+
+use flexarm::integrate::Stats;
+use flexarm::observe::{Observer, Sample};
+use flexarm::prelude::*;
+
+#[derive(Default)]
+struct Collect {
+    started: bool,
+    times: Vec<f64>,
+    finished_at: Option<f64>,
+}
+
+impl Observer for Collect {
+    fn on_start(&mut self, arm: &Arm, t0: f64) {
+        assert_eq!((arm.n_segments(), t0), (2, 0.5));
+        self.started = true;
+    }
+    fn on_sample(&mut self, s: &Sample<'_>) {
+        assert_eq!((s.kappa.len(), s.dkappa.len(), s.torque.len()), (4, 4, 4));
+        self.times.push(s.t);
+    }
+    fn on_finish(&mut self, t: f64, _stats: &Stats) {
+        self.finished_at = Some(t);
+    }
+}
+
+#[test]
+fn samples_fall_on_the_grid_and_include_the_end_time() {
+    let arm = Arm::paper(2).unwrap();
+    let mut pd = PdFeedforward::linear(&arm, 20.0, 8.0, &[Vector2::new(0.1, 0.2); 2]).unwrap();
+    let mut seen = Collect::default();
+    let traj = Simulation::new(&arm, &NoH, &mut pd)
+        .time_span(0.5, 1.27)
+        .output_interval(0.1)
+        .observe(&mut seen)
+        .run()
+        .unwrap();
+    let expected: Vec<f64> = (0..8).map(|k| 0.5 + k as f64 * 0.1).chain([1.27]).collect();
+    assert_eq!(traj.times(), expected.as_slice());
+    assert_eq!(seen.times, expected);
+    assert!(seen.started);
+    assert_eq!(seen.finished_at, Some(1.27));
+}
+
+#[test]
+fn every_integrator_drives_the_same_loop_to_the_same_answer() {
+    let arm = Arm::paper(2).unwrap();
+    let target = [Vector2::new(-PI / 14.0, -PI / 24.0); 2];
+    let h = SineViscous::new(-0.3, -0.1).unwrap();
+    let integrators: Vec<Box<dyn Integrator>> = vec![
+        Box::new(ExplicitRk::dopri5(1e-10, 1e-12).unwrap()),
+        Box::new(ExplicitRk::rk4(1e-3).unwrap()),
+        Box::new(ExplicitRk::dopri5_fixed(5e-3).unwrap()),
+        Box::new(Sdirk4::new(1e-9, 1e-12).unwrap()),
+        Box::new(OdeSolversDopri5::new(1e-10, 1e-12).unwrap()),
+        Box::new(SemiImplicitEuler::new(1e-5).unwrap()),
+    ];
+    for integ in integrators {
+        let name = integ.name().to_owned();
+        let mut pd = PdFeedforward::linear(&arm, 20.0, 8.0, &target).unwrap();
+        let traj = Simulation::new(&arm, &h, &mut pd).boxed_integrator(integ).time_span(0.0, 10.0).run().unwrap();
+        let k = traj.kappa(traj.len() - 1, 0);
+        // fig5-bench reference (issue 5); semi-implicit Euler is first order.
+        let tol = if name == "semi-implicit-euler" { 1e-5 } else { 1e-8 };
+        assert!((k.x - -0.208397863149).abs() < tol && (k.y - -0.121555060172).abs() < tol, "{name}: {k}");
+    }
+}
+
+#[test]
+fn trajectory_round_trips_through_json() {
+    let arm = Arm::paper(1).unwrap();
+    let mut pd = Pd::new(20.0, 8.0, &[Vector2::new(0.1, 0.2)]).unwrap();
+    let traj = Simulation::new(&arm, &NoH, &mut pd).time_span(0.0, 0.2).run().unwrap();
+    let back: Trajectory = serde_json::from_str(&serde_json::to_string(&traj).unwrap()).unwrap();
+    assert_eq!(back, traj);
+    assert!(traj.stats().accepted_steps > 0);
+}
