@@ -114,7 +114,7 @@ impl Segment {
 impl Default for Segment {
     /// The documented default plant (MODEL.md §1), `EI* = 3.8`, `c* = 0.2`.
     fn default() -> Self {
-        // The defaults are a valid parameter set (checked by a unit test).
+        // The defaults are a valid parameter set (tests/model.rs builds it).
         Segment::new(SegmentParams::default()).expect("the default segment parameters are valid")
     }
 }
