@@ -60,6 +60,11 @@ fn fixed_step_dormand_prince_converges_with_order_five() {
 }
 
 #[test]
+fn fixed_step_dop853_converges_with_order_eight() {
+    assert_order("dop853-fixed", &|dt| Box::new(ExplicitRk::dop853_fixed(dt).unwrap()), &[8, 10, 12, 16], 8.0);
+}
+
+#[test]
 fn semi_implicit_euler_converges_with_order_one() {
     assert_order(
         "semi-implicit-euler",
@@ -76,7 +81,7 @@ fn sdirk4_converges_with_order_four() {
 
 /// scipy's `test_integrate` idea: the error, scaled by `atol + rtol |y|`, stays bounded
 /// as the tolerance changes, at every output sample (dense output included).
-fn assert_error_proportional_to_tolerance(make: &dyn Fn(f64) -> Box<dyn Integrator>, bound: f64) {
+fn assert_error_proportional_to_tolerance(make: &dyn Fn(f64) -> Box<dyn Integrator>, output_interval: f64, bound: f64) {
     let arm = smooth_arm();
     let target = targets();
     let y0 = ArmState::from_vec(initial()).unwrap();
@@ -85,7 +90,7 @@ fn assert_error_proportional_to_tolerance(make: &dyn Fn(f64) -> Box<dyn Integrat
         let traj = Simulation::new(&arm, &NoH, &mut pd)
             .boxed_integrator(make(tol))
             .time_span(0.0, 5.0)
-            .output_interval(0.05)
+            .output_interval(output_interval)
             .initial_state(y0.clone())
             .run()
             .unwrap();
@@ -96,24 +101,31 @@ fn assert_error_proportional_to_tolerance(make: &dyn Fn(f64) -> Box<dyn Integrat
                 worst = worst.max((y - e).abs() / (tol + tol * e.abs()));
             }
         }
-        eprintln!("tol {tol:e}: worst scaled error {worst:.3}");
+        eprintln!("tol {tol:e}: worst scaled error {worst:.3e}");
         assert!(worst < bound, "tol {tol:e}: scaled error {worst} exceeds {bound}");
     }
 }
 
 #[test]
 fn adaptive_dopri5_error_is_proportional_to_tolerance() {
-    assert_error_proportional_to_tolerance(&|tol| Box::new(ExplicitRk::dopri5(tol, tol).unwrap()), 10.0);
+    assert_error_proportional_to_tolerance(&|tol| Box::new(ExplicitRk::dopri5(tol, tol).unwrap()), 0.05, 10.0);
+}
+
+#[test]
+fn adaptive_dop853_error_is_proportional_to_tolerance() {
+    // No continuous extension: output times are step ends, so keep them sparse enough not
+    // to dictate the step size.
+    assert_error_proportional_to_tolerance(&|tol| Box::new(ExplicitRk::dop853(tol, tol).unwrap()), 1.0, 10.0);
 }
 
 #[test]
 fn adaptive_sdirk4_error_is_proportional_to_tolerance() {
-    assert_error_proportional_to_tolerance(&|tol| Box::new(Sdirk4::new(tol, tol).unwrap()), 10.0);
+    assert_error_proportional_to_tolerance(&|tol| Box::new(Sdirk4::new(tol, tol).unwrap()), 0.05, 10.0);
 }
 
 #[test]
 fn adapter_error_is_proportional_to_tolerance() {
-    assert_error_proportional_to_tolerance(&|tol| Box::new(OdeSolversDopri5::new(tol, tol).unwrap()), 10.0);
+    assert_error_proportional_to_tolerance(&|tol| Box::new(OdeSolversDopri5::new(tol, tol).unwrap()), 0.05, 10.0);
 }
 
 fn fig5_loop() -> (Arm, PdFeedforward) {
@@ -135,6 +147,17 @@ fn dopri5_counts_six_evaluations_per_attempt_thanks_to_fsal() {
     assert_eq!(s.rhs_evals, sys.calls, "stats must count every call");
     // f(t0, y0), one call for the automatic first step, then 6 per attempted step.
     assert_eq!(sys.calls, 2 + 6 * (s.accepted_steps + s.rejected_steps));
+}
+
+#[test]
+fn dop853_counts_twelve_evaluations_per_attempt() {
+    let (arm, pd) = fig5_loop();
+    let mut sys = Counting { inner: ClosedLoop::new(&arm, &NoH, &pd).unwrap(), calls: 0 };
+    let mut integ = ExplicitRk::dop853(1e-3, 1e-6).unwrap();
+    integrate_to(&mut integ, &mut sys, 0.0, &[0.0; 8], 10.0);
+    let s = integ.stats();
+    assert_eq!(s.rhs_evals, sys.calls);
+    assert_eq!(sys.calls, 2 + 12 * (s.accepted_steps + s.rejected_steps), "{s:?}");
 }
 
 #[test]
@@ -213,6 +236,7 @@ fn user_defined_tableau_runs_in_the_engine() {
         a: &[&[], &[1.0]],
         b: &[0.5, 0.5],
         e: None,
+        e3: None,
         dense: None,
         order: 2,
         error_order: 2,
@@ -229,6 +253,7 @@ fn inconsistent_tableau_is_rejected() {
         a: &[&[], &[1.0]],
         b: &[0.5, 0.5],
         e: None,
+        e3: None,
         dense: None,
         order: 2,
         error_order: 2,

@@ -30,6 +30,7 @@ pub struct ExplicitRk {
     y_stage: Vec<f64>,
     y_new: Vec<f64>,
     err: Vec<f64>,
+    err3: Vec<f64>,
     h: f64,
     after_reject: bool,
     attempts: u64,
@@ -79,6 +80,23 @@ impl ExplicitRk {
         Self::adaptive(Tableau::DOPRI5, StepControl::new(Tolerance::new(rtol, atol)?))
     }
 
+    /// Adaptive Dormand–Prince 8(5,3) with tolerances `rtol`, `atol`: fewer steps than
+    /// Dopri5 at tight tolerances.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) for non-positive tolerances.
+    pub fn dop853(rtol: f64, atol: f64) -> Result<Self> {
+        Self::adaptive(Tableau::DOP853, StepControl::new(Tolerance::new(rtol, atol)?))
+    }
+
+    /// Dormand–Prince 8 with a fixed step `dt` (no error control; for order studies).
+    ///
+    /// # Errors
+    /// As [`ExplicitRk::fixed`].
+    pub fn dop853_fixed(dt: f64) -> Result<Self> {
+        Self::fixed(Tableau::DOP853, dt)
+    }
+
     /// Dormand–Prince 5 with a fixed step `dt` (no error control; for order studies).
     ///
     /// # Errors
@@ -107,6 +125,7 @@ impl ExplicitRk {
             y_stage: Vec::new(),
             y_new: Vec::new(),
             err: Vec::new(),
+            err3: Vec::new(),
             h: 0.0,
             after_reject: false,
             attempts: 0,
@@ -159,6 +178,28 @@ impl ExplicitRk {
                 self.err[m] = h * acc;
             }
         }
+        if let Some(e3) = self.tableau.e3 {
+            for m in 0..n {
+                let mut acc = e3[0] * self.dense.f1[m];
+                for (j, &ej) in e3.iter().enumerate().skip(1) {
+                    acc += ej * self.stages[j][m];
+                }
+                self.err3[m] = h * acc;
+            }
+        }
+    }
+
+    /// The scaled error of the attempted step.
+    fn error_norm(&self, tolerance: &Tolerance) -> f64 {
+        let (y0, y1) = (&self.dense.y1, &self.y_new);
+        match self.tableau.e3 {
+            None => tolerance.error_norm(&self.err, y0, y1),
+            Some(_) => {
+                let e5 = tolerance.error_norm(&self.err, y0, y1);
+                let e3 = tolerance.error_norm(&self.err3, y0, y1);
+                if e5 == 0.0 { 0.0 } else { e5 * e5 / (e5 * e5 + 0.01 * e3 * e3).sqrt() }
+            }
+        }
     }
 
     /// Makes the attempted step the current one.
@@ -182,6 +223,7 @@ impl Integrator for ExplicitRk {
         match self.mode {
             Mode::Fixed { .. } if self.tableau.e.is_some() => match self.tableau.name {
                 "dopri5" => "dopri5-fixed",
+                "dop853" => "dop853-fixed",
                 other => other,
             },
             _ => self.tableau.name,
@@ -195,7 +237,7 @@ impl Integrator for ExplicitRk {
         for k in &mut self.stages {
             k.resize(n, 0.0);
         }
-        for v in [&mut self.y_stage, &mut self.y_new, &mut self.err] {
+        for v in [&mut self.y_stage, &mut self.y_new, &mut self.err, &mut self.err3] {
             v.resize(n, 0.0);
         }
         let mut f0 = std::mem::take(&mut self.stages[0]);
@@ -249,7 +291,7 @@ impl Integrator for ExplicitRk {
                     return Err(IntegrationError { t, kind: FailureKind::StepSizeUnderflow { h } });
                 }
                 self.attempt(sys, h);
-                let norm = control.tolerance.error_norm(&self.err, &self.dense.y1, &self.y_new);
+                let norm = self.error_norm(&control.tolerance);
                 if norm.is_finite() && norm <= 1.0 {
                     let factor = control.factor(norm, self.tableau.error_order, self.after_reject);
                     self.accept(sys, t_new);
@@ -318,6 +360,12 @@ impl Integrator for ExplicitRk {
                 *o += w * kj;
             }
         }
+    }
+
+    fn has_dense_output(&self) -> bool {
+        // Cubic Hermite is too coarse for a high-order adaptive method: without its own
+        // continuous extension the simulation steps onto every output time instead.
+        self.tableau.dense.is_some() || matches!(self.mode, Mode::Fixed { .. })
     }
 
     fn stats(&self) -> Stats {

@@ -5,6 +5,7 @@
 //! | [`ExplicitRk::rk4`] | classical Runge–Kutta | 4 | fixed |
 //! | [`ExplicitRk::dopri5`] | Dormand–Prince 5(4), FSAL | 5 | adaptive |
 //! | [`ExplicitRk::dopri5_fixed`] | Dormand–Prince 5 | 5 | fixed |
+//! | [`ExplicitRk::dop853`] | Dormand–Prince 8(5,3), FSAL | 8 | adaptive (or `dop853_fixed`) |
 //! | [`SemiImplicitEuler`] | symplectic Euler for `ẍ = a(x, ẋ)` | 1 | fixed |
 //! | [`Sdirk4`] | L-stable SDIRK, Hairer–Wanner, Newton + faer LU | 4 | adaptive or fixed |
 //! | [`OdeSolversDopri5`] | adapter to the `ode_solvers` crate | 5 | adaptive |
