@@ -86,6 +86,8 @@ impl Tableau {
     /// coefficients of Hairer's `dop853.f`): twelve stages plus the FSAL stage, with the
     /// combined fifth/third-order error estimate of [`Tableau::e3`]. No continuous extension
     /// is included, so an adaptive run steps onto every output time.
+    // The published digits are kept verbatim so the table can be checked against the source.
+    #[allow(clippy::excessive_precision)]
     pub const DOP853: Tableau = Tableau {
         name: "dop853",
         c: &[
