@@ -28,7 +28,9 @@ use crate::integrate::{Integrator, OdeSystem, Stats, Tolerance, all_finite};
 #[derive(Debug, Clone)]
 pub struct OdeSolversDopri5 {
     tolerance: Tolerance,
-    points: Vec<(f64, Vec<f64>, Vec<f64>)>,
+    /// Time and state at the end of the last accepted step.
+    t: f64,
+    y: Vec<f64>,
     model: ContinuousOutputModel<f64, DVector<f64>>,
     stats: Stats,
 }
@@ -41,7 +43,8 @@ impl OdeSolversDopri5 {
     pub fn new(rtol: f64, atol: f64) -> Result<Self> {
         Ok(OdeSolversDopri5 {
             tolerance: Tolerance::new(rtol, atol)?,
-            points: Vec::new(),
+            t: f64::NAN,
+            y: Vec::new(),
             model: ContinuousOutputModel::default(),
             stats: Stats::default(),
         })
@@ -50,7 +53,7 @@ impl OdeSolversDopri5 {
 
 struct Bridge<'a> {
     sys: RefCell<&'a mut dyn OdeSystem>,
-    points: &'a mut Vec<(f64, Vec<f64>, Vec<f64>)>,
+    end: &'a mut (f64, Vec<f64>),
 }
 
 impl ode_solvers::System<f64, DVector<f64>> for Bridge<'_> {
@@ -58,8 +61,9 @@ impl ode_solvers::System<f64, DVector<f64>> for Bridge<'_> {
         self.sys.borrow_mut().rhs(t, y.as_slice(), dy.as_mut_slice());
     }
 
-    fn solout(&mut self, t: f64, y: &DVector<f64>, dy: &DVector<f64>) -> bool {
-        self.points.push((t, y.as_slice().to_vec(), dy.as_slice().to_vec()));
+    fn solout(&mut self, t: f64, y: &DVector<f64>, _dy: &DVector<f64>) -> bool {
+        self.end.0 = t;
+        self.end.1.copy_from_slice(y.as_slice());
         false
     }
 }
@@ -76,23 +80,22 @@ impl Integrator for OdeSolversDopri5 {
         if !all_finite(y0) || !all_finite(&f0) {
             return Err(IntegrationError { t: t0, kind: FailureKind::NonFiniteState });
         }
-        self.points = vec![(t0, y0.to_vec(), f0)];
+        self.t = t0;
+        self.y = y0.to_vec();
         Ok(())
     }
 
     fn step(&mut self, sys: &mut dyn OdeSystem, t_stop: f64) -> Result<(), IntegrationError> {
-        let Some((t, y, f)) = self.points.pop() else {
-            return Err(IntegrationError { t: f64::NAN, kind: FailureKind::NonFiniteState });
-        };
-        let mut points = vec![(t, y.clone(), f)];
-        let bridge = Bridge { sys: RefCell::new(sys), points: &mut points };
+        let t = self.t;
+        let mut end = (t, self.y.clone());
+        let bridge = Bridge { sys: RefCell::new(sys), end: &mut end };
         let tol = self.tolerance;
         let mut solver = ode_solvers::Dopri5::from_param(
             bridge,
             t,
             t_stop,
             0.0,
-            DVector::from_vec(y),
+            DVector::from_column_slice(&self.y),
             tol.rtol(),
             tol.atol(),
             0.9,
@@ -109,8 +112,8 @@ impl Integrator for OdeSolversDopri5 {
         let outcome = solver.integrate_with_continuous_output_model(&mut model);
         self.model = model;
         drop(solver);
-        let reached = points.last().map_or(t, |p| p.0);
-        self.points = points;
+        let reached = end.0;
+        (self.t, self.y) = end;
         match outcome {
             Ok(s) => {
                 self.stats.rhs_evals += u64::from(s.num_eval);
@@ -133,11 +136,11 @@ impl Integrator for OdeSolversDopri5 {
     }
 
     fn t(&self) -> f64 {
-        self.points.last().map_or(f64::NAN, |p| p.0)
+        self.t
     }
 
     fn y(&self) -> &[f64] {
-        self.points.last().map_or(&[], |p| &p.1)
+        &self.y
     }
 
     fn interpolate(&self, t: f64, out: &mut [f64]) {
