@@ -26,6 +26,9 @@
 //! | [`integrate`] | — | [`Integrator`](integrate::Integrator) trait, RK engine, SDIRK, adapter |
 //! | [`sim`] | Section V | [`Simulation`] builder, [`Trajectory`] |
 //! | [`observe`] | — | [`Observer`](observe::Observer) hooks |
+//! | [`kinematics`] | eq. 1, Figs. 2–3 | curvatures → 3D backbone [`Backbone`](kinematics::Backbone), tip pose and frame |
+//! | [`paper`] | Sections V–VI | the paper's scenarios ([`Scenario`](paper::Scenario)), step-response metrics |
+//! | [`platform`] | Section VI | emulated rig: sensors, rate filter, ZOH, saturation, motor lag |
 //!
 //! ## Where the crate departs from the printed paper
 //!
@@ -62,8 +65,11 @@
 pub mod control;
 pub mod error;
 pub mod integrate;
+pub mod kinematics;
 pub mod model;
 pub mod observe;
+pub mod paper;
+pub mod platform;
 pub mod sim;
 
 pub use error::{Error, FailureKind, IntegrationError, Result};
@@ -74,10 +80,13 @@ pub mod prelude {
     pub use crate::control::{Controller, Pd, PdFeedforward, Sampled, Saturated};
     pub use crate::error::{Error, Result};
     pub use crate::integrate::{ExplicitRk, Integrator, OdeSolversDopri5, Sdirk4, SemiImplicitEuler, Tolerance};
+    pub use crate::kinematics::{Backbone, Pose};
     pub use crate::model::{
         Arm, ArmState, Gravity, HModel, HSum, NoH, RandomAdmissible, Segment, SegmentParams, SineViscous,
         UncertaintyBound, UncertaintyClass,
     };
+    pub use crate::paper::{KappaQ, Scenario, StepMetrics};
+    pub use crate::platform::{PlatformConfig, PlatformSimulation, RateEstimator};
     pub use crate::sim::{Simulation, Trajectory};
     pub use nalgebra::Vector2;
     pub use std::f64::consts::PI;

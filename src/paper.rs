@@ -1,0 +1,320 @@
+//! The paper's scenarios as constructors (Section V, Figs. 5–6; Section VI, Figs. 8–9;
+//! MODEL.md §7), and the step-response summary the examples print.
+//!
+//! Each [`Scenario`] bundles the arm, the per-segment targets `κ_d`, the PD gains
+//! `k1`, `k2` (eq. 15), the initial state and the time span, so the examples, the tests and
+//! any front end run exactly the same set-up.
+//!
+//! The paper prints two values of `κ_qd` for Figs. 5–6: `−π/24` in the text and `−π/64` in
+//! the captions. Both are kept ([`KappaQ`]); the text's is the default.
+
+use nalgebra::Vector2;
+use std::f64::consts::PI;
+
+use crate::control::{Pd, PdFeedforward};
+use crate::error::{Error, Result, require_positive};
+use crate::integrate::ExplicitRk;
+use crate::model::{Arm, ArmState, NoH, Segment, SegmentParams};
+use crate::sim::{Simulation, Trajectory};
+
+/// Which printed value of the azimuth-curvature target `κ_qd` to use in Figs. 5–6.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum KappaQ {
+    /// `κ_qd = −π/24`, printed in the text of Section V (the default).
+    #[default]
+    Text,
+    /// `κ_qd = −π/64`, printed in the captions of Figs. 5 and 6.
+    Caption,
+}
+
+impl KappaQ {
+    /// The target value in 1/m.
+    pub fn value(self) -> f64 {
+        match self {
+            KappaQ::Text => -PI / 24.0,
+            KappaQ::Caption => -PI / 64.0,
+        }
+    }
+
+    /// `"text"` or `"caption"`.
+    pub fn label(self) -> &'static str {
+        match self {
+            KappaQ::Text => "text",
+            KappaQ::Caption => "caption",
+        }
+    }
+}
+
+/// The bending-curvature target of Figs. 5–6, `|κ_θd| = π/14` 1/m.
+pub const FIG56_KAPPA_THETA: f64 = PI / 14.0;
+/// The proportional gain of Section V, `k1 = 20` (eq. 15).
+pub const PAPER_K1: f64 = 20.0;
+/// The derivative gain of Section V, `k2 = 8` (eq. 15).
+pub const PAPER_K2: f64 = 8.0;
+/// The platform target of Section VI for segment 3: `κ_3θ = −1.2`, `κ_3q = 1.8` 1/m.
+pub const PLATFORM_TARGET: Vector2<f64> = Vector2::new(-1.2, 1.8);
+
+/// One of the paper's runs: arm, targets, gains, initial state and time span.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scenario {
+    name: String,
+    arm: Arm,
+    target: Vec<Vector2<f64>>,
+    k1: f64,
+    k2: f64,
+    initial: ArmState,
+    t_end: f64,
+}
+
+impl Scenario {
+    /// A custom scenario from `t = 0` to `t_end`.
+    ///
+    /// # Errors
+    /// [`Error::DimensionMismatch`] when `target` or `initial` do not fit `arm`;
+    /// [`Error::InvalidParameter`] for a negative or non-finite gain, a non-finite target,
+    /// or `t_end` not finite and > 0.
+    pub fn new(
+        name: impl Into<String>,
+        arm: Arm,
+        target: Vec<Vector2<f64>>,
+        gains: (f64, f64),
+        initial: ArmState,
+        t_end: f64,
+    ) -> Result<Self> {
+        // Pd::new validates the gains and the target entries.
+        Pd::new(gains.0, gains.1, &target)?;
+        if target.len() != arm.n_segments() {
+            return Err(Error::DimensionMismatch {
+                field: "target".into(),
+                expected: arm.n_segments(),
+                found: target.len(),
+            });
+        }
+        if initial.n_segments() != arm.n_segments() {
+            return Err(Error::DimensionMismatch {
+                field: "initial".into(),
+                expected: arm.state_dim(),
+                found: initial.as_slice().len(),
+            });
+        }
+        require_positive("t_end", t_end)?;
+        Ok(Scenario { name: name.into(), arm, target, k1: gains.0, k2: gains.1, initial, t_end })
+    }
+
+    /// Fig. 5: two default segments, both driven to `(−π/14, κ_qd)` with `k1 = 20`,
+    /// `k2 = 8`, from the vertical arm at rest, over 10 s. "Both segments bend with the
+    /// same curvature."
+    ///
+    /// # Errors
+    /// None in practice (the set-up is valid); the signature matches the other constructors.
+    pub fn fig5(kappa_q: KappaQ) -> Result<Self> {
+        let target = vec![Vector2::new(-FIG56_KAPPA_THETA, kappa_q.value()); 2];
+        Scenario::new(
+            format!("fig5-{}", kappa_q.label()),
+            Arm::paper(2)?,
+            target,
+            (PAPER_K1, PAPER_K2),
+            ArmState::at_rest(2),
+            10.0,
+        )
+    }
+
+    /// Fig. 6: as Fig. 5 but segment 2 bends the other way, `κ_2θd = +π/14`.
+    ///
+    /// # Errors
+    /// None in practice.
+    pub fn fig6(kappa_q: KappaQ) -> Result<Self> {
+        let q = kappa_q.value();
+        let target = vec![Vector2::new(-FIG56_KAPPA_THETA, q), Vector2::new(FIG56_KAPPA_THETA, q)];
+        Scenario::new(
+            format!("fig6-{}", kappa_q.label()),
+            Arm::paper(2)?,
+            target,
+            (PAPER_K1, PAPER_K2),
+            ArmState::at_rest(2),
+            10.0,
+        )
+    }
+
+    /// Figs. 8–9 (Section VI): a three-segment arm with the platform's backbone `EI = 2`,
+    /// `c = k_el = 0.8` (other parameters the crate defaults), segment 3 driven to
+    /// [`PLATFORM_TARGET`] from the vertical while segments 1–2 are held straight, with
+    /// the gains of Section V, over 4 s.
+    ///
+    /// # Errors
+    /// None in practice.
+    pub fn platform() -> Result<Self> {
+        let segment = Segment::new(SegmentParams { stiffness: 2.0, elastic: 0.8, ..SegmentParams::default() })?;
+        let target = vec![Vector2::zeros(), Vector2::zeros(), PLATFORM_TARGET];
+        Scenario::new("platform", Arm::uniform(3, segment)?, target, (PAPER_K1, PAPER_K2), ArmState::at_rest(3), 4.0)
+    }
+
+    /// A short name (`fig5-text`, `fig6-caption`, `platform`, …), used for output folders.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// The arm.
+    pub fn arm(&self) -> &Arm {
+        &self.arm
+    }
+
+    /// The targets `κ_d`, one per segment.
+    pub fn target(&self) -> &[Vector2<f64>] {
+        &self.target
+    }
+
+    /// The gains `(k1, k2)` of eq. (15).
+    pub fn gains(&self) -> (f64, f64) {
+        (self.k1, self.k2)
+    }
+
+    /// The initial state.
+    pub fn initial(&self) -> &ArmState {
+        &self.initial
+    }
+
+    /// End of the time span (starts at 0).
+    pub fn t_end(&self) -> f64 {
+        self.t_end
+    }
+
+    /// PD with the feedforward of eq. (11) for `h = 0`: the law the proof of Theorem 1 is
+    /// about, which reaches `κ_d` exactly on the linear plant.
+    ///
+    /// # Errors
+    /// As [`PdFeedforward::linear`].
+    pub fn controller(&self) -> Result<PdFeedforward> {
+        PdFeedforward::linear(&self.arm, self.k1, self.k2, &self.target)
+    }
+
+    /// The literal PD law of eq. (15), which settles off target.
+    ///
+    /// # Errors
+    /// As [`Pd::new`].
+    pub fn literal_controller(&self) -> Result<Pd> {
+        Pd::new(self.k1, self.k2, &self.target)
+    }
+
+    /// Runs the ideal continuous closed loop (PD with feedforward, `h = 0`, Dormand–Prince
+    /// `rtol = 1e-8`, `atol = 1e-10`), sampled every `output_interval` seconds.
+    ///
+    /// # Errors
+    /// As [`Simulation::run`].
+    pub fn simulate(&self, output_interval: f64) -> Result<Trajectory> {
+        let mut law = self.controller()?;
+        Simulation::new(&self.arm, &NoH, &mut law)
+            .integrator(ExplicitRk::dopri5(1e-8, 1e-10)?)
+            .time_span(0.0, self.t_end)
+            .output_interval(output_interval)
+            .initial_state(self.initial.clone())
+            .run()
+    }
+}
+
+/// Step-response figures of one curvature component.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepMetrics {
+    /// The target value.
+    pub target: f64,
+    /// The first sample.
+    pub initial: f64,
+    /// The last sample.
+    pub final_value: f64,
+    /// Half-width of the settling band (2% of the reference step).
+    pub band: f64,
+    /// First time after which every sample stays within `band` of the target; `None` if
+    /// the last sample is outside it.
+    pub settling_time: Option<f64>,
+    /// Largest excursion beyond the target in the direction of travel, as a fraction of
+    /// the reference step (for a component whose target equals its start: the largest
+    /// `|x − target|` over the reference step). Never negative.
+    pub overshoot: f64,
+    /// `|final − target|`.
+    pub final_error: f64,
+}
+
+impl StepMetrics {
+    /// Metrics of samples `values` at `times` towards `target`, with the 2% band and the
+    /// overshoot taken relative to `reference` (the size of the step; pass the largest step
+    /// of the scenario for a component that does not move).
+    ///
+    /// # Errors
+    /// [`Error::DimensionMismatch`] when the slices differ in length or are empty;
+    /// [`Error::InvalidParameter`] unless `reference` is finite and > 0.
+    pub fn new(times: &[f64], values: &[f64], target: f64, reference: f64) -> Result<Self> {
+        if times.len() != values.len() || times.is_empty() {
+            return Err(Error::DimensionMismatch {
+                field: "values".into(),
+                expected: times.len().max(1),
+                found: values.len(),
+            });
+        }
+        require_positive("reference", reference)?;
+        let band = 0.02 * reference;
+        let initial = values[0];
+        let final_value = values[values.len() - 1];
+        let direction = (target - initial).signum();
+        let moves = target != initial;
+        let overshoot = values
+            .iter()
+            .map(|&x| if moves { (x - target) * direction } else { (x - target).abs() })
+            .fold(0.0f64, f64::max)
+            / reference;
+        let settling_time = match values.iter().rposition(|&x| (x - target).abs() > band) {
+            None => Some(times[0]),
+            Some(k) if k + 1 < values.len() => Some(times[k + 1]),
+            Some(_) => None,
+        };
+        Ok(StepMetrics {
+            target,
+            initial,
+            final_value,
+            band,
+            settling_time,
+            overshoot,
+            final_error: (final_value - target).abs(),
+        })
+    }
+
+    /// Metrics of every component of every segment of `trajectory` towards `target`
+    /// (`[κ_θ, κ_q]` per segment). The reference step of a component is its own step, or
+    /// the largest step of the run for a component that does not move.
+    ///
+    /// # Errors
+    /// [`Error::DimensionMismatch`] when `target` does not fit the trajectory or it is
+    /// empty.
+    pub fn of_trajectory(trajectory: &Trajectory, target: &[Vector2<f64>]) -> Result<Vec<[StepMetrics; 2]>> {
+        let n = trajectory.n_segments();
+        if target.len() != n {
+            return Err(Error::DimensionMismatch { field: "target".into(), expected: n, found: target.len() });
+        }
+        if trajectory.is_empty() {
+            return Err(Error::DimensionMismatch { field: "trajectory".into(), expected: 1, found: 0 });
+        }
+        let largest = (0..n)
+            .flat_map(|i| {
+                let k0 = trajectory.kappa(0, i);
+                [(target[i].x - k0.x).abs(), (target[i].y - k0.y).abs()]
+            })
+            .fold(0.0f64, f64::max);
+        let times = trajectory.times();
+        let mut out = Vec::with_capacity(n);
+        for (i, goal) in target.iter().enumerate() {
+            let metric = |c: usize| -> Result<StepMetrics> {
+                let values: Vec<f64> = (0..trajectory.len()).map(|k| trajectory.kappa(k, i)[c]).collect();
+                let step = (goal[c] - values[0]).abs();
+                let reference = if step > 0.0 {
+                    step
+                } else if largest > 0.0 {
+                    largest
+                } else {
+                    1.0
+                };
+                StepMetrics::new(times, &values, goal[c], reference)
+            };
+            out.push([metric(0)?, metric(1)?]);
+        }
+        Ok(out)
+    }
+}
