@@ -2,22 +2,27 @@
 //! segments with `k1 = 20`, `k2 = 8` (MODEL.md §7, default plant, `h = 0`).
 //!
 //! Run with `cargo run --release --example fig5`. Pass `--caption` for the captions'
-//! `κ_qd = −π/64`.
+//! `κ_qd = −π/64`, `--out DIR` to choose the output folder (default `out/fig5-text` or
+//! `out/fig5-caption`). Writes `run.csv` and `curvature`, `torque`, `backbone`, `tip_path`
+//! as SVG and PNG, and prints the final curvatures and a step-response summary.
 
+#[path = "common/mod.rs"]
+mod common;
+
+use common::{AnyError, PALETTE, Run};
+use flexarm::paper::{KappaQ, Scenario};
 use flexarm::prelude::*;
 
-fn main() -> Result<()> {
-    let caption = std::env::args().any(|a| a == "--caption");
-    let kappa_q = if caption { -PI / 64.0 } else { -PI / 24.0 };
-    let arm = Arm::paper(2)?;
-    let target = [Vector2::new(-PI / 14.0, kappa_q); 2];
+fn main() -> Result<(), AnyError> {
+    let variant = if common::has_flag("--caption") { KappaQ::Caption } else { KappaQ::Text };
+    let sc = Scenario::fig5(variant)?;
+    let (arm, target) = (sc.arm(), sc.target());
 
-    let mut with_ff = PdFeedforward::linear(&arm, 20.0, 8.0, &target)?;
-    let traj = Simulation::new(&arm, &NoH, &mut with_ff).time_span(0.0, 10.0).run()?;
-    let last = traj.len() - 1;
-    println!("Fig. 5 ({}), PD with feedforward (eq. 11 + 15):", if caption { "caption" } else { "text" });
+    let with_ff = sc.simulate(0.01)?;
+    let last = with_ff.len() - 1;
+    println!("Fig. 5 ({}), PD with feedforward (eq. 11 + 15):", variant.label());
     for (i, goal) in target.iter().enumerate() {
-        let k = traj.kappa(last, i);
+        let k = with_ff.kappa(last, i);
         println!(
             "  segment {}: kappa = ({:+.9}, {:+.9}) 1/m, target ({:+.9}, {:+.9})",
             i + 1,
@@ -28,12 +33,12 @@ fn main() -> Result<()> {
         );
     }
 
-    let mut literal = Pd::new(20.0, 8.0, &target)?;
-    let offset = literal.offset_equilibrium(&arm, &NoH)?;
-    let traj = Simulation::new(&arm, &NoH, &mut literal).time_span(0.0, 10.0).run()?;
+    let mut literal = sc.literal_controller()?;
+    let offset = literal.offset_equilibrium(arm, &NoH)?;
+    let literal_run = Simulation::new(arm, &NoH, &mut literal).time_span(0.0, sc.t_end()).run()?;
     println!("Literal PD (eq. 15, no feedforward) settles off target:");
     for (i, eq) in offset.iter().enumerate() {
-        let k = traj.kappa(last, i);
+        let k = literal_run.kappa(literal_run.len() - 1, i);
         println!(
             "  segment {}: kappa = ({:+.9}, {:+.9}) 1/m, offset equilibrium ({:+.9}, {:+.9})",
             i + 1,
@@ -43,6 +48,21 @@ fn main() -> Result<()> {
             eq.y
         );
     }
-    println!("stats: {:?}", traj.stats());
+
+    print!("{}", common::summary("Step response, PD with feedforward", &with_ff, target)?);
+    let tip = flexarm::kinematics::Backbone::from_flat(arm, &with_ff.state(last)[..4])?.tip();
+    println!(
+        "Final tip: r = ({:+.6}, {:+.6}, {:+.6}) m, θ = {:+.6} rad, q = {:+.6} rad",
+        tip.position.x, tip.position.y, tip.position.z, tip.theta, tip.q
+    );
+
+    let dir = common::output_dir(sc.name())?;
+    let runs = [
+        Run { label: "PD + feedforward (eqs. 11, 15)".into(), trajectory: &with_ff, color: PALETTE[0] },
+        Run { label: "literal PD (eq. 15)".into(), trajectory: &literal_run, color: PALETTE[1] },
+    ];
+    let title = format!("Fig. 5, κ_qd = {:.4} 1/m ({})", variant.value(), variant.label());
+    common::write_all(&dir, &title, arm, &runs, target, &[0.0, 0.1, 0.2, 0.4, 0.7, 1.2, 10.0])?;
+    println!("Output written to {}", dir.canonicalize()?.display());
     Ok(())
 }
