@@ -47,7 +47,7 @@ pub enum RateEstimator {
 }
 
 /// The rig's imperfections. [`Default`] is a plausible cable-driven rig: 500 Hz control,
-/// 12-bit absolute encoders (`Δ = 2π/4096 rad`) with `σ = 2·10⁻⁴ rad` of noise, a 5 ms
+/// 12-bit absolute encoders (`Δ = 2π/4096 rad`) with `σ = 5·10⁻⁴ rad` of noise, a 5 ms
 /// rate filter, `±60 N·m` torque limit and a 10 ms motor lag.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PlatformConfig {
@@ -71,7 +71,7 @@ impl Default for PlatformConfig {
     fn default() -> Self {
         PlatformConfig {
             sample_period: 2e-3,
-            sensor_noise: 2e-4,
+            sensor_noise: 5e-4,
             sensor_resolution: std::f64::consts::TAU / 4096.0,
             rate: RateEstimator::FilteredDifference { time_constant: 5e-3 },
             torque_limit: Some(60.0),

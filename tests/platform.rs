@@ -71,26 +71,29 @@ fn fast_ideal_sampling_approaches_the_continuous_run() {
 #[test]
 fn emulated_rig_stays_in_band_of_the_ideal_run_and_settles_within_sensor_resolution() {
     let sc = Scenario::platform().unwrap();
-    let config = PlatformConfig::default();
-    let run = platform_run(config, sc.t_end());
     let ideal = sc.simulate(0.01).unwrap();
-    let band = max_deviation(&run.trajectory, &ideal);
-    // Stated band: delay of sampling + filter + motor lag, noise and quantisation together
-    // stay below 0.05 1/m against a 1.8 1/m step (measured: 0.033).
-    assert!(band < 0.05, "deviation from the ideal run: {band}");
-    // After 3 s, every component of every segment is within the curvature resolution Δ/l.
-    let resolution = config.curvature_resolution(sc.arm().segments()[2].length());
-    let traj = &run.trajectory;
-    let mut worst: f64 = 0.0;
-    for k in 0..traj.len() {
-        if traj.times()[k] < 3.0 {
-            continue;
-        }
-        for (i, goal) in sc.target().iter().enumerate() {
-            worst = worst.max((traj.kappa(k, i) - goal).abs().max());
+    let (mut band, mut worst): (f64, f64) = (0.0, 0.0);
+    let mut resolution = 0.0;
+    for seed in 0..4 {
+        let config = PlatformConfig { seed, ..PlatformConfig::default() };
+        resolution = config.curvature_resolution(sc.arm().segments()[2].length());
+        let run = platform_run(config, sc.t_end());
+        band = band.max(max_deviation(&run.trajectory, &ideal));
+        // After 3 s, every component of every segment is within the curvature resolution Δ/l.
+        let traj = &run.trajectory;
+        for k in 0..traj.len() {
+            if traj.times()[k] < 3.0 {
+                continue;
+            }
+            for (i, goal) in sc.target().iter().enumerate() {
+                worst = worst.max((traj.kappa(k, i) - goal).abs().max());
+            }
         }
     }
     eprintln!("band {band}, final error {worst}, resolution {resolution}");
+    // Stated band: the delays of sampling, rate filter and motor lag, with noise and
+    // quantisation, stay below 0.05 1/m against a 1.8 1/m step (measured: 0.033).
+    assert!(band < 0.05, "deviation from the ideal run: {band}");
     assert!(worst <= resolution, "final error {worst} vs resolution {resolution}");
 }
 
