@@ -58,8 +58,8 @@ fn main() -> Result<(), AnyError> {
 
     let dir = common::output_dir(sc.name())?;
     let runs = [
-        Run { label: "PD + feedforward (eqs. 11, 15)".into(), trajectory: &with_ff, color: PALETTE[0] },
-        Run { label: "literal PD (eq. 15)".into(), trajectory: &literal_run, color: PALETTE[1] },
+        Run { label: "PD + feedforward (eqs. 11, 15)".into(), trajectory: &with_ff, color: PALETTE[0], width: 2 },
+        Run { label: "literal PD (eq. 15)".into(), trajectory: &literal_run, color: PALETTE[1], width: 2 },
     ];
     let title = format!("Fig. 5, κ_qd = {:.4} 1/m ({})", variant.value(), variant.label());
     common::write_all(&dir, &title, arm, &runs, target, &[0.0, 0.1, 0.2, 0.4, 0.7, 1.2, 10.0])?;

@@ -39,7 +39,7 @@ fn main() -> Result<(), AnyError> {
     }
 
     let dir = common::output_dir(sc.name())?;
-    let runs = [Run { label: "PD + feedforward (eqs. 11, 15)".into(), trajectory: &run, color: PALETTE[0] }];
+    let runs = [Run { label: "PD + feedforward (eqs. 11, 15)".into(), trajectory: &run, color: PALETTE[0], width: 2 }];
     let title = format!("Fig. 6, κ_qd = {:.4} 1/m ({})", variant.value(), variant.label());
     common::write_all(&dir, &title, arm, &runs, target, &[0.0, 0.1, 0.2, 0.4, 0.7, 1.2, 10.0])?;
     println!("Output written to {}", dir.canonicalize()?.display());

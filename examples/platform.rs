@@ -69,8 +69,8 @@ fn main() -> Result<(), AnyError> {
 
     let dir = common::output_dir(sc.name())?;
     let runs = [
-        Run { label: "emulated rig".into(), trajectory: emulated, color: PALETTE[1] },
-        Run { label: "ideal continuous".into(), trajectory: &ideal, color: PALETTE[0] },
+        Run { label: "emulated rig".into(), trajectory: emulated, color: PALETTE[1], width: 1 },
+        Run { label: "ideal continuous".into(), trajectory: &ideal, color: PALETTE[0], width: 2 },
     ];
     let title = "Figs. 8–9, platform: segment 3 to (−1.2, 1.8) 1/m";
     common::write_all(&dir, title, arm, &runs, target, &[0.0, 0.05, 0.1, 0.2, 0.4, 0.8, 4.0])?;

@@ -171,7 +171,7 @@ fn examples_write_valid_non_trivial_svg_and_png_files() {
     let sc = Scenario::fig5(KappaQ::Text).unwrap();
     let traj = sc.simulate(0.02).unwrap();
     let dir = temp_dir("fig5");
-    let runs = [Run { label: "PD + feedforward".into(), trajectory: &traj, color: PALETTE[0] }];
+    let runs = [Run { label: "PD + feedforward".into(), trajectory: &traj, color: PALETTE[0], width: 2 }];
     let files = common::write_all(&dir, "Fig. 5", sc.arm(), &runs, sc.target(), &[0.0, 0.2, 1.0, 10.0]).unwrap();
     assert_eq!(files.len(), 9);
     let csv = std::fs::read_to_string(dir.join("run.csv")).unwrap();

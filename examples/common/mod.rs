@@ -32,6 +32,9 @@ pub struct Run<'a> {
     pub trajectory: &'a Trajectory,
     /// Line colour.
     pub color: RGBColor,
+    /// Line width in pixels. Use 1 for noisy signals: plotters joins thick polylines with
+    /// unlimited miters, which turn every sharp zig-zag into a long spike in the PNG.
+    pub width: u32,
 }
 
 /// Colours of the runs, in order.
@@ -183,14 +186,11 @@ impl Figure for TimeSeries<'_> {
                 .draw()?;
             for run in self.runs {
                 let tr = run.trajectory;
-                let color = run.color;
+                let style = run.color.stroke_width(run.width);
                 chart
-                    .draw_series(LineSeries::new(
-                        (0..tr.len()).map(|k| (tr.times()[k], value(tr, k))),
-                        color.stroke_width(2),
-                    ))?
+                    .draw_series(LineSeries::new((0..tr.len()).map(|k| (tr.times()[k], value(tr, k))), style))?
                     .label(run.label.clone())
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
             }
             if self.quantity == Quantity::Curvature {
                 let goal = self.target[i][c];
@@ -234,20 +234,24 @@ fn up(p: &Vector3<f64>) -> (f64, f64, f64) {
     (p.x, p.z, p.y)
 }
 
-/// A 3D box around `points`; with `equal` every axis gets the largest span (true shape).
-fn box_3d(points: &[Vector3<f64>], equal: bool, min_span: f64) -> [std::ops::Range<f64>; 3] {
+/// A 3D box around `points` (plotters order: x, vertical z, y). The two horizontal axes
+/// share one span, so the horizontal plane is not distorted; the vertical axis is fitted on
+/// its own. Returns the ranges and the horizontal magnification relative to the vertical.
+fn box_3d(points: &[Vector3<f64>], min_span: f64) -> ([std::ops::Range<f64>; 3], f64) {
     let mut lo = Vector3::repeat(f64::INFINITY);
     let mut hi = Vector3::repeat(f64::NEG_INFINITY);
     for p in points {
         lo = lo.inf(p);
         hi = hi.sup(p);
     }
-    let mut span = (hi - lo).max().max(min_span);
-    if !equal {
-        span = 0.0;
-    }
-    let r = |c: usize| padded_range(lo[c], hi[c], span.max(min_span));
-    [r(0), r(2), r(1)]
+    let horizontal = (hi.x - lo.x).max(hi.y - lo.y).max(min_span);
+    let vertical = (hi.z - lo.z).max(min_span);
+    let ranges = [
+        padded_range(lo.x, hi.x, horizontal),
+        padded_range(lo.z, hi.z, vertical),
+        padded_range(lo.y, hi.y, horizontal),
+    ];
+    (ranges, vertical / horizontal)
 }
 
 /// The chart type of the 3D figures.
@@ -257,6 +261,7 @@ fn draw_3d_axes<'a, DB: DrawingBackend>(
     area: &'a DrawingArea<DB, Shift>,
     title: &str,
     ranges: [std::ops::Range<f64>; 3],
+    magnification: f64,
 ) -> Result<Chart3d<'a, DB>, AnyError>
 where
     DB::ErrorType: 'static,
@@ -267,7 +272,7 @@ where
     chart.with_projection(|mut pb| {
         pb.yaw = 0.6;
         pb.pitch = 0.25;
-        pb.scale = 0.8;
+        pb.scale = 0.72;
         pb.into_matrix()
     });
     // Enough decimals to tell neighbouring ticks (about 5 per axis) apart.
@@ -285,8 +290,13 @@ where
         .y_formatter(&fy)
         .z_formatter(&fz)
         .draw()?;
+    let note = if (magnification - 1.0).abs() > 0.05 {
+        format!("axes in m: x (left), y (right), z vertical; base at the origin; horizontal scale ×{magnification:.1}")
+    } else {
+        "axes in m: x (left), y (right), z vertical; base at the origin".to_string()
+    };
     area.draw(&Text::new(
-        "axes in m: x (left), y (right), z vertical; base at the origin",
+        note,
         (20, area.dim_in_pixel().1 as i32 - 24),
         ("sans-serif", 14).into_font().color(&BLACK.mix(0.7)),
     ))?;
@@ -336,7 +346,8 @@ impl Figure for Backbone3d<'_> {
             all.extend(b.points(16)?);
         }
         all.extend(goal.points(16)?);
-        let mut chart = draw_3d_axes(root, &self.title, box_3d(&all, true, 0.1))?;
+        let (ranges, magnification) = box_3d(&all, 0.05);
+        let mut chart = draw_3d_axes(root, &self.title, ranges, magnification)?;
         let n = shapes.len();
         for (j, (t, b)) in shapes.iter().enumerate() {
             let color = instant_color(j, n);
@@ -396,13 +407,15 @@ impl Figure for TipPath<'_> {
         let goal = Backbone::from_arm(self.arm, self.target)?.tip().position;
         let mut all: Vec<Vector3<f64>> = paths.iter().flatten().copied().collect();
         all.push(goal);
-        let mut chart = draw_3d_axes(root, &self.title, box_3d(&all, false, 0.01))?;
+        let (ranges, magnification) = box_3d(&all, 0.002);
+        let mut chart = draw_3d_axes(root, &self.title, ranges, magnification)?;
         for (run, path) in self.runs.iter().zip(&paths) {
             let color = run.color;
+            let style = color.stroke_width(run.width);
             chart
-                .draw_series(LineSeries::new(path.iter().map(up), color.stroke_width(2)))?
+                .draw_series(LineSeries::new(path.iter().map(up), style))?
                 .label(run.label.clone())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
             if let (Some(first), Some(last)) = (path.first(), path.last()) {
                 chart.draw_series([Circle::new(up(first), 4, color.filled()), Circle::new(up(last), 5, color)])?;
             }
