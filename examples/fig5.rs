@@ -63,6 +63,9 @@ fn main() -> Result<(), AnyError> {
     ];
     let title = format!("Fig. 5, κ_qd = {:.4} 1/m ({})", variant.value(), variant.label());
     common::write_all(&dir, &title, arm, &runs, target, &[0.0, 0.1, 0.2, 0.4, 0.7, 1.2, 10.0])?;
+    for copy in common::docs_copies(&dir, sc.name(), &["curvature", "backbone"], 760)? {
+        println!("Docs copy: {}", copy.display());
+    }
     println!("Output written to {}", dir.canonicalize()?.display());
     Ok(())
 }

@@ -42,6 +42,9 @@ fn main() -> Result<(), AnyError> {
     let runs = [Run { label: "PD + feedforward (eqs. 11, 15)".into(), trajectory: &run, color: PALETTE[0], width: 2 }];
     let title = format!("Fig. 6, κ_qd = {:.4} 1/m ({})", variant.value(), variant.label());
     common::write_all(&dir, &title, arm, &runs, target, &[0.0, 0.1, 0.2, 0.4, 0.7, 1.2, 10.0])?;
+    for copy in common::docs_copies(&dir, sc.name(), &["curvature", "backbone"], 760)? {
+        println!("Docs copy: {}", copy.display());
+    }
     println!("Output written to {}", dir.canonicalize()?.display());
     Ok(())
 }

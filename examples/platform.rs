@@ -16,11 +16,7 @@ use flexarm::platform::{PlatformConfig, PlatformSimulation, RateEstimator};
 use flexarm::prelude::*;
 
 fn main() -> Result<(), AnyError> {
-    let args: Vec<String> = std::env::args().collect();
-    let seed = match args.iter().position(|a| a == "--seed") {
-        Some(i) => args.get(i + 1).ok_or("--seed needs a number")?.parse()?,
-        None => 0,
-    };
+    let seed = common::flag_value("--seed")?.map(|s| s.parse()).transpose()?.unwrap_or(0);
     let sc = Scenario::platform()?;
     let (arm, target) = (sc.arm(), sc.target());
     let config = PlatformConfig { seed, ..PlatformConfig::default() };
@@ -74,6 +70,9 @@ fn main() -> Result<(), AnyError> {
     ];
     let title = "Figs. 8–9, platform: segment 3 to (−1.2, 1.8) 1/m";
     common::write_all(&dir, title, arm, &runs, target, &[0.0, 0.05, 0.1, 0.2, 0.4, 0.8, 4.0])?;
+    for copy in common::docs_copies(&dir, sc.name(), &["curvature", "backbone"], 760)? {
+        println!("Docs copy: {}", copy.display());
+    }
     println!("Output written to {}", dir.canonicalize()?.display());
     Ok(())
 }

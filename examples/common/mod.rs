@@ -58,13 +58,48 @@ pub fn register_fonts() -> Result<(), AnyError> {
 
 /// The output folder: `--out DIR` if given, else `out/<name>`; created if missing.
 pub fn output_dir(name: &str) -> Result<PathBuf, AnyError> {
-    let args: Vec<String> = std::env::args().collect();
-    let dir = match args.iter().position(|a| a == "--out") {
-        Some(i) => PathBuf::from(args.get(i + 1).ok_or("--out needs a folder")?),
+    let dir = match flag_value("--out")? {
+        Some(d) => PathBuf::from(d),
         None => Path::new("out").join(name),
     };
     std::fs::create_dir_all(&dir)?;
     Ok(dir)
+}
+
+/// The value after `flag` on the command line (`--flag VALUE`), if the flag was given.
+pub fn flag_value(flag: &str) -> Result<Option<String>, AnyError> {
+    let args: Vec<String> = std::env::args().collect();
+    match args.iter().position(|a| a == flag) {
+        Some(i) => Ok(Some(args.get(i + 1).ok_or(format!("{flag} needs a value"))?.clone())),
+        None => Ok(None),
+    }
+}
+
+/// With `--docs DIR`: writes downscaled copies (`width` pixels wide) of the PNG figures
+/// `stems` from `dir` into `DIR` as `<prefix>-<stem>.png`, for the README.
+pub fn docs_copies(dir: &Path, prefix: &str, stems: &[&str], width: u32) -> Result<Vec<PathBuf>, AnyError> {
+    let Some(docs) = flag_value("--docs")? else { return Ok(Vec::new()) };
+    let docs = PathBuf::from(docs);
+    std::fs::create_dir_all(&docs)?;
+    let mut written = Vec::new();
+    for stem in stems {
+        let img = image::open(dir.join(format!("{stem}.png")))?;
+        let height = (img.height() as f64 * width as f64 / img.width() as f64).round() as u32;
+        let small = img.resize_exact(width, height, image::imageops::FilterType::Triangle).to_rgba8();
+        // A 64-colour palette keeps the copies small enough to commit.
+        let quant = color_quant::NeuQuant::new(10, 64, small.as_raw());
+        let indices: Vec<u8> = small.pixels().map(|p| quant.index_of(&p.0) as u8).collect();
+        let path = docs.join(format!("{prefix}-{stem}.png"));
+        let file = std::io::BufWriter::new(std::fs::File::create(&path)?);
+        let mut encoder = png::Encoder::new(file, width, height);
+        encoder.set_color(png::ColorType::Indexed);
+        encoder.set_depth(png::BitDepth::Eight);
+        encoder.set_palette(quant.color_map_rgb());
+        encoder.set_compression(png::Compression::Best);
+        encoder.write_header()?.write_image_data(&indices)?;
+        written.push(path);
+    }
+    Ok(written)
 }
 
 /// Whether `flag` was passed on the command line.
