@@ -197,3 +197,54 @@ fn examples_write_valid_non_trivial_svg_and_png_files() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn step_metrics_match_closed_forms_of_first_and_second_order_responses() {
+    let times: Vec<f64> = (0..=20000).map(|k| k as f64 * 1e-3).collect();
+    // First order x = 2(1 − e^{−t}): 2% settling at ln 50, no overshoot.
+    let first: Vec<f64> = times.iter().map(|t| 2.0 * (1.0 - (-t).exp())).collect();
+    let m = StepMetrics::new(&times, &first, 2.0, 2.0).unwrap();
+    assert!((m.settling_time.unwrap() - 50f64.ln()).abs() < 1.5e-3);
+    assert_eq!(m.overshoot, 0.0);
+    // Second order, ζ = 0.5, ω = 3: overshoot e^{−πζ/√(1−ζ²)} = 16.30%.
+    let (zeta, omega): (f64, f64) = (0.5, 3.0);
+    let wd = omega * (1.0 - zeta * zeta).sqrt();
+    let second: Vec<f64> = times
+        .iter()
+        .map(|&t| 1.0 - (-zeta * omega * t).exp() * ((wd * t).cos() + zeta * omega / wd * (wd * t).sin()))
+        .collect();
+    let m = StepMetrics::new(&times, &second, 1.0, 1.0).unwrap();
+    let expected = (-PI * zeta / (1.0 - zeta * zeta).sqrt()).exp();
+    assert!((m.overshoot - expected).abs() < 1e-5, "{} vs {expected}", m.overshoot);
+    // Settled: the envelope e^{−ζωt}/√(1−ζ²) has fallen below 2% by then.
+    let envelope_time = (0.02 * (1.0 - zeta * zeta).sqrt()).ln() / (-zeta * omega);
+    assert!(m.settling_time.unwrap() <= envelope_time + 1e-3);
+    // A run that ends outside the band has not settled.
+    let m = StepMetrics::new(&times[..100], &first[..100], 2.0, 2.0).unwrap();
+    assert_eq!(m.settling_time, None);
+    assert!(matches!(StepMetrics::new(&times, &first[..10], 2.0, 2.0), Err(Error::DimensionMismatch { .. })));
+    assert!(matches!(StepMetrics::new(&times, &first, 2.0, 0.0), Err(Error::InvalidParameter { .. })));
+}
+
+#[test]
+fn scenario_constructor_validates_its_inputs() {
+    let arm = Arm::paper(2).unwrap();
+    let target = vec![Vector2::zeros(); 2];
+    assert!(Scenario::new("ok", arm.clone(), target.clone(), (1.0, 1.0), ArmState::at_rest(2), 1.0).is_ok());
+    assert!(matches!(
+        Scenario::new("x", arm.clone(), vec![Vector2::zeros()], (1.0, 1.0), ArmState::at_rest(2), 1.0),
+        Err(Error::DimensionMismatch { .. })
+    ));
+    assert!(matches!(
+        Scenario::new("x", arm.clone(), target.clone(), (-1.0, 1.0), ArmState::at_rest(2), 1.0),
+        Err(Error::InvalidParameter { .. })
+    ));
+    assert!(matches!(
+        Scenario::new("x", arm.clone(), target.clone(), (1.0, 1.0), ArmState::at_rest(3), 1.0),
+        Err(Error::DimensionMismatch { .. })
+    ));
+    assert!(matches!(
+        Scenario::new("x", arm, target, (1.0, 1.0), ArmState::at_rest(2), f64::NAN),
+        Err(Error::InvalidParameter { .. })
+    ));
+}
