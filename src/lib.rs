@@ -29,6 +29,7 @@
 //! | [`kinematics`] | eq. 1, Figs. 2–3 | curvatures → 3D backbone [`Backbone`](kinematics::Backbone), tip pose and frame |
 //! | [`paper`] | Sections V–VI | the paper's scenarios ([`Scenario`](paper::Scenario)), step-response metrics |
 //! | [`platform`] | Section VI | emulated rig: sensors, rate filter, ZOH, saturation, motor lag |
+//! | [`scenario`] | Sections V–VI | [`Scenario`](scenario::Scenario) files (TOML/JSON) and the paper's runs built in |
 //!
 //! ## Where the crate departs from the printed paper
 //!
@@ -61,6 +62,7 @@
 #![warn(missing_docs)]
 
 pub mod control;
+pub mod csv;
 pub mod error;
 pub mod integrate;
 pub mod kinematics;
@@ -68,6 +70,7 @@ pub mod model;
 pub mod observe;
 pub mod paper;
 pub mod platform;
+pub mod scenario;
 pub mod sim;
 
 pub use error::{Error, FailureKind, IntegrationError, Result};

@@ -1,0 +1,208 @@
+//! The `flexarm` binary: every subcommand and every class of bad input, run as a user
+//! would (exit status, the one-line message, the files written).
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::{Command, Output, Stdio};
+
+use flexarm::scenario::{Format, Scenario};
+
+fn flexarm(args: &[&str], stdin: Option<&str>) -> Output {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_flexarm"))
+        .args(args)
+        .stdin(if stdin.is_some() { Stdio::piped() } else { Stdio::null() })
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("the binary runs");
+    if let Some(text) = stdin {
+        child.stdin.take().unwrap().write_all(text.as_bytes()).unwrap();
+    }
+    child.wait_with_output().unwrap()
+}
+
+fn scratch(name: &str, contents: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("flexarm-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join(name);
+    std::fs::write(&path, contents).unwrap();
+    path
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// Asserts exit status 2 and a single stderr line containing every `needle`.
+fn assert_bad_input(o: &Output, needles: &[&str]) {
+    let err = stderr(o);
+    assert_eq!(o.status.code(), Some(2), "stderr: {err}");
+    assert_eq!(err.lines().count(), 1, "one line expected: {err}");
+    assert!(!err.contains("panicked") && !err.contains("backtrace"), "{err}");
+    for n in needles {
+        assert!(err.contains(n), "`{n}` missing from: {err}");
+    }
+}
+
+#[test]
+fn scenarios_lists_every_built_in() {
+    let o = flexarm(&["scenarios"], None);
+    assert!(o.status.success());
+    let names: Vec<String> = String::from_utf8(o.stdout).unwrap().lines().map(str::to_owned).collect();
+    for required in ["fig5", "fig5-caption", "fig6", "fig6-caption", "platform", "fig5-bench"] {
+        assert!(names.iter().any(|n| n == required), "{required} missing: {names:?}");
+    }
+}
+
+#[test]
+fn scenario_prints_a_template_that_parses_back_to_the_built_in() {
+    let o = flexarm(&["scenario", "fig6"], None);
+    assert!(o.status.success());
+    let text = String::from_utf8(o.stdout).unwrap();
+    assert_eq!(Scenario::parse(&text, Format::Toml).unwrap(), Scenario::built_in("fig6").unwrap());
+    assert_bad_input(&flexarm(&["scenario", "fig7"], None), &["fig7", "fig5"]);
+}
+
+#[test]
+fn simulate_writes_the_contracted_csv() {
+    let o = flexarm(&["simulate", "fig5"], None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let csv = String::from_utf8(o.stdout).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(
+        lines.next().unwrap(),
+        "t,kappa_theta_1,kappa_q_1,dkappa_theta_1,dkappa_q_1,tau_theta_1,tau_q_1,\
+         kappa_theta_2,kappa_q_2,dkappa_theta_2,dkappa_q_2,tau_theta_2,tau_q_2,tip_x,tip_y,tip_z"
+    );
+    let rows: Vec<Vec<f64>> = lines.map(|l| l.split(',').map(|v| v.parse().unwrap()).collect()).collect();
+    assert_eq!(rows.len(), 1001);
+    let last = rows.last().unwrap();
+    assert_eq!(last[0], 10.0);
+    assert!(
+        (last[1] + std::f64::consts::PI / 14.0).abs() < 1e-6 && (last[8] + std::f64::consts::PI / 24.0).abs() < 1e-6
+    );
+    // Bent arm: the tip has left the vertical axis but is still below the straight height 1 m.
+    assert!(last[15].hypot(last[14]) > 0.01 && last[15] < 1.0 && rows[0][15] == 1.0);
+}
+
+#[test]
+fn template_piped_back_reproduces_every_built_in_run_bit_for_bit() {
+    for name in Scenario::BUILT_IN {
+        let template = String::from_utf8(flexarm(&["scenario", name], None).stdout).unwrap();
+        let direct = flexarm(&["simulate", name], None);
+        let piped = flexarm(&["simulate", "-"], Some(&template));
+        assert!(direct.status.success() && piped.status.success(), "{name}: {}", stderr(&piped));
+        assert!(direct.stdout == piped.stdout, "{name}: piped run differs");
+    }
+}
+
+#[test]
+fn simulate_out_writes_a_file_and_json_scenarios_work() {
+    let json = scratch("bench.json", &Scenario::built_in("fig5-bench").unwrap().to_json());
+    let out = json.with_extension("csv");
+    let o = flexarm(&["simulate", json.to_str().unwrap(), "--out", out.to_str().unwrap()], None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(o.stdout.is_empty());
+    let csv = std::fs::read_to_string(&out).unwrap();
+    let last: Vec<f64> = csv.lines().last().unwrap().split(',').map(|v| v.parse().unwrap()).collect();
+    // fig5-bench reference (issue 5).
+    assert!((last[1] - -0.208397863149).abs() < 1e-9 && (last[2] - -0.121555060172).abs() < 1e-9);
+}
+
+const TEMPLATE: &str = "segments = 2\nt_end = 1.0\noutput_dt = 0.1\n[plant]\ninertia = 0.05\n[target]\n\
+kappa = [[-0.2, -0.1], [-0.2, -0.1]]\n[controller]\nlaw = \"pd-feedforward\"\nk1 = 20.0\nk2 = 8.0\n\
+[h]\nmodel = \"sine-viscous\"\na = -0.3\nmu = -0.1\n[integrator]\nmethod = \"dopri5\"\n";
+
+fn run_toml(name: &str, text: &str) -> (Output, String) {
+    let path = scratch(name, text);
+    let p = path.to_str().unwrap().to_owned();
+    (flexarm(&["simulate", &p], None), p)
+}
+
+#[test]
+fn the_test_template_is_valid() {
+    let (o, _) = run_toml("ok.toml", TEMPLATE);
+    assert!(o.status.success(), "{}", stderr(&o));
+}
+
+#[test]
+fn missing_empty_and_unparsable_files_are_one_line_errors() {
+    assert_bad_input(&flexarm(&["simulate", "/nonexistent/x.toml"], None), &["/nonexistent/x.toml", "cannot read"]);
+    assert_bad_input(&flexarm(&["simulate", "nosuchname"], None), &["nosuchname", "built-in"]);
+    let (o, p) = run_toml("empty.toml", "  \n");
+    assert_bad_input(&o, &[&p, "empty"]);
+    let (o, p) = run_toml("garbage.toml", "this is not [ toml or json\n");
+    assert_bad_input(&o, &[&p, "line 1"]);
+    let json = scratch("broken.json", "{\"segments\": 2,");
+    assert_bad_input(&flexarm(&["simulate", json.to_str().unwrap()], None), &["broken.json"]);
+}
+
+#[test]
+fn structural_errors_name_key_and_line() {
+    let cases = [
+        ("inertia = 0.05", "inertia = 0.05\nmass = 1.0", &["plant.mass", "line 6", "unknown field"][..]),
+        ("k1 = 20.0", "k1 = \"twenty\"", &["controller.k1", "line 10", "invalid type"]),
+        ("method = \"dopri5\"", "method = \"euler\"", &["integrator.method", "line 17", "euler"]),
+        ("law = \"pd-feedforward\"", "law = \"pid\"", &["controller.law", "line 9", "pid"]),
+        ("model = \"sine-viscous\"", "model = \"coulomb\"", &["coulomb"]),
+        ("segments = 2", "segments = 2.5", &["segments", "line 1"]),
+    ];
+    for (from, to, needles) in cases {
+        let (o, p) = run_toml("structural.toml", &TEMPLATE.replacen(from, to, 1));
+        let mut all = vec![p.as_str()];
+        all.extend_from_slice(needles);
+        assert_bad_input(&o, &all);
+    }
+    let (o, _) =
+        run_toml("class.toml", &format!("{TEMPLATE}[uncertainty]\nclass = \"either\"\neta1 = 1.0\neta2 = 0.3\n"));
+    assert_bad_input(&o, &["uncertainty.class", "either"]);
+}
+
+#[test]
+fn invalid_values_name_key_and_line() {
+    let cases = [
+        ("inertia = 0.05", "inertia = -0.05", "plant.inertia (line 5)"),
+        ("inertia = 0.05", "inertia = nan", "plant.inertia (line 5)"),
+        ("segments = 2", "segments = 0", "segments (line 1)"),
+        ("segments = 2", "segments = 1000000000000", "segments (line 1)"),
+        ("t_end = 1.0", "t_end = -1.0", "t_end (line 2)"),
+        ("output_dt = 0.1", "output_dt = 0.0", "output_dt (line 3)"),
+        ("k2 = 8.0", "k2 = -8.0", "controller.k2 (line 11)"),
+        ("a = -0.3", "a = inf", "h.a (line 14)"),
+        ("kappa = [[-0.2, -0.1], [-0.2, -0.1]]", "kappa = [[-0.2, -0.1]]", "target.kappa (line 7)"),
+        ("kappa = [[-0.2, -0.1], [-0.2, -0.1]]", "kappa = [[-0.2, nan], [-0.2, -0.1]]", "target.kappa[0][1] (line 7)"),
+        ("method = \"dopri5\"", "method = \"dopri5\"\nrtol = 0.0", "integrator.rtol (line 18)"),
+        ("method = \"dopri5\"", "method = \"rk4\"\ndt = -1e-3", "integrator.dt (line 18)"),
+    ];
+    for (from, to, needle) in cases {
+        let (o, p) = run_toml("value.toml", &TEMPLATE.replacen(from, to, 1));
+        assert_bad_input(&o, &[&p, needle]);
+    }
+    let (o, _) = run_toml("initial.toml", &format!("{TEMPLATE}[initial]\ndkappa = [[0.0, 0.0]]\n"));
+    assert_bad_input(&o, &["initial.dkappa", "expected 2"]);
+}
+
+#[test]
+fn a_diverging_run_exits_3_and_keeps_the_csv_up_to_then() {
+    let text = TEMPLATE
+        .replace("inertia = 0.05", "inertia = 1e-6\ndamping = 0.0\nstiffness = 1e-3\nlength = 10.0")
+        .replace("model = \"sine-viscous\"\na = -0.3\nmu = -0.1", "model = \"none\"")
+        .replace("k1 = 20.0", "k1 = 0.0")
+        .replace("k2 = 8.0", "k2 = 0.0")
+        .replace("output_dt = 0.1", "output_dt = 0.01")
+        + "[initial]\nkappa = [[0.1, 0.0], [0.0, 0.0]]\n";
+    let path = scratch("diverge.toml", &text);
+    let out = path.with_extension("csv");
+    let o = flexarm(&["simulate", path.to_str().unwrap(), "--out", out.to_str().unwrap()], None);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(3), "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(err.contains("diverged at t = 0.3"), "{err}");
+    let csv = std::fs::read_to_string(&out).unwrap();
+    let last_t: f64 = csv.lines().last().unwrap().split(',').next().unwrap().parse().unwrap();
+    assert!(
+        csv.lines().count() > 30 && (0.3..0.4).contains(&last_t),
+        "{} rows, last t = {last_t}",
+        csv.lines().count()
+    );
+}

@@ -1,0 +1,175 @@
+//! Scenario files: parsing, validation with key names, built-ins and exact round trips.
+
+use flexarm::scenario::{Format, RunError, Scenario, toml_line_of};
+
+fn parse_toml(text: &str) -> Scenario {
+    Scenario::parse(text, Format::Toml).unwrap_or_else(|e| panic!("{e}\n{text}"))
+}
+
+const FIG5: &str = r#"
+segments = 2
+t_end = 10.0
+output_dt = 0.01
+[plant]
+inertia = 0.05
+damping = 0.5
+elastic = 0.8
+stiffness = 2.0
+length = 0.5
+[target]
+kappa = [[-0.2243994752564138, -0.1308996938995747], [-0.2243994752564138, -0.1308996938995747]]
+[initial]
+kappa = [[0.0, 0.0], [0.0, 0.0]]
+dkappa = [[0.0, 0.0], [0.0, 0.0]]
+[controller]
+law = "pd-feedforward"
+feedforward = "model"
+k1 = 20.0
+k2 = 8.0
+[h]
+model = "sine-viscous"
+a = -0.3
+mu = -0.1
+[uncertainty]
+class = "both"
+eta1 = 1.0
+eta2 = 0.3
+[integrator]
+method = "dopri5"
+rtol = 1e-8
+atol = 1e-10
+dt = 1e-3
+"#;
+
+#[test]
+fn the_issue_template_parses_and_runs() {
+    let s = parse_toml(FIG5);
+    let traj = s.run().unwrap();
+    assert_eq!(traj.len(), 1001);
+    assert_eq!(traj.times().last(), Some(&10.0));
+    // Feedforward from the plant's own model: on target.
+    let k = traj.kappa(1000, 1);
+    assert!((k.x + std::f64::consts::PI / 14.0).abs() < 1e-6 && (k.y + std::f64::consts::PI / 24.0).abs() < 1e-6);
+}
+
+#[test]
+fn every_built_in_round_trips_through_toml_and_json_bit_for_bit() {
+    for name in Scenario::BUILT_IN {
+        let s = Scenario::built_in(name).unwrap();
+        let toml = s.to_toml();
+        assert_eq!(parse_toml(&toml), s, "{name}:\n{toml}");
+        assert_eq!(Scenario::parse(&s.to_json(), Format::Json).unwrap(), s, "{name}");
+    }
+    assert!(Scenario::built_in("fig7").is_none());
+}
+
+#[test]
+fn built_in_fig5_bench_reproduces_the_published_reference() {
+    let traj = Scenario::built_in("fig5-bench").unwrap().run().unwrap();
+    let k = traj.kappa(traj.len() - 1, 0);
+    assert!((k.x - -0.208397863149).abs() < 1e-9 && (k.y - -0.121555060172).abs() < 1e-9, "{k}");
+}
+
+fn invalid_key(text: &str) -> String {
+    match parse_toml(text).prepare() {
+        Err(e) => e.key,
+        Ok(_) => panic!("accepted:\n{text}"),
+    }
+}
+
+#[test]
+fn every_invalid_value_is_reported_with_its_key() {
+    let cases = [
+        ("inertia = 0.05", "inertia = -0.05", "plant.inertia"),
+        ("inertia = 0.05", "inertia = nan", "plant.inertia"),
+        ("length = 0.5", "length = 0.0", "plant.length"),
+        ("stiffness = 2.0", "stiffness = inf", "plant.stiffness"),
+        ("damping = 0.5", "damping = -1.0", "plant.damping"),
+        ("elastic = 0.8", "elastic = -0.8", "plant.elastic"),
+        ("segments = 2", "segments = 0", "segments"),
+        ("segments = 2", "segments = 1000000000000", "segments"),
+        ("t_end = 10.0", "t_end = 0.0", "t_end"),
+        ("t_end = 10.0", "t_end = -inf", "t_end"),
+        ("output_dt = 0.01", "output_dt = 0.0", "output_dt"),
+        ("output_dt = 0.01", "output_dt = 1e-12", "output_dt"),
+        ("k1 = 20.0", "k1 = -20.0", "controller.k1"),
+        ("k2 = 8.0", "k2 = nan", "controller.k2"),
+        ("rtol = 1e-8", "rtol = 0.0", "integrator.rtol"),
+        ("atol = 1e-10", "atol = -1e-10", "integrator.atol"),
+        ("eta1 = 1.0", "eta1 = -1.0", "uncertainty.eta1"),
+        ("a = -0.3", "a = inf", "h.a"),
+        (
+            "kappa = [[-0.2243994752564138, -0.1308996938995747], [-0.2243994752564138, -0.1308996938995747]]",
+            "kappa = [[-0.2243994752564138, -0.1308996938995747]]",
+            "target.kappa",
+        ),
+        (
+            "kappa = [[-0.2243994752564138, -0.1308996938995747], [-0.2243994752564138, -0.1308996938995747]]",
+            "kappa = [[-0.2243994752564138, nan], [-0.2243994752564138, -0.1308996938995747]]",
+            "target.kappa[0][1]",
+        ),
+        ("dkappa = [[0.0, 0.0], [0.0, 0.0]]", "dkappa = [[0.0, 0.0], [0.0, 0.0], [0.0, 0.0]]", "initial.dkappa"),
+    ];
+    for (from, to, key) in cases {
+        assert!(FIG5.contains(from), "{from}");
+        let text = FIG5.replacen(from, to, 1);
+        assert_eq!(invalid_key(&text), key, "{to}");
+        // Every key can be located for the one-line message.
+        assert!(toml_line_of(&text, key).is_some(), "{key}");
+    }
+    let fixed = FIG5.replace("method = \"dopri5\"", "method = \"rk4\"");
+    assert_eq!(invalid_key(&fixed.replace("dt = 1e-3", "dt = 0.0")), "integrator.dt");
+    assert_eq!(invalid_key(&fixed.replace("dt = 1e-3", "dt = 1e-12")), "integrator.dt");
+    let pd = FIG5.replace("law = \"pd-feedforward\"", "law = \"pd\"");
+    assert_eq!(invalid_key(&pd), "controller.feedforward");
+}
+
+#[test]
+fn structural_errors_name_the_key_and_line() {
+    let unknown = FIG5.replace("damping = 0.5", "dampening = 0.5");
+    let err = Scenario::parse(&unknown, Format::Toml).unwrap_err();
+    assert!(err.message.contains("dampening") && err.line == Some(7), "{err:?}");
+    let wrong_type = FIG5.replace("k1 = 20.0", "k1 = \"twenty\"");
+    let err = Scenario::parse(&wrong_type, Format::Toml).unwrap_err();
+    assert_eq!(err.line, Some(19), "{err:?}");
+    assert!(err.message.starts_with("controller.k1: "), "{err:?}");
+    for (from, to, word) in [
+        ("method = \"dopri5\"", "method = \"euler\"", "euler"),
+        ("law = \"pd-feedforward\"", "law = \"pid\"", "pid"),
+        ("model = \"sine-viscous\"", "model = \"coulomb\"", "coulomb"),
+        ("class = \"both\"", "class = \"either\"", "either"),
+    ] {
+        let err = Scenario::parse(&FIG5.replace(from, to), Format::Toml).unwrap_err();
+        assert!(err.message.contains(word) && err.line.is_some(), "{err:?}");
+    }
+    assert!(Scenario::parse("", Format::Toml).unwrap_err().message.contains("empty"));
+    assert!(Scenario::parse("segments = [", Format::Toml).is_err());
+    assert!(Scenario::parse("{\"segments\": 2", Format::Json).is_err());
+    let missing = FIG5.replace("t_end = 10.0\n", "");
+    assert!(Scenario::parse(&missing, Format::Toml).unwrap_err().message.contains("t_end"));
+}
+
+#[test]
+fn a_diverging_scenario_keeps_its_samples() {
+    // Long, soft, light and undamped segments without feedback: EI* = EI/l − (l/2)c < 0 and
+    // κ grows like e^{√(−EI*/I_p) t} = e^{2000 t} until it overflows.
+    let text = FIG5
+        .replace("inertia = 0.05", "inertia = 1e-6")
+        .replace("damping = 0.5", "damping = 0.0")
+        .replace("stiffness = 2.0", "stiffness = 1e-3")
+        .replace("length = 0.5", "length = 10.0")
+        .replace("model = \"sine-viscous\"\na = -0.3\nmu = -0.1", "model = \"none\"")
+        .replace("k1 = 20.0", "k1 = 0.0")
+        .replace("k2 = 8.0", "k2 = 0.0")
+        .replace("[initial]\nkappa = [[0.0, 0.0], [0.0, 0.0]]", "[initial]\nkappa = [[0.1, 0.0], [0.0, 0.0]]")
+        .replace("feedforward = \"model\"", "feedforward = \"linear\"");
+    let s = parse_toml(&text);
+    match s.run() {
+        Err(RunError::Failed(flexarm::Error::Diverged { source, trajectory })) => {
+            // Overflow near t = ln(1e308 / 0.1) / 2000 ≈ 0.36 s.
+            assert!(source.t > 0.2 && source.t < 0.5, "{source:?}");
+            assert!(!trajectory.is_empty() && *trajectory.times().last().unwrap() <= source.t);
+        }
+        other => panic!("expected a failed run, got {:?}", other.map(|t| t.len())),
+    }
+}
