@@ -145,6 +145,13 @@ fn padded_range(lo: f64, hi: f64, min_span: f64) -> std::ops::Range<f64> {
     (lo - pad)..(hi + pad)
 }
 
+/// The runs, widest line first, so thin (noisy) lines are drawn on top and stay visible.
+fn by_width<'r, 'a>(runs: &'r [Run<'a>]) -> Vec<&'r Run<'a>> {
+    let mut sorted: Vec<&Run<'a>> = runs.iter().collect();
+    sorted.sort_by_key(|r| std::cmp::Reverse(r.width));
+    sorted
+}
+
 /// What a time-series panel shows.
 #[derive(Clone, Copy, PartialEq, Eq)]
 pub enum Quantity {
@@ -219,7 +226,7 @@ impl Figure for TimeSeries<'_> {
                 .label_style(("sans-serif", 14))
                 .light_line_style(BLACK.mix(0.06))
                 .draw()?;
-            for run in self.runs {
+            for run in by_width(self.runs) {
                 let tr = run.trajectory;
                 let style = run.color.stroke_width(run.width);
                 chart
@@ -444,7 +451,9 @@ impl Figure for TipPath<'_> {
         all.push(goal);
         let (ranges, magnification) = box_3d(&all, 0.002);
         let mut chart = draw_3d_axes(root, &self.title, ranges, magnification)?;
-        for (run, path) in self.runs.iter().zip(&paths) {
+        let mut order: Vec<usize> = (0..self.runs.len()).collect();
+        order.sort_by_key(|&r| std::cmp::Reverse(self.runs[r].width));
+        for (run, path) in order.iter().map(|&r| (&self.runs[r], &paths[r])) {
             let color = run.color;
             let style = color.stroke_width(run.width);
             chart
