@@ -15,7 +15,8 @@
 //! at `rtol = 1e-11` and fixed-step RK4 at `dt = 1e-4` (their distances are printed) and
 //! against the published final `κ_1 = (−0.208397863149, −0.121555060172)`.
 //!
-//! Writes `out/work_precision/work_precision.csv` and `out/work_precision/work_precision.svg`.
+//! Writes `out/work_precision/work_precision.csv` and the plot as `work_precision.svg` and
+//! `work_precision.png` in the same folder.
 //! Run with `cargo run --release --example work_precision` (times depend on machine load).
 
 use std::error::Error;
@@ -30,6 +31,8 @@ use flexarm::integrate::{ExplicitRk, Integrator, OdeSolversDopri5, Sdirk4, SemiI
 use flexarm::model::{Arm, SineViscous};
 use nalgebra::Vector2;
 use plotters::prelude::*;
+
+mod common;
 
 const T_END: f64 = 10.0;
 /// Mid-transient checkpoint.
@@ -151,6 +154,8 @@ struct Point {
 }
 
 fn main() -> Result<(), Box<dyn Error>> {
+    // plotters measures text with ab_glyph: the embedded DejaVu Sans must be registered.
+    common::register_fonts()?;
     let problem = Problem::fig5_bench()?;
     let reference = problem.solve(&|| Box::new(ExplicitRk::dopri5(1e-13, 1e-15).unwrap()))?;
     let sdirk = problem.solve(&|| Box::new(Sdirk4::new(1e-11, 1e-13).unwrap()))?;
@@ -189,13 +194,25 @@ fn main() -> Result<(), Box<dyn Error>> {
             p.integrator, p.setting, p.error, p.error_mid, p.time, s.rhs_evals, s.accepted_steps, s.rejected_steps
         )?;
     }
-    plot(&points, &format!("{OUT_DIR}/work_precision.svg"))?;
-    println!("wrote {OUT_DIR}/work_precision.csv and {OUT_DIR}/work_precision.svg");
+    plot(&points, &format!("{OUT_DIR}/work_precision"))?;
+    println!("wrote {OUT_DIR}/work_precision.csv, .svg and .png");
     Ok(())
 }
 
-fn plot(points: &[Point], path: &str) -> Result<(), Box<dyn Error>> {
-    let root = SVGBackend::new(path, (1400, 650)).into_drawing_area();
+fn plot(points: &[Point], stem: &str) -> Result<(), Box<dyn Error>> {
+    let size = (1400, 650);
+    draw(SVGBackend::new(&format!("{stem}.svg"), size).into_drawing_area(), points)?;
+    draw(BitMapBackend::new(&format!("{stem}.png"), size).into_drawing_area(), points)?;
+    Ok(())
+}
+
+fn draw<DB: DrawingBackend>(
+    root: DrawingArea<DB, plotters::coord::Shift>,
+    points: &[Point],
+) -> Result<(), Box<dyn Error>>
+where
+    DB::ErrorType: 'static,
+{
     root.fill(&WHITE)?;
     let (left, right) = root.split_horizontally(700);
     panel(&left, points, "error at t = 10 (settled)", |p| p.error)?;
@@ -231,14 +248,19 @@ where
     let names = ["dopri5", "adapter-dopri5", "implicit", "rk4", "dopri5-fixed", "semi-implicit-euler"];
     let colours = [RED, BLUE, GREEN, MAGENTA, CYAN, BLACK];
     for (name, colour) in names.iter().zip(colours) {
-        let mut series: Vec<(f64, f64)> =
+        // In sweep order (loose to tight), so each line reads as one tolerance sweep.
+        let series: Vec<(f64, f64)> =
             points.iter().filter(|p| p.integrator == *name).map(|p| (error(p), p.time)).collect();
-        series.sort_by(|a, b| a.1.total_cmp(&b.1));
         chart
             .draw_series(LineSeries::new(series, colour.stroke_width(2)))?
             .label(*name)
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
     }
-    chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()?;
     Ok(())
 }

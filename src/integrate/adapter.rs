@@ -3,21 +3,23 @@
 use std::cell::RefCell;
 
 use nalgebra::DVector;
+use ode_solvers::continuous_output_model::ContinuousOutputModel;
 use ode_solvers::dop_shared::{IntegrationError as OdeError, OutputType};
 
 use crate::error::{FailureKind, IntegrationError, Result};
-use crate::integrate::{Integrator, OdeSystem, Stats, Tolerance, all_finite, hermite};
+use crate::integrate::{Integrator, OdeSystem, Stats, Tolerance, all_finite};
 
 /// `ode_solvers::Dopri5` as an [`Integrator`], for comparison with the native
 /// [`ExplicitRk::dopri5`](crate::integrate::ExplicitRk::dopri5).
 ///
 /// One [`step`](Integrator::step) runs `ode_solvers` over the whole interval to `t_stop`;
-/// dense output is cubic Hermite on the accepted steps it reports through its `solout`
-/// hook. The adapter works around the crate's known defects:
+/// dense output is the crate's own continuous output model (Dopri5's fourth-order
+/// extension). The adapter works around the crate's known defects:
 /// - its stiffness test (`n_stiff`) would abort long runs of the paper's closed loop, which
 ///   sits on the explicit stability edge; it is disabled;
-/// - its dense output extrapolates the last sample at a grid-aligned end time; the adapter
-///   uses sparse (per-step) output and interpolates itself;
+/// - its fixed-grid dense output extrapolates the last sample at a grid-aligned end time;
+///   the adapter evaluates the continuous output model instead, and takes the end state
+///   from the last accepted step;
 /// - its step budget defaults to 100 000; the adapter lifts it.
 ///
 /// It uses `ode_solvers`' own PI step-size controller (β = 0.04), so its step sequence
@@ -26,7 +28,10 @@ use crate::integrate::{Integrator, OdeSystem, Stats, Tolerance, all_finite, herm
 #[derive(Debug, Clone)]
 pub struct OdeSolversDopri5 {
     tolerance: Tolerance,
-    points: Vec<(f64, Vec<f64>, Vec<f64>)>,
+    /// Time and state at the end of the last accepted step.
+    t: f64,
+    y: Vec<f64>,
+    model: ContinuousOutputModel<f64, DVector<f64>>,
     stats: Stats,
 }
 
@@ -36,13 +41,19 @@ impl OdeSolversDopri5 {
     /// # Errors
     /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) for non-positive tolerances.
     pub fn new(rtol: f64, atol: f64) -> Result<Self> {
-        Ok(OdeSolversDopri5 { tolerance: Tolerance::new(rtol, atol)?, points: Vec::new(), stats: Stats::default() })
+        Ok(OdeSolversDopri5 {
+            tolerance: Tolerance::new(rtol, atol)?,
+            t: f64::NAN,
+            y: Vec::new(),
+            model: ContinuousOutputModel::default(),
+            stats: Stats::default(),
+        })
     }
 }
 
 struct Bridge<'a> {
     sys: RefCell<&'a mut dyn OdeSystem>,
-    points: &'a mut Vec<(f64, Vec<f64>, Vec<f64>)>,
+    end: &'a mut (f64, Vec<f64>),
 }
 
 impl ode_solvers::System<f64, DVector<f64>> for Bridge<'_> {
@@ -50,8 +61,9 @@ impl ode_solvers::System<f64, DVector<f64>> for Bridge<'_> {
         self.sys.borrow_mut().rhs(t, y.as_slice(), dy.as_mut_slice());
     }
 
-    fn solout(&mut self, t: f64, y: &DVector<f64>, dy: &DVector<f64>) -> bool {
-        self.points.push((t, y.as_slice().to_vec(), dy.as_slice().to_vec()));
+    fn solout(&mut self, t: f64, y: &DVector<f64>, _dy: &DVector<f64>) -> bool {
+        self.end.0 = t;
+        self.end.1.copy_from_slice(y.as_slice());
         false
     }
 }
@@ -68,23 +80,22 @@ impl Integrator for OdeSolversDopri5 {
         if !all_finite(y0) || !all_finite(&f0) {
             return Err(IntegrationError { t: t0, kind: FailureKind::NonFiniteState });
         }
-        self.points = vec![(t0, y0.to_vec(), f0)];
+        self.t = t0;
+        self.y = y0.to_vec();
         Ok(())
     }
 
     fn step(&mut self, sys: &mut dyn OdeSystem, t_stop: f64) -> Result<(), IntegrationError> {
-        let Some((t, y, f)) = self.points.pop() else {
-            return Err(IntegrationError { t: f64::NAN, kind: FailureKind::NonFiniteState });
-        };
-        let mut points = vec![(t, y.clone(), f)];
-        let bridge = Bridge { sys: RefCell::new(sys), points: &mut points };
+        let t = self.t;
+        let mut end = (t, self.y.clone());
+        let bridge = Bridge { sys: RefCell::new(sys), end: &mut end };
         let tol = self.tolerance;
         let mut solver = ode_solvers::Dopri5::from_param(
             bridge,
             t,
             t_stop,
             0.0,
-            DVector::from_vec(y),
+            DVector::from_column_slice(&self.y),
             tol.rtol(),
             tol.atol(),
             0.9,
@@ -95,12 +106,14 @@ impl Integrator for OdeSolversDopri5 {
             0.0,
             u32::MAX,
             u32::MAX,
-            OutputType::Sparse,
+            OutputType::Continuous,
         );
-        let outcome = solver.integrate();
+        let mut model = ContinuousOutputModel::default();
+        let outcome = solver.integrate_with_continuous_output_model(&mut model);
+        self.model = model;
         drop(solver);
-        let reached = points.last().map_or(t, |p| p.0);
-        self.points = points;
+        let reached = end.0;
+        (self.t, self.y) = end;
         match outcome {
             Ok(s) => {
                 self.stats.rhs_evals += u64::from(s.num_eval);
@@ -123,21 +136,18 @@ impl Integrator for OdeSolversDopri5 {
     }
 
     fn t(&self) -> f64 {
-        self.points.last().map_or(f64::NAN, |p| p.0)
+        self.t
     }
 
     fn y(&self) -> &[f64] {
-        self.points.last().map_or(&[], |p| &p.1)
+        &self.y
     }
 
     fn interpolate(&self, t: f64, out: &mut [f64]) {
-        // The accepted step [t_k, t_k+1] containing t.
-        let k = self.points.partition_point(|p| p.0 < t).clamp(1, self.points.len().max(2) - 1);
-        let (Some(a), Some(b)) = (self.points.get(k - 1), self.points.get(k)) else {
-            out.copy_from_slice(self.y());
-            return;
-        };
-        hermite((a.0, &a.1, &a.2), (b.0, &b.1, &b.2), t, out);
+        match self.model.evaluate(t) {
+            Some(y) if t < self.t() => out.copy_from_slice(y.as_slice()),
+            _ => out.copy_from_slice(self.y()),
+        }
     }
 
     fn stats(&self) -> Stats {

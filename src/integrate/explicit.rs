@@ -5,6 +5,9 @@ use crate::integrate::{
     HermiteStep, Integrator, OdeSystem, Stats, StepControl, Tableau, Tolerance, all_finite, step_size::fixed_step,
 };
 
+/// Most stages a tableau with a continuous extension may have.
+const MAX_STAGES: usize = 16;
+
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Mode {
     Fixed { dt: f64 },
@@ -27,6 +30,7 @@ pub struct ExplicitRk {
     y_stage: Vec<f64>,
     y_new: Vec<f64>,
     err: Vec<f64>,
+    err3: Vec<f64>,
     h: f64,
     after_reject: bool,
     attempts: u64,
@@ -40,7 +44,7 @@ impl ExplicitRk {
     /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) unless `dt` is finite and
     /// > 0; [`Error::Unsupported`](crate::Error::Unsupported) for an inconsistent tableau.
     pub fn fixed(tableau: Tableau, dt: f64) -> Result<Self> {
-        tableau.validate()?;
+        Self::check_tableau(&tableau)?;
         crate::error::require_positive("dt", dt)?;
         Ok(Self::with_mode(tableau, Mode::Fixed { dt }))
     }
@@ -52,7 +56,7 @@ impl ExplicitRk {
     /// estimate or is inconsistent; [`Error::InvalidParameter`](crate::Error::InvalidParameter)
     /// for bad safeguards.
     pub fn adaptive(tableau: Tableau, control: StepControl) -> Result<Self> {
-        tableau.validate()?;
+        Self::check_tableau(&tableau)?;
         control.validate()?;
         if tableau.e.is_none() {
             return Err(crate::Error::Unsupported(format!("tableau {} has no error estimate", tableau.name)));
@@ -76,12 +80,40 @@ impl ExplicitRk {
         Self::adaptive(Tableau::DOPRI5, StepControl::new(Tolerance::new(rtol, atol)?))
     }
 
+    /// Adaptive Dormand–Prince 8(5,3) with tolerances `rtol`, `atol`: fewer steps than
+    /// Dopri5 at tight tolerances.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) for non-positive tolerances.
+    pub fn dop853(rtol: f64, atol: f64) -> Result<Self> {
+        Self::adaptive(Tableau::DOP853, StepControl::new(Tolerance::new(rtol, atol)?))
+    }
+
+    /// Dormand–Prince 8 with a fixed step `dt` (no error control; for order studies).
+    ///
+    /// # Errors
+    /// As [`ExplicitRk::fixed`].
+    pub fn dop853_fixed(dt: f64) -> Result<Self> {
+        Self::fixed(Tableau::DOP853, dt)
+    }
+
     /// Dormand–Prince 5 with a fixed step `dt` (no error control; for order studies).
     ///
     /// # Errors
     /// As [`ExplicitRk::fixed`].
     pub fn dopri5_fixed(dt: f64) -> Result<Self> {
         Self::fixed(Tableau::DOPRI5, dt)
+    }
+
+    fn check_tableau(tableau: &Tableau) -> Result<()> {
+        tableau.validate()?;
+        if tableau.dense.is_some() && tableau.stages() > MAX_STAGES {
+            return Err(crate::Error::Unsupported(format!(
+                "tableau {}: dense output supports at most {MAX_STAGES} stages",
+                tableau.name
+            )));
+        }
+        Ok(())
     }
 
     fn with_mode(tableau: Tableau, mode: Mode) -> Self {
@@ -93,6 +125,7 @@ impl ExplicitRk {
             y_stage: Vec::new(),
             y_new: Vec::new(),
             err: Vec::new(),
+            err3: Vec::new(),
             h: 0.0,
             after_reject: false,
             attempts: 0,
@@ -110,9 +143,10 @@ impl ExplicitRk {
         self.h
     }
 
-    /// Computes stages 1.. and `y_new` for step `h`; stage 0 is `dense.f1`. With a
-    /// `tolerance` (adaptive mode) returns the step's scaled error norm, else `0`.
-    fn attempt(&mut self, sys: &mut dyn OdeSystem, h: f64, tolerance: Option<&Tolerance>) -> f64 {
+    /// Computes stages 1.. and `y_new` for step `h`; stage 0 is `dense.f1`. `adaptive` also
+    /// computes the error estimates (`err`, and `err3` for a tableau that has one); fixed
+    /// steps need none.
+    fn attempt(&mut self, sys: &mut dyn OdeSystem, h: f64, adaptive: bool) {
         let t = self.dense.t1;
         let s = self.tableau.stages();
         for i in 1..s {
@@ -121,15 +155,28 @@ impl ExplicitRk {
         }
         self.stats.rhs_evals += s as u64 - 1;
         let (y, f1, rest) = (&self.dense.y1, &self.dense.f1, &self.stages[1..s]);
-        match (self.tableau.e, tolerance) {
-            (Some(e), Some(tol)) => {
-                combine_with_error(&mut self.y_new, &mut self.err, y, h, self.tableau.b, e, f1, rest);
-                tol.error_norm(&self.err, y, &self.y_new)
+        match self.tableau.e {
+            Some(e) if adaptive => {
+                combine_with_error(&mut self.y_new, &mut self.err, y, h, self.tableau.b, e, f1, rest)
             }
-            _ => {
-                // Fixed steps need no error estimate.
-                combine(&mut self.y_new, y, h, self.tableau.b, f1, rest);
-                0.0
+            _ => combine(&mut self.y_new, y, h, self.tableau.b, f1, rest),
+        }
+        if let Some(e3) = self.tableau.e3.filter(|_| adaptive) {
+            for m in 0..self.err3.len() {
+                self.err3[m] = h * dot(e3, f1, rest, m);
+            }
+        }
+    }
+
+    /// The scaled error of the attempted step.
+    fn error_norm(&self, tolerance: &Tolerance) -> f64 {
+        let (y0, y1) = (&self.dense.y1, &self.y_new);
+        match self.tableau.e3 {
+            None => tolerance.error_norm(&self.err, y0, y1),
+            Some(_) => {
+                let e5 = tolerance.error_norm(&self.err, y0, y1);
+                let e3 = tolerance.error_norm(&self.err3, y0, y1);
+                if e5 == 0.0 { 0.0 } else { e5 * e5 / (e5 * e5 + 0.01 * e3 * e3).sqrt() }
             }
         }
     }
@@ -155,6 +202,7 @@ impl Integrator for ExplicitRk {
         match self.mode {
             Mode::Fixed { .. } if self.tableau.e.is_some() => match self.tableau.name {
                 "dopri5" => "dopri5-fixed",
+                "dop853" => "dop853-fixed",
                 other => other,
             },
             _ => self.tableau.name,
@@ -168,7 +216,7 @@ impl Integrator for ExplicitRk {
         for k in &mut self.stages {
             k.resize(n, 0.0);
         }
-        for v in [&mut self.y_stage, &mut self.y_new, &mut self.err] {
+        for v in [&mut self.y_stage, &mut self.y_new, &mut self.err, &mut self.err3] {
             v.resize(n, 0.0);
         }
         let mut f0 = std::mem::take(&mut self.stages[0]);
@@ -205,7 +253,7 @@ impl Integrator for ExplicitRk {
         match self.mode {
             Mode::Fixed { dt } => {
                 let (h, t_new) = fixed_step(t, dt, t_stop);
-                self.attempt(sys, h, None);
+                self.attempt(sys, h, false);
                 if !all_finite(&self.y_new) {
                     return Err(IntegrationError { t, kind: FailureKind::NonFiniteState });
                 }
@@ -221,7 +269,8 @@ impl Integrator for ExplicitRk {
                 if h <= 10.0 * f64::EPSILON * t.abs().max(1e-300) {
                     return Err(IntegrationError { t, kind: FailureKind::StepSizeUnderflow { h } });
                 }
-                let norm = self.attempt(sys, h, Some(&control.tolerance));
+                self.attempt(sys, h, true);
+                let norm = self.error_norm(&control.tolerance);
                 if norm.is_finite() && norm <= 1.0 {
                     let factor = control.factor(norm, self.tableau.error_order, self.after_reject);
                     self.accept(sys, t_new);
@@ -251,7 +300,51 @@ impl Integrator for ExplicitRk {
     }
 
     fn interpolate(&self, t: f64, out: &mut [f64]) {
-        self.dense.eval(t, out);
+        let Some(p) = self.tableau.dense else {
+            self.dense.eval(t, out);
+            return;
+        };
+        // The last accepted step's stages: k_0 = f0 and, for FSAL, k_{s-1} = f1 (moved
+        // there on acceptance); the others are still in place.
+        let d = &self.dense;
+        let h = d.t1 - d.t0;
+        if h == 0.0 {
+            out.copy_from_slice(&d.y1);
+            return;
+        }
+        let theta = (t - d.t0) / h;
+        let s = self.tableau.stages();
+        let mut weights = [0.0; MAX_STAGES];
+        for (w, row) in weights.iter_mut().zip(p) {
+            let mut power = 1.0;
+            for &c in row.iter() {
+                power *= theta;
+                *w += c * power;
+            }
+        }
+        out.copy_from_slice(&d.y0);
+        for j in 0..s {
+            if weights[j] == 0.0 {
+                continue;
+            }
+            let k = if j == 0 {
+                &d.f0
+            } else if self.tableau.fsal && j == s - 1 {
+                &d.f1
+            } else {
+                &self.stages[j]
+            };
+            let w = h * weights[j];
+            for (o, kj) in out.iter_mut().zip(k) {
+                *o += w * kj;
+            }
+        }
+    }
+
+    fn has_dense_output(&self) -> bool {
+        // Cubic Hermite is too coarse for a high-order adaptive method: without its own
+        // continuous extension the simulation steps onto every output time instead.
+        self.tableau.dense.is_some() || matches!(self.mode, Mode::Fixed { .. })
     }
 
     fn stats(&self) -> Stats {
@@ -263,8 +356,8 @@ impl Integrator for ExplicitRk {
 /// order `j = 0, 1, …` exactly as the plain loop would, so results are bit-for-bit those of
 /// the textbook formula.
 ///
-/// Hot path of every explicit step (one call per stage). The stage count is dispatched to a
-/// const-generic kernel so the sum over `j` is unrolled, every slice is cut to `out.len()`
+/// Hot path of every explicit step (one call per stage). The stage count (up to 13, enough
+/// for DOP853) is dispatched to a const-generic kernel so the sum over `j` is unrolled, every slice is cut to `out.len()`
 /// once (no bounds checks inside the loop) and the loop over components vectorises;
 /// with the other changes this more than halves the instruction count of a fig5-bench
 /// step against the generic `stages[j][m]` loop.
@@ -277,6 +370,12 @@ fn combine(out: &mut [f64], y: &[f64], h: f64, coef: &[f64], first: &[f64], rest
         5 => combine_k::<5>(out, y, h, coef, first, rest),
         6 => combine_k::<6>(out, y, h, coef, first, rest),
         7 => combine_k::<7>(out, y, h, coef, first, rest),
+        8 => combine_k::<8>(out, y, h, coef, first, rest),
+        9 => combine_k::<9>(out, y, h, coef, first, rest),
+        10 => combine_k::<10>(out, y, h, coef, first, rest),
+        11 => combine_k::<11>(out, y, h, coef, first, rest),
+        12 => combine_k::<12>(out, y, h, coef, first, rest),
+        13 => combine_k::<13>(out, y, h, coef, first, rest),
         _ => {
             // Tableaus with more stages than the kernels cover: the generic loop.
             for m in 0..out.len() {
@@ -329,6 +428,12 @@ fn combine_with_error(
         5 => combine_with_error_k::<5>(y_new, err, y, h, b, e, first, rest),
         6 => combine_with_error_k::<6>(y_new, err, y, h, b, e, first, rest),
         7 => combine_with_error_k::<7>(y_new, err, y, h, b, e, first, rest),
+        8 => combine_with_error_k::<8>(y_new, err, y, h, b, e, first, rest),
+        9 => combine_with_error_k::<9>(y_new, err, y, h, b, e, first, rest),
+        10 => combine_with_error_k::<10>(y_new, err, y, h, b, e, first, rest),
+        11 => combine_with_error_k::<11>(y_new, err, y, h, b, e, first, rest),
+        12 => combine_with_error_k::<12>(y_new, err, y, h, b, e, first, rest),
+        13 => combine_with_error_k::<13>(y_new, err, y, h, b, e, first, rest),
         _ => {
             for m in 0..y_new.len() {
                 y_new[m] = y[m] + h * dot(b, first, rest, m);
