@@ -10,12 +10,12 @@
 mod common;
 
 use common::{AnyError, PALETTE, Run};
-use flexarm::paper::{KappaQ, Scenario};
+use flexarm::paper::{KappaQ, PaperScenario};
 use flexarm::prelude::*;
 
 fn main() -> Result<(), AnyError> {
     let variant = if common::has_flag("--caption") { KappaQ::Caption } else { KappaQ::Text };
-    let sc = Scenario::fig5(variant)?;
+    let sc = PaperScenario::fig5(variant)?;
     let (arm, target) = (sc.arm(), sc.target());
 
     let with_ff = sc.simulate(0.01)?;

@@ -9,11 +9,11 @@ mod common;
 
 use common::{AnyError, PALETTE, Run};
 use flexarm::kinematics::Backbone;
-use flexarm::paper::{KappaQ, Scenario};
+use flexarm::paper::{KappaQ, PaperScenario};
 
 fn main() -> Result<(), AnyError> {
     let variant = if common::has_flag("--caption") { KappaQ::Caption } else { KappaQ::Text };
-    let sc = Scenario::fig6(variant)?;
+    let sc = PaperScenario::fig6(variant)?;
     let (arm, target) = (sc.arm(), sc.target());
     let run = sc.simulate(0.01)?;
     let last = run.len() - 1;

@@ -11,13 +11,13 @@
 mod common;
 
 use common::{AnyError, PALETTE, Run};
-use flexarm::paper::Scenario;
+use flexarm::paper::PaperScenario;
 use flexarm::platform::{PlatformConfig, PlatformSimulation, RateEstimator};
 use flexarm::prelude::*;
 
 fn main() -> Result<(), AnyError> {
     let seed = common::flag_value("--seed")?.map(|s| s.parse()).transpose()?.unwrap_or(0);
-    let sc = Scenario::platform()?;
+    let sc = PaperScenario::platform()?;
     let (arm, target) = (sc.arm(), sc.target());
     let config = PlatformConfig { seed, ..PlatformConfig::default() };
 

@@ -27,7 +27,7 @@
 //! | [`sim`] | Section V | [`Simulation`] builder, [`Trajectory`] |
 //! | [`observe`] | — | [`Observer`](observe::Observer) hooks |
 //! | [`kinematics`] | eq. 1, Figs. 2–3 | curvatures → 3D backbone [`Backbone`](kinematics::Backbone), tip pose and frame |
-//! | [`paper`] | Sections V–VI | the paper's scenarios ([`Scenario`](paper::Scenario)), step-response metrics |
+//! | [`paper`] | Sections V–VI | the paper's scenarios ([`PaperScenario`](paper::PaperScenario)), step-response metrics |
 //! | [`platform`] | Section VI | emulated rig: sensors, rate filter, ZOH, saturation, motor lag |
 //! | [`scenario`] | Sections V–VI | [`Scenario`](scenario::Scenario) files (TOML/JSON) and the paper's runs built in |
 //!
@@ -86,7 +86,7 @@ pub mod prelude {
         Arm, ArmState, Gravity, HModel, HSum, NoH, RandomAdmissible, Segment, SegmentParams, SineViscous,
         UncertaintyBound, UncertaintyClass,
     };
-    pub use crate::paper::{KappaQ, Scenario, StepMetrics};
+    pub use crate::paper::{KappaQ, PaperScenario, StepMetrics};
     pub use crate::platform::{PlatformConfig, PlatformSimulation, RateEstimator};
     pub use crate::sim::{Simulation, Trajectory};
     pub use nalgebra::Vector2;

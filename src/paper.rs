@@ -1,7 +1,7 @@
 //! The paper's scenarios as constructors (Section V, Figs. 5–6; Section VI, Figs. 8–9;
 //! MODEL.md §7), and the step-response summary the examples print.
 //!
-//! Each [`Scenario`] bundles the arm, the per-segment targets `κ_d`, the PD gains
+//! Each [`PaperScenario`] bundles the arm, the per-segment targets `κ_d`, the PD gains
 //! `k1`, `k2` (eq. 15), the initial state and the time span, so the examples, the tests and
 //! any front end run exactly the same set-up.
 //!
@@ -56,7 +56,7 @@ pub const PLATFORM_TARGET: Vector2<f64> = Vector2::new(-1.2, 1.8);
 
 /// One of the paper's runs: arm, targets, gains, initial state and time span.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Scenario {
+pub struct PaperScenario {
     name: String,
     arm: Arm,
     target: Vec<Vector2<f64>>,
@@ -66,7 +66,7 @@ pub struct Scenario {
     t_end: f64,
 }
 
-impl Scenario {
+impl PaperScenario {
     /// A custom scenario from `t = 0` to `t_end`.
     ///
     /// # Errors
@@ -98,7 +98,7 @@ impl Scenario {
             });
         }
         require_positive("t_end", t_end)?;
-        Ok(Scenario { name: name.into(), arm, target, k1: gains.0, k2: gains.1, initial, t_end })
+        Ok(PaperScenario { name: name.into(), arm, target, k1: gains.0, k2: gains.1, initial, t_end })
     }
 
     /// Fig. 5: two default segments, both driven to `(−π/14, κ_qd)` with `k1 = 20`,
@@ -109,7 +109,7 @@ impl Scenario {
     /// None in practice (the set-up is valid); the signature matches the other constructors.
     pub fn fig5(kappa_q: KappaQ) -> Result<Self> {
         let target = vec![Vector2::new(-FIG56_KAPPA_THETA, kappa_q.value()); 2];
-        Scenario::new(
+        PaperScenario::new(
             format!("fig5-{}", kappa_q.label()),
             Arm::paper(2)?,
             target,
@@ -126,7 +126,7 @@ impl Scenario {
     pub fn fig6(kappa_q: KappaQ) -> Result<Self> {
         let q = kappa_q.value();
         let target = vec![Vector2::new(-FIG56_KAPPA_THETA, q), Vector2::new(FIG56_KAPPA_THETA, q)];
-        Scenario::new(
+        PaperScenario::new(
             format!("fig6-{}", kappa_q.label()),
             Arm::paper(2)?,
             target,
@@ -146,7 +146,14 @@ impl Scenario {
     pub fn platform() -> Result<Self> {
         let segment = Segment::new(SegmentParams { stiffness: 2.0, elastic: 0.8, ..SegmentParams::default() })?;
         let target = vec![Vector2::zeros(), Vector2::zeros(), PLATFORM_TARGET];
-        Scenario::new("platform", Arm::uniform(3, segment)?, target, (PAPER_K1, PAPER_K2), ArmState::at_rest(3), 4.0)
+        PaperScenario::new(
+            "platform",
+            Arm::uniform(3, segment)?,
+            target,
+            (PAPER_K1, PAPER_K2),
+            ArmState::at_rest(3),
+            4.0,
+        )
     }
 
     /// A short name (`fig5-text`, `fig6-caption`, `platform`, …), used for output folders.

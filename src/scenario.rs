@@ -49,7 +49,7 @@ use crate::integrate::{ExplicitRk, Integrator, OdeSolversDopri5, Sdirk4, SemiImp
 use crate::model::{
     Arm, ArmState, Gravity, HModel, NoH, Segment, SegmentParams, SineViscous, UncertaintyBound, UncertaintyClass,
 };
-use crate::paper::{FIG56_KAPPA_THETA, KappaQ, PAPER_K1, PAPER_K2, PLATFORM_TARGET};
+use crate::paper::{KappaQ, PaperScenario};
 use crate::sim::{Simulation, Trajectory};
 
 /// Sampling period of the `platform` built-in's controller, s (500 Hz, as the emulated rig).
@@ -544,43 +544,60 @@ impl Scenario {
     /// - `fig5-bench`: the benchmark problem, `h = SineViscous(−0.3, −0.1)`, linear
     ///   feedforward.
     pub fn built_in(name: &str) -> Option<Scenario> {
-        let th = FIG56_KAPPA_THETA;
-        let fig5 = |kq: KappaQ| Scenario::paper(2, vec![[-th, kq.value()]; 2], 10.0);
-        let fig6 = |kq: KappaQ| Scenario::paper(2, vec![[-th, kq.value()], [th, kq.value()]], 10.0);
-        Some(match name {
-            "fig5" => fig5(KappaQ::Text),
-            "fig5-caption" => fig5(KappaQ::Caption),
-            "fig6" => fig6(KappaQ::Text),
-            "fig6-caption" => fig6(KappaQ::Caption),
-            "platform" => {
-                let t = PLATFORM_TARGET;
-                let mut s = Scenario::paper(3, vec![[0.0, 0.0], [0.0, 0.0], [t.x, t.y]], 4.0);
-                s.controller.sample_period = Some(PLATFORM_SAMPLE_PERIOD);
-                s
-            }
+        // The paper's set-ups live in one place, `crate::paper`; these are their file form.
+        let paper = match name {
+            "fig5" | "fig5-bench" => PaperScenario::fig5(KappaQ::Text),
+            "fig5-caption" => PaperScenario::fig5(KappaQ::Caption),
+            "fig6" => PaperScenario::fig6(KappaQ::Text),
+            "fig6-caption" => PaperScenario::fig6(KappaQ::Caption),
+            "platform" => PaperScenario::platform(),
+            _ => return None,
+        };
+        // The paper's set-ups are valid by construction (tests/figures.rs builds each).
+        let mut s = Scenario::from(&paper.ok()?);
+        match name {
+            "platform" => s.controller.sample_period = Some(PLATFORM_SAMPLE_PERIOD),
             "fig5-bench" => {
-                let mut s = fig5(KappaQ::Text);
                 s.h = HSpec::SineViscous { a: -0.3, mu: -0.1 };
                 s.controller.feedforward = Some(Feedforward::Linear);
-                s
             }
-            _ => return None,
-        })
+            _ => {}
+        }
+        Some(s)
     }
+}
 
-    fn paper(segments: usize, target: Vec<[f64; 2]>, t_end: f64) -> Scenario {
+impl From<&PaperScenario> for Scenario {
+    /// The file form of one of the paper's runs: PD with feedforward from the plant's
+    /// model (`h = 0`), the crate's default integrator and 0.01 s output.
+    fn from(p: &PaperScenario) -> Self {
+        let seg = p.arm().segments()[0].params();
+        let (k1, k2) = p.gains();
+        let pair = |v: Vector2<f64>| [v.x, v.y];
+        let initial = p.initial();
+        let n = p.arm().n_segments();
+        let at_rest = initial.as_slice().iter().all(|v| *v == 0.0);
         Scenario {
-            segments,
-            t_end,
-            output_dt: 0.01,
-            plant: PlantSpec::default(),
-            target: TargetSpec { kappa: target },
-            initial: None,
+            segments: n,
+            t_end: p.t_end(),
+            output_dt: default_output_dt(),
+            plant: PlantSpec {
+                inertia: seg.inertia_density,
+                damping: seg.damping,
+                elastic: seg.elastic,
+                stiffness: seg.stiffness,
+                length: seg.length,
+            },
+            target: TargetSpec { kappa: p.target().iter().copied().map(pair).collect() },
+            initial: (!at_rest).then(|| InitialSpec {
+                kappa: Some((0..n).map(|i| pair(initial.kappa(i))).collect()),
+                dkappa: Some((0..n).map(|i| pair(initial.dkappa(i))).collect()),
+            }),
             controller: ControllerSpec {
                 law: Law::PdFeedforward,
                 feedforward: Some(Feedforward::Model),
-                k1: PAPER_K1,
-                k2: PAPER_K2,
+                k1,
+                k2,
                 torque_limit: None,
                 sample_period: None,
             },

@@ -8,13 +8,13 @@ use std::path::{Path, PathBuf};
 
 use common::{Figure, PALETTE, Run};
 use flexarm::kinematics::Backbone;
-use flexarm::paper::{KappaQ, Scenario, StepMetrics};
+use flexarm::paper::{KappaQ, PaperScenario, StepMetrics};
 use flexarm::prelude::*;
 use nalgebra::Vector3;
 
 /// Poles `p1 > p2` (both real here) of `I_p s² + (b + c*k2) s + (EI* + c*k1)`, the closed
 /// loop of eq. (2) with PD + feedforward and `h = 0`, per component.
-fn closed_loop_poles(sc: &Scenario) -> (f64, f64) {
+fn closed_loop_poles(sc: &PaperScenario) -> (f64, f64) {
     let s = sc.arm().segments()[0];
     let (k1, k2) = sc.gains();
     let a0 = (s.effective_stiffness() + s.input_gain() * k1) / s.inertia_density();
@@ -39,7 +39,7 @@ fn analytic_settling_time(p1: f64, p2: f64) -> f64 {
 #[test]
 fn fig5_both_segments_reach_the_same_curvature_on_target_with_feedforward() {
     for variant in [KappaQ::Text, KappaQ::Caption] {
-        let sc = Scenario::fig5(variant).unwrap();
+        let sc = PaperScenario::fig5(variant).unwrap();
         let traj = sc.simulate(0.01).unwrap();
         let last = traj.len() - 1;
         assert!((traj.times()[last] - 10.0).abs() < 1e-12);
@@ -58,7 +58,7 @@ fn fig5_both_segments_reach_the_same_curvature_on_target_with_feedforward() {
 
 #[test]
 fn fig5_settling_time_and_overshoot_match_the_second_order_closed_form() {
-    let sc = Scenario::fig5(KappaQ::Text).unwrap();
+    let sc = PaperScenario::fig5(KappaQ::Text).unwrap();
     let traj = sc.simulate(0.01).unwrap();
     let (p1, p2) = closed_loop_poles(&sc);
     let t_s = analytic_settling_time(p1, p2);
@@ -78,7 +78,7 @@ fn fig5_settling_time_and_overshoot_match_the_second_order_closed_form() {
 #[test]
 fn fig5_literal_pd_settles_at_the_offset_equilibrium() {
     // Without τ_d, eq. (15) on the linear plant rests at κ_ss = c*k1 κ_d / (EI* + c*k1).
-    let sc = Scenario::fig5(KappaQ::Text).unwrap();
+    let sc = PaperScenario::fig5(KappaQ::Text).unwrap();
     let mut law = sc.literal_controller().unwrap();
     let traj = Simulation::new(sc.arm(), &NoH, &mut law).time_span(0.0, 10.0).run().unwrap();
     let s = sc.arm().segments()[0];
@@ -91,7 +91,7 @@ fn fig5_literal_pd_settles_at_the_offset_equilibrium() {
 #[test]
 fn fig6_segment_two_bends_opposite_to_segment_one_and_the_tip_returns_vertical() {
     for variant in [KappaQ::Text, KappaQ::Caption] {
-        let sc = Scenario::fig6(variant).unwrap();
+        let sc = PaperScenario::fig6(variant).unwrap();
         let traj = sc.simulate(0.01).unwrap();
         for k in 1..traj.len() {
             let (k1, k2) = (traj.kappa(k, 0), traj.kappa(k, 1));
@@ -115,7 +115,7 @@ fn fig6_segment_two_bends_opposite_to_segment_one_and_the_tip_returns_vertical()
 
 #[test]
 fn platform_scenario_is_the_section_vi_set_up() {
-    let sc = Scenario::platform().unwrap();
+    let sc = PaperScenario::platform().unwrap();
     assert_eq!(sc.arm().n_segments(), 3);
     for s in sc.arm().segments() {
         assert_eq!((s.stiffness(), s.elastic()), (2.0, 0.8));
@@ -168,7 +168,7 @@ fn check_svg(path: &Path, size: (u32, u32), min_lines: usize) {
 
 #[test]
 fn examples_write_valid_non_trivial_svg_and_png_files() {
-    let sc = Scenario::fig5(KappaQ::Text).unwrap();
+    let sc = PaperScenario::fig5(KappaQ::Text).unwrap();
     let traj = sc.simulate(0.02).unwrap();
     let dir = temp_dir("fig5");
     let runs = [Run { label: "PD + feedforward".into(), trajectory: &traj, color: PALETTE[0], width: 2 }];
@@ -176,7 +176,7 @@ fn examples_write_valid_non_trivial_svg_and_png_files() {
     assert_eq!(files.len(), 9);
     let csv = std::fs::read_to_string(dir.join("run.csv")).unwrap();
     assert_eq!(csv.lines().count(), 1 + traj.len());
-    assert!(csv.starts_with("run,t,kappa_theta_1,kappa_q_1,kappa_theta_2,kappa_q_2,"));
+    assert_eq!(csv.lines().next(), Some(flexarm::csv::header(2).as_str()));
 
     let series = common::TimeSeries {
         title: String::new(),
@@ -230,21 +230,21 @@ fn step_metrics_match_closed_forms_of_first_and_second_order_responses() {
 fn scenario_constructor_validates_its_inputs() {
     let arm = Arm::paper(2).unwrap();
     let target = vec![Vector2::zeros(); 2];
-    assert!(Scenario::new("ok", arm.clone(), target.clone(), (1.0, 1.0), ArmState::at_rest(2), 1.0).is_ok());
+    assert!(PaperScenario::new("ok", arm.clone(), target.clone(), (1.0, 1.0), ArmState::at_rest(2), 1.0).is_ok());
     assert!(matches!(
-        Scenario::new("x", arm.clone(), vec![Vector2::zeros()], (1.0, 1.0), ArmState::at_rest(2), 1.0),
+        PaperScenario::new("x", arm.clone(), vec![Vector2::zeros()], (1.0, 1.0), ArmState::at_rest(2), 1.0),
         Err(Error::DimensionMismatch { .. })
     ));
     assert!(matches!(
-        Scenario::new("x", arm.clone(), target.clone(), (-1.0, 1.0), ArmState::at_rest(2), 1.0),
+        PaperScenario::new("x", arm.clone(), target.clone(), (-1.0, 1.0), ArmState::at_rest(2), 1.0),
         Err(Error::InvalidParameter { .. })
     ));
     assert!(matches!(
-        Scenario::new("x", arm.clone(), target.clone(), (1.0, 1.0), ArmState::at_rest(3), 1.0),
+        PaperScenario::new("x", arm.clone(), target.clone(), (1.0, 1.0), ArmState::at_rest(3), 1.0),
         Err(Error::DimensionMismatch { .. })
     ));
     assert!(matches!(
-        Scenario::new("x", arm, target, (1.0, 1.0), ArmState::at_rest(2), f64::NAN),
+        PaperScenario::new("x", arm, target, (1.0, 1.0), ArmState::at_rest(2), f64::NAN),
         Err(Error::InvalidParameter { .. })
     ));
 }

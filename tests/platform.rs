@@ -2,12 +2,12 @@
 //! scenario's physics on the emulated rig.
 
 use flexarm::control::Sampled;
-use flexarm::paper::Scenario;
+use flexarm::paper::PaperScenario;
 use flexarm::platform::{PlatformConfig, PlatformRun, PlatformSimulation, RateEstimator};
 use flexarm::prelude::*;
 
 fn platform_run(config: PlatformConfig, t_end: f64) -> PlatformRun {
-    let sc = Scenario::platform().unwrap();
+    let sc = PaperScenario::platform().unwrap();
     let mut law = sc.controller().unwrap();
     PlatformSimulation::new(sc.arm(), &NoH, &mut law, config)
         .unwrap()
@@ -26,7 +26,7 @@ fn max_deviation(a: &Trajectory, b: &Trajectory) -> f64 {
 
 #[test]
 fn ideal_rig_reproduces_the_core_sampled_loop() {
-    let sc = Scenario::platform().unwrap();
+    let sc = PaperScenario::platform().unwrap();
     let period = 0.01;
     let run = platform_run(PlatformConfig::ideal(period), 2.0);
     let mut law = Sampled::new(sc.controller().unwrap(), period).unwrap();
@@ -55,7 +55,7 @@ fn motor_lag_to_zero_approaches_the_ideal_sampled_run() {
 
 #[test]
 fn fast_ideal_sampling_approaches_the_continuous_run() {
-    let sc = Scenario::platform().unwrap();
+    let sc = PaperScenario::platform().unwrap();
     let mut law = sc.controller().unwrap();
     let continuous = Simulation::new(sc.arm(), &NoH, &mut law).time_span(0.0, 2.0).output_interval(0.01).run().unwrap();
     let devs: Vec<f64> = [4e-3, 1e-3, 2.5e-4]
@@ -70,7 +70,7 @@ fn fast_ideal_sampling_approaches_the_continuous_run() {
 
 #[test]
 fn emulated_rig_stays_in_band_of_the_ideal_run_and_settles_within_sensor_resolution() {
-    let sc = Scenario::platform().unwrap();
+    let sc = PaperScenario::platform().unwrap();
     let ideal = sc.simulate(0.01).unwrap();
     let (mut band, mut worst): (f64, f64) = (0.0, 0.0);
     let mut resolution = 0.0;
@@ -157,7 +157,7 @@ fn filtered_difference_estimates_the_rate_of_a_clean_signal() {
 
 #[test]
 fn invalid_configurations_are_rejected_with_the_field_name() {
-    let sc = Scenario::platform().unwrap();
+    let sc = PaperScenario::platform().unwrap();
     for (config, field) in [
         (PlatformConfig { sample_period: 0.0, ..PlatformConfig::default() }, "sample_period"),
         (PlatformConfig { sensor_noise: -1.0, ..PlatformConfig::default() }, "sensor_noise"),

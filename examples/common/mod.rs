@@ -479,30 +479,17 @@ impl Figure for TipPath<'_> {
     }
 }
 
-/// Writes every run into one CSV (long format, one row per run and sample): time,
-/// curvatures, rates, torques and the tip position.
-pub fn write_csv(path: &Path, arm: &Arm, runs: &[Run<'_>]) -> Result<(), AnyError> {
-    let n = arm.n_segments();
-    let mut out = String::from("run,t");
-    for prefix in ["kappa", "dkappa", "tau"] {
-        for i in 1..=n {
-            write!(out, ",{prefix}_theta_{i},{prefix}_q_{i}")?;
-        }
+/// Writes each run as a CSV in the format of [`flexarm::csv`] (the command-line tool's):
+/// the first run to `run.csv`, the others to `run-2.csv`, `run-3.csv`, ….
+pub fn write_csvs(dir: &Path, arm: &Arm, runs: &[Run<'_>]) -> Result<Vec<PathBuf>, AnyError> {
+    let mut files = Vec::new();
+    for (k, run) in runs.iter().enumerate() {
+        let path = if k == 0 { dir.join("run.csv") } else { dir.join(format!("run-{}.csv", k + 1)) };
+        let file = std::io::BufWriter::new(std::fs::File::create(&path)?);
+        flexarm::csv::write(arm, run.trajectory, file)?;
+        files.push(path);
     }
-    out.push_str(",tip_x,tip_y,tip_z\n");
-    for run in runs {
-        let tr = run.trajectory;
-        for k in 0..tr.len() {
-            write!(out, "{},{:.6}", run.label.replace(',', ";"), tr.times()[k])?;
-            for v in tr.state(k).iter().chain(tr.torques(k)) {
-                write!(out, ",{v:.10e}")?;
-            }
-            let tip = backbone(arm, tr, k)?.tip().position;
-            writeln!(out, ",{:.10e},{:.10e},{:.10e}", tip.x, tip.y, tip.z)?;
-        }
-    }
-    std::fs::write(path, out)?;
-    Ok(())
+    Ok(files)
 }
 
 /// The per-segment step-response summary (2% settling time, overshoot, final error).
@@ -525,7 +512,7 @@ pub fn summary(label: &str, trajectory: &Trajectory, target: &[Vector2<f64>]) ->
     Ok(s)
 }
 
-/// Writes the CSV and the four figures (curvature, torque, backbone, tip path) of `runs`
+/// Writes the CSVs and the four figures (curvature, torque, backbone, tip path) of `runs`
 /// into `dir`; the backbone figure shows the first run. Returns every file written.
 pub fn write_all(
     dir: &Path,
@@ -537,9 +524,7 @@ pub fn write_all(
 ) -> Result<Vec<PathBuf>, AnyError> {
     register_fonts()?;
     let mut files = Vec::new();
-    let csv = dir.join("run.csv");
-    write_csv(&csv, arm, runs)?;
-    files.push(csv);
+    files.extend(write_csvs(dir, arm, runs)?);
     let curvature = TimeSeries { title: format!("{title}: curvatures"), runs, target, quantity: Quantity::Curvature };
     files.extend(save(&curvature, dir, "curvature")?);
     let torque = TimeSeries { title: format!("{title}: torques"), runs, target, quantity: Quantity::Torque };
