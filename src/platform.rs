@@ -31,7 +31,7 @@ use crate::control::Controller;
 use crate::error::{Error, IntegrationError, Result, require_finite, require_non_negative, require_positive};
 use crate::integrate::{ExplicitRk, Integrator, OdeSystem};
 use crate::model::{Arm, ArmState, HModel};
-use crate::sim::Trajectory;
+use crate::sim::{Grid, Trajectory};
 
 /// How the controller gets `κ̇` (step 2 of the module docs).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -391,7 +391,7 @@ impl<'a> PlatformSimulation<'a> {
             trajectory: Trajectory::empty(arm.n_segments()),
             samples: Vec::with_capacity((span / config.sample_period).ceil() as usize + 1),
             integrator: &mut *integrator,
-            out: OutputGrid::new(t0, t_end, output_interval),
+            out: Grid::new(t0, t_end, output_interval),
             next_out: 0,
         };
         let outcome = looped.run(&mut sys, law, &config, &mut y, t0, t_end);
@@ -405,31 +405,11 @@ impl<'a> PlatformSimulation<'a> {
     }
 }
 
-/// Output times `t0 + kΔ`, then `t_end` (the core's convention).
-struct OutputGrid {
-    t0: f64,
-    dt: f64,
-    t_end: f64,
-    count: usize,
-}
-
-impl OutputGrid {
-    fn new(t0: f64, t_end: f64, dt: f64) -> Self {
-        let k_max = ((t_end - t0) / dt * (1.0 + 1e-12)).floor() as usize;
-        let count = if t0 + k_max as f64 * dt < t_end - 1e-9 * dt { k_max + 2 } else { k_max + 1 };
-        OutputGrid { t0, dt, t_end, count }
-    }
-
-    fn time(&self, k: usize) -> Option<f64> {
-        (k < self.count).then(|| if k + 1 == self.count { self.t_end } else { self.t0 + k as f64 * self.dt })
-    }
-}
-
 struct Loop<'r, 'a> {
     trajectory: Trajectory,
     samples: Vec<ControllerSample>,
     integrator: &'r mut (dyn Integrator + 'a),
-    out: OutputGrid,
+    out: Grid,
     next_out: usize,
 }
 

@@ -336,8 +336,8 @@ impl<'a> Simulation<'a> {
     }
 }
 
-/// Output times `t0 + kΔ`, then `t_end`.
-struct Grid {
+/// Output times `t0 + kΔ`, then `t_end` (shared with the platform emulation's loop).
+pub(crate) struct Grid {
     t0: f64,
     dt: f64,
     t_end: f64,
@@ -345,13 +345,13 @@ struct Grid {
 }
 
 impl Grid {
-    fn new(t0: f64, t_end: f64, dt: f64) -> Self {
+    pub(crate) fn new(t0: f64, t_end: f64, dt: f64) -> Self {
         let k_max = ((t_end - t0) / dt * (1.0 + 1e-12)).floor() as usize;
         let count = if t0 + k_max as f64 * dt < t_end - 1e-9 * dt { k_max + 2 } else { k_max + 1 };
         Grid { t0, dt, t_end, count }
     }
 
-    fn time(&self, k: usize) -> Option<f64> {
+    pub(crate) fn time(&self, k: usize) -> Option<f64> {
         (k < self.count).then(|| if k + 1 == self.count { self.t_end } else { self.t0 + k as f64 * self.dt })
     }
 }
