@@ -26,6 +26,7 @@
 //! | [`integrate`] | — | [`Integrator`](integrate::Integrator) trait, RK engine, SDIRK, adapter |
 //! | [`sim`] | Section V | [`Simulation`] builder, [`Trajectory`] |
 //! | [`observe`] | — | [`Observer`](observe::Observer) hooks |
+//! | [`stability`] | eqs. 16–34 | printed, corrected and tight Lyapunov certificates, adversarial h, gain map |
 //!
 //! ## Where the crate departs from the printed paper
 //!
@@ -65,6 +66,7 @@ pub mod integrate;
 pub mod model;
 pub mod observe;
 pub mod sim;
+pub mod stability;
 
 pub use error::{Error, FailureKind, IntegrationError, Result};
 pub use sim::{ClosedLoop, Simulation, Trajectory};
@@ -79,6 +81,7 @@ pub mod prelude {
         UncertaintyBound, UncertaintyClass,
     };
     pub use crate::sim::{Simulation, Trajectory};
+    pub use crate::stability::{Adversary, Certificate, Certifier, Method, PaperParameters};
     pub use nalgebra::Vector2;
     pub use std::f64::consts::PI;
 }

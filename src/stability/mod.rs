@@ -1,0 +1,377 @@
+//! Lyapunov certificates for the PD loop of Theorem 1 (eqs. 16–34): the conditions as
+//! printed, corrected ones re-derived from (27), and a tight quadratic certificate
+//! (MODEL.md §§4–5).
+//!
+//! # What is checked
+//!
+//! The error dynamics of every curvature component `k` of segment `i` (eq. 12 with
+//! `Δτ = −K1 e − K2 ė`, the law the proof uses, i.e. [`PdFeedforward`](crate::control::PdFeedforward)) are
+//!
+//! ```text
+//! I_p ë + (b + c*K2) ė + (EI* + c*K1) e = (2/l) Δh,     Δh = h(κ, κ̇) − h(κ_d, 0),
+//! ```
+//!
+//! with `Δh` in the class the h-model reports ([`UncertaintyBound`], stacked whole-arm
+//! norms). A certificate is a quadratic `V = Σ_k x_kᵀ P_i x_k`, `x_k = (e_k, ė_k)`, and a
+//! rate such that **every** admissible `Δh` gives `V(t) ≤ V(0) e^{−rate·t}`.
+//!
+//! | check | V | status |
+//! |---|---|---|
+//! | [`Certifier::printed_at`], [`Certifier::printed`] | eq. (19) | conditions (16)–(18) as printed: **certify nothing** |
+//! | [`Certifier::corrected_at`], [`Certifier::corrected`] | eq. (19) | re-derived from (27); sound, conservative |
+//! | [`Certifier::tight`] | any `P ≻ 0` | S-procedure + KYP, verified; essentially tight |
+//!
+//! All three return one [`Certificate`]. [`Certificate::envelope`] checks a simulated
+//! [`Trajectory`](crate::Trajectory) against it, and [`Adversary`] is the hardest admissible
+//! `h` for it. [`GainMap`] sweeps a `(K1, K2)` grid.
+//!
+//! # Why the printed conditions certify nothing
+//!
+//! (16) and (17) carry `−¼(α − bγ − βEI*)` and `−(α − bγ − βEI*)` on their right-hand
+//! sides: for *any* plant and gains (even `K1 = K2 = 0` on an open-loop unstable plant,
+//! `EI* < 0`) a large enough `α` satisfies both, and (18) only bounds `α` from below. Worse,
+//! the `EI*` and `η` terms enter with flipped signs (a larger uncertainty η1 makes (16)
+//! *easier*). They are not `δ1 > 0`, `δ2 > 0` of (29)–(30), and (29)–(30) themselves are not
+//! what (27) gives (MODEL.md §4). `tests/stability_printed.rs` pins two counterexamples where
+//! (16)–(18) hold and an admissible `h` makes the loop diverge.
+//!
+//! # Rates
+//!
+//! `rate` is always the exponent for `V`: `V(t) ≤ V(0) e^{−rate·t}`. The state norm then
+//! decays at `rate/2` ([`Certificate::state_rate`]), up to the factor
+//! `√(λmax(P)/λmin(P))`.
+// `!(x > 0.0)` is deliberate throughout: a NaN must fail every acceptance test.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
+mod adversary;
+mod corrected;
+mod gain_map;
+pub mod hinf;
+pub mod lp;
+mod lyapunov;
+mod printed;
+mod tight;
+
+pub use adversary::Adversary;
+pub use gain_map::{GainMap, GainPoint};
+pub use lyapunov::EnvelopeCheck;
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Result, require_non_negative};
+use crate::model::{Arm, HModel, Segment, UncertaintyBound};
+
+/// Which of the three checks produced a [`Certificate`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Method {
+    /// Conditions (16)–(18) and the rate (34) exactly as printed. Not sound.
+    Printed,
+    /// Conditions re-derived from (27) for V of eq. (19) (MODEL.md §4).
+    Corrected,
+    /// General quadratic V from the S-procedure and the KYP lemma (MODEL.md §5).
+    Tight,
+}
+
+/// The coefficients of the paper's Lyapunov function (19),
+/// `V = ½(α eᵀe + β I_p ėᵀė + 2γ I_p eᵀė)`, and the weight `ε` of Young's inequality
+/// `ab ≤ εa² + b²/(4ε)` (the paper's (20) is `ε = 1/4`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PaperParameters {
+    /// `α` of eq. (19).
+    pub alpha: f64,
+    /// `β` of eq. (19).
+    pub beta: f64,
+    /// `γ` of eq. (19).
+    pub gamma: f64,
+    /// Young weight `ε` (corrected conditions; the printed ones fix `ε = 1/4`).
+    pub epsilon: f64,
+}
+
+impl PaperParameters {
+    /// `(α, β, γ)` with the paper's Young split `ε = 1/4` (eq. 20).
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] unless all three are finite and > 0 (Theorem 1 asks for
+    /// positive constants).
+    pub fn new(alpha: f64, beta: f64, gamma: f64) -> Result<Self> {
+        Self::with_epsilon(alpha, beta, gamma, 0.25)
+    }
+
+    /// `(α, β, γ)` and the Young weight `ε`.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] unless all four are finite and > 0.
+    pub fn with_epsilon(alpha: f64, beta: f64, gamma: f64, epsilon: f64) -> Result<Self> {
+        use crate::error::require_positive;
+        Ok(PaperParameters {
+            alpha: require_positive("alpha", alpha)?,
+            beta: require_positive("beta", beta)?,
+            gamma: require_positive("gamma", gamma)?,
+            epsilon: require_positive("epsilon", epsilon)?,
+        })
+    }
+
+    /// `P = ½[[α, γI_p], [γI_p, βI_p]]`: eq. (19) as `V = Σ_k x_kᵀ P x_k`.
+    pub fn lyapunov_matrix(&self, inertia_density: f64) -> [[f64; 2]; 2] {
+        let g = self.gamma * inertia_density;
+        [[0.5 * self.alpha, 0.5 * g], [0.5 * g, 0.5 * self.beta * inertia_density]]
+    }
+}
+
+/// The S-procedure multiplier of the tight certificate (MODEL.md §5).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Multiplier {
+    /// Class `Both`: `θ ∈ [0, 1]` weights `θ(η1²|e|² − |w|²) + (1−θ)(η2²|ė|² − |w|²) ≥ 0`.
+    Theta(f64),
+    /// Class `Sum`: `ρ > 0` in `(η1|e| + η2|ė|)² ≤ (1+ρ)η1²|e|² + (1+1/ρ)η2²|ė|²`.
+    Rho(f64),
+}
+
+/// One named inequality of a check and its slack (`> 0` means it holds strictly; for the
+/// tight check's LMI eigenvalue, `≤ 0` is required and the slack is its negation).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Slack {
+    /// Equation and, for multi-segment arms, the segment (`"(16) seg 0"`).
+    pub name: String,
+    /// Left-hand side minus right-hand side.
+    pub value: f64,
+}
+
+/// Why a check did not certify.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", tag = "kind")]
+pub enum Failure {
+    /// Segment `segment`'s nominal loop `I_p ë + (b + c*K2)ė + (EI* + c*K1)e = 0` is not
+    /// exponentially stable: `slowest_decay = −max Re(pole) ≤ 0`.
+    NominalUnstable {
+        /// 0-based segment index.
+        segment: usize,
+        /// `−max Re λ(A)` (≤ 0).
+        slowest_decay: f64,
+    },
+    /// The nominal loop is stable but the uncertainty is too large for any certificate of
+    /// this kind. `max_eta_scale` is the supremum of `s` such that `(s·η1, s·η2)` would
+    /// still certify (tight check; `None` for the paper-structured checks).
+    UncertaintyTooLarge {
+        /// Largest factor on `(η1, η2)` that still certifies.
+        max_eta_scale: Option<f64>,
+    },
+    /// The given `(α, β, γ[, ε])` violate the (printed or corrected) conditions.
+    ConditionsViolated,
+    /// The numerically found `P` failed the direct LMI check (should not happen).
+    VerificationFailed {
+        /// Largest eigenvalue of the S-procedure matrix found.
+        max_eigenvalue: f64,
+    },
+}
+
+/// The result of any of the three checks (see the [module docs](self)).
+///
+/// `V = Σ_i Σ_{k ∈ segment i} x_kᵀ P_i x_k` with `x_k = (e_k, ė_k)` and `P_i = lyapunov[i]`;
+/// when `certified` (and `sound`), every `h` admissible for `bound` gives
+/// `V(t) ≤ V(0) e^{−rate·t}`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Certificate {
+    /// Which check.
+    pub method: Method,
+    /// `true` when the check's conditions hold.
+    pub certified: bool,
+    /// `false` for [`Method::Printed`]: its conditions do not imply stability.
+    pub sound: bool,
+    /// Decay rate of `V` (`V(t) ≤ V(0)e^{−rate·t}`), `0` when not certified. For the printed
+    /// check this is the rate (34) *claims*, `m*/M*`.
+    pub rate: f64,
+    /// Proportional gain `k1` (`K1 = k1 I`, eq. 15).
+    pub k1: f64,
+    /// Derivative gain `k2` (`K2 = k2 I`, eq. 15).
+    pub k2: f64,
+    /// The uncertainty bound assumed.
+    pub bound: UncertaintyBound,
+    /// `P_i` per segment (length `N`; all zeros when nothing was found).
+    pub lyapunov: Vec<[[f64; 2]; 2]>,
+    /// `(α, β, γ, ε)` for the paper-structured checks.
+    pub paper: Option<PaperParameters>,
+    /// The S-procedure multiplier of the tight check.
+    pub multiplier: Option<Multiplier>,
+    /// Every inequality checked, with its slack.
+    pub slacks: Vec<Slack>,
+    /// Why not, when not certified.
+    pub failure: Option<Failure>,
+}
+
+impl Certificate {
+    /// The decay rate of `‖x‖`, `rate/2`.
+    pub fn state_rate(&self) -> f64 {
+        0.5 * self.rate
+    }
+
+    /// `true` when certified by a sound check: the guarantee can be relied on.
+    pub fn is_guarantee(&self) -> bool {
+        self.certified && self.sound
+    }
+}
+
+/// A plant/gain pair to certify: the arm, PD gains `k1`, `k2` (eq. 15, `K_j = k_j I`), and
+/// the uncertainty bound on `Δh` (eqs. 8–9, MODEL.md §2).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Certifier {
+    arm: Arm,
+    k1: f64,
+    k2: f64,
+    bound: UncertaintyBound,
+    /// Indices of the first segment of each group of identical segments.
+    distinct: Vec<usize>,
+}
+
+impl Certifier {
+    /// Gains `k1`, `k2` on `arm`, with the bound the h-model `h` reports for `arm`.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] for a negative or non-finite gain; whatever `h.check(arm)`
+    /// reports.
+    pub fn new(arm: &Arm, k1: f64, k2: f64, h: &dyn HModel) -> Result<Self> {
+        h.check(arm)?;
+        Self::with_bound(arm, k1, k2, h.bound(arm))
+    }
+
+    /// Gains `k1`, `k2` on `arm` with a user-supplied `bound` (overrides the h-model's).
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] for a negative or non-finite gain.
+    pub fn with_bound(arm: &Arm, k1: f64, k2: f64, bound: UncertaintyBound) -> Result<Self> {
+        require_non_negative("k1", k1)?;
+        require_non_negative("k2", k2)?;
+        let segs = arm.segments();
+        let distinct = (0..segs.len()).filter(|&i| !segs[..i].contains(&segs[i])).collect();
+        Ok(Certifier { arm: arm.clone(), k1, k2, bound, distinct })
+    }
+
+    /// The arm.
+    pub fn arm(&self) -> &Arm {
+        &self.arm
+    }
+
+    /// `k1`.
+    pub fn k1(&self) -> f64 {
+        self.k1
+    }
+
+    /// `k2`.
+    pub fn k2(&self) -> f64 {
+        self.k2
+    }
+
+    /// The bound assumed.
+    pub fn bound(&self) -> UncertaintyBound {
+        self.bound
+    }
+
+    /// The same gains with another bound.
+    pub fn rebound(&self, bound: UncertaintyBound) -> Self {
+        Certifier { bound, ..self.clone() }
+    }
+
+    /// Runs all three searches: `[printed, corrected, tight]`.
+    ///
+    /// # Errors
+    /// As [`Certifier::tight`].
+    pub fn all(&self) -> Result<[Certificate; 3]> {
+        Ok([self.printed(), self.corrected(), self.tight()?])
+    }
+
+    pub(crate) fn loops(&self) -> impl Iterator<Item = (usize, SegmentLoop)> + '_ {
+        self.distinct.iter().map(|&i| (i, SegmentLoop::new(&self.arm.segments()[i], self.k1, self.k2)))
+    }
+
+    pub(crate) fn min_length(&self) -> f64 {
+        self.arm.segments().iter().map(Segment::length).fold(f64::INFINITY, f64::min)
+    }
+
+    /// Maps per-distinct-segment matrices onto every segment.
+    pub(crate) fn spread(&self, per_distinct: &[[[f64; 2]; 2]]) -> Vec<[[f64; 2]; 2]> {
+        let segs = self.arm.segments();
+        segs.iter()
+            .map(|s| {
+                let g = self.distinct.iter().position(|&j| segs[j] == *s).unwrap_or(0);
+                per_distinct.get(g).copied().unwrap_or([[0.0; 2]; 2])
+            })
+            .collect()
+    }
+
+    pub(crate) fn blank(&self, method: Method) -> Certificate {
+        Certificate {
+            method,
+            certified: false,
+            sound: method != Method::Printed,
+            rate: 0.0,
+            k1: self.k1,
+            k2: self.k2,
+            bound: self.bound,
+            lyapunov: vec![[[0.0; 2]; 2]; self.arm.n_segments()],
+            paper: None,
+            multiplier: None,
+            slacks: Vec::new(),
+            failure: None,
+        }
+    }
+
+    /// The first segment whose nominal loop is not exponentially stable.
+    pub(crate) fn nominal_failure(&self) -> Option<Failure> {
+        self.loops().find_map(|(i, s)| {
+            let d = s.slowest_decay();
+            (d <= 0.0).then_some(Failure::NominalUnstable { segment: i, slowest_decay: d })
+        })
+    }
+}
+
+/// One component's closed-loop coefficients (eqs. 2, 12, 15).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct SegmentLoop {
+    pub ip: f64,
+    pub b: f64,
+    pub ei: f64,
+    pub cs: f64,
+    pub l: f64,
+    pub k1: f64,
+    pub k2: f64,
+}
+
+impl SegmentLoop {
+    pub fn new(s: &Segment, k1: f64, k2: f64) -> Self {
+        SegmentLoop {
+            ip: s.inertia_density(),
+            b: s.damping(),
+            ei: s.effective_stiffness(),
+            cs: s.input_gain(),
+            l: s.length(),
+            k1,
+            k2,
+        }
+    }
+    /// Closed-loop stiffness `EI* + c*K1`.
+    pub fn stiff(&self) -> f64 {
+        self.ei + self.cs * self.k1
+    }
+    /// Closed-loop damping `b + c*K2`.
+    pub fn damp(&self) -> f64 {
+        self.b + self.cs * self.k2
+    }
+    /// `a0 = (EI* + c*K1)/I_p`.
+    pub fn a0(&self) -> f64 {
+        self.stiff() / self.ip
+    }
+    /// `a1 = (b + c*K2)/I_p`.
+    pub fn a1(&self) -> f64 {
+        self.damp() / self.ip
+    }
+    /// `B = (0, b2)`, `b2 = 2/(l I_p)`.
+    pub fn b2(&self) -> f64 {
+        2.0 / (self.l * self.ip)
+    }
+    /// `−max Re λ` of `A = [[0, 1], [−a0, −a1]]`.
+    pub fn slowest_decay(&self) -> f64 {
+        hinf::slowest_decay(self.a0(), self.a1())
+    }
+}
