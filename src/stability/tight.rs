@@ -265,6 +265,17 @@ impl Certifier {
         if p > 0.0 { 1.0 / p } else { f64::INFINITY }
     }
 
+    /// The largest factor `s` such that the tight check certifies `(s·η1, s·η2)` (same
+    /// class) at some `σ > 0`: `1 / min_mult max_i ‖E_mult G_i‖∞` at `σ = 0` (supremum, not
+    /// attained). `None` when the nominal loop is unstable; `+∞` for a zero bound direction.
+    pub fn max_uncertainty_scale(&self) -> Option<f64> {
+        if self.nominal_failure().is_some() {
+            return None;
+        }
+        let loops: Vec<SegmentLoop> = self.loops().map(|(_, s)| s).collect();
+        Some(self.max_eta_scale(&loops, &Weights::new(&self.bound)))
+    }
+
     /// The nominal loop's slowest decay rate `min_i (−max Re λ(A_i))` (MODEL.md §5: the
     /// tight `σ` can never exceed it).
     pub fn nominal_decay(&self) -> f64 {

@@ -1,0 +1,251 @@
+//! The tight certificate (MODEL.md §5) and the H∞ routines it rests on, against closed forms
+//! and MODEL.md's sanity figures.
+
+use flexarm::integrate::ExplicitRk;
+use flexarm::prelude::*;
+use flexarm::stability::hinf::{
+    component_lmi_max_eigenvalue, component_peak, component_riccati, frequency_response_norm, hinf_norm, slowest_decay,
+    sym2_eigenvalues,
+};
+use flexarm::stability::{Adversary, Failure, Multiplier};
+
+fn sanity(bound: UncertaintyBound) -> Certifier {
+    Certifier::with_bound(&Arm::paper(2).unwrap(), 20.0, 8.0, bound).unwrap()
+}
+
+/// MODEL.md §5: nominal slowest pole 4.118 /s; tight σ ≈ 2.455 /s on |x| (V-rate 4.91).
+#[test]
+fn sanity_case_tight_rate_matches_model_md_within_one_percent() {
+    let c = sanity(UncertaintyBound::both(1.0, 0.3).unwrap());
+    assert!((c.nominal_decay() - 4.118).abs() < 5e-4, "nominal {}", c.nominal_decay());
+    let t = c.tight().unwrap();
+    assert!(t.is_guarantee());
+    let sigma = t.state_rate();
+    assert!((sigma - 2.455).abs() / 2.455 < 0.01, "sigma = {sigma}");
+    assert!((t.rate - 4.91).abs() / 4.91 < 0.01, "rate = {}", t.rate);
+    // The certificate gives up at most 1e-4 relative to the bisection's σ.
+    assert!(sigma > 2.4545 && sigma < 2.4550, "sigma = {sigma}");
+}
+
+/// Second-order `ωn²/(s² + 2ζωn s + ωn²)` peaks at `1/(2ζ√(1−ζ²))` for `ζ < 1/√2`.
+#[test]
+fn hinf_matches_second_order_resonant_peak_closed_form() {
+    for &zeta in &[0.05f64, 0.1, 0.3, 0.5, 0.7] {
+        for &wn in &[0.5, 1.0, 7.0, 40.0] {
+            let exact = 1.0 / (2.0 * zeta * (1.0 - zeta * zeta).sqrt());
+            let closed = component_peak(wn * wn, 2.0 * zeta * wn, wn * wn, 1.0, 0.0, 0.0);
+            assert!((closed - exact).abs() / exact < 1e-12, "closed form zeta={zeta} wn={wn}: {closed} vs {exact}");
+            let a = vec![vec![0.0, 1.0], vec![-wn * wn, -2.0 * zeta * wn]];
+            let bb = hinf_norm(&a, &[0.0, wn * wn], &[vec![1.0, 0.0]], 1e-10).unwrap();
+            assert!((bb - exact).abs() / exact < 1e-8, "Hamiltonian zeta={zeta} wn={wn}: {bb} vs {exact}");
+        }
+    }
+    // Above ζ = 1/√2 there is no resonance: the peak is the DC gain 1.
+    assert!((component_peak(1.0, 2.0 * 0.9, 1.0, 1.0, 0.0, 0.0) - 1.0).abs() < 1e-14);
+}
+
+/// Lightly damped stress: poles a distance ζωn from the imaginary axis, peak ≈ 1/(2ζ).
+#[test]
+fn hinf_lightly_damped_stress_case_near_imaginary_axis() {
+    for &zeta in &[1e-3f64, 1e-4] {
+        let wn = 3.0;
+        let exact = 1.0 / (2.0 * zeta * (1.0 - zeta * zeta).sqrt());
+        let closed = component_peak(wn * wn, 2.0 * zeta * wn, wn * wn, 1.0, 0.0, 0.0);
+        assert!((closed - exact).abs() / exact < 1e-9, "{closed} vs {exact}");
+        let a = vec![vec![0.0, 1.0], vec![-wn * wn, -2.0 * zeta * wn]];
+        let bb = hinf_norm(&a, &[0.0, wn * wn], &[vec![1.0, 0.0]], 1e-10).unwrap();
+        assert!((bb - exact).abs() / exact < 1e-6, "zeta={zeta}: {bb} vs {exact}");
+    }
+}
+
+/// The closed form with a derivative output and a shift equals the general routine on the
+/// explicitly shifted system.
+#[test]
+fn closed_form_component_peak_agrees_with_hamiltonian_routine_on_shifted_systems() {
+    let cases: [(f64, f64, f64, f64, f64, f64); 3] =
+        [(156.0, 42.0, 80.0, 0.3, 0.09, 2.0), (9.0, 0.6, 2.0, 1.0, 0.5, 0.1), (4.0, 5.0, 1.0, 0.0, 2.0, 0.5)];
+    for &(a0, a1, b2, q1, q2, s) in &cases {
+        let a = vec![vec![s, 1.0], vec![-a0, s - a1]];
+        let c = vec![vec![q1.sqrt(), 0.0], vec![0.0, q2.sqrt()]];
+        let reference = hinf_norm(&a, &[0.0, b2], &c, 1e-11).unwrap();
+        let closed = component_peak(a0, a1, b2, q1, q2, s);
+        assert!((closed - reference).abs() / reference < 1e-8, "{closed} vs {reference}");
+        // And both bound the response at sampled frequencies.
+        for k in 0..200 {
+            let w = 0.05 * k as f64;
+            assert!(frequency_response_norm(&a, &[0.0, b2], &c, w).unwrap() <= closed * (1.0 + 1e-12));
+        }
+    }
+}
+
+#[test]
+fn hinf_rejects_unstable_and_malformed_systems() {
+    let a = vec![vec![0.0, 1.0], vec![1.0, -1.0]];
+    assert!(matches!(hinf_norm(&a, &[0.0, 1.0], &[vec![1.0, 0.0]], 1e-9), Err(Error::Unsupported(_))));
+    assert!(matches!(hinf_norm(&a, &[0.0], &[vec![1.0, 0.0]], 1e-9), Err(Error::DimensionMismatch { .. })));
+    assert!(component_peak(1.0, -0.1, 1.0, 1.0, 0.0, 0.0).is_infinite());
+    assert!((slowest_decay(156.0, 42.0) - 4.118057).abs() < 1e-6);
+    assert!((slowest_decay(1.0, 0.2) - 0.1).abs() < 1e-15);
+}
+
+/// `P` from the Hamiltonian's stable subspace solves the Riccati equation.
+#[test]
+fn riccati_from_hamiltonian_solves_the_algebraic_riccati_equation() {
+    let (a0, a1, b2, q1, q2, s) = (156.0, 42.0, 80.0, 0.2, 0.05, 1.0);
+    assert!(component_peak(a0, a1, b2, q1, q2, s) < 1.0);
+    let p = component_riccati(a0, a1, b2, q1, q2, s).unwrap();
+    let ab = [[s, 1.0], [-a0, s - a1]];
+    for i in 0..2 {
+        for j in 0..2 {
+            let pa: f64 = (0..2).map(|k| p[i][k] * ab[k][j] + ab[k][i] * p[k][j]).sum();
+            let pbbp = p[i][1] * b2 * b2 * p[1][j];
+            let q = if i == j { [q1, q2][i] } else { 0.0 };
+            let res = pa + pbbp + q;
+            assert!(res.abs() < 1e-9 * (1.0 + p[0][0].abs() * a0), "residual[{i}][{j}] = {res}");
+        }
+    }
+    assert!(sym2_eigenvalues(&p).0 > 0.0);
+    // At the Riccati solution the LMI matrix is singular and negative semidefinite.
+    let eig = component_lmi_max_eigenvalue(&p, a0, a1, b2, q1, q2, s);
+    assert!(eig.abs() < 1e-9, "{eig}");
+}
+
+/// Every returned tight certificate satisfies the S-procedure LMI, re-checked here from
+/// the certificate's own P, multiplier and rate.
+#[test]
+fn returned_tight_certificate_satisfies_its_lmi_independently_rechecked() {
+    for bound in [UncertaintyBound::both(1.0, 0.3).unwrap(), UncertaintyBound::sum(1.0, 0.3).unwrap()] {
+        let c = sanity(bound);
+        let t = c.tight().unwrap();
+        assert!(t.certified);
+        let s = Segment::default();
+        let a0 = (s.effective_stiffness() + s.input_gain() * 20.0) / s.inertia_density();
+        let a1 = (s.damping() + s.input_gain() * 8.0) / s.inertia_density();
+        let b2 = 2.0 / (s.length() * s.inertia_density());
+        let (q1, q2) = match t.multiplier.unwrap() {
+            Multiplier::Theta(th) => (th * 1.0, (1.0 - th) * 0.09),
+            Multiplier::Rho(r) => ((1.0 + r) * 1.0, (1.0 + 1.0 / r) * 0.09),
+        };
+        for p in &t.lyapunov {
+            let eig = component_lmi_max_eigenvalue(p, a0, a1, b2, q1, q2, t.state_rate());
+            assert!(eig <= 1e-10, "{bound:?}: {eig}");
+            assert!(sym2_eigenvalues(p).0 > 0.0);
+        }
+    }
+}
+
+#[test]
+fn sum_class_sanity_case_is_slower_than_both() {
+    let both = sanity(UncertaintyBound::both(1.0, 0.3).unwrap()).tight().unwrap();
+    let sum = sanity(UncertaintyBound::sum(1.0, 0.3).unwrap()).tight().unwrap();
+    assert!(sum.certified && sum.rate < both.rate);
+    // Independent check with a dense multiplier grid (MODEL.md's ρ split), 1e-3 relative.
+    assert!((sum.state_rate() - 1.06774).abs() / 1.06774 < 1e-3, "{}", sum.state_rate());
+}
+
+#[test]
+fn zero_uncertainty_certifies_the_nominal_decay() {
+    let t = sanity(UncertaintyBound::zero()).tight().unwrap();
+    let nominal = sanity(UncertaintyBound::zero()).nominal_decay();
+    assert!(t.is_guarantee());
+    assert!(t.state_rate() < nominal && t.state_rate() > nominal * 0.999, "{} vs {nominal}", t.state_rate());
+}
+
+#[test]
+fn nominally_unstable_loop_is_reported_with_its_segment() {
+    // EI* = 0.1/1 − 0.4 = −0.3 < 0 and no feedback.
+    let soft = Segment::new(SegmentParams { stiffness: 0.1, length: 1.0, ..SegmentParams::default() }).unwrap();
+    let arm = Arm::new(vec![Segment::default(), soft]).unwrap();
+    let c = Certifier::with_bound(&arm, 0.0, 0.0, UncertaintyBound::both(0.1, 0.1).unwrap()).unwrap();
+    let t = c.tight().unwrap();
+    assert!(!t.certified);
+    match t.failure {
+        Some(Failure::NominalUnstable { segment, slowest_decay }) => {
+            assert_eq!(segment, 1);
+            assert!(slowest_decay < 0.0);
+        }
+        f => panic!("expected NominalUnstable, got {f:?}"),
+    }
+    assert_eq!(c.max_uncertainty_scale(), None);
+}
+
+/// When the uncertainty is too large the reported scale is the boundary: 0.99× certifies,
+/// 1.01× does not.
+#[test]
+fn too_large_uncertainty_reports_the_largest_certifiable_scale() {
+    for bound in [UncertaintyBound::both(20.0, 6.0).unwrap(), UncertaintyBound::sum(8.0, 2.0).unwrap()] {
+        let c = sanity(bound);
+        let t = c.tight().unwrap();
+        assert!(!t.certified, "{bound:?}");
+        let Some(Failure::UncertaintyTooLarge { max_eta_scale: Some(s) }) = t.failure else {
+            panic!("expected UncertaintyTooLarge, got {:?}", t.failure);
+        };
+        assert!(s > 0.0 && s < 1.0);
+        assert!((c.max_uncertainty_scale().unwrap() - s).abs() < 1e-12);
+        let scaled = |f: f64| UncertaintyBound::new(bound.class(), f * s * bound.eta1(), f * s * bound.eta2()).unwrap();
+        assert!(c.rebound(scaled(0.99)).tight().unwrap().certified);
+        assert!(!c.rebound(scaled(1.01)).tight().unwrap().certified);
+    }
+}
+
+/// Non-uniform arms: each distinct segment gets its own P, the rate is the worst segment's
+/// (never better than the weakest segment certified alone).
+#[test]
+fn non_uniform_arm_certifies_each_segment_and_reports_the_worst() {
+    let stiff = Segment::new(SegmentParams { stiffness: 4.0, damping: 0.8, ..SegmentParams::default() }).unwrap();
+    let soft = Segment::new(SegmentParams { stiffness: 1.0, length: 0.7, ..SegmentParams::default() }).unwrap();
+    let bound = UncertaintyBound::both(1.0, 0.3).unwrap();
+    let arm = Arm::new(vec![stiff, soft, stiff]).unwrap();
+    let c = Certifier::with_bound(&arm, 20.0, 8.0, bound).unwrap();
+    let t = c.tight().unwrap();
+    assert!(t.is_guarantee());
+    assert_eq!(t.lyapunov.len(), 3);
+    assert_eq!(t.lyapunov[0], t.lyapunov[2]);
+    assert_ne!(t.lyapunov[0], t.lyapunov[1]);
+    let alone = |s: Segment| Certifier::with_bound(&Arm::uniform(1, s).unwrap(), 20.0, 8.0, bound).unwrap();
+    let r_stiff = alone(stiff).tight().unwrap().rate;
+    let r_soft = alone(soft).tight().unwrap().rate;
+    assert!(t.rate <= r_stiff.min(r_soft) * (1.0 + 1e-9), "{} vs {r_stiff}, {r_soft}", t.rate);
+    assert!(t.rate >= 0.5 * r_stiff.min(r_soft));
+}
+
+/// MODEL.md §5: the adversary built from the tight P is (nearly) the worst case: the slowest
+/// decay it achieves over several initial states is within 5% (Both) / 15% (Sum) of the
+/// certified rate, and never faster than... never slower than certified.
+#[test]
+fn adversarial_decay_is_within_5_percent_both_and_15_percent_sum_of_certified_rate() {
+    let arm = Arm::paper(1).unwrap();
+    let target = [Vector2::new(-PI / 14.0, -PI / 24.0)];
+    for (bound, tol) in
+        [(UncertaintyBound::both(1.0, 0.3).unwrap(), 0.05), (UncertaintyBound::sum(1.0, 0.3).unwrap(), 0.15)]
+    {
+        let cert = Certifier::with_bound(&arm, 20.0, 8.0, bound).unwrap().tight().unwrap();
+        let adv = Adversary::new(&cert, &arm, &target).unwrap();
+        let mut slowest = f64::INFINITY;
+        for (e0, de0) in [(0.1, 0.0), (0.0, 1.0), (0.1, -1.0), (-0.05, 0.7), (0.1, 0.1)] {
+            let mut pd = PdFeedforward::linear(&arm, 20.0, 8.0, &target).unwrap();
+            let init =
+                ArmState::new(&[target[0] + Vector2::new(e0, 0.3 * e0)], &[Vector2::new(de0, -0.5 * de0)]).unwrap();
+            let traj = Simulation::new(&arm, &adv, &mut pd)
+                .integrator(ExplicitRk::dopri5(1e-11, 1e-16).unwrap())
+                .time_span(0.0, 3.0)
+                .output_interval(0.05)
+                .initial_state(init)
+                .run()
+                .unwrap();
+            let env = cert.envelope(&traj, &target).unwrap();
+            assert!(env.holds(1e-6), "{bound:?}: ratio {}", env.worst_ratio);
+            // Asymptotic V-decay rate over [1, 3] s.
+            let (k1, k2) = (20, traj.len() - 1);
+            let measured = -(env.values[k2] / env.values[k1]).ln() / (traj.times()[k2] - traj.times()[k1]);
+            slowest = slowest.min(measured);
+        }
+        assert!(slowest >= cert.rate * (1.0 - 1e-6), "{bound:?}: {slowest} < {}", cert.rate);
+        assert!(
+            slowest <= cert.rate * (1.0 + tol),
+            "{bound:?}: adversary decays at {slowest}, certified {}",
+            cert.rate
+        );
+        eprintln!("{:?}: certified V-rate {:.5}, slowest adversarial {:.5}", bound.class(), cert.rate, slowest);
+    }
+}
