@@ -171,49 +171,23 @@ impl Certifier {
         Some((lo, best.x))
     }
 
-    /// Finds the `(α, β, γ, ε)` maximising the corrected guaranteed rate (see the
-    /// `corrected` module docs) and returns [`Certifier::corrected_at`] of them. Not
-    /// certified (with the reason) when no positive rate is feasible.
-    pub fn corrected(&self) -> Certificate {
+    /// The best corrected certificate for a fixed Young weight `ε` (the paper's split is
+    /// `ε = 1/4`): bisection over LPs in `(α, β, γ)` only.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) unless `epsilon` is finite and > 0.
+    pub fn corrected_with_epsilon(&self, epsilon: f64) -> crate::Result<Certificate> {
+        crate::error::require_positive("epsilon", epsilon)?;
         if let Some(f) = self.nominal_failure() {
             let mut cert = self.blank(Method::Corrected);
             cert.failure = Some(f);
-            return cert;
+            return Ok(cert);
         }
-        let value = |log_eps: f64| self.corrected_best_at(10f64.powf(log_eps)).map_or(-1.0, |(r, _)| r);
-        let mut best = (0.25f64.log10(), value(0.25f64.log10()));
-        let (lo, hi, n) = (-4.0, 4.0, 17);
-        let step = (hi - lo) / (n - 1) as f64;
-        for k in 0..n {
-            let le = lo + k as f64 * step;
-            let v = value(le);
-            if v > best.1 {
-                best = (le, v);
-            }
-        }
-        // Golden section around the best grid point.
-        let (mut a, mut b) = (best.0 - step, best.0 + step);
-        let phi = 0.5 * (5f64.sqrt() - 1.0);
-        let (mut x1, mut x2) = (b - phi * (b - a), a + phi * (b - a));
-        let (mut f1, mut f2) = (value(x1), value(x2));
-        for _ in 0..20 {
-            if f1 > f2 {
-                (b, x2, f2) = (x2, x1, f1);
-                x1 = b - phi * (b - a);
-                f1 = value(x1);
-            } else {
-                (a, x1, f1) = (x1, x2, f2);
-                x2 = a + phi * (b - a);
-                f2 = value(x2);
-            }
-        }
-        for (x, v) in [(x1, f1), (x2, f2)] {
-            if v > best.1 {
-                best = (x, v);
-            }
-        }
-        let eps = 10f64.powf(best.0);
-        let Some((_, x)) = self.corrected_best_at(eps).filter(|_| best.1 >= 0.0) else {
+        Ok(self.corrected_from(epsilon, self.corrected_best_at(epsilon)))
+    }
+
+    fn corrected_from(&self, eps: f64, found: Option<(f64, [f64; 3])>) -> Certificate {
+        let Some((_, x)) = found else {
             let mut cert = self.blank(Method::Corrected);
             cert.failure = Some(Failure::UncertaintyTooLarge { max_eta_scale: None });
             return cert;
@@ -226,5 +200,57 @@ impl Certifier {
                 cert
             }
         }
+    }
+
+    /// Finds the `(α, β, γ, ε)` maximising the corrected guaranteed rate (see the
+    /// `corrected` module docs) and returns [`Certifier::corrected_at`] of them. Not
+    /// certified (with the reason) when no positive rate is feasible.
+    pub fn corrected(&self) -> Certificate {
+        if let Some(f) = self.nominal_failure() {
+            let mut cert = self.blank(Method::Corrected);
+            cert.failure = Some(f);
+            return cert;
+        }
+        // Score an ε by the rate its witness actually certifies (re-evaluated exactly), so
+        // rounding in the witness cannot make a tie look like a win.
+        let score = |log_eps: f64| {
+            let eps = 10f64.powf(log_eps);
+            let c = self.corrected_from(eps, self.corrected_best_at(eps));
+            if c.certified { c.rate } else { -1.0 }
+        };
+        let wins = |v: f64, best: f64| v > best + 1e-9 * best.abs();
+        let mut best = (0.25f64.log10(), score(0.25f64.log10()));
+        let (lo, hi, n) = (-4.0, 4.0, 17);
+        let step = (hi - lo) / (n - 1) as f64;
+        for k in 0..n {
+            let le = lo + k as f64 * step;
+            let v = score(le);
+            if wins(v, best.1) {
+                best = (le, v);
+            }
+        }
+        // Golden section around the best grid point.
+        let (mut a, mut b) = (best.0 - step, best.0 + step);
+        let phi = 0.5 * (5f64.sqrt() - 1.0);
+        let (mut x1, mut x2) = (b - phi * (b - a), a + phi * (b - a));
+        let (mut f1, mut f2) = (score(x1), score(x2));
+        for _ in 0..20 {
+            if f1 > f2 {
+                (b, x2, f2) = (x2, x1, f1);
+                x1 = b - phi * (b - a);
+                f1 = score(x1);
+            } else {
+                (a, x1, f1) = (x1, x2, f2);
+                x2 = a + phi * (b - a);
+                f2 = score(x2);
+            }
+        }
+        for (x, v) in [(x1, f1), (x2, f2)] {
+            if wins(v, best.1) {
+                best = (x, v);
+            }
+        }
+        let eps = 10f64.powf(best.0);
+        self.corrected_from(eps, self.corrected_best_at(eps).filter(|_| best.1 >= 0.0))
     }
 }
