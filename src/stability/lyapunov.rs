@@ -12,7 +12,8 @@ use crate::stability::Certificate;
 /// The worst point of a trajectory relative to a certificate's envelope.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EnvelopeCheck {
-    /// `max_k V(t_k) / (V(t_0) e^{−rate (t_k − t_0)})`; `≤ 1` (up to integration error)
+    /// `max_{k ≥ 1} V(t_k) / (V(t_0) e^{−rate (t_k − t_0)})` (the first sample's ratio is 1
+    /// by construction; 0 for a single-sample trajectory); `≤ 1` (up to integration error)
     /// when the envelope holds.
     pub worst_ratio: f64,
     /// The time of the worst ratio.
@@ -84,7 +85,8 @@ impl Certificate {
         let times = trajectory.times();
         let v0 = values[0];
         let mut check = EnvelopeCheck { worst_ratio: 0.0, worst_time: times[0], v0, values: Vec::new() };
-        for (k, &v) in values.iter().enumerate() {
+        // The first sample has ratio 1 by construction; the worst is taken after it.
+        for (k, &v) in values.iter().enumerate().skip(1) {
             let env = v0 * (-self.rate * (times[k] - times[0])).exp();
             let ratio = if env > 0.0 {
                 v / env
