@@ -197,7 +197,7 @@ fn simulated_error_stays_under_corrected_envelope_with_adversarial_and_random_h(
 #[test]
 fn tight_rate_is_bounded_by_nominal_decay_and_monotone_in_uncertainty() {
     runner(400, 24)
-        .run(&case(0.05..0.98), |c| {
+        .run(&case(0.05..0.999), |c| {
             let Some(certifier) = c.certifier() else { return Ok(()) };
             let cert = certifier.tight().unwrap();
             prop_assert!(cert.certified, "fraction {} of the max scale must certify", c.fraction);

@@ -169,8 +169,8 @@ fn nominally_unstable_loop_is_reported_with_its_segment() {
     assert_eq!(c.max_uncertainty_scale(), None);
 }
 
-/// When the uncertainty is too large the reported scale is the boundary: 0.99× certifies,
-/// 1.01× does not.
+/// When the uncertainty is too large the reported scale is the boundary: 0.999× certifies,
+/// 1.001× does not.
 #[test]
 fn too_large_uncertainty_reports_the_largest_certifiable_scale() {
     for bound in [UncertaintyBound::both(20.0, 6.0).unwrap(), UncertaintyBound::sum(8.0, 2.0).unwrap()] {
@@ -183,8 +183,8 @@ fn too_large_uncertainty_reports_the_largest_certifiable_scale() {
         assert!(s > 0.0 && s < 1.0);
         assert!((c.max_uncertainty_scale().unwrap() - s).abs() < 1e-12);
         let scaled = |f: f64| UncertaintyBound::new(bound.class(), f * s * bound.eta1(), f * s * bound.eta2()).unwrap();
-        assert!(c.rebound(scaled(0.99)).tight().unwrap().certified);
-        assert!(!c.rebound(scaled(1.01)).tight().unwrap().certified);
+        assert!(c.rebound(scaled(0.999)).tight().unwrap().certified);
+        assert!(!c.rebound(scaled(1.001)).tight().unwrap().certified);
     }
 }
 

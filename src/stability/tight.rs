@@ -39,9 +39,9 @@ use crate::stability::hinf::{component_lmi_max_eigenvalue, component_peak, compo
 use crate::stability::{Certificate, Certifier, Failure, Method, Multiplier, SegmentLoop, Slack};
 
 /// Grid points of the multiplier search before golden-section refinement.
-const GRID: usize = 21;
+const GRID: usize = 17;
 /// Bisection steps on σ.
-const BISECT: usize = 64;
+const BISECT: usize = 52;
 
 /// How the multiplier parameter `m ∈ [0, 1]` maps to the weights `(q1, q2)`.
 #[derive(Debug, Clone, Copy)]
@@ -104,10 +104,14 @@ fn peak_all(loops: &[SegmentLoop], q: (f64, f64), sigma: f64) -> f64 {
     loops.iter().map(|s| component_peak(s.a0(), s.a1(), s.b2(), q.0, q.1, sigma)).fold(0.0, f64::max)
 }
 
-/// Largest σ with all peaks `< 1`, or `−1` if even `σ = 0` fails.
+/// Largest σ with all peaks `< 1`; if even `σ = 0` fails, `1 − peak(σ = 0) ≤ 0`, so that
+/// the function stays unimodal in the multiplier (the peak at σ = 0 is convex in it and
+/// smallest inside the feasible interval) and the search walks towards feasibility instead
+/// of facing a flat plateau.
 fn best_sigma(loops: &[SegmentLoop], q: (f64, f64)) -> f64 {
-    if !(peak_all(loops, q, 0.0) < 1.0) {
-        return -1.0;
+    let p0 = peak_all(loops, q, 0.0);
+    if !(p0 < 1.0) {
+        return if p0.is_finite() { 1.0 - p0 } else { f64::MIN };
     }
     let mut lo = 0.0;
     let mut hi = loops.iter().map(SegmentLoop::slowest_decay).fold(f64::INFINITY, f64::min);
@@ -139,7 +143,8 @@ fn search_1d(lo: f64, hi: f64, maximise: bool, f: impl Fn(f64) -> f64) -> (f64, 
     let phi = 0.5 * (5f64.sqrt() - 1.0);
     let (mut x1, mut x2) = (b - phi * (b - a), a + phi * (b - a));
     let (mut f1, mut f2) = (f(x1), f(x2));
-    for _ in 0..48 {
+    // 0.618^34 ≈ 8e-8 of the bracket: far below what the rate tolerance needs.
+    for _ in 0..34 {
         if better(f1, f2) {
             b = x2;
             x2 = x1;
