@@ -35,6 +35,29 @@
 //! what (27) gives (MODEL.md §4). `tests/stability_printed.rs` pins two counterexamples where
 //! (16)–(18) hold and an admissible `h` makes the loop diverge.
 //!
+//! # Example
+//!
+//! ```
+//! use flexarm::prelude::*;
+//! use flexarm::stability::Adversary;
+//!
+//! let arm = Arm::paper(2)?;
+//! let checker = Certifier::with_bound(&arm, 20.0, 8.0, UncertaintyBound::both(1.0, 0.3)?)?;
+//! let [printed, corrected, tight] = checker.all()?;
+//! assert!(printed.certified && !printed.sound); // (16)–(18) hold, and prove nothing
+//! assert!((corrected.state_rate() - 0.107).abs() < 1e-3); // MODEL.md §4
+//! assert!((tight.state_rate() - 2.455).abs() < 0.01); // MODEL.md §5
+//!
+//! // Drive the arm with the hardest admissible h for the tight certificate and check it.
+//! let target = [Vector2::new(-PI / 14.0, -PI / 24.0); 2];
+//! let adversary = Adversary::new(&tight, &arm, &target)?;
+//! let mut pd = PdFeedforward::linear(&arm, 20.0, 8.0, &target)?;
+//! let start = ArmState::from_kappa(&[Vector2::new(0.0, 0.0); 2])?;
+//! let run = Simulation::new(&arm, &adversary, &mut pd).time_span(0.0, 1.0).initial_state(start).run()?;
+//! assert!(tight.envelope(&run, &target)?.holds(1e-6));
+//! # Ok::<(), flexarm::Error>(())
+//! ```
+//!
 //! # Rates
 //!
 //! `rate` is always the exponent for `V`: `V(t) ≤ V(0) e^{−rate·t}`. The state norm then
@@ -92,7 +115,7 @@ impl PaperParameters {
     /// `(α, β, γ)` with the paper's Young split `ε = 1/4` (eq. 20).
     ///
     /// # Errors
-    /// [`Error::InvalidParameter`] unless all three are finite and > 0 (Theorem 1 asks for
+    /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) unless all three are finite and > 0 (Theorem 1 asks for
     /// positive constants).
     pub fn new(alpha: f64, beta: f64, gamma: f64) -> Result<Self> {
         Self::with_epsilon(alpha, beta, gamma, 0.25)
@@ -101,7 +124,7 @@ impl PaperParameters {
     /// `(α, β, γ)` and the Young weight `ε`.
     ///
     /// # Errors
-    /// [`Error::InvalidParameter`] unless all four are finite and > 0.
+    /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) unless all four are finite and > 0.
     pub fn with_epsilon(alpha: f64, beta: f64, gamma: f64, epsilon: f64) -> Result<Self> {
         use crate::error::require_positive;
         Ok(PaperParameters {
@@ -229,7 +252,7 @@ impl Certifier {
     /// Gains `k1`, `k2` on `arm`, with the bound the h-model `h` reports for `arm`.
     ///
     /// # Errors
-    /// [`Error::InvalidParameter`] for a negative or non-finite gain; whatever `h.check(arm)`
+    /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) for a negative or non-finite gain; whatever `h.check(arm)`
     /// reports.
     pub fn new(arm: &Arm, k1: f64, k2: f64, h: &dyn HModel) -> Result<Self> {
         h.check(arm)?;
@@ -239,7 +262,7 @@ impl Certifier {
     /// Gains `k1`, `k2` on `arm` with a user-supplied `bound` (overrides the h-model's).
     ///
     /// # Errors
-    /// [`Error::InvalidParameter`] for a negative or non-finite gain.
+    /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) for a negative or non-finite gain.
     pub fn with_bound(arm: &Arm, k1: f64, k2: f64, bound: UncertaintyBound) -> Result<Self> {
         require_non_negative("k1", k1)?;
         require_non_negative("k2", k2)?;

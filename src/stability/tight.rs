@@ -178,7 +178,10 @@ impl Certifier {
     /// certify (`s = 1/min_mult max_i ‖E G_i‖∞` at `σ = 0`).
     ///
     /// # Errors
-    /// [`Error::NoConvergence`](crate::Error::NoConvergence) only if the eigen-solver fails.
+    /// None at present: a failed eigen-decomposition or Riccati solve is retried with a
+    /// larger back-off on σ and, if it keeps failing, reported as
+    /// [`Failure::VerificationFailed`] inside an uncertified certificate. The `Result` is kept
+    /// so a future solver can report [`Error::NoConvergence`](crate::Error::NoConvergence).
     pub fn tight(&self) -> Result<Certificate> {
         let mut cert = self.blank(Method::Tight);
         if let Some(f) = self.nominal_failure() {
