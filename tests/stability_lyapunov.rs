@@ -96,6 +96,13 @@ fn certifier_takes_the_bound_from_the_h_model() {
     let t = c.tight().unwrap();
     assert!(t.is_guarantee());
     assert_eq!(t.bound, h.bound(&arm));
+    let pd = PdFeedforward::new(&arm, 20.0, 8.0, &[Vector2::new(0.1, 0.0); 3], &h).unwrap();
+    let from_pd = Certifier::for_controller(&arm, &pd, &h).unwrap();
+    assert_eq!(from_pd, c);
+    assert!(matches!(
+        Certifier::for_controller(&Arm::paper(2).unwrap(), &pd, &h),
+        Err(Error::DimensionMismatch { .. })
+    ));
 }
 
 /// The envelope check flags a trajectory that violates it: the printed counterexample's

@@ -249,3 +249,40 @@ fn adversarial_decay_is_within_5_percent_both_and_15_percent_sum_of_certified_ra
         eprintln!("{:?}: certified V-rate {:.5}, slowest adversarial {:.5}", bound.class(), cert.rate, slowest);
     }
 }
+
+/// Optimality against an independent code path: with the general Boyd–Balakrishnan H∞
+/// routine (faer eigenvalues, no closed form), the certified σ passes for the returned
+/// multiplier, while 0.5% more fails for every multiplier on a dense grid.
+#[test]
+fn tight_sigma_is_optimal_over_dense_multiplier_grid_by_independent_hamiltonian_hinf() {
+    let s = Segment::default();
+    let a0 = (s.effective_stiffness() + s.input_gain() * 20.0) / s.inertia_density();
+    let a1 = (s.damping() + s.input_gain() * 8.0) / s.inertia_density();
+    let b2 = 2.0 / (s.length() * s.inertia_density());
+    let peak = |q1: f64, q2: f64, sigma: f64| {
+        let a = vec![vec![sigma, 1.0], vec![-a0, sigma - a1]];
+        let c = vec![vec![q1.sqrt(), 0.0], vec![0.0, q2.sqrt()]];
+        hinf_norm(&a, &[0.0, b2], &c, 1e-10).unwrap()
+    };
+    for bound in [UncertaintyBound::both(1.0, 0.3).unwrap(), UncertaintyBound::sum(1.0, 0.3).unwrap()] {
+        let t = sanity(bound).tight().unwrap();
+        let sigma = t.state_rate();
+        let q = |m: f64| match bound.class() {
+            UncertaintyClass::Both => (m, (1.0 - m) * 0.09),
+            UncertaintyClass::Sum => (1.0 / m, 0.09 / (1.0 - m)),
+        };
+        let q_cert = match t.multiplier.unwrap() {
+            Multiplier::Theta(th) => q(th),
+            Multiplier::Rho(r) => q(1.0 / (1.0 + r)),
+        };
+        assert!(peak(q_cert.0, q_cert.1, sigma) < 1.0);
+        for k in 0..=400 {
+            let m = match bound.class() {
+                UncertaintyClass::Both => k as f64 / 400.0,
+                UncertaintyClass::Sum => (k as f64 + 0.5) / 401.0,
+            };
+            let (q1, q2) = q(m);
+            assert!(peak(q1, q2, 1.005 * sigma) >= 1.0, "{bound:?}: m = {m} certifies 1.005 σ");
+        }
+    }
+}

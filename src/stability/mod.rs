@@ -81,6 +81,7 @@ pub use lyapunov::EnvelopeCheck;
 
 use serde::{Deserialize, Serialize};
 
+use crate::control::PdFeedforward;
 use crate::error::{Result, require_non_negative};
 use crate::model::{Arm, HModel, Segment, UncertaintyBound};
 
@@ -257,6 +258,19 @@ impl Certifier {
     pub fn new(arm: &Arm, k1: f64, k2: f64, h: &dyn HModel) -> Result<Self> {
         h.check(arm)?;
         Self::with_bound(arm, k1, k2, h.bound(arm))
+    }
+
+    /// The gains of a PD-with-feedforward law (the law Theorem 1's proof analyses, eqs. 12,
+    /// 14) on `arm`, with the bound the plant's h-model `h` reports. (For the literal law (15)
+    /// the error dynamics are the same around its offset equilibrium, not around `κ_d`.)
+    ///
+    /// # Errors
+    /// As [`Certifier::new`]; [`Error::DimensionMismatch`](crate::Error::DimensionMismatch)
+    /// if the controller does not fit `arm`.
+    pub fn for_controller(arm: &Arm, controller: &PdFeedforward, h: &dyn HModel) -> Result<Self> {
+        use crate::control::Controller;
+        controller.check(arm)?;
+        Self::new(arm, controller.pd().k1(), controller.pd().k2(), h)
     }
 
     /// Gains `k1`, `k2` on `arm` with a user-supplied `bound` (overrides the h-model's).
