@@ -132,12 +132,12 @@ fn runner(cases: u32, seed: u8) -> TestRunner {
     TestRunner::new_with_rng(config, TestRng::from_seed(RngAlgorithm::ChaCha, &[seed; 32]))
 }
 
-/// The vertex-enumeration LP is never beaten by a dense grid on the simplex, and its
-/// optimum is attained by its own witness.
+/// The vertex-enumeration LP (with constraint generation beyond 8 rows) is never beaten by
+/// a dense grid on the simplex, and its optimum is attained by its own witness.
 #[test]
 fn lp_optimum_dominates_dense_grid_and_is_attained_by_witness() {
     runner(300, 3)
-        .run(&prop::collection::vec(prop::array::uniform3(-5.0f64..5.0), 1..6), |rows| {
+        .run(&prop::collection::vec(prop::array::uniform3(-5.0f64..5.0), 1..40), |rows| {
             let opt = max_min_slack(&rows, &[]).unwrap();
             let val = |x: [f64; 3]| {
                 rows.iter().map(|r| r[0] * x[0] + r[1] * x[1] + r[2] * x[2]).fold(f64::INFINITY, f64::min)

@@ -286,3 +286,25 @@ fn tight_sigma_is_optimal_over_dense_multiplier_grid_by_independent_hamiltonian_
         }
     }
 }
+
+/// A long non-uniform arm (20 distinct segments): all three checks stay fast, and the sound
+/// ones certify with one P per segment.
+#[test]
+fn twenty_distinct_segments_are_certified_quickly() {
+    let segs: Vec<Segment> = (0..20)
+        .map(|i| {
+            let f = 1.0 + 0.05 * i as f64;
+            Segment::new(SegmentParams { stiffness: 2.0 * f, inertia_density: 0.05 / f, ..SegmentParams::default() })
+                .unwrap()
+        })
+        .collect();
+    let arm = Arm::new(segs).unwrap();
+    let c = Certifier::with_bound(&arm, 20.0, 8.0, UncertaintyBound::both(0.5, 0.2).unwrap()).unwrap();
+    let start = std::time::Instant::now();
+    let [printed, corrected, tight] = c.all().unwrap();
+    let elapsed = start.elapsed();
+    assert!(printed.certified && corrected.is_guarantee() && tight.is_guarantee());
+    assert_eq!(tight.lyapunov.len(), 20);
+    assert!(tight.rate > corrected.rate);
+    assert!(elapsed.as_secs_f64() < 5.0, "{elapsed:?}");
+}
