@@ -132,7 +132,7 @@ fn runner(cases: u32, seed: u8) -> TestRunner {
     TestRunner::new_with_rng(config, TestRng::from_seed(RngAlgorithm::ChaCha, &[seed; 32]))
 }
 
-/// The vertex-enumeration LP (with constraint generation beyond 8 rows) is never beaten by
+/// The vertex-enumeration LP (with constraint generation beyond 16 rows) is never beaten by
 /// a dense grid on the simplex, and its optimum is attained by its own witness.
 #[test]
 fn lp_optimum_dominates_dense_grid_and_is_attained_by_witness() {

@@ -164,7 +164,7 @@ impl Certifier {
                 Some(o) => (lo, best) = (mid, o),
                 None => hi = mid,
             }
-            if hi - lo <= 1e-9 * hi {
+            if hi - lo <= 1e-8 * hi {
                 break;
             }
         }
@@ -220,7 +220,7 @@ impl Certifier {
         };
         let wins = |v: f64, best: f64| v > best + 1e-9 * best.abs();
         let mut best = (0.25f64.log10(), score(0.25f64.log10()));
-        let (lo, hi, n) = (-4.0, 4.0, 17);
+        let (lo, hi, n) = (-4.0, 4.0, 13);
         let step = (hi - lo) / (n - 1) as f64;
         for k in 0..n {
             let le = lo + k as f64 * step;
@@ -234,7 +234,7 @@ impl Certifier {
         let phi = 0.5 * (5f64.sqrt() - 1.0);
         let (mut x1, mut x2) = (b - phi * (b - a), a + phi * (b - a));
         let (mut f1, mut f2) = (score(x1), score(x2));
-        for _ in 0..20 {
+        for _ in 0..16 {
             if f1 > f2 {
                 (b, x2, f2) = (x2, x1, f1);
                 x1 = b - phi * (b - a);

@@ -57,7 +57,8 @@ pub fn max_min_slack(slack_rows: &[[f64; 3]], plain_rows: &[[f64; 3]]) -> Option
     // violated row, repeat. Exact at termination (the relaxed optimum is feasible for all
     // rows), and the working set stays small even for arms with many distinct segments.
     let mut active: Vec<usize> = (0..first_slack).collect();
-    active.extend(first_slack..rows.len().min(first_slack + 8));
+    // Small problems (one segment: about a dozen rows) are solved in one pass.
+    active.extend(first_slack..rows.len().min(first_slack + 16));
     loop {
         let subset: Vec<([f64; 3], f64)> = active.iter().map(|&i| rows[i]).collect();
         let z = enumerate_vertices(&subset, &slack_of)?;
