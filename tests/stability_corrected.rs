@@ -64,6 +64,14 @@ fn weighted_young_split_certifies_sum_case_that_epsilon_quarter_cannot() {
     assert!(!quarter.certified);
     assert!(best.is_guarantee(), "{best:?}");
     let eps = best.paper.unwrap().epsilon;
+    // The ε = 1/4 failure reports how far the uncertainty would have to shrink.
+    let big = c.rebound(UncertaintyBound::sum(5.0, 2.0).unwrap()).corrected();
+    let Some(Failure::UncertaintyTooLarge { max_eta_scale: Some(s) }) = big.failure else {
+        panic!("expected a scale, got {:?}", big.failure);
+    };
+    assert!(s > 0.1 && s < 1.0, "{s}");
+    assert!(c.rebound(UncertaintyBound::sum(0.99 * s * 5.0, 0.99 * s * 2.0).unwrap()).corrected().certified);
+    assert!(!c.rebound(UncertaintyBound::sum(1.2 * s * 5.0, 1.2 * s * 2.0).unwrap()).corrected().certified);
     assert!(eps > 0.5 && eps < 2.0, "ε = {eps}");
     assert!(matches!(c.corrected_with_epsilon(-1.0), Err(Error::InvalidParameter { .. })));
 }

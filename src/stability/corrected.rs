@@ -48,7 +48,7 @@
 //! `ρ` is found by bisection (the problem is quasi-linear). `ε` is searched on a log grid
 //! with golden-section refinement; `ε = 1/4` is always tried.
 
-use crate::model::UncertaintyClass;
+use crate::model::{UncertaintyBound, UncertaintyClass};
 use crate::stability::lp::max_min_slack;
 use crate::stability::printed::row;
 use crate::stability::{Certificate, Certifier, Failure, Method, PaperParameters, SegmentLoop, Slack};
@@ -251,6 +251,39 @@ impl Certifier {
             }
         }
         let eps = 10f64.powf(best.0);
-        self.corrected_from(eps, self.corrected_best_at(eps).filter(|_| best.1 >= 0.0))
+        let mut cert = self.corrected_from(eps, self.corrected_best_at(eps).filter(|_| best.1 >= 0.0));
+        if let Some(Failure::UncertaintyTooLarge { max_eta_scale }) = &mut cert.failure {
+            *max_eta_scale = Some(self.corrected_max_scale());
+        }
+        cert
+    }
+
+    /// The largest `s ≤ 1` such that the corrected conditions hold for `(sη1, sη2)` with some
+    /// `ε` on the search grid (bisection; feasibility is monotone in `s` because every η term
+    /// enters (29′)–(30′) with a negative sign).
+    fn corrected_max_scale(&self) -> f64 {
+        let feasible = |s: f64| {
+            let Ok(b) = UncertaintyBound::new(self.bound.class(), s * self.bound.eta1(), s * self.bound.eta2()) else {
+                return false;
+            };
+            let c = self.rebound(b);
+            (-4..=4).any(|k| {
+                let eps = 10f64.powf(0.5 * k as f64);
+                max_min_slack(&c.corrected_rows(eps, 0.0), &[]).is_some_and(|o| o.t > 0.0)
+            })
+        };
+        let (mut lo, mut hi) = (0.0, 1.0);
+        if !feasible(lo) {
+            return 0.0;
+        }
+        for _ in 0..30 {
+            let mid = 0.5 * (lo + hi);
+            if feasible(mid) {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        lo
     }
 }

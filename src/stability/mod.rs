@@ -177,9 +177,10 @@ pub enum Failure {
     },
     /// The nominal loop is stable but the uncertainty is too large for any certificate of
     /// this kind. `max_eta_scale` is the supremum of `s` such that `(s·η1, s·η2)` would
-    /// still certify (tight check; `None` for the paper-structured checks).
+    /// still certify: exact for the tight check; for the corrected check the largest `s`
+    /// certifying with some Young weight on a half-decade grid (a lower bound).
     UncertaintyTooLarge {
-        /// Largest factor on `(η1, η2)` that still certifies.
+        /// Largest factor on `(η1, η2)` that still certifies (`None` if not computed).
         max_eta_scale: Option<f64>,
     },
     /// The given `(α, β, γ[, ε])` violate the (printed or corrected) conditions.
