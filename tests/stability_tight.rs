@@ -84,6 +84,9 @@ fn hinf_rejects_unstable_and_malformed_systems() {
     assert!(matches!(hinf_norm(&a, &[0.0, 1.0], &[vec![1.0, 0.0]], 1e-9), Err(Error::Unsupported(_))));
     assert!(matches!(hinf_norm(&a, &[0.0], &[vec![1.0, 0.0]], 1e-9), Err(Error::DimensionMismatch { .. })));
     assert!(component_peak(1.0, -0.1, 1.0, 1.0, 0.0, 0.0).is_infinite());
+    assert!(matches!(component_riccati(f64::NAN, 1.0, 1.0, 1.0, 1.0, 0.0), Err(Error::InvalidParameter { .. })));
+    // Weights too large for the H∞ bound: no stable Lagrangian subspace, a typed error.
+    assert!(matches!(component_riccati(1.0, 1.0, 1.0, 100.0, 100.0, 0.0), Err(Error::NoConvergence(_))));
     assert!((slowest_decay(156.0, 42.0) - 4.118057).abs() < 1e-6);
     assert!((slowest_decay(1.0, 0.2) - 0.1).abs() < 1e-15);
 }

@@ -89,7 +89,7 @@ impl GainMap {
 
     /// The point at `(k1[i], k2[j])`, if inside the grid.
     pub fn point(&self, i: usize, j: usize) -> Option<&GainPoint> {
-        (i < self.k1.len() && j < self.k2.len()).then(|| &self.points[i * self.k2.len() + j])
+        if i < self.k1.len() && j < self.k2.len() { self.points.get(i * self.k2.len() + j) } else { None }
     }
 
     /// CSV with a header: `k1,k2,printed,printed_claimed_rate,corrected_rate,tight_rate,best_rate,best_method`

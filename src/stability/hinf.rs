@@ -201,10 +201,14 @@ pub fn hinf_norm(a: &[Vec<f64>], b: &[f64], c: &[Vec<f64>], rel_tol: f64) -> Res
 /// non-symmetric eigen-decomposition). Symmetrised; the caller verifies it.
 ///
 /// # Errors
+/// [`Error::InvalidParameter`] for a non-finite input;
 /// [`Error::NoConvergence`] when the eigen-solver fails, the Hamiltonian has no
 /// 2-dimensional stable subspace (eigenvalues on the imaginary axis: the H∞ bound fails),
 /// or `X1` is singular.
 pub fn component_riccati(a0: f64, a1: f64, b2: f64, q1: f64, q2: f64, sigma: f64) -> Result<[[f64; 2]; 2]> {
+    for (name, v) in [("a0", a0), ("a1", a1), ("b2", b2), ("q1", q1), ("q2", q2), ("sigma", sigma)] {
+        crate::error::require_finite(name, v)?;
+    }
     let abar = [[sigma, 1.0], [-a0, sigma - a1]];
     let h = Mat::from_fn(4, 4, |i, j| match (i < 2, j < 2) {
         (true, true) => abar[i][j],
