@@ -30,6 +30,7 @@
 //! | [`paper`] | Sections V–VI | the paper's scenarios ([`PaperScenario`](paper::PaperScenario)), step-response metrics |
 //! | [`platform`] | Section VI | emulated rig: sensors, rate filter, ZOH, saturation, motor lag |
 //! | [`scenario`] | Sections V–VI | [`Scenario`](scenario::Scenario) files (TOML/JSON) and the paper's runs built in |
+//! | [`stability`] | eqs. 16–34 | printed, corrected and tight Lyapunov certificates, adversarial h, gain map |
 //!
 //! ## Where the crate departs from the printed paper
 //!
@@ -72,6 +73,7 @@ pub mod paper;
 pub mod platform;
 pub mod scenario;
 pub mod sim;
+pub mod stability;
 
 pub use error::{Error, FailureKind, IntegrationError, Result};
 pub use sim::{ClosedLoop, Simulation, Trajectory};
@@ -89,6 +91,7 @@ pub mod prelude {
     pub use crate::paper::{KappaQ, PaperScenario, StepMetrics};
     pub use crate::platform::{PlatformConfig, PlatformSimulation, RateEstimator};
     pub use crate::sim::{Simulation, Trajectory};
+    pub use crate::stability::{Adversary, Certificate, Certifier, Method, PaperParameters};
     pub use nalgebra::Vector2;
     pub use std::f64::consts::PI;
 }
