@@ -206,3 +206,77 @@ fn a_diverging_run_exits_3_and_keeps_the_csv_up_to_then() {
         csv.lines().count()
     );
 }
+
+const SANITY: &str = "segments = 2\nt_end = 10.0\n[target]\nkappa = [[-0.2244, -0.1309], [-0.2244, -0.1309]]\n\
+[controller]\nlaw = \"pd-feedforward\"\nk1 = 20.0\nk2 = 8.0\n[uncertainty]\nclass = \"both\"\neta1 = 1.0\neta2 = 0.3\n";
+
+#[test]
+fn certify_json_has_the_contracted_fields_and_the_model_md_figures() {
+    let path = scratch("sanity.toml", SANITY);
+    let o = flexarm(&["certify", path.to_str().unwrap(), "--json"], None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let doc: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    // The printed conditions hold (as they do for any gains) and come with a witness.
+    assert_eq!(doc["printed"]["holds"], true);
+    for k in ["alpha", "beta", "gamma"] {
+        assert!(doc["printed"][k].as_f64().unwrap() > 0.0, "{k}");
+    }
+    // MODEL.md §5: tight V-rate 2σ ≈ 4.91; corrected ≈ 2 × 0.107 with the sharper envelope.
+    let tight = doc["tight"]["rate"].as_f64().unwrap();
+    assert!((tight - 4.91).abs() < 0.01 * 4.91, "{tight}");
+    let corrected = doc["corrected"]["rate"].as_f64().unwrap();
+    assert!((corrected - 0.214).abs() < 0.01 * 0.214, "{corrected}");
+    for check in ["corrected", "tight"] {
+        assert_eq!(doc[check]["certified"], true);
+        let p = doc[check]["p"].as_array().unwrap();
+        let (a, b, d) = (p[0][0].as_f64().unwrap(), p[0][1].as_f64().unwrap(), p[1][1].as_f64().unwrap());
+        assert_eq!(p[1][0].as_f64().unwrap(), b, "{check}: P symmetric");
+        assert!(a > 0.0 && a * d - b * b > 0.0, "{check}: P positive definite");
+    }
+}
+
+#[test]
+fn certify_reports_why_nothing_certifies_and_prints_text() {
+    // Zero gains on an open-loop unstable plant: the printed conditions still "hold".
+    let unstable = SANITY
+        .replace("[target]", "[plant]\nstiffness = 0.1\nlength = 1.0\n[target]")
+        .replace("k1 = 20.0", "k1 = 0.0")
+        .replace("k2 = 8.0", "k2 = 0.0");
+    let path = scratch("unstable.toml", &unstable);
+    let o = flexarm(&["certify", path.to_str().unwrap(), "--json"], None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let doc: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(doc["printed"]["holds"], true);
+    for check in ["corrected", "tight"] {
+        assert_eq!(doc[check]["certified"], false);
+        assert!(doc[check]["rate"].is_null() && doc[check]["p"].is_null());
+        assert_eq!(doc[check]["failure"]["kind"], "nominal-unstable", "{}", doc[check]["failure"]);
+    }
+    let text = flexarm(&["certify", path.to_str().unwrap()], None);
+    let out = String::from_utf8(text.stdout).unwrap();
+    assert!(out.contains("not a guarantee") && out.contains("tight: not certified"), "{out}");
+}
+
+#[test]
+fn gain_map_writes_one_row_per_grid_point() {
+    let path = scratch("map.toml", SANITY);
+    let o = flexarm(&["gain-map", path.to_str().unwrap(), "--k1", "0:40:3", "--k2", "0:10:2"], None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let csv = String::from_utf8(o.stdout).unwrap();
+    let lines: Vec<&str> = csv.lines().collect();
+    assert!(lines[0].starts_with("k1,k2,printed,"));
+    assert_eq!(lines.len(), 1 + 3 * 2);
+    assert!(lines[1].starts_with("0,0,"), "{}", lines[1]);
+    let json = path.with_extension("json");
+    let o = flexarm(
+        &["gain-map", path.to_str().unwrap(), "--k1", "20:20:1", "--k2", "8:8:1", "--out", json.to_str().unwrap()],
+        None,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let doc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let rate = doc["points"][0]["tight_rate"].as_f64().unwrap();
+    assert!((rate - 4.91).abs() < 0.05, "{rate}");
+    let bad = flexarm(&["gain-map", path.to_str().unwrap(), "--k1", "0:40", "--k2", "0:1:2"], None);
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(stderr(&bad).contains("MIN:MAX:STEPS"));
+}

@@ -10,6 +10,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 use flexarm::Error;
 use flexarm::scenario::{Format, RunError, Scenario, toml_line_of};
+use flexarm::stability::{Certificate, Certifier, GainMap};
 
 #[derive(Parser)]
 #[command(name = "flexarm", version, about = "Simulate and certify continuum arms (Ivanescu et al.)")]
@@ -25,6 +26,29 @@ enum Command {
         /// A built-in name (see `scenarios`), a .toml/.json file, or - for standard input.
         scenario: String,
         /// Write the CSV here instead of standard output.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Check the scenario's gains against its uncertainty bound: the paper's printed
+    /// conditions (16)-(18), the corrected conditions and the tight certificate.
+    Certify {
+        /// A built-in name, a .toml/.json file, or - for standard input.
+        scenario: String,
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Run the three checks over a grid of gains.
+    GainMap {
+        /// A built-in name, a .toml/.json file, or - for standard input.
+        scenario: String,
+        /// k1 grid as MIN:MAX:STEPS (STEPS values, ends included).
+        #[arg(long, value_parser = parse_grid)]
+        k1: GainGrid,
+        /// k2 grid as MIN:MAX:STEPS.
+        #[arg(long, value_parser = parse_grid)]
+        k2: GainGrid,
+        /// Write here (.json for JSON, anything else CSV) instead of CSV on standard output.
         #[arg(long)]
         out: Option<PathBuf>,
     },
@@ -118,9 +142,152 @@ fn simulate(spec: &str, out: Option<&Path>) -> Result<(), Failure> {
     failure.map_or(Ok(()), Err)
 }
 
+/// Most values on one axis of a gain grid.
+const MAX_GRID_STEPS: usize = 10_000;
+
+/// Gain values parsed from `MIN:MAX:STEPS`.
+#[derive(Debug, Clone)]
+struct GainGrid(Vec<f64>);
+
+/// `MIN:MAX:STEPS` → `STEPS` evenly spaced values from `MIN` to `MAX`.
+fn parse_grid(text: &str) -> Result<GainGrid, String> {
+    let parts: Vec<&str> = text.split(':').collect();
+    let [lo, hi, n] = parts[..] else { return Err(format!("expected MIN:MAX:STEPS, got `{text}`")) };
+    let num = |s: &str| s.trim().parse::<f64>().map_err(|_| format!("`{s}` is not a number"));
+    let (lo, hi) = (num(lo)?, num(hi)?);
+    let n: usize = n.trim().parse().map_err(|_| format!("STEPS `{n}` is not a whole number"))?;
+    if !(lo.is_finite() && hi.is_finite() && lo >= 0.0 && hi >= lo) {
+        return Err(format!("need finite 0 <= MIN <= MAX, got {lo}:{hi}"));
+    }
+    if n == 0 || n > MAX_GRID_STEPS || (n == 1 && hi != lo) {
+        return Err(format!("STEPS must be 1..={MAX_GRID_STEPS} (1 only when MIN = MAX), got {n}"));
+    }
+    Ok(GainGrid((0..n).map(|i| if n == 1 { lo } else { lo + (hi - lo) * i as f64 / (n - 1) as f64 }).collect()))
+}
+
+/// The certifier of a scenario: its arm, gains and uncertainty bound.
+fn certifier(loaded: &Loaded) -> Result<(Certifier, flexarm::scenario::Prepared), Failure> {
+    let prepared = loaded.scenario.prepare().map_err(|e| loaded.invalid(&e.key, &e.message))?;
+    let c = &loaded.scenario.controller;
+    let certifier = Certifier::with_bound(&prepared.arm, c.k1, c.k2, prepared.uncertainty)
+        .map_err(|e| bad(format!("{}: {e}", loaded.origin)))?;
+    Ok((certifier, prepared))
+}
+
+fn matrix_json(p: Option<&[[f64; 2]; 2]>) -> serde_json::Value {
+    p.map_or(serde_json::Value::Null, |m| serde_json::json!([[m[0][0], m[0][1]], [m[1][0], m[1][1]]]))
+}
+
+fn certify(spec: &str, json: bool) -> Result<(), Failure> {
+    let loaded = load(spec)?;
+    let (certifier, _) = certifier(&loaded)?;
+    let [printed, corrected, tight] = certifier.all().map_err(|e| bad(format!("{}: {e}", loaded.origin)))?;
+    let bound = certifier.bound();
+    if json {
+        let paper = printed.paper;
+        let guaranteed = |c: &Certificate| {
+            let ok = c.is_guarantee();
+            serde_json::json!({
+                "certified": ok,
+                "rate": if ok { serde_json::json!(c.rate) } else { serde_json::Value::Null },
+                "p": if ok { matrix_json(c.normalized_lyapunov().first()) } else { serde_json::Value::Null },
+                "failure": serde_json::to_value(&c.failure).unwrap_or_default(),
+            })
+        };
+        let doc = serde_json::json!({
+            "printed": {
+                "holds": printed.certified,
+                "alpha": paper.map(|p| p.alpha),
+                "beta": paper.map(|p| p.beta),
+                "gamma": paper.map(|p| p.gamma),
+                "claimed_rate": printed.certified.then_some(printed.rate),
+                "sound": false,
+            },
+            "corrected": guaranteed(&corrected),
+            "tight": guaranteed(&tight),
+            "k1": certifier.k1(),
+            "k2": certifier.k2(),
+            "bound": bound,
+        });
+        println!("{}", serde_json::to_string_pretty(&doc).unwrap_or_default());
+        return Ok(());
+    }
+    let class = match bound.class() {
+        flexarm::model::UncertaintyClass::Both => "both",
+        flexarm::model::UncertaintyClass::Sum => "sum",
+    };
+    println!(
+        "{}: k1 = {}, k2 = {}, uncertainty class {class}, eta1 = {}, eta2 = {}",
+        loaded.origin,
+        certifier.k1(),
+        certifier.k2(),
+        bound.eta1(),
+        bound.eta2()
+    );
+    match printed.paper.filter(|_| printed.certified) {
+        Some(p) => println!(
+            "  printed (16)-(18): hold with alpha = {:.6}, beta = {:.6}, gamma = {:.6} -- not a guarantee: as printed they hold for any gains (see flexarm::stability)",
+            p.alpha, p.beta, p.gamma
+        ),
+        None => println!("  printed (16)-(18): no (alpha, beta, gamma) satisfies them"),
+    }
+    for (name, c) in [("corrected", &corrected), ("tight", &tight)] {
+        if c.is_guarantee() {
+            let p = c.normalized_lyapunov().first().copied().unwrap_or_default();
+            println!(
+                "  {name}: certified, V(t) <= V(0) exp(-{:.6} t) ({:.6} /s on |x|), P/lambda_max = [[{:.6}, {:.6}], [{:.6}, {:.6}]]",
+                c.rate,
+                c.state_rate(),
+                p[0][0],
+                p[0][1],
+                p[1][0],
+                p[1][1]
+            );
+        } else {
+            println!(
+                "  {name}: not certified ({})",
+                c.failure.as_ref().map_or_else(|| "no certificate".into(), |f| format!("{f:?}"))
+            );
+        }
+    }
+    Ok(())
+}
+
+fn gain_map(spec: &str, k1: &[f64], k2: &[f64], out: Option<&Path>) -> Result<(), Failure> {
+    let loaded = load(spec)?;
+    let (certifier, prepared) = certifier(&loaded)?;
+    let bound = certifier.bound();
+    let progress = std::io::stderr().is_terminal();
+    let mut points = Vec::with_capacity(k1.len() * k2.len());
+    for (i, &a) in k1.iter().enumerate() {
+        let row =
+            GainMap::compute(&prepared.arm, bound, &[a], k2).map_err(|e| bad(format!("{}: {e}", loaded.origin)))?;
+        points.extend(row.points);
+        if progress {
+            let done = (i + 1) * 40 / k1.len();
+            eprint!("\r[{}{}] {}/{} rows", "#".repeat(done), " ".repeat(40 - done), i + 1, k1.len());
+        }
+    }
+    if progress {
+        eprintln!();
+    }
+    let map = GainMap { bound, k1: k1.to_vec(), k2: k2.to_vec(), points };
+    let as_json = out.is_some_and(|p| p.extension().is_some_and(|e| e == "json"));
+    let text = if as_json { serde_json::to_string_pretty(&map).unwrap_or_default() } else { map.to_csv() };
+    match out {
+        Some(path) => std::fs::write(path, text).map_err(|e| bad(format!("{}: cannot write: {e}", path.display()))),
+        None => {
+            print!("{text}");
+            Ok(())
+        }
+    }
+}
+
 fn run(cli: Cli) -> Result<(), Failure> {
     match cli.command {
         Command::Simulate { scenario, out } => simulate(&scenario, out.as_deref()),
+        Command::Certify { scenario, json } => certify(&scenario, json),
+        Command::GainMap { scenario, k1, k2, out } => gain_map(&scenario, &k1.0, &k2.0, out.as_deref()),
         Command::Scenarios => {
             let mut stdout = std::io::stdout().lock();
             for name in Scenario::BUILT_IN {
@@ -142,7 +309,6 @@ fn run(cli: Cli) -> Result<(), Failure> {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    let _ = std::io::stderr().is_terminal();
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(Failure { status, message }) => {

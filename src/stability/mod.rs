@@ -236,6 +236,19 @@ impl Certificate {
     pub fn is_guarantee(&self) -> bool {
         self.certified && self.sound
     }
+
+    /// The Lyapunov matrices divided by their common largest eigenvalue, so the largest
+    /// eigenvalue is one. `V` and any positive multiple certify the same rate; the tight check's raw
+    /// matrices carry the arbitrary scale of its Riccati solve (often ~1e-12), which this
+    /// removes for display. All matrices share one factor, so their ratios (which the
+    /// stacked-norm argument relies on) are kept. Zero matrices (no certificate) stay zero.
+    pub fn normalized_lyapunov(&self) -> Vec<[[f64; 2]; 2]> {
+        let top = self.lyapunov.iter().map(|p| hinf::sym2_eigenvalues(p).1).fold(0.0, f64::max);
+        if !(top > 0.0 && top.is_finite()) {
+            return self.lyapunov.clone();
+        }
+        self.lyapunov.iter().map(|p| p.map(|row| row.map(|v| v / top))).collect()
+    }
 }
 
 /// A plant/gain pair to certify: the arm, PD gains `k1`, `k2` (eq. 15, `K_j = k_j I`), and
