@@ -27,9 +27,10 @@
 //! | [`sim`] | Section V | [`Simulation`] builder, [`Trajectory`] |
 //! | [`observe`] | — | [`Observer`](observe::Observer) hooks |
 //! | [`kinematics`] | eq. 1, Figs. 2–3 | curvatures → 3D backbone [`Backbone`](kinematics::Backbone), tip pose and frame |
-//! | [`paper`] | Sections V–VI | the paper's scenarios ([`Scenario`](paper::Scenario)), step-response metrics |
+//! | [`paper`] | Sections V–VI | the paper's scenarios ([`PaperScenario`](paper::PaperScenario)), step-response metrics |
 //! | [`platform`] | Section VI | emulated rig: sensors, rate filter, ZOH, saturation, motor lag |
 //! | [`scenario`] | Sections V–VI | [`Scenario`](scenario::Scenario) files (TOML/JSON) and the paper's runs built in |
+//! | [`stability`] | eqs. 16–34 | printed, corrected and tight Lyapunov certificates, adversarial h, gain map |
 //! | [`montecarlo`] | — | seeded Monte Carlo studies, serial or parallel (feature `parallel`) |
 //!
 //! ## Where the crate departs from the printed paper
@@ -74,6 +75,7 @@ pub mod paper;
 pub mod platform;
 pub mod scenario;
 pub mod sim;
+pub mod stability;
 
 pub use error::{Error, FailureKind, IntegrationError, Result};
 pub use sim::{ClosedLoop, Simulation, Trajectory};
@@ -88,9 +90,10 @@ pub mod prelude {
         Arm, ArmState, Gravity, HModel, HSum, NoH, RandomAdmissible, Segment, SegmentParams, SineViscous,
         UncertaintyBound, UncertaintyClass,
     };
-    pub use crate::paper::{KappaQ, Scenario, StepMetrics};
+    pub use crate::paper::{KappaQ, PaperScenario, StepMetrics};
     pub use crate::platform::{PlatformConfig, PlatformSimulation, RateEstimator};
     pub use crate::sim::{Simulation, Trajectory};
+    pub use crate::stability::{Adversary, Certificate, Certifier, Method, PaperParameters};
     pub use nalgebra::Vector2;
     pub use std::f64::consts::PI;
 }
