@@ -442,6 +442,18 @@ impl Scenario {
             Some(u) => UncertaintyBound::new(u.class, u.eta1, u.eta2)
                 .map_err(|e| ScenarioError::from_core("uncertainty", e))?,
         };
+        if let Some(period) = self.controller.sample_period.filter(|p| *p > 0.0) {
+            if self.t_end / period > crate::sim::MAX_SAMPLES {
+                return Err(ScenarioError::new(
+                    "controller.sample_period",
+                    format!(
+                        "gives more than {:e} samples over t_end = {} (got {period})",
+                        crate::sim::MAX_SAMPLES,
+                        self.t_end
+                    ),
+                ));
+            }
+        }
         let integrator = self.build_integrator()?;
         Ok(Prepared {
             arm,

@@ -176,7 +176,8 @@ impl Trajectory {
     }
 }
 
-/// Most output samples a run may record (`(t_end − t0)/output_interval`).
+/// Most output samples a run may record (`(t_end − t0)/output_interval`), and most samples
+/// a discrete-time controller may take.
 pub const MAX_SAMPLES: f64 = 1e8;
 
 /// A closed-loop run: arm, h-model, controller, integrator, time span and output sampling.
@@ -300,7 +301,17 @@ impl<'a> Simulation<'a> {
         h.check(arm)?;
         controller.check(arm)?;
         let period = match controller.sample_period() {
-            Some(p) => Some(require_positive("sample_period", p)?),
+            Some(p) => {
+                require_positive("sample_period", p)?;
+                if span / p > MAX_SAMPLES {
+                    return Err(Error::invalid(
+                        "sample_period",
+                        p,
+                        format!("gives more than {MAX_SAMPLES:e} controller samples over {span} s"),
+                    ));
+                }
+                Some(p)
+            }
             None => None,
         };
 

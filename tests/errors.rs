@@ -106,6 +106,10 @@ fn bad_simulation_set_ups_are_refused() {
         Simulation::new(&arm, &NoH, &mut wrong).run(),
         Err(Error::DimensionMismatch { expected: 2, found: 3, .. })
     ));
+    // A digital controller sampled so fast the run could never finish.
+    let mut fast = Sampled::new(Pd::new(20.0, 8.0, &target).unwrap(), 1e-300).unwrap();
+    let e = Simulation::new(&arm, &NoH, &mut fast).run().map(|_| ()).unwrap_err();
+    assert_eq!(field_of(e), "sample_period");
     // An initial state from mismatched lists.
     assert!(matches!(
         ArmState::new(&[Vector2::zeros(); 2], &[Vector2::zeros(); 1]),

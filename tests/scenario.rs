@@ -120,6 +120,8 @@ fn every_invalid_value_is_reported_with_its_key() {
     let fixed = FIG5.replace("method = \"dopri5\"", "method = \"rk4\"");
     assert_eq!(invalid_key(&fixed.replace("dt = 1e-3", "dt = 0.0")), "integrator.dt");
     assert_eq!(invalid_key(&fixed.replace("dt = 1e-3", "dt = 1e-12")), "integrator.dt");
+    let sampled = FIG5.replace("k2 = 8.0", "k2 = 8.0\nsample_period = 1e-300");
+    assert_eq!(invalid_key(&sampled), "controller.sample_period");
     let pd = FIG5.replace("law = \"pd-feedforward\"", "law = \"pd\"");
     assert_eq!(invalid_key(&pd), "controller.feedforward");
 }

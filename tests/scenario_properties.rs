@@ -1,0 +1,131 @@
+//! Arbitrary numbers in every numeric field of a scenario never panic the library: each
+//! scenario is refused with an error naming a key, or runs to an outcome.
+
+use flexarm::model::UncertaintyClass;
+use flexarm::scenario::{
+    ControllerSpec, Feedforward, HSpec, InitialSpec, IntegratorSpec, Law, Method, PlantSpec, RunError, Scenario,
+    TargetSpec, UncertaintySpec,
+};
+use std::cell::Cell;
+
+use proptest::prelude::*;
+use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
+
+/// Mostly plausible values, so that many scenarios get past validation and run, with the
+/// awkward ones (negative, 0, ±∞, NaN, extremes, subnormals) mixed into every field.
+fn number() -> impl Strategy<Value = f64> {
+    prop_oneof![
+        150 => 0.01f64..5.0,
+        1 => -10.0f64..10.0,
+        1 => Just(0.0),
+        1 => Just(-0.0),
+        1 => Just(f64::NAN),
+        1 => Just(f64::INFINITY),
+        1 => Just(f64::NEG_INFINITY),
+        1 => Just(f64::MAX),
+        1 => Just(f64::MIN_POSITIVE / 4.0),
+        1 => any::<f64>(),
+    ]
+}
+
+fn pairs(n: usize) -> impl Strategy<Value = Vec<[f64; 2]>> {
+    prop_oneof![
+        9 => prop::collection::vec([number(), number()], n..=n),
+        1 => prop::collection::vec([number(), number()], 0..=n + 1),
+    ]
+}
+
+fn scenario() -> impl Strategy<Value = Scenario> {
+    (1usize..4).prop_flat_map(|n| {
+        (
+            (prop_oneof![4 => Just(n), 1 => Just(0usize), 1 => Just(1_000_000_000_000usize)], number(), number()),
+            [number(), number(), number(), number(), number()],
+            (pairs(n), prop::option::of((pairs(n), pairs(n)))),
+            (any::<bool>(), any::<bool>(), number(), number(), prop::option::of(number()), prop::option::of(number())),
+            (0usize..3, number(), number()),
+            (0usize..Method::ALL.len(), number(), number(), number()),
+        )
+            .prop_map(|(top, plant, (target, initial), c, (hk, ha, hb), (m, rtol, atol, dt))| Scenario {
+                segments: top.0,
+                t_end: top.1,
+                output_dt: top.2,
+                plant: PlantSpec {
+                    inertia: plant[0],
+                    damping: plant[1],
+                    elastic: plant[2],
+                    stiffness: plant[3],
+                    length: plant[4],
+                },
+                target: TargetSpec { kappa: target },
+                initial: initial.map(|(k, d)| InitialSpec { kappa: Some(k), dkappa: Some(d) }),
+                controller: ControllerSpec {
+                    law: if c.0 { Law::Pd } else { Law::PdFeedforward },
+                    feedforward: (!c.0).then_some(if c.1 { Feedforward::Model } else { Feedforward::Linear }),
+                    k1: c.2,
+                    k2: c.3,
+                    torque_limit: c.4,
+                    sample_period: c.5,
+                },
+                h: match hk {
+                    0 => HSpec::None,
+                    1 => HSpec::SineViscous { a: ha, mu: hb },
+                    _ => HSpec::Gravity { g: ha },
+                },
+                uncertainty: None,
+                integrator: IntegratorSpec { method: Method::ALL[m], rtol, atol, dt },
+            })
+            .prop_flat_map(|s| {
+                (Just(s), prop::option::of((any::<bool>(), number(), number()))).prop_map(|(mut s, u)| {
+                    s.uncertainty = u.map(|(sum, eta1, eta2)| UncertaintySpec {
+                        class: if sum { UncertaintyClass::Sum } else { UncertaintyClass::Both },
+                        eta1,
+                        eta2,
+                    });
+                    s
+                })
+            })
+    })
+}
+
+#[test]
+fn arbitrary_numeric_fields_never_panic_the_library() {
+    let mut runner = TestRunner::new_with_rng(
+        Config { cases: 3000, failure_persistence: None, max_shrink_iters: 200, ..Config::default() },
+        TestRng::from_seed(RngAlgorithm::ChaCha, &[11; 32]),
+    );
+    let (refused, ran) = (Cell::new(0u32), Cell::new(0u32));
+    runner
+        .run(&scenario(), |s| {
+            match s.prepare() {
+                Err(e) => {
+                    prop_assert!(!e.key.is_empty(), "an error must name its key: {e}");
+                    refused.set(refused.get() + 1);
+                }
+                Ok(_) => {
+                    // Keep runs short: the property is about panics, not about long runs.
+                    let mut short = s.clone();
+                    short.t_end = short.t_end.min(0.5);
+                    short.output_dt = short.output_dt.max(short.t_end / 50.0);
+                    if let Method::Rk4
+                    | Method::Dopri5Fixed
+                    | Method::Dop853Fixed
+                    | Method::SemiImplicitEuler
+                    | Method::Sdirk4Fixed = short.integrator.method
+                    {
+                        short.integrator.dt = short.integrator.dt.max(short.t_end / 2000.0);
+                    }
+                    match short.run() {
+                        Ok(t) => prop_assert!(!t.is_empty()),
+                        Err(RunError::Invalid(e)) => prop_assert!(!e.key.is_empty()),
+                        Err(RunError::Failed(_)) => {}
+                    }
+                    ran.set(ran.get() + 1);
+                }
+            }
+            Ok(())
+        })
+        .unwrap();
+    let (refused, ran) = (refused.get(), ran.get());
+    eprintln!("{refused} refused, {ran} ran");
+    assert!(ran > 10, "the generator must also produce valid scenarios ({ran} ran)");
+}
