@@ -25,6 +25,7 @@
 //! | [`control`] | eqs. 10–15 | [`Controller`](control::Controller), [`Pd`](control::Pd), [`PdFeedforward`](control::PdFeedforward), wrappers |
 //! | [`integrate`] | — | [`Integrator`](integrate::Integrator) trait, RK engine, SDIRK, adapter |
 //! | [`sim`] | Section V | [`Simulation`] builder, [`Trajectory`] |
+//! | [`csv`] | — | the trajectory CSV format of the CLI and the examples |
 //! | [`observe`] | — | [`Observer`](observe::Observer) hooks |
 //! | [`kinematics`] | eq. 1, Figs. 2–3 | curvatures → 3D backbone [`Backbone`](kinematics::Backbone), tip pose and frame |
 //! | [`paper`] | Sections V–VI | the paper's scenarios ([`PaperScenario`](paper::PaperScenario)), step-response metrics |
@@ -42,6 +43,12 @@
 //!   to an offset equilibrium, which [`control::Pd::offset_equilibrium`] computes.
 //! - **Parameters**: the paper never prints `I_p`, `b` or `l`; the crate's default plant
 //!   is `EI = 2, c = 0.8, l = 0.5, I_p = 0.05, b = 0.5` ([`model::SegmentParams`]).
+//! - **Gain conditions** (16)–(18) are inconsistent with their own proof and, as printed,
+//!   hold for any gains; the [`stability`] module keeps them for comparison and adds
+//!   corrected conditions and a tight, directly verified certificate.
+//! - **Kinematics**: the unit-of-measure typo `EI ≈ 2 Nm³` is read as N·m²; Figs. 5–6
+//!   print `κ_qd = −π/64` in their captions but `−π/24` in the text, and both are
+//!   available ([`paper::KappaQ`], the text's by default).
 //!
 //! ## Quick start
 //!
