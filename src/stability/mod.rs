@@ -5,7 +5,7 @@
 //! # What is checked
 //!
 //! The error dynamics of every curvature component `k` of segment `i` (eq. 12 with
-//! `Δτ = −K1 e − K2 ė`, the law the proof uses, i.e. [`PdFeedforward`](crate::control::PdFeedforward)) are
+//! `Δτ = −K1 e − K2 ė`, the law the proof uses, i.e. [`PdFeedforward`]) are
 //!
 //! ```text
 //! I_p ë + (b + c*K2) ė + (EI* + c*K1) e = (2/l) Δh,     Δh = h(κ, κ̇) − h(κ_d, 0),
