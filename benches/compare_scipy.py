@@ -120,7 +120,7 @@ def main():
         print(f"note: no criterion results under {args.criterion}; run the benches first")
 
     print(f"machine: {machine()}\n")
-    rows = []
+    rows, rows_853 = [], []
     # fig5-bench at both tolerances.
     for rtol, atol, tag in ((1e-6, 1e-9, "rtol1e-6"), (1e-10, 1e-12, "rtol1e-10")):
         res = {}
@@ -130,6 +130,8 @@ def main():
             res[method] = (t, sol.nfev, err)
         ours = medians.get(f"fig5/dopri5/{tag}", (None, None))
         rows.append((f"fig5-bench, {tag}", res, ours, f"fig5/dopri5/{tag}", None))
+        dop = medians.get(f"fig5/dop853/{tag}", (None, None))
+        rows_853.append((f"fig5-bench, {tag}", res, dop, f"fig5/dop853/{tag}"))
     # Scaling, rtol 1e-6.
     for n in (2, 100, 1000, 10_000, 100_000):
         if n > args.max_n:
@@ -150,6 +152,14 @@ def main():
         r1 = f"{rk / ours:.0f}×" if ours else "—"
         r2 = f"{dop / ours:.0f}×" if ours else "—"
         print(f"| {name} | {fmt_time(rk)} | {fmt_time(dop)} | {fmt_time(ours)} (`{bid}`) | {r1} | {r2} |")
+
+    print("\nSame method on both sides, Dormand–Prince 8(5,3):")
+    print("| case | scipy DOP853 | flexarm dop853 (criterion id) | DOP853 / flexarm |")
+    print("|---|---|---|---|")
+    for name, res, (ours, _), bid in rows_853:
+        dop = res["DOP853"][0]
+        ratio = f"{dop / ours:.0f}×" if ours else "—"
+        print(f"| {name} | {fmt_time(dop)} | {fmt_time(ours)} (`{bid}`) | {ratio} |")
 
     print("\nPer segment-step (scaling, rtol 1e-6; scipy steps = (nfev - 2) / 6, flexarm steps from the")
     print("criterion throughput, i.e. accepted + rejected steps × N):")

@@ -66,8 +66,11 @@ fn fig5(c: &mut Criterion) {
     let mut g = c.benchmark_group("fig5");
     bench_one(&mut g, "dopri5/rtol1e-6", ExplicitRk::dopri5(1e-6, 1e-9).unwrap());
     bench_one(&mut g, "dopri5/rtol1e-10", ExplicitRk::dopri5(1e-10, 1e-12).unwrap());
+    bench_one(&mut g, "dop853/rtol1e-6", ExplicitRk::dop853(1e-6, 1e-9).unwrap());
+    bench_one(&mut g, "dop853/rtol1e-10", ExplicitRk::dop853(1e-10, 1e-12).unwrap());
     bench_one(&mut g, "rk4/dt1e-3", ExplicitRk::rk4(1e-3).unwrap());
     bench_one(&mut g, "dopri5-fixed/dt1e-2", ExplicitRk::dopri5_fixed(1e-2).unwrap());
+    bench_one(&mut g, "dop853-fixed/dt1e-2", ExplicitRk::dop853_fixed(1e-2).unwrap());
     bench_one(&mut g, "semi-implicit-euler/dt1e-3", SemiImplicitEuler::new(1e-3).unwrap());
     bench_one(&mut g, "implicit/rtol1e-6", Sdirk4::new(1e-6, 1e-9).unwrap());
     bench_one(&mut g, "adapter-dopri5/rtol1e-6", OdeSolversDopri5::new(1e-6, 1e-9).unwrap());

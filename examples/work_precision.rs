@@ -1,5 +1,6 @@
 //! Work-precision diagram for fig5-bench (issue 5), the way SciMLBenchmarks draws them:
-//! for every integrator and a sweep of tolerances (or fixed steps), the error of the state at
+//! for every integrator (dopri5, dop853, the `ode_solvers` adapter, SDIRK4, RK4, fixed-step
+//! Dopri5, semi-implicit Euler) and a sweep of tolerances (or fixed steps), the error of the state at
 //! `t = 10` against a high-accuracy reference, against the wall-clock time of one run.
 //!
 //! The closed loop settles exponentially (slowest pole ≈ 3.4 /s), so by `t = 10` most of a
@@ -108,6 +109,13 @@ fn sweep() -> Vec<(&'static str, String, Maker)> {
             "dopri5",
             format!("rtol{rtol:e}"),
             Box::new(move || Box::new(ExplicitRk::dopri5(rtol, rtol * 1e-3).unwrap())),
+        ));
+    }
+    for rtol in tols(3, 12) {
+        v.push((
+            "dop853",
+            format!("rtol{rtol:e}"),
+            Box::new(move || Box::new(ExplicitRk::dop853(rtol, rtol * 1e-3).unwrap())),
         ));
     }
     for rtol in tols(3, 12) {
@@ -245,8 +253,8 @@ where
         .x_label_formatter(&|v| format!("{v:.0e}"))
         .y_label_formatter(&|v| format!("{v:.0e}"))
         .draw()?;
-    let names = ["dopri5", "adapter-dopri5", "implicit", "rk4", "dopri5-fixed", "semi-implicit-euler"];
-    let colours = [RED, BLUE, GREEN, MAGENTA, CYAN, BLACK];
+    let names = ["dopri5", "dop853", "adapter-dopri5", "implicit", "rk4", "dopri5-fixed", "semi-implicit-euler"];
+    let colours = [RED, RGBColor(255, 140, 0), BLUE, GREEN, MAGENTA, CYAN, BLACK];
     for (name, colour) in names.iter().zip(colours) {
         // In sweep order (loose to tight), so each line reads as one tolerance sweep.
         let series: Vec<(f64, f64)> =

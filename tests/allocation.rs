@@ -95,6 +95,18 @@ fn adaptive_dopri5_steps_with_gravity_allocate_nothing() {
 }
 
 #[test]
+fn adaptive_dop853_steps_allocate_nothing() {
+    let mut i = ExplicitRk::dop853(1e-8, 1e-10).unwrap();
+    assert_eq!(allocations_in_steps(&mut i, 2, &fig5_h(), 60), 0);
+}
+
+#[test]
+fn fixed_dop853_steps_allocate_nothing() {
+    let mut i = ExplicitRk::dop853_fixed(1e-2).unwrap();
+    assert_eq!(allocations_in_steps(&mut i, 2, &fig5_h(), 500), 0);
+}
+
+#[test]
 fn fixed_rk4_steps_allocate_nothing() {
     let mut i = ExplicitRk::rk4(1e-3).unwrap();
     assert_eq!(allocations_in_steps(&mut i, 2, &fig5_h(), 1000), 0);
