@@ -162,9 +162,7 @@ impl ExplicitRk {
             _ => combine(&mut self.y_new, y, h, self.tableau.b, f1, rest),
         }
         if let Some(e3) = self.tableau.e3.filter(|_| adaptive) {
-            for m in 0..self.err3.len() {
-                self.err3[m] = h * dot(e3, f1, rest, m);
-            }
+            scaled_sum(&mut self.err3, h, e3, f1, rest);
         }
     }
 
@@ -382,6 +380,34 @@ fn combine(out: &mut [f64], y: &[f64], h: f64, coef: &[f64], first: &[f64], rest
                 out[m] = y[m] + h * dot(coef, first, rest, m);
             }
         }
+    }
+}
+
+/// `out = h·Σ_j coef_j k_j` (a second error estimate, DOP853's `err3`), through the same
+/// unrolled kernels as [`combine`].
+fn scaled_sum(out: &mut [f64], h: f64, coef: &[f64], first: &[f64], rest: &[Vec<f64>]) {
+    match coef.len() {
+        12 => scaled_sum_k::<12>(out, h, coef, first, rest),
+        13 => scaled_sum_k::<13>(out, h, coef, first, rest),
+        _ => {
+            for m in 0..out.len() {
+                out[m] = h * dot(coef, first, rest, m);
+            }
+        }
+    }
+}
+
+#[inline(always)]
+fn scaled_sum_k<const K: usize>(out: &mut [f64], h: f64, coef: &[f64], first: &[f64], rest: &[Vec<f64>]) {
+    let n = out.len();
+    let ks: [&[f64]; K] = std::array::from_fn(|j| if j == 0 { &first[..n] } else { &rest[j - 1][..n] });
+    let c: [f64; K] = std::array::from_fn(|j| coef[j]);
+    for m in 0..n {
+        let mut acc = c[0] * ks[0][m];
+        for j in 1..K {
+            acc += c[j] * ks[j][m];
+        }
+        out[m] = h * acc;
     }
 }
 
