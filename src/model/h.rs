@@ -118,6 +118,12 @@ impl HModel for SineViscous {
         // vectorises; otherwise use `f64::sin` for the block. Both are accurate to < 1 ulp,
         // so results agree with the plain loop `h += a·sin(lκ) + μκ̇` up to rounding.
         let (a, mu) = (self.a, self.mu);
+        if h.len() < SIN_BLOCK {
+            // Fewer than 4 segments (fig5-bench has 2): skip the block machinery, whose
+            // zipped chunk iterators cost more than the arithmetic at this size.
+            sine_viscous_scalar(a, mu, arm.segments(), kappa, dkappa, h);
+            return;
+        }
         let term = |x: f64, dk: f64| a * x + mu * dk;
         let blocks = h.chunks_mut(SIN_BLOCK).zip(kappa.chunks(SIN_BLOCK)).zip(dkappa.chunks(SIN_BLOCK));
         for (((hb, kb), db), sb) in blocks.zip(arm.segments().chunks(SIN_BLOCK / 2)) {
@@ -143,16 +149,8 @@ impl HModel for SineViscous {
                     }
                 }
             } else {
-                // The last, partial block (all of it for N < 4), component by component
-                // (plain indexing over cut slices: the zipped chunk iterators cost more than
-                // the arithmetic at this size).
-                let m = hb.len().min(kb.len()).min(db.len()).min(2 * sb.len());
-                let (hb, kb, db) = (&mut hb[..m], &kb[..m], &db[..m]);
-                for j in 0..m {
-                    let x = sb[j / 2].length() * kb[j];
-                    let sx = if x.abs() <= std::f64::consts::FRAC_PI_4 { kernel_sin(x) } else { x.sin() };
-                    hb[j] += term(sx, db[j]);
-                }
+                // The last, partial block.
+                sine_viscous_scalar(a, mu, sb, kb, db, hb);
             }
         }
     }
@@ -160,6 +158,26 @@ impl HModel for SineViscous {
     fn bound(&self, arm: &Arm) -> UncertaintyBound {
         let l_max = arm.segments().iter().map(|s| s.length()).fold(0.0, f64::max);
         UncertaintyBound::sum(self.a.abs() * l_max, self.mu.abs()).unwrap_or_else(|_| UncertaintyBound::zero())
+    }
+}
+
+/// `h += a·sin(lκ) + μκ̇` component by component, for the partial block of
+/// [`SineViscous::accumulate`] (`kernel_sin` where |lκ| ≤ π/4, libm otherwise).
+#[inline]
+fn sine_viscous_scalar(
+    a: f64,
+    mu: f64,
+    segments: &[crate::model::Segment],
+    kappa: &[f64],
+    dkappa: &[f64],
+    h: &mut [f64],
+) {
+    let m = h.len().min(kappa.len()).min(dkappa.len()).min(2 * segments.len());
+    let (h, kappa, dkappa) = (&mut h[..m], &kappa[..m], &dkappa[..m]);
+    for j in 0..m {
+        let x = segments[j / 2].length() * kappa[j];
+        let sx = if x.abs() <= std::f64::consts::FRAC_PI_4 { kernel_sin(x) } else { x.sin() };
+        h[j] += a * sx + mu * dkappa[j];
     }
 }
 
