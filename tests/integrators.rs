@@ -298,3 +298,80 @@ fn semi_implicit_euler_keeps_the_undamped_energy_bounded() {
     let drift = (energy(&y) - energy(&y0)).abs() / energy(&y0);
     assert!(drift < 0.05, "relative energy error after 1000 periods: {drift}");
 }
+
+/// Worst error over `t ∈ [0, 10]` (outputs every 0.05 s, mid-transient included) of the
+/// nonlinear fig5-bench loop (h = `SineViscous`), scaled by `rtol·(1 + |y|)`, against a
+/// second method (DOP853 at rtol 1e-13). Loose tolerances are where a Newton-based or
+/// step-size bug shows: SDIRK4 once returned κ off by 1e3 at rtol 1e-3 while every step
+/// passed its error test.
+fn fig5_bench_scaled_error(make: &dyn Fn(f64) -> Box<dyn Integrator>, rtol: f64) -> f64 {
+    let (arm, _) = fig5_loop();
+    let target = [Vector2::new(-PI / 14.0, -PI / 24.0); 2];
+    let h = SineViscous::new(-0.3, -0.1).unwrap();
+    let run = |integ: Box<dyn Integrator>| {
+        let mut pd = PdFeedforward::linear(&arm, 20.0, 8.0, &target).unwrap();
+        Simulation::new(&arm, &h, &mut pd)
+            .boxed_integrator(integ)
+            .time_span(0.0, 10.0)
+            .output_interval(0.05)
+            .run()
+            .unwrap()
+    };
+    let reference = run(Box::new(ExplicitRk::dop853(1e-13, 1e-15).unwrap()));
+    let traj = run(make(rtol));
+    assert_eq!(traj.times(), reference.times());
+    let mut worst: f64 = 0.0;
+    for k in 0..traj.len() {
+        for (y, r) in traj.state(k).iter().zip(reference.state(k)) {
+            worst = worst.max((y - r).abs() / (rtol * (1.0 + r.abs())));
+        }
+    }
+    worst
+}
+
+#[test]
+fn every_adaptive_integrator_tracks_the_nonlinear_loop_at_loose_tolerances() {
+    let makers: [(&str, &dyn Fn(f64) -> Box<dyn Integrator>); 4] = [
+        ("dopri5", &|tol| Box::new(ExplicitRk::dopri5(tol, tol * 1e-3).unwrap())),
+        ("dop853", &|tol| Box::new(ExplicitRk::dop853(tol, tol * 1e-3).unwrap())),
+        ("sdirk4", &|tol| Box::new(Sdirk4::new(tol, tol * 1e-3).unwrap())),
+        ("adapter-dopri5", &|tol| Box::new(OdeSolversDopri5::new(tol, tol * 1e-3).unwrap())),
+    ];
+    for (name, make) in makers {
+        for rtol in [1e-2, 1e-3, 1e-4, 1e-5, 1e-6] {
+            let worst = fig5_bench_scaled_error(make, rtol);
+            eprintln!("{name} rtol {rtol:e}: worst scaled error {worst:.3}");
+            assert!(worst < 5.0, "{name} at rtol {rtol:e}: error {worst}·rtol·(1 + |y|)");
+        }
+    }
+}
+
+#[test]
+fn sdirk4_solves_a_stiff_arm_in_far_fewer_steps_than_dopri5() {
+    // I_p = 1e-5 with the paper's gains: per component ë + a1 ė + a0 e = 0 with
+    // a1 = (b + c* k2)/I_p ≈ 4e5 and a0/a1 ≈ 50, eigenvalues ≈ −50 and −4e5. An explicit
+    // method is held to h ≲ 3.3/4e5 by stability alone; the L-stable method follows the
+    // slow mode. Reference: the closed form of the linear loop (h = 0).
+    let seg = Segment::new(SegmentParams { inertia_density: 1e-5, ..Default::default() }).unwrap();
+    let arm = Arm::uniform(2, seg).unwrap();
+    let target = targets();
+    let pd = PdFeedforward::linear(&arm, 20.0, 8.0, &target).unwrap();
+    let y0 = [0.0, 0.1, -0.2, 0.0, 0.0, 0.0, 0.0, 0.0];
+    let t_end = 0.2;
+    let exact = linear_closed_loop_exact(&arm, 20.0, 8.0, &target, &y0, t_end);
+    let mut run = |mut integ: Box<dyn Integrator>| {
+        let mut sys = ClosedLoop::new(&arm, &NoH, &pd).unwrap();
+        let y = integrate_to(&mut *integ, &mut sys, 0.0, &y0, t_end);
+        (max_diff(&y[..4], &exact[..4]), integ.stats())
+    };
+    let (err_implicit, implicit) = run(Box::new(Sdirk4::new(1e-6, 1e-9).unwrap()));
+    let (err_explicit, explicit) = run(Box::new(ExplicitRk::dopri5(1e-6, 1e-9).unwrap()));
+    eprintln!("sdirk4: error {err_implicit:e}, {implicit:?}; dopri5: error {err_explicit:e}, {explicit:?}");
+    assert!(err_implicit < 1e-5 && err_explicit < 1e-5, "curvature errors {err_implicit:e}, {err_explicit:e}");
+    assert!(
+        100 * implicit.accepted_steps < explicit.accepted_steps,
+        "implicit {} steps, explicit {}",
+        implicit.accepted_steps,
+        explicit.accepted_steps
+    );
+}

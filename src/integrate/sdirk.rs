@@ -175,7 +175,7 @@ impl Sdirk4 {
             cur[0].copy_from_slice(if i == 0 { &self.dense.f1 } else { &prev[i - 1] });
             let mut converged = false;
             let mut last = f64::INFINITY;
-            for _ in 0..self.max_newton {
+            for iteration in 0..self.max_newton {
                 for m in 0..n {
                     self.z[m] = self.base[m] + h * GAMMA * self.k[i][m];
                 }
@@ -192,11 +192,23 @@ impl Sdirk4 {
                     self.r[m] *= h * GAMMA;
                 }
                 let size = self.correction_norm(&self.r);
-                if !size.is_finite() || size > 2.0 * last {
+                if !size.is_finite() {
                     return false;
                 }
+                // The distance to the stage's solution is about θ/(1 − θ) times the last
+                // correction, θ the observed contraction rate (Hairer & Wanner IV.8): a
+                // small correction alone is not convergence when θ is close to 1.
+                let converged_now = if iteration == 0 {
+                    size <= 1e-2 * self.newton_tol
+                } else {
+                    let theta = size / last;
+                    if theta >= 1.0 {
+                        return false;
+                    }
+                    theta / (1.0 - theta) * size <= self.newton_tol
+                };
                 last = size;
-                if size <= self.newton_tol {
+                if converged_now {
                     converged = true;
                     break;
                 }
@@ -220,12 +232,17 @@ impl Sdirk4 {
         true
     }
 
-    fn accept(&mut self, t_new: f64) {
+    fn accept(&mut self, sys: &mut dyn OdeSystem, t_new: f64) {
         self.dense.advance();
         self.dense.t1 = t_new;
         std::mem::swap(&mut self.dense.y1, &mut self.y_new);
-        // Stiffly accurate: y_new is the last stage, whose slope is K_5.
-        self.dense.f1.copy_from_slice(&self.k[STAGES - 1]);
+        // The method is stiffly accurate (y_new is the last stage), so K_5 ≈ f(y_new), but
+        // only to the Newton tolerance. The forward-difference Jacobian divides
+        // f(y + δ) − f(y) by δ ≈ 1e-8·|y|: a base slope off by the Newton residual would
+        // put residual/δ into every column (the cause of wrong solutions at loose
+        // tolerances, error 1e0–1e4 on fig5-bench at rtol ≥ 1e-5). One exact evaluation.
+        sys.rhs(t_new, &self.dense.y1, &mut self.dense.f1);
+        self.stats.rhs_evals += 1;
         self.jac_fresh = false;
         self.stats.accepted_steps += 1;
     }
@@ -280,7 +297,7 @@ impl Integrator for Sdirk4 {
                 if !all_finite(&self.y_new) {
                     return Err(IntegrationError { t, kind: FailureKind::NonFiniteState });
                 }
-                self.accept(t_new);
+                self.accept(sys, t_new);
                 Ok(())
             }
             Mode::Adaptive(control) => loop {
@@ -301,7 +318,7 @@ impl Integrator for Sdirk4 {
                 let norm = control.tolerance.error_norm(&self.err, &self.dense.y1, &self.y_new);
                 if norm.is_finite() && norm <= 1.0 {
                     let factor = control.factor(norm, 3, self.after_reject);
-                    self.accept(t_new);
+                    self.accept(sys, t_new);
                     self.after_reject = false;
                     self.h = if h >= self.h { h * factor } else { self.h.max(h * factor) };
                     return Ok(());
