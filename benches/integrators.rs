@@ -8,11 +8,15 @@
 //! - `scaling/dopri5/N`: the fig5-bench arm with `N` identical segments, throughput in
 //!   segment-steps; `scaling/rk4-gravity/N`: the same plus coupled [`Gravity`], fixed-step
 //!   RK4 (`dt = 1e-2`, `t ∈ [0, 1]`, the same 100 steps for every `N`);
-//! - `montecarlo/dopri5/10000` (rayon, feature `parallel`) and
-//!   `montecarlo/dopri5-serial/10000`: 10 000 perturbed fig5-bench runs.
+//! - `montecarlo/dopri5/10000` (rayon) and `montecarlo/dopri5-serial/10000`: 10 000
+//!   perturbed fig5-bench runs;
+//! - `certify/tight`: the tight certificate of the paper's 2-segment arm at `k1 = 20`,
+//!   `k2 = 8`, class `Both` (η1, η2) = (1, 0.3); plus `certify/tight_sum`,
+//!   `certify/corrected` and `certify/printed` for comparison.
 //!
-//! Run everything with `cargo bench --features parallel --bench integrators`
-//! (without the feature the parallel Monte Carlo id is skipped).
+//! Run everything with `cargo bench --bench integrators`; one group with
+//! `cargo bench --bench integrators -- fig5` (a regex filter). The self dev-dependency
+//! enables the `parallel` feature here.
 
 use std::f64::consts::PI;
 use std::hint::black_box;
@@ -24,8 +28,10 @@ use flexarm::Simulation;
 use flexarm::control::{Controller, PdFeedforward};
 use flexarm::integrate::Stats;
 use flexarm::integrate::{ExplicitRk, Integrator, OdeSolversDopri5, Sdirk4, SemiImplicitEuler};
+use flexarm::model::UncertaintyBound;
 use flexarm::model::{Arm, Gravity, HModel, HSum, SineViscous};
 use flexarm::montecarlo::MonteCarlo;
+use flexarm::stability::Certifier;
 use nalgebra::Vector2;
 
 const T_END: f64 = 10.0;
@@ -124,15 +130,27 @@ fn montecarlo(c: &mut Criterion) {
     let mut g = c.benchmark_group("montecarlo");
     g.sample_size(10);
     let study = MonteCarlo::fig5_bench(10_000, 2024);
-    #[cfg(feature = "parallel")]
     g.bench_function("dopri5/10000", |b| b.iter(|| black_box(study.run_parallel().expect("valid study"))));
     g.bench_function("dopri5-serial/10000", |b| b.iter(|| black_box(study.run_serial().expect("valid study"))));
+    g.finish();
+}
+
+fn certify(c: &mut Criterion) {
+    let arm = Arm::paper(2).expect("valid arm");
+    let bound = UncertaintyBound::both(1.0, 0.3).expect("valid bound");
+    let certifier = Certifier::with_bound(&arm, 20.0, 8.0, bound).expect("valid gains");
+    let sum = certifier.rebound(UncertaintyBound::sum(1.0, 0.3).expect("valid bound"));
+    let mut g = c.benchmark_group("certify");
+    g.bench_function("tight", |b| b.iter(|| black_box(&certifier).tight().expect("eigen-solver")));
+    g.bench_function("tight_sum", |b| b.iter(|| black_box(&sum).tight().expect("eigen-solver")));
+    g.bench_function("corrected", |b| b.iter(|| black_box(&certifier).corrected()));
+    g.bench_function("printed", |b| b.iter(|| black_box(&certifier).printed()));
     g.finish();
 }
 
 criterion_group! {
     name = benches;
     config = Criterion::default().warm_up_time(Duration::from_secs(1)).measurement_time(Duration::from_secs(3));
-    targets = fig5, scaling, montecarlo
+    targets = fig5, scaling, montecarlo, certify
 }
 criterion_main!(benches);

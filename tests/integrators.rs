@@ -299,12 +299,15 @@ fn semi_implicit_euler_keeps_the_undamped_energy_bounded() {
     assert!(drift < 0.05, "relative energy error after 1000 periods: {drift}");
 }
 
+/// Builds an adaptive integrator for a relative tolerance.
+type MakeAdaptive = dyn Fn(f64) -> Box<dyn Integrator>;
+
 /// Worst error over `t ∈ [0, 10]` (outputs every 0.05 s, mid-transient included) of the
 /// nonlinear fig5-bench loop (h = `SineViscous`), scaled by `rtol·(1 + |y|)`, against a
 /// second method (DOP853 at rtol 1e-13). Loose tolerances are where a Newton-based or
 /// step-size bug shows: SDIRK4 once returned κ off by 1e3 at rtol 1e-3 while every step
 /// passed its error test.
-fn fig5_bench_scaled_error(make: &dyn Fn(f64) -> Box<dyn Integrator>, rtol: f64) -> f64 {
+fn fig5_bench_scaled_error(make: &MakeAdaptive, rtol: f64) -> f64 {
     let (arm, _) = fig5_loop();
     let target = [Vector2::new(-PI / 14.0, -PI / 24.0); 2];
     let h = SineViscous::new(-0.3, -0.1).unwrap();
@@ -331,7 +334,7 @@ fn fig5_bench_scaled_error(make: &dyn Fn(f64) -> Box<dyn Integrator>, rtol: f64)
 
 #[test]
 fn every_adaptive_integrator_tracks_the_nonlinear_loop_at_loose_tolerances() {
-    let makers: [(&str, &dyn Fn(f64) -> Box<dyn Integrator>); 4] = [
+    let makers: [(&str, &MakeAdaptive); 4] = [
         ("dopri5", &|tol| Box::new(ExplicitRk::dopri5(tol, tol * 1e-3).unwrap())),
         ("dop853", &|tol| Box::new(ExplicitRk::dop853(tol, tol * 1e-3).unwrap())),
         ("sdirk4", &|tol| Box::new(Sdirk4::new(tol, tol * 1e-3).unwrap())),
@@ -359,7 +362,7 @@ fn sdirk4_solves_a_stiff_arm_in_far_fewer_steps_than_dopri5() {
     let y0 = [0.0, 0.1, -0.2, 0.0, 0.0, 0.0, 0.0, 0.0];
     let t_end = 0.2;
     let exact = linear_closed_loop_exact(&arm, 20.0, 8.0, &target, &y0, t_end);
-    let mut run = |mut integ: Box<dyn Integrator>| {
+    let run = |mut integ: Box<dyn Integrator>| {
         let mut sys = ClosedLoop::new(&arm, &NoH, &pd).unwrap();
         let y = integrate_to(&mut *integ, &mut sys, 0.0, &y0, t_end);
         (max_diff(&y[..4], &exact[..4]), integ.stats())

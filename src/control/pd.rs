@@ -72,8 +72,9 @@ impl Pd {
     }
 
     fn write_torque(&self, kappa: &[f64], dkappa: &[f64], tau: &mut [f64]) {
-        for k in 0..tau.len() {
-            tau[k] = -self.k1 * (kappa[k] - self.target[k]) - self.k2 * dkappa[k];
+        let (k1, k2) = (self.k1, self.k2);
+        for (((t, k), dk), kd) in tau.iter_mut().zip(kappa).zip(dkappa).zip(&self.target) {
+            *t = -k1 * (k - kd) - k2 * dk;
         }
     }
 }
@@ -146,9 +147,12 @@ impl PdFeedforward {
 
 impl Controller for PdFeedforward {
     fn torque(&self, _t: f64, kappa: &[f64], dkappa: &[f64], tau: &mut [f64]) {
-        self.pd.write_torque(kappa, dkappa, tau);
-        for (t, d) in tau.iter_mut().zip(&self.tau_d) {
-            *t += d;
+        // One fused pass (this runs in every stage of every step): the same arithmetic,
+        // in the same order, as `write_torque` followed by `+= τ_d`.
+        let (k1, k2) = (self.pd.k1, self.pd.k2);
+        let rows = tau.iter_mut().zip(kappa).zip(dkappa).zip(&self.pd.target).zip(&self.tau_d);
+        for ((((t, k), dk), kd), d) in rows {
+            *t = (-k1 * (k - kd) - k2 * dk) + d;
         }
     }
 
