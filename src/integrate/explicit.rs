@@ -2,7 +2,8 @@
 
 use crate::error::{FailureKind, IntegrationError, Result};
 use crate::integrate::{
-    HermiteStep, Integrator, OdeSystem, Stats, StepControl, Tableau, Tolerance, all_finite, step_size::fixed_step,
+    HermiteStep, Integrator, OdeSystem, Stats, StepControl, Tableau, Tolerance, all_finite,
+    step_size::{StepSizer, fixed_step},
 };
 
 /// Most stages a tableau with a continuous extension may have.
@@ -31,9 +32,7 @@ pub struct ExplicitRk {
     y_new: Vec<f64>,
     err: Vec<f64>,
     err3: Vec<f64>,
-    h: f64,
-    after_reject: bool,
-    attempts: u64,
+    sizer: StepSizer,
     stats: Stats,
 }
 
@@ -126,9 +125,7 @@ impl ExplicitRk {
             y_new: Vec::new(),
             err: Vec::new(),
             err3: Vec::new(),
-            h: 0.0,
-            after_reject: false,
-            attempts: 0,
+            sizer: StepSizer::default(),
             stats: Stats::default(),
         }
     }
@@ -140,7 +137,7 @@ impl ExplicitRk {
 
     /// The step size the next step will try.
     pub fn next_step_size(&self) -> f64 {
-        self.h
+        self.sizer.h
     }
 
     /// Computes stages 1.. and `y_new` for step `h`; stage 0 is `dense.f1`. `adaptive` also
@@ -225,12 +222,12 @@ impl Integrator for ExplicitRk {
         }
         self.dense.reset(t0, y0, &f0);
         self.stages[0] = f0;
-        self.after_reject = false;
+        self.sizer.restart();
         if let Mode::Adaptive(control) = self.mode {
             // A restart (sampled control) keeps the step size the run had reached.
-            if self.h.is_nan() || self.h <= 0.0 {
+            if self.sizer.needs_initial_step() {
                 let (y1, f1) = (&mut self.y_stage, &mut self.y_new);
-                self.h = control.initial_step(
+                self.sizer.h = control.initial_step(
                     sys,
                     t0,
                     &self.dense.y1,
@@ -259,32 +256,16 @@ impl Integrator for ExplicitRk {
                 Ok(())
             }
             Mode::Adaptive(control) => loop {
-                self.attempts += 1;
-                if self.attempts > control.max_steps {
-                    return Err(IntegrationError { t, kind: FailureKind::StepLimit { max_steps: control.max_steps } });
-                }
-                let (h, t_new) = fixed_step(t, self.h.min(control.max_step), t_stop);
-                if h <= 10.0 * f64::EPSILON * t.abs().max(1e-300) {
-                    return Err(IntegrationError { t, kind: FailureKind::StepSizeUnderflow { h } });
-                }
+                let (h, t_new) = self.sizer.propose(&control, t, t_stop)?;
                 self.attempt(sys, h, true);
                 let norm = self.error_norm(&control.tolerance);
                 if norm.is_finite() && norm <= 1.0 {
-                    let factor = control.factor(norm, self.tableau.error_order, self.after_reject);
+                    self.sizer.accepted(&control, h, norm, self.tableau.error_order);
                     self.accept(sys, t_new);
-                    self.after_reject = false;
-                    // A step cut short by t_stop says nothing about the step size to try next.
-                    if h >= self.h {
-                        self.h = h * factor;
-                    } else {
-                        self.h = self.h.max(h * factor);
-                    }
                     return Ok(());
                 }
                 self.stats.rejected_steps += 1;
-                self.after_reject = true;
-                let factor = if norm.is_finite() { control.factor(norm, self.tableau.error_order, false) } else { 0.1 };
-                self.h = h * factor;
+                self.sizer.rejected(&control, h, norm, self.tableau.error_order);
             },
         }
     }

@@ -2,7 +2,7 @@
 
 use crate::error::{FailureKind, IntegrationError, Result, require_positive};
 use crate::integrate::linear::DenseLu;
-use crate::integrate::step_size::fixed_step;
+use crate::integrate::step_size::{StepSizer, fixed_step};
 use crate::integrate::{HermiteStep, Integrator, OdeSystem, Stats, StepControl, Tolerance, all_finite};
 
 const GAMMA: f64 = 0.25;
@@ -53,9 +53,7 @@ pub struct Sdirk4 {
     r: Vec<f64>,
     y_new: Vec<f64>,
     err: Vec<f64>,
-    h: f64,
-    after_reject: bool,
-    attempts: u64,
+    sizer: StepSizer,
     stats: Stats,
 }
 
@@ -107,9 +105,7 @@ impl Sdirk4 {
             r: Vec::new(),
             y_new: Vec::new(),
             err: Vec::new(),
-            h: 0.0,
-            after_reject: false,
-            attempts: 0,
+            sizer: StepSizer::default(),
             stats: Stats::default(),
         }
     }
@@ -273,10 +269,10 @@ impl Integrator for Sdirk4 {
         }
         self.dense.reset(t0, y0, &f0);
         self.jac_fresh = false;
-        self.after_reject = false;
+        self.sizer.restart();
         if let Mode::Adaptive(control) = self.mode {
-            if self.h.is_nan() || self.h <= 0.0 {
-                self.h = control.initial_step(sys, t0, y0, &f0, 3, f64::INFINITY, &mut self.z, &mut self.r);
+            if self.sizer.needs_initial_step() {
+                self.sizer.h = control.initial_step(sys, t0, y0, &f0, 3, f64::INFINITY, &mut self.z, &mut self.r);
                 self.stats.rhs_evals += u64::from(control.first_step.is_none());
             }
         }
@@ -301,31 +297,20 @@ impl Integrator for Sdirk4 {
                 Ok(())
             }
             Mode::Adaptive(control) => loop {
-                self.attempts += 1;
-                if self.attempts > control.max_steps {
-                    return Err(IntegrationError { t, kind: FailureKind::StepLimit { max_steps: control.max_steps } });
-                }
-                let (h, t_new) = fixed_step(t, self.h.min(control.max_step), t_stop);
-                if h <= 10.0 * f64::EPSILON * t.abs().max(1e-300) {
-                    return Err(IntegrationError { t, kind: FailureKind::StepSizeUnderflow { h } });
-                }
+                let (h, t_new) = self.sizer.propose(&control, t, t_stop)?;
                 if !self.attempt(sys, h) {
                     self.stats.rejected_steps += 1;
-                    self.after_reject = true;
-                    self.h = 0.5 * h;
+                    self.sizer.failed(h);
                     continue;
                 }
                 let norm = control.tolerance.error_norm(&self.err, &self.dense.y1, &self.y_new);
                 if norm.is_finite() && norm <= 1.0 {
-                    let factor = control.factor(norm, 3, self.after_reject);
+                    self.sizer.accepted(&control, h, norm, 3);
                     self.accept(sys, t_new);
-                    self.after_reject = false;
-                    self.h = if h >= self.h { h * factor } else { self.h.max(h * factor) };
                     return Ok(());
                 }
                 self.stats.rejected_steps += 1;
-                self.after_reject = true;
-                self.h = h * if norm.is_finite() { control.factor(norm, 3, false) } else { 0.1 };
+                self.sizer.rejected(&control, h, norm, 3);
             },
         }
     }

@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Result, require_positive};
+use crate::error::{FailureKind, IntegrationError, Result, require_positive};
 use crate::integrate::OdeSystem;
 
 /// Relative and absolute tolerances of an adaptive integrator. A step is accepted when the
@@ -160,4 +160,66 @@ impl StepControl {
 /// exactly when the nominal step reaches it (or falls short of it by a sliver of `10⁻⁹ dt`).
 pub(crate) fn fixed_step(t: f64, dt: f64, t_stop: f64) -> (f64, f64) {
     if t + dt >= t_stop - 1e-9 * dt { (t_stop - t, t_stop) } else { (dt, t + dt) }
+}
+
+/// What an adaptive integrator carries from one attempt to the next: the step size to try,
+/// whether the last attempt was rejected (no growth right after a rejection), and the
+/// attempts spent against [`StepControl::max_steps`]. Shared by every adaptive method so
+/// that they all follow the same acceptance rules.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub(crate) struct StepSizer {
+    /// The step size the next attempt will try (0 until the first step is chosen).
+    pub h: f64,
+    after_reject: bool,
+    attempts: u64,
+}
+
+impl StepSizer {
+    /// Forgets a rejection at a restart. The step size and the attempt budget carry over:
+    /// a sampled controller restarts the integrator at every sample of one run.
+    pub fn restart(&mut self) {
+        self.after_reject = false;
+    }
+
+    /// Whether a first step still has to be chosen.
+    pub fn needs_initial_step(&self) -> bool {
+        self.h.is_nan() || self.h <= 0.0
+    }
+
+    /// The next attempt from `t` toward `t_stop`: its size and end time, or the failure
+    /// that ends the run (attempt budget spent, or a step size below round-off at `t`).
+    pub fn propose(&mut self, control: &StepControl, t: f64, t_stop: f64) -> Result<(f64, f64), IntegrationError> {
+        self.attempts += 1;
+        if self.attempts > control.max_steps {
+            return Err(IntegrationError { t, kind: FailureKind::StepLimit { max_steps: control.max_steps } });
+        }
+        let (h, t_new) = fixed_step(t, self.h.min(control.max_step), t_stop);
+        if h <= 10.0 * f64::EPSILON * t.abs().max(1e-300) {
+            return Err(IntegrationError { t, kind: FailureKind::StepSizeUnderflow { h } });
+        }
+        Ok((h, t_new))
+    }
+
+    /// After an accepted attempt of size `h` with scaled error `norm ≤ 1` from an estimate
+    /// of order `q`.
+    pub fn accepted(&mut self, control: &StepControl, h: f64, norm: f64, q: u32) {
+        let factor = control.factor(norm, q, self.after_reject);
+        self.after_reject = false;
+        // A step cut short by t_stop says nothing about the step size to try next.
+        self.h = if h >= self.h { h * factor } else { self.h.max(h * factor) };
+    }
+
+    /// After a rejected attempt of size `h` with scaled error `norm > 1`; a non-finite
+    /// norm (the attempt overflowed) cuts the step tenfold.
+    pub fn rejected(&mut self, control: &StepControl, h: f64, norm: f64, q: u32) {
+        self.after_reject = true;
+        self.h = h * if norm.is_finite() { control.factor(norm, q, false) } else { 0.1 };
+    }
+
+    /// After an attempt that failed before its error was known (an implicit method's
+    /// Newton iteration did not converge): halve the step.
+    pub fn failed(&mut self, h: f64) {
+        self.after_reject = true;
+        self.h = 0.5 * h;
+    }
 }
