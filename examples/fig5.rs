@@ -21,17 +21,7 @@ fn main() -> Result<(), AnyError> {
     let with_ff = sc.simulate(0.01)?;
     let last = with_ff.len() - 1;
     println!("Fig. 5 ({}), PD with feedforward (eq. 11 + 15):", variant.label());
-    for (i, goal) in target.iter().enumerate() {
-        let k = with_ff.kappa(last, i);
-        println!(
-            "  segment {}: kappa = ({:+.9}, {:+.9}) 1/m, target ({:+.9}, {:+.9})",
-            i + 1,
-            k.x,
-            k.y,
-            goal.x,
-            goal.y
-        );
-    }
+    print!("{}", common::final_curvatures(&with_ff, target));
 
     let mut literal = sc.literal_controller()?;
     let offset = literal.offset_equilibrium(arm, &NoH)?;

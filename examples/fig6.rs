@@ -18,17 +18,7 @@ fn main() -> Result<(), AnyError> {
     let run = sc.simulate(0.01)?;
     let last = run.len() - 1;
     println!("Fig. 6 ({}), PD with feedforward (eq. 11 + 15):", variant.label());
-    for (i, goal) in target.iter().enumerate() {
-        let k = run.kappa(last, i);
-        println!(
-            "  segment {}: kappa = ({:+.9}, {:+.9}) 1/m, target ({:+.9}, {:+.9})",
-            i + 1,
-            k.x,
-            k.y,
-            goal.x,
-            goal.y
-        );
-    }
+    print!("{}", common::final_curvatures(&run, target));
     print!("{}", common::summary("Step response", &run, target)?);
     let joints = Backbone::from_flat(arm, &run.state(last)[..4])?.joints();
     for (j, p) in joints.iter().enumerate().skip(1) {

@@ -492,6 +492,25 @@ pub fn write_csvs(dir: &Path, arm: &Arm, runs: &[Run<'_>]) -> Result<Vec<PathBuf
     Ok(files)
 }
 
+/// The curvatures each segment ends at, beside its target, one line per segment.
+pub fn final_curvatures(trajectory: &Trajectory, target: &[Vector2<f64>]) -> String {
+    let last = trajectory.len() - 1;
+    let mut s = String::new();
+    for (i, goal) in target.iter().enumerate() {
+        let k = trajectory.kappa(last, i);
+        let _ = writeln!(
+            s,
+            "  segment {}: kappa = ({:+.9}, {:+.9}) 1/m, target ({:+.9}, {:+.9})",
+            i + 1,
+            k.x,
+            k.y,
+            goal.x,
+            goal.y
+        );
+    }
+    s
+}
+
 /// The per-segment step-response summary (2% settling time, overshoot, final error).
 pub fn summary(label: &str, trajectory: &Trajectory, target: &[Vector2<f64>]) -> Result<String, AnyError> {
     let metrics = StepMetrics::of_trajectory(trajectory, target)?;
