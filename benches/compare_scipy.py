@@ -3,7 +3,7 @@
 
 Issue 5, deliverable 5. Run the criterion benches first, on the same machine, then this:
 
-    cargo bench --features parallel --bench integrators -- 'fig5|scaling/dopri5/'
+    cargo bench --bench integrators -- 'fig5|scaling/dopri5/'
     python3 benches/compare_scipy.py            # prints a Markdown ratio table
 
 Needs numpy and scipy (`pip install numpy scipy`); not part of CI. The right-hand side is
