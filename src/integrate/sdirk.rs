@@ -31,8 +31,13 @@ enum Mode {
 ///
 /// Every stage solves `K_i = f(t + c_i h, y + h Σ_{j<i} a_ij K_j + hγ K_i)` by simplified
 /// Newton with the matrix `I − hγJ`; because γ is the same for every stage, one LU
-/// factorisation (faer, partial pivoting, no allocation in the step) serves all five. `J`
-/// is a forward-difference Jacobian taken once per step (`dim` evaluations). The error
+/// factorisation (faer, partial pivoting, no allocation in the step) serves all five.
+/// Newton stops when `θ/(1 − θ)·‖Δ‖` is below a fraction of the error budget, `θ` the
+/// observed contraction rate, and the attempt is retried at half the step when `θ ≥ 1`.
+/// `J` is a forward-difference Jacobian taken once per step (`dim` evaluations) around the
+/// exact slope `f(t_n, y_n)`, evaluated once per accepted step (the last stage's slope is
+/// only as accurate as Newton, and its residual divided by the difference increment would
+/// swamp `J`). The error
 /// estimate is filtered through `(I − hγJ)⁻¹` (Hairer & Wanner IV.8) so that it stays
 /// bounded on stiff components.
 ///
