@@ -3,10 +3,10 @@
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 
-use crate::control::Controller;
+use crate::control::{Controller, LinearLaw};
 use crate::error::{Error, IntegrationError, Result, require_finite, require_positive};
 use crate::integrate::{ExplicitRk, Integrator, OdeSystem, Stats};
-use crate::model::{Arm, ArmState, HModel};
+use crate::model::{Arm, ArmState, Componentwise, HModel, SIN_BLOCK, sin_block, sine_viscous};
 use crate::observe::{Observer, Sample, TrajectoryRecorder};
 
 /// The closed loop `I_p κ̈ + b κ̇ + EI* κ − (2/l) h(κ, κ̇) = c* τ` (eq. 2) as a first-order
@@ -22,6 +22,18 @@ pub struct ClosedLoop<'a> {
     /// every stage of every step, and recomputing `1/I_p` and `2/l` there cost two
     /// divisions per segment per evaluation. One entry when every segment is the same.
     coef: Vec<SegmentCoefficients>,
+    /// Set when the arm is uniform, the h-model componentwise and the controller a linear
+    /// law: the right-hand side is then one pass over the components.
+    fused: Option<Fused<'a>>,
+}
+
+/// What the fused right-hand side needs: a uniform arm's segment length, the componentwise
+/// h and the linear control law.
+#[derive(Debug, Clone, Copy)]
+struct Fused<'a> {
+    length: f64,
+    h: Componentwise,
+    law: LinearLaw<'a>,
 }
 
 /// The constants of eq. (2) for one segment, in the form the right-hand side uses.
@@ -82,7 +94,13 @@ impl<'a> ClosedLoop<'a> {
         } else {
             arm.segments().iter().map(SegmentCoefficients::of).collect()
         };
-        ClosedLoop { arm, h, controller, h_buf: vec![0.0; n2], tau: vec![0.0; n2], coef }
+        let fused = match (controller.and_then(|c| c.linear_law()), h.componentwise()) {
+            (Some(law), Some(h)) if arm.is_uniform() && law.target.len() == n2 => {
+                Some(Fused { length: arm.segments()[0].length(), h, law })
+            }
+            _ => None,
+        };
+        ClosedLoop { arm, h, controller, h_buf: vec![0.0; n2], tau: vec![0.0; n2], coef, fused }
     }
 
     /// The held torque (only used when built with [`ClosedLoop::with_held_torque`]).
@@ -100,6 +118,73 @@ impl<'a> ClosedLoop<'a> {
     }
 }
 
+/// The closed loop of a uniform arm under a linear law and a componentwise h in one pass
+/// (every evaluation of fig5-bench and of Monte Carlo studies): per component, h, then τ,
+/// then eq. (2), with exactly the operations and order of the general path (the h buffer
+/// it skips starts at 0, and `0 + x = x`), so results agree bit for bit. The general path
+/// makes five passes over buffers of length `2N` and three dynamic calls.
+fn fused_rhs(c: &SegmentCoefficients, f: &Fused<'_>, y: &[f64], dy: &mut [f64]) {
+    const B: usize = SIN_BLOCK;
+    // Monomorphised per (h form, feedforward) pair: h (by blocks of B components, as
+    // `SineViscous` evaluates it, and one by one for the tail) and `torque(pd, k)` (which
+    // adds τ_d,k to the PD part, or not) inline into loops the compiler vectorises.
+    #[inline(always)]
+    fn pass(
+        c: &SegmentCoefficients,
+        law: &LinearLaw<'_>,
+        y: &[f64],
+        dy: &mut [f64],
+        h_block: impl Fn(&[f64; B], &[f64; B]) -> [f64; B],
+        h_one: impl Fn(f64, f64) -> f64,
+        torque: impl Fn(f64, usize) -> f64,
+    ) {
+        let n2 = law.target.len();
+        let (kappa, dkappa) = y.split_at(n2);
+        let (dpos, dvel) = dy.split_at_mut(n2);
+        let (kappa, dkappa, dpos, dvel) = (&kappa[..n2], &dkappa[..n2], &mut dpos[..n2], &mut dvel[..n2]);
+        let (k1, k2, target) = (law.k1, law.k2, law.target);
+        let component = |k: usize, kap: f64, dk: f64, h: f64| {
+            let tau = torque(-k1 * (kap - target[k]) - k2 * dk, k);
+            (dk, c.accel(tau, h, dk, kap))
+        };
+        let blocks = n2 / B * B;
+        let (kh, kt) = kappa.split_at(blocks);
+        let (dh, dt) = dkappa.split_at(blocks);
+        let (ph, pt) = dpos.split_at_mut(blocks);
+        let (vh, vt) = dvel.split_at_mut(blocks);
+        let rows = kh.chunks_exact(B).zip(dh.chunks_exact(B)).zip(ph.chunks_exact_mut(B)).zip(vh.chunks_exact_mut(B));
+        for (i, (((kb, db), pb), vb)) in rows.enumerate() {
+            let (kb, db): ([f64; B], [f64; B]) = (std::array::from_fn(|j| kb[j]), std::array::from_fn(|j| db[j]));
+            let h = h_block(&kb, &db);
+            for j in 0..B {
+                (pb[j], vb[j]) = component(i * B + j, kb[j], db[j], h[j]);
+            }
+        }
+        for (j, (((kap, dk), p), v)) in kt.iter().zip(dt).zip(pt).zip(vt).enumerate() {
+            (*p, *v) = component(blocks + j, *kap, *dk, h_one(*kap, *dk));
+        }
+    }
+    let l = f.length;
+    let law = &f.law;
+    let sv_block = |a: f64, mu: f64| {
+        move |kb: &[f64; B], db: &[f64; B]| {
+            let s = sin_block(&kb.map(|k| l * k));
+            std::array::from_fn(|j| a * s[j] + mu * db[j])
+        }
+    };
+    let zero_block = |_: &[f64; B], _: &[f64; B]| [0.0; B];
+    match (f.h, law.feedforward) {
+        (Componentwise::Zero, None) => pass(c, law, y, dy, zero_block, |_, _| 0.0, |pd, _| pd),
+        (Componentwise::Zero, Some(tau_d)) => pass(c, law, y, dy, zero_block, |_, _| 0.0, |pd, k| pd + tau_d[k]),
+        (Componentwise::SineViscous { a, mu }, None) => {
+            pass(c, law, y, dy, sv_block(a, mu), |kap, dk| sine_viscous(a, mu, l, kap, dk), |pd, _| pd)
+        }
+        (Componentwise::SineViscous { a, mu }, Some(tau_d)) => {
+            pass(c, law, y, dy, sv_block(a, mu), |kap, dk| sine_viscous(a, mu, l, kap, dk), |pd, k| pd + tau_d[k])
+        }
+    }
+}
+
 impl OdeSystem for ClosedLoop<'_> {
     fn dim(&self) -> usize {
         2 * self.tau.len()
@@ -107,6 +192,10 @@ impl OdeSystem for ClosedLoop<'_> {
 
     fn rhs(&mut self, t: f64, y: &[f64], dy: &mut [f64]) {
         let n2 = self.tau.len();
+        if let (Some(f), [c]) = (self.fused, &self.coef[..]) {
+            fused_rhs(c, &f, y, dy);
+            return;
+        }
         let (kappa, dkappa) = y.split_at(n2);
         self.h_buf.fill(0.0);
         self.h.accumulate(self.arm, kappa, dkappa, &mut self.h_buf);

@@ -1,6 +1,7 @@
 //! The simulation loop: output grid, observers, serialisation.
 
-use flexarm::integrate::Stats;
+use flexarm::ClosedLoop;
+use flexarm::integrate::{Integrator, Stats};
 use flexarm::observe::{Observer, Sample};
 use flexarm::prelude::*;
 
@@ -75,4 +76,40 @@ fn trajectory_round_trips_through_json() {
     let back: Trajectory = serde_json::from_str(&serde_json::to_string(&traj).unwrap()).unwrap();
     assert_eq!(back, traj);
     assert!(traj.stats().accepted_steps > 0);
+}
+
+#[test]
+fn fused_right_hand_side_matches_the_general_path() {
+    // ClosedLoop fuses a linear law with a componentwise h on a uniform arm. Wrapping the
+    // h-model in HSum (not componentwise) forces the general path: both must agree bit
+    // for bit, on 2 segments (scalar sines) and on 7 (one block of 4 segments, where the
+    // large targets push some arguments past π/4, plus a scalar tail).
+    for n in [2usize, 7] {
+        let arm = Arm::paper(n).unwrap();
+        let target: Vec<Vector2<f64>> =
+            (0..n).map(|i| Vector2::new(-PI / 14.0 + 0.3 * i as f64, -PI / 24.0 - 2.0 * i as f64)).collect();
+        let sv = SineViscous::new(-0.3, -0.1).unwrap();
+        let controllers: [Box<dyn Controller>; 2] = [
+            Box::new(Pd::new(20.0, 8.0, &target).unwrap()),
+            Box::new(PdFeedforward::linear(&arm, 20.0, 8.0, &target).unwrap()),
+        ];
+        for ctrl in &controllers {
+            for (fused_h, general_h) in [
+                (&sv as &dyn HModel, &HSum(sv, NoH) as &dyn HModel),
+                (&NoH as &dyn HModel, &HSum(NoH, NoH) as &dyn HModel),
+            ] {
+                let run = |h: &dyn HModel| {
+                    let mut sys = ClosedLoop::new(&arm, h, &**ctrl).unwrap();
+                    let mut integ = ExplicitRk::dopri5(1e-8, 1e-10).unwrap();
+                    integ.init(&mut sys, 0.0, &vec![0.1; arm.state_dim()]).unwrap();
+                    while integ.t() < 5.0 {
+                        integ.step(&mut sys, 5.0).unwrap();
+                    }
+                    integ.y().to_vec()
+                };
+                let (fused, general) = (run(fused_h), run(general_h));
+                assert_eq!(fused, general, "n = {n}");
+            }
+        }
+    }
 }

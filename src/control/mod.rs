@@ -48,4 +48,29 @@ pub trait Controller: Send + Sync {
         let _ = arm;
         Ok(())
     }
+
+    /// The law as the continuous, time-invariant linear PD of eq. (15), if it is one
+    /// (see [`LinearLaw`]). [`ClosedLoop`](crate::ClosedLoop) then fuses it with a
+    /// componentwise h-model and eq. (2) into a single pass per evaluation. The default,
+    /// `None`, is always correct; a law that returns `Some` must compute exactly what
+    /// [`Controller::torque`] writes. Wrappers that change the law (saturation, sampling)
+    /// return `None`.
+    fn linear_law(&self) -> Option<LinearLaw<'_>> {
+        None
+    }
+}
+
+/// `τ_k = −k1 (κ_k − κ_d,k) − k2 κ̇_k`, plus `τ_d,k` when there is a feedforward, for every
+/// component `k` (the PD of eq. 15; with eq. 11's `τ_d`, eq. 12). Returned by
+/// [`Controller::linear_law`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LinearLaw<'a> {
+    /// Proportional gain `k1`.
+    pub k1: f64,
+    /// Derivative gain `k2`.
+    pub k2: f64,
+    /// `κ_d` in the state layout (length `2N`).
+    pub target: &'a [f64],
+    /// `τ_d` in the torque layout (length `2N`), if the law has a feedforward.
+    pub feedforward: Option<&'a [f64]>,
 }

@@ -2,7 +2,7 @@
 
 use nalgebra::Vector2;
 
-use crate::control::{Controller, static_equilibrium};
+use crate::control::{Controller, LinearLaw, static_equilibrium};
 use crate::error::{Error, Result, require_non_negative};
 use crate::model::{Arm, HModel, NoH, flatten_finite};
 
@@ -84,6 +84,10 @@ impl Controller for Pd {
         self.write_torque(kappa, dkappa, tau);
     }
 
+    fn linear_law(&self) -> Option<LinearLaw<'_>> {
+        Some(LinearLaw { k1: self.k1, k2: self.k2, target: &self.target, feedforward: None })
+    }
+
     fn check(&self, arm: &Arm) -> Result<()> {
         arm.check_len("target", self.target.len() / 2)
     }
@@ -158,5 +162,10 @@ impl Controller for PdFeedforward {
 
     fn check(&self, arm: &Arm) -> Result<()> {
         self.pd.check(arm)
+    }
+
+    fn linear_law(&self) -> Option<LinearLaw<'_>> {
+        let pd = &self.pd;
+        Some(LinearLaw { k1: pd.k1, k2: pd.k2, target: &pd.target, feedforward: Some(&self.tau_d) })
     }
 }

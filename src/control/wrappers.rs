@@ -106,4 +106,7 @@ impl<C: Controller + ?Sized> Controller for Box<C> {
     fn check(&self, arm: &Arm) -> Result<()> {
         (**self).check(arm)
     }
+    fn linear_law(&self) -> Option<crate::control::LinearLaw<'_>> {
+        (**self).linear_law()
+    }
 }

@@ -35,6 +35,15 @@ pub trait HModel: Send + Sync {
         Ok(())
     }
 
+    /// The model as one law applied to each curvature component on its own, if it is one
+    /// (see [`Componentwise`]). [`ClosedLoop`](crate::ClosedLoop) then fuses h, a linear
+    /// control law and eq. (2) into a single pass per evaluation instead of three. The
+    /// default, `None`, is always correct; a model that returns `Some` must compute exactly
+    /// what [`HModel::accumulate`] adds.
+    fn componentwise(&self) -> Option<Componentwise> {
+        None
+    }
+
     /// Evaluates `h(κ, κ̇)` into a new vector; convenient outside hot loops.
     fn eval(&self, arm: &Arm, kappa: &[f64], dkappa: &[f64]) -> Vec<f64> {
         let mut h = vec![0.0; kappa.len()];
@@ -53,6 +62,9 @@ impl<T: HModel + ?Sized> HModel for &T {
     fn check(&self, arm: &Arm) -> Result<()> {
         (**self).check(arm)
     }
+    fn componentwise(&self) -> Option<Componentwise> {
+        (**self).componentwise()
+    }
 }
 
 impl<T: HModel + ?Sized> HModel for Box<T> {
@@ -65,6 +77,26 @@ impl<T: HModel + ?Sized> HModel for Box<T> {
     fn check(&self, arm: &Arm) -> Result<()> {
         (**self).check(arm)
     }
+    fn componentwise(&self) -> Option<Componentwise> {
+        (**self).componentwise()
+    }
+}
+
+/// An h-model that acts on each curvature component separately, by the same law in every
+/// segment (up to the segment's length `l`): the forms [`ClosedLoop`](crate::ClosedLoop)
+/// can fuse into its per-component loop. Returned by [`HModel::componentwise`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
+pub enum Componentwise {
+    /// `h ≡ 0` ([`NoH`]).
+    Zero,
+    /// `h = a·sin(l·κ) + μ·κ̇` per component ([`SineViscous`]).
+    SineViscous {
+        /// The amplitude `a`.
+        a: f64,
+        /// The viscous coefficient `μ`.
+        mu: f64,
+    },
 }
 
 /// `h ≡ 0`: the linear plant.
@@ -75,6 +107,9 @@ impl HModel for NoH {
     fn accumulate(&self, _: &Arm, _: &[f64], _: &[f64], _: &mut [f64]) {}
     fn bound(&self, _: &Arm) -> UncertaintyBound {
         UncertaintyBound::zero()
+    }
+    fn componentwise(&self) -> Option<Componentwise> {
+        Some(Componentwise::Zero)
     }
 }
 
@@ -139,14 +174,9 @@ impl HModel for SineViscous {
                     x[2 * j] = l * kb[2 * j];
                     x[2 * j + 1] = l * kb[2 * j + 1];
                 }
-                if x.iter().fold(true, |ok, v| ok & (v.abs() <= std::f64::consts::FRAC_PI_4)) {
-                    for j in 0..SIN_BLOCK {
-                        hb[j] += term(kernel_sin(x[j]), db[j]);
-                    }
-                } else {
-                    for j in 0..SIN_BLOCK {
-                        hb[j] += term(x[j].sin(), db[j]);
-                    }
+                let sines = sin_block(&x);
+                for j in 0..SIN_BLOCK {
+                    hb[j] += term(sines[j], db[j]);
                 }
             } else {
                 // The last, partial block.
@@ -158,6 +188,10 @@ impl HModel for SineViscous {
     fn bound(&self, arm: &Arm) -> UncertaintyBound {
         let l_max = arm.segments().iter().map(|s| s.length()).fold(0.0, f64::max);
         UncertaintyBound::sum(self.a.abs() * l_max, self.mu.abs()).unwrap_or_else(|_| UncertaintyBound::zero())
+    }
+
+    fn componentwise(&self) -> Option<Componentwise> {
+        Some(Componentwise::SineViscous { a: self.a, mu: self.mu })
     }
 }
 
@@ -175,14 +209,43 @@ fn sine_viscous_scalar(
     let m = h.len().min(kappa.len()).min(dkappa.len()).min(2 * segments.len());
     let (h, kappa, dkappa) = (&mut h[..m], &kappa[..m], &dkappa[..m]);
     for j in 0..m {
-        let x = segments[j / 2].length() * kappa[j];
-        let sx = if x.abs() <= std::f64::consts::FRAC_PI_4 { kernel_sin(x) } else { x.sin() };
-        h[j] += a * sx + mu * dkappa[j];
+        h[j] += sine_viscous(a, mu, segments[j / 2].length(), kappa[j], dkappa[j]);
     }
 }
 
+/// One component of [`SineViscous`], `a·sin(l·κ) + μ·κ̇` (`kernel_sin` where |lκ| ≤ π/4,
+/// libm otherwise).
+#[inline(always)]
+pub(crate) fn sine_viscous(a: f64, mu: f64, l: f64, kappa: f64, dkappa: f64) -> f64 {
+    let x = l * kappa;
+    let sx = if x.abs() <= std::f64::consts::FRAC_PI_4 { kernel_sin(x) } else { libm_sin(x) };
+    a * sx + mu * dkappa
+}
+
+/// `f64::sin` behind a call LLVM cannot speculate: inlined, the `sin` intrinsic is
+/// "speculatable", and LLVM turned the range test of [`sine_viscous`] into computing both
+/// branches and selecting, a libm call on every component (a third of fig5-bench's time).
+#[cold]
+#[inline(never)]
+fn libm_sin(x: f64) -> f64 {
+    x.sin()
+}
+
 /// Components per block of [`SineViscous::accumulate`] (4 segments, one cache line of `h`).
-const SIN_BLOCK: usize = 8;
+pub(crate) const SIN_BLOCK: usize = 8;
+
+/// `sin x` for one block: when every argument lies in |x| ≤ π/4 (the normal case), fdlibm's
+/// branch-free kernel polynomial, so the block vectorises; libm otherwise. The one choice
+/// per block is what both [`SineViscous::accumulate`] and the fused right-hand side of
+/// [`ClosedLoop`](crate::ClosedLoop) make, so they agree bit for bit.
+#[inline(always)]
+pub(crate) fn sin_block(x: &[f64; SIN_BLOCK]) -> [f64; SIN_BLOCK] {
+    if x.iter().fold(true, |ok, v| ok & (v.abs() <= std::f64::consts::FRAC_PI_4)) {
+        x.map(kernel_sin)
+    } else {
+        x.map(f64::sin)
+    }
+}
 
 /// `sin x` for `|x| ≤ π/4`: the minimax polynomial of fdlibm's `__kernel_sin` (error below
 /// 1 ulp on that interval). Straight-line code, so a loop over it vectorises.

@@ -8,7 +8,8 @@ mod segment;
 
 pub use arm::{Arm, ArmState};
 pub use bound::{UncertaintyBound, UncertaintyClass};
-pub use h::{Gravity, HModel, HSum, NoH, RandomAdmissible, SineViscous};
+pub use h::{Componentwise, Gravity, HModel, HSum, NoH, RandomAdmissible, SineViscous};
+pub(crate) use h::{SIN_BLOCK, sin_block, sine_viscous};
 pub use segment::{Segment, SegmentParams};
 
 pub(crate) use arm::flatten_finite;
