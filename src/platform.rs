@@ -465,17 +465,26 @@ impl Loop<'_, '_> {
             self.integrator.init(sys, t_sample, y)?;
             self.emit_until(sys, t_sample, true, &mut buf);
             k += 1;
-            let t_next = (t0 + k as f64 * config.sample_period).min(t_end);
+            // As in `Simulation`'s sampled loop: a sample instant within eps of t_end is
+            // t_end, and output times within eps of the next sample belong to it (both
+            // grids are t0 + k·Δ and may differ in the last bit; a step asked to cover that
+            // sliver would underflow).
+            let eps = 1e-9 * config.sample_period;
+            let t_next = t0 + k as f64 * config.sample_period;
+            let t_next = if t_next >= t_end - eps { t_end } else { t_next };
             while self.integrator.t() < t_next {
                 let mut stop = t_next;
                 if !self.integrator.has_dense_output() {
-                    if let Some(t) = self.out.time(self.next_out) {
+                    if let Some(t) = self.out.time(self.next_out).filter(|&t| t < t_next - eps) {
                         stop = stop.min(t);
                     }
                 }
                 self.integrator.step(sys, stop)?;
-                let inclusive = self.integrator.t() < t_next || t_next == t_end;
-                self.emit_until(sys, self.integrator.t(), inclusive, &mut buf);
+                if t_next == t_end {
+                    self.emit_until(sys, self.integrator.t(), true, &mut buf);
+                } else {
+                    self.emit_until(sys, self.integrator.t().min(t_next - eps), true, &mut buf);
+                }
             }
             if t_next >= t_end {
                 return Ok(());

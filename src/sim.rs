@@ -544,11 +544,13 @@ impl Run<'_, '_> {
     }
 
     /// Where the next step must end at the latest: `limit`, or the next output time for an
-    /// integrator without dense output.
-    fn next_stop(&self, limit: f64) -> f64 {
+    /// integrator without dense output. Output times within `eps` of `limit` are left to
+    /// `limit` itself (they are emitted there), so no step is ever asked to cover a sliver
+    /// that rounding made of two times meant to be equal.
+    fn next_stop(&self, limit: f64, eps: f64) -> f64 {
         let mut stop = limit;
         if !self.integrator.has_dense_output() {
-            if let Some(t) = self.grid.time(self.next_out) {
+            if let Some(t) = self.grid.time(self.next_out).filter(|&t| t < limit - eps) {
                 stop = stop.min(t);
             }
         }
@@ -561,7 +563,7 @@ impl Run<'_, '_> {
         let (mut y, mut tau) = (vec![0.0; y0.len()], vec![0.0; y0.len() / 2]);
         self.emit_until(sys, self.grid.t0, true, &mut y, &mut tau);
         while self.integrator.t() < t_end {
-            let stop = self.next_stop(t_end);
+            let stop = self.next_stop(t_end, 0.0);
             self.integrator.step(sys, stop)?;
             self.emit_until(sys, self.integrator.t(), true, &mut y, &mut tau);
         }
@@ -589,14 +591,19 @@ impl Run<'_, '_> {
             self.integrator.init(sys, t_sample, &y)?;
             self.emit_until(sys, t_sample + eps, true, &mut y, &mut tau);
             k += 1;
-            let t_next = (t0 + k as f64 * period).min(t_end);
+            // A last sample instant that rounds to within eps of t_end *is* t_end: stopping
+            // one ulp short would leave a step of 1e-16 s that no integrator can take.
+            let t_next = t0 + k as f64 * period;
+            let t_next = if t_next >= t_end - eps { t_end } else { t_next };
             while self.integrator.t() < t_next {
-                let stop = self.next_stop(t_next);
+                let stop = self.next_stop(t_next, eps);
                 self.integrator.step(sys, stop)?;
                 if t_next == t_end {
                     self.emit_until(sys, self.integrator.t(), true, &mut y, &mut tau);
                 } else {
-                    self.emit_until(sys, self.integrator.t().min(t_next - eps), false, &mut y, &mut tau);
+                    // Output times up to the step's end, except those that belong to the
+                    // next sample instant (emitted after its update).
+                    self.emit_until(sys, self.integrator.t().min(t_next - eps), true, &mut y, &mut tau);
                 }
             }
             if t_next >= t_end {

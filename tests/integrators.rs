@@ -378,3 +378,101 @@ fn sdirk4_solves_a_stiff_arm_in_far_fewer_steps_than_dopri5() {
         explicit.accepted_steps
     );
 }
+
+#[test]
+fn adapter_dense_output_is_right_at_negative_times() {
+    // ode_solvers' continuous output model files breakpoints by |t|: before the time
+    // shift, outputs at t < 0 were off by up to 1e4.
+    let (arm, _) = fig5_loop();
+    let target = [Vector2::new(-PI / 14.0, -PI / 24.0); 2];
+    let run = |integ: Box<dyn Integrator>| {
+        let mut pd = PdFeedforward::linear(&arm, 20.0, 8.0, &target).unwrap();
+        Simulation::new(&arm, &NoH, &mut pd)
+            .boxed_integrator(integ)
+            .time_span(-1.0, 1.0)
+            .output_interval(0.25)
+            .run()
+            .unwrap()
+    };
+    let native = run(Box::new(ExplicitRk::dopri5(1e-11, 1e-13).unwrap()));
+    let adapter = run(Box::new(OdeSolversDopri5::new(1e-11, 1e-13).unwrap()));
+    assert_eq!(native.times(), adapter.times());
+    for k in 0..native.len() {
+        let d = max_diff(native.state(k), adapter.state(k));
+        assert!(d < 1e-8, "t = {}: difference {d:e}", native.times()[k]);
+    }
+}
+
+#[test]
+fn adapter_steps_end_exactly_at_t_stop_for_arbitrary_spans() {
+    // Summing step sizes used to land one ulp short of t_stop in a few per mille of
+    // spans; the next step then had size 0 and the run failed. Seeded spans of a
+    // 1-segment loop, each run to its end through the simulation loop.
+    use rand::{Rng, SeedableRng};
+    let arm = Arm::paper(1).unwrap();
+    let target = [Vector2::new(0.2, -0.1)];
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    let mut spans: Vec<(f64, f64)> = (0..3000)
+        .map(|_| {
+            let t0: f64 = rng.random_range(-1.0..1.0);
+            (t0, t0 + rng.random_range(0.05..0.55))
+        })
+        .collect();
+    spans.push((-0.3203199444390086, 0.041020281258675684)); // found by review
+    for (t0, t1) in spans {
+        let mut pd = PdFeedforward::linear(&arm, 20.0, 8.0, &target).unwrap();
+        let traj = Simulation::new(&arm, &NoH, &mut pd)
+            .integrator(OdeSolversDopri5::new(1e-3, 1e-6).unwrap())
+            .time_span(t0, t1)
+            .output_interval(1.0)
+            .run()
+            .unwrap_or_else(|e| panic!("span [{t0}, {t1}]: {e}"));
+        assert_eq!(traj.times().last(), Some(&t1));
+    }
+}
+
+#[test]
+fn fixed_steps_too_small_to_move_time_fail_instead_of_looping() {
+    // At t = 1e12 an ulp is 1.2e-4: rk4 with dt = 1e-5 would leave t unchanged for ever
+    // while the state advanced.
+    let (arm, pd) = fig5_loop();
+    let mut sys = ClosedLoop::new(&arm, &NoH, &pd).unwrap();
+    let mut integ = ExplicitRk::rk4(1e-5).unwrap();
+    integ.init(&mut sys, 1e12, &[0.0; 8]).unwrap();
+    let err = integ.step(&mut sys, 1e12 + 1.0).unwrap_err();
+    assert!(matches!(err.kind, FailureKind::StepSizeUnderflow { .. }), "{err:?}");
+    // Where dt does move t but rounds, the step taken is the one represented: time and
+    // state stay consistent (t advanced by the sum of the steps actually integrated).
+    let mut integ = ExplicitRk::rk4(1e-7).unwrap();
+    integ.init(&mut sys, 1e9, &[0.0; 8]).unwrap();
+    for _ in 0..1000 {
+        integ.step(&mut sys, 1e9 + 1.0).unwrap();
+    }
+    let advanced = integ.t() - 1e9;
+    let per_step = (1e9 + 1e-7) - 1e9;
+    assert_eq!(advanced, 1000.0 * per_step);
+}
+
+#[test]
+fn fixed_step_dop853_outputs_between_steps_are_as_accurate_as_its_steps() {
+    // DOP853 has no continuous extension; cubic Hermite between fixed steps of 1e-2 was off
+    // by 1e-4 against a step error of 1e-11. It now steps onto output times instead.
+    // The paper's arm (I_p = 0.05) at k1 = 20, k2 = 8: a fast mode at ≈ −50 /s.
+    let arm = Arm::paper(2).unwrap();
+    let target = targets();
+    let y0 = initial();
+    let (k1, k2) = (20.0, 8.0);
+    let mut pd = PdFeedforward::linear(&arm, k1, k2, &target).unwrap();
+    let traj = Simulation::new(&arm, &NoH, &mut pd)
+        .integrator(ExplicitRk::dop853_fixed(1e-2).unwrap())
+        .time_span(0.0, 2.0)
+        .output_interval(0.005)
+        .initial_state(ArmState::from_vec(y0.clone()).unwrap())
+        .run()
+        .unwrap();
+    let mut worst: f64 = 0.0;
+    for (k, &t) in traj.times().iter().enumerate() {
+        worst = worst.max(max_diff(traj.state(k), &linear_closed_loop_exact(&arm, k1, k2, &target, &y0, t)));
+    }
+    assert!(worst < 1e-7, "worst error {worst:e}");
+}

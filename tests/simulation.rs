@@ -113,3 +113,47 @@ fn fused_right_hand_side_matches_the_general_path() {
         }
     }
 }
+
+/// The paper's 2-segment loop under a sampled PD with feedforward, run to `t_end` with
+/// output every `dt`.
+fn sampled_run(integ: Box<dyn Integrator>, period: f64, t_end: f64, dt: f64) -> Result<Trajectory, Error> {
+    let arm = Arm::paper(2).unwrap();
+    let target = [Vector2::new(-PI / 14.0, -PI / 24.0); 2];
+    let mut law = Sampled::new(PdFeedforward::linear(&arm, 20.0, 8.0, &target).unwrap(), period).unwrap();
+    let h = SineViscous::new(-0.3, -0.1).unwrap();
+    Simulation::new(&arm, &h, &mut law).boxed_integrator(integ).time_span(0.0, t_end).output_interval(dt).run()
+}
+
+#[test]
+fn sampled_run_reaches_t_end_when_the_last_sample_rounds_just_below_it() {
+    // 3 · 0.3 = 0.8999999999999999: the loop once asked for a final step of 1e-16 s,
+    // which every adaptive integrator refused as a step-size underflow.
+    for integ in [
+        Box::new(ExplicitRk::dopri5(1e-8, 1e-10).unwrap()) as Box<dyn Integrator>,
+        Box::new(Sdirk4::new(1e-8, 1e-10).unwrap()),
+        Box::new(OdeSolversDopri5::new(1e-8, 1e-10).unwrap()),
+        Box::new(ExplicitRk::dop853(1e-8, 1e-10).unwrap()),
+    ] {
+        let name = integ.name().to_owned();
+        let traj = sampled_run(integ, 0.3, 0.9, 0.1).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(traj.times().last(), Some(&0.9), "{name}");
+        assert_eq!(traj.len(), 10, "{name}");
+    }
+}
+
+#[test]
+fn sampled_run_without_dense_output_records_every_output_time() {
+    // DOP853 steps onto output times. With outputs on a finer grid than the controller
+    // (0.01 against 0.1 s), an output at a step end was skipped and the next step had
+    // size 0; and the output time 0.3 lies 5e-17 s before the sample instant
+    // 0.30000000000000004. Reference: Dopri5 with dense output, same samples.
+    let dense = sampled_run(Box::new(ExplicitRk::dopri5(1e-10, 1e-12).unwrap()), 0.1, 1.0, 0.01).unwrap();
+    let stepped = sampled_run(Box::new(ExplicitRk::dop853(1e-10, 1e-12).unwrap()), 0.1, 1.0, 0.01).unwrap();
+    assert_eq!(stepped.times(), dense.times());
+    assert_eq!(stepped.len(), 101);
+    for k in 0..dense.len() {
+        for (a, b) in stepped.state(k).iter().zip(dense.state(k)) {
+            assert!((a - b).abs() < 1e-8, "t = {}: {a} vs {b}", dense.times()[k]);
+        }
+    }
+}

@@ -20,7 +20,11 @@ use crate::integrate::{Integrator, OdeSystem, Stats, Tolerance, all_finite};
 /// - its fixed-grid dense output extrapolates the last sample at a grid-aligned end time;
 ///   the adapter evaluates the continuous output model instead, and takes the end state
 ///   from the last accepted step;
-/// - its step budget defaults to 100 000; the adapter lifts it.
+/// - its step budget defaults to 100 000; the adapter lifts it;
+/// - its continuous output model records breakpoints by `|t|`, so intervals at negative
+///   times are looked up wrongly; the adapter integrates in time shifted to start at 0
+///   (`s = t − t_start`), which also makes a run end exactly on `t_stop` instead of one
+///   ulp away after summing step sizes.
 ///
 /// It uses `ode_solvers`' own PI step-size controller (β = 0.04), so its step sequence
 /// differs from the native integrator's; at tight tolerances both agree to well below the
@@ -31,7 +35,9 @@ pub struct OdeSolversDopri5 {
     /// Time and state at the end of the last accepted step.
     t: f64,
     y: Vec<f64>,
+    /// Dense output of the last `step`, in time shifted by `model_start`.
     model: ContinuousOutputModel<f64, DVector<f64>>,
+    model_start: f64,
     stats: Stats,
 }
 
@@ -46,23 +52,26 @@ impl OdeSolversDopri5 {
             t: f64::NAN,
             y: Vec::new(),
             model: ContinuousOutputModel::default(),
+            model_start: 0.0,
             stats: Stats::default(),
         })
     }
 }
 
+/// The system as `ode_solvers` sees it, in shifted time `s = t − start ≥ 0`.
 struct Bridge<'a> {
     sys: RefCell<&'a mut dyn OdeSystem>,
+    start: f64,
     end: &'a mut (f64, Vec<f64>),
 }
 
 impl ode_solvers::System<f64, DVector<f64>> for Bridge<'_> {
-    fn system(&self, t: f64, y: &DVector<f64>, dy: &mut DVector<f64>) {
-        self.sys.borrow_mut().rhs(t, y.as_slice(), dy.as_mut_slice());
+    fn system(&self, s: f64, y: &DVector<f64>, dy: &mut DVector<f64>) {
+        self.sys.borrow_mut().rhs(self.start + s, y.as_slice(), dy.as_mut_slice());
     }
 
-    fn solout(&mut self, t: f64, y: &DVector<f64>, _dy: &DVector<f64>) -> bool {
-        self.end.0 = t;
+    fn solout(&mut self, s: f64, y: &DVector<f64>, _dy: &DVector<f64>) -> bool {
+        self.end.0 = self.start + s;
         self.end.1.copy_from_slice(y.as_slice());
         false
     }
@@ -88,12 +97,13 @@ impl Integrator for OdeSolversDopri5 {
     fn step(&mut self, sys: &mut dyn OdeSystem, t_stop: f64) -> Result<(), IntegrationError> {
         let t = self.t;
         let mut end = (t, self.y.clone());
-        let bridge = Bridge { sys: RefCell::new(sys), end: &mut end };
+        let bridge = Bridge { sys: RefCell::new(sys), start: t, end: &mut end };
         let tol = self.tolerance;
+        let span = t_stop - t;
         let mut solver = ode_solvers::Dopri5::from_param(
             bridge,
-            t,
-            t_stop,
+            0.0,
+            span,
             0.0,
             DVector::from_column_slice(&self.y),
             tol.rtol(),
@@ -102,7 +112,7 @@ impl Integrator for OdeSolversDopri5 {
             0.04,
             0.2,
             10.0,
-            t_stop - t,
+            span,
             0.0,
             u32::MAX,
             u32::MAX,
@@ -111,11 +121,15 @@ impl Integrator for OdeSolversDopri5 {
         let mut model = ContinuousOutputModel::default();
         let outcome = solver.integrate_with_continuous_output_model(&mut model);
         self.model = model;
+        self.model_start = t;
         drop(solver);
         let reached = end.0;
         (self.t, self.y) = end;
         match outcome {
             Ok(s) => {
+                // The solver ended on s = span; t + span may differ from t_stop in the
+                // last bit, and a run must end exactly where it was asked to.
+                self.t = t_stop;
                 self.stats.rhs_evals += u64::from(s.num_eval);
                 self.stats.accepted_steps += u64::from(s.accepted_steps);
                 self.stats.rejected_steps += u64::from(s.rejected_steps);
@@ -144,7 +158,7 @@ impl Integrator for OdeSolversDopri5 {
     }
 
     fn interpolate(&self, t: f64, out: &mut [f64]) {
-        match self.model.evaluate(t) {
+        match self.model.evaluate(t - self.model_start) {
             Some(y) if t < self.t() => out.copy_from_slice(y.as_slice()),
             _ => out.copy_from_slice(self.y()),
         }

@@ -247,7 +247,7 @@ impl Integrator for ExplicitRk {
         let t = self.dense.t1;
         match self.mode {
             Mode::Fixed { dt } => {
-                let (h, t_new) = fixed_step(t, dt, t_stop);
+                let (h, t_new) = fixed_step(t, dt, t_stop)?;
                 self.attempt(sys, h, false);
                 if !all_finite(&self.y_new) {
                     return Err(IntegrationError { t, kind: FailureKind::NonFiniteState });
@@ -321,9 +321,11 @@ impl Integrator for ExplicitRk {
     }
 
     fn has_dense_output(&self) -> bool {
-        // Cubic Hermite is too coarse for a high-order adaptive method: without its own
-        // continuous extension the simulation steps onto every output time instead.
-        self.tableau.dense.is_some() || matches!(self.mode, Mode::Fixed { .. })
+        // Cubic Hermite (global interpolation error O(h⁴)) matches methods up to order 4
+        // only. Without its own continuous extension, a higher-order method (DOP853, fixed
+        // or adaptive) steps onto every output time instead: cubic Hermite between
+        // fixed DOP853 steps of 1e-2 was off by 1e-4 against a step error of 1e-11.
+        self.tableau.dense.is_some() || (matches!(self.mode, Mode::Fixed { .. }) && self.tableau.order <= 4)
     }
 
     fn stats(&self) -> Stats {

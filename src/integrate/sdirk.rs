@@ -291,7 +291,7 @@ impl Integrator for Sdirk4 {
         }
         match self.mode {
             Mode::Fixed { dt } => {
-                let (h, t_new) = fixed_step(t, dt, t_stop);
+                let (h, t_new) = fixed_step(t, dt, t_stop)?;
                 if !self.attempt(sys, h) {
                     return Err(IntegrationError { t, kind: FailureKind::NewtonFailure });
                 }

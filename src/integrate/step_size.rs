@@ -158,8 +158,16 @@ impl StepControl {
 
 /// The step `h` to take from `t` with nominal size `dt`, ending at `t_new`: `t_stop` is hit
 /// exactly when the nominal step reaches it (or falls short of it by a sliver of `10⁻⁹ dt`).
-pub(crate) fn fixed_step(t: f64, dt: f64, t_stop: f64) -> (f64, f64) {
-    if t + dt >= t_stop - 1e-9 * dt { (t_stop - t, t_stop) } else { (dt, t + dt) }
+/// `h` is `t_new − t` as represented, not `dt`: far from `t = 0` the sum `t + dt` rounds,
+/// and a state advanced by `dt` would drift from the time it is reported at.
+///
+/// # Errors
+/// [`FailureKind::StepSizeUnderflow`] when `dt` is too small to move `t` at all (below half
+/// an ulp of `t`): the run would otherwise loop for ever.
+pub(crate) fn fixed_step(t: f64, dt: f64, t_stop: f64) -> Result<(f64, f64), IntegrationError> {
+    let t_new = if t + dt >= t_stop - 1e-9 * dt { t_stop } else { t + dt };
+    let h = t_new - t;
+    if h > 0.0 { Ok((h, t_new)) } else { Err(IntegrationError { t, kind: FailureKind::StepSizeUnderflow { h: dt } }) }
 }
 
 /// What an adaptive integrator carries from one attempt to the next: the step size to try,
@@ -193,7 +201,7 @@ impl StepSizer {
         if self.attempts > control.max_steps {
             return Err(IntegrationError { t, kind: FailureKind::StepLimit { max_steps: control.max_steps } });
         }
-        let (h, t_new) = fixed_step(t, self.h.min(control.max_step), t_stop);
+        let (h, t_new) = fixed_step(t, self.h.min(control.max_step), t_stop)?;
         if h <= 10.0 * f64::EPSILON * t.abs().max(1e-300) {
             return Err(IntegrationError { t, kind: FailureKind::StepSizeUnderflow { h } });
         }

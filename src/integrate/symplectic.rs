@@ -50,7 +50,7 @@ impl Integrator for SemiImplicitEuler {
 
     fn step(&mut self, sys: &mut dyn OdeSystem, t_stop: f64) -> Result<(), IntegrationError> {
         let t = self.dense.t1;
-        let (h, t_new) = fixed_step(t, self.dt, t_stop);
+        let (h, t_new) = fixed_step(t, self.dt, t_stop)?;
         self.dense.advance();
         let n = self.dense.y0.len() / 2;
         let d = &mut self.dense;
