@@ -22,16 +22,15 @@ pub struct ClosedLoop<'a> {
     /// every stage of every step, and recomputing `1/I_p` and `2/l` there cost two
     /// divisions per segment per evaluation. One entry when every segment is the same.
     coef: Vec<SegmentCoefficients>,
-    /// Set when the arm is uniform, the h-model componentwise and the controller a linear
-    /// law: the right-hand side is then one pass over the components.
+    /// Set when the h-model is componentwise and the controller a linear law: the
+    /// right-hand side is then one pass over the components.
     fused: Option<Fused<'a>>,
 }
 
-/// What the fused right-hand side needs: a uniform arm's segment length, the componentwise
-/// h and the linear control law.
+/// What the fused right-hand side needs besides the segment coefficients: the
+/// componentwise h and the linear control law.
 #[derive(Debug, Clone, Copy)]
 struct Fused<'a> {
-    length: f64,
     h: Componentwise,
     law: LinearLaw<'a>,
 }
@@ -39,6 +38,7 @@ struct Fused<'a> {
 /// The constants of eq. (2) for one segment, in the form the right-hand side uses.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct SegmentCoefficients {
+    length: f64,
     input_gain: f64,
     two_over_l: f64,
     damping: f64,
@@ -49,6 +49,7 @@ struct SegmentCoefficients {
 impl SegmentCoefficients {
     fn of(s: &crate::model::Segment) -> Self {
         SegmentCoefficients {
+            length: s.length(),
             input_gain: s.input_gain(),
             two_over_l: 2.0 / s.length(),
             damping: s.damping(),
@@ -95,8 +96,8 @@ impl<'a> ClosedLoop<'a> {
             arm.segments().iter().map(SegmentCoefficients::of).collect()
         };
         let fused = match (controller.and_then(|c| c.linear_law()), h.componentwise()) {
-            (Some(law), Some(h)) if arm.is_uniform() && law.target.len() == n2 => {
-                Some(Fused { length: arm.segments()[0].length(), h, law })
+            (Some(law), Some(h)) if law.target.len() == n2 && law.feedforward.is_none_or(|f| f.len() == n2) => {
+                Some(Fused { h, law })
             }
             _ => None,
         };
@@ -118,24 +119,27 @@ impl<'a> ClosedLoop<'a> {
     }
 }
 
-/// The closed loop of a uniform arm under a linear law and a componentwise h in one pass
-/// (every evaluation of fig5-bench and of Monte Carlo studies): per component, h, then τ,
-/// then eq. (2), with exactly the operations and order of the general path (the h buffer
-/// it skips starts at 0, and `0 + x = x`), so results agree bit for bit. The general path
-/// makes five passes over buffers of length `2N` and three dynamic calls.
-fn fused_rhs(c: &SegmentCoefficients, f: &Fused<'_>, y: &[f64], dy: &mut [f64]) {
+/// The closed loop under a linear law and a componentwise h in one pass (every
+/// evaluation of fig5-bench and of Monte Carlo studies): per component, h, then τ, then
+/// eq. (2), with exactly the operations and order of the general path (the h buffer it
+/// skips starts at 0, and `0 + x = x`) and the same per-block sine choice, so results agree
+/// bit for bit. `seg(k)` gives the coefficients of component `k`'s segment (one entry for a
+/// uniform arm). The general path makes five passes over buffers of length `2N` and three
+/// dynamic calls.
+#[inline(always)]
+fn fused_rhs<'c>(seg: impl Fn(usize) -> &'c SegmentCoefficients, f: &Fused<'_>, y: &[f64], dy: &mut [f64]) {
     const B: usize = SIN_BLOCK;
     // Monomorphised per (h form, feedforward) pair: h (by blocks of B components, as
     // `SineViscous` evaluates it, and one by one for the tail) and `torque(pd, k)` (which
     // adds τ_d,k to the PD part, or not) inline into loops the compiler vectorises.
     #[inline(always)]
-    fn pass(
-        c: &SegmentCoefficients,
+    fn pass<'c>(
+        seg: &impl Fn(usize) -> &'c SegmentCoefficients,
         law: &LinearLaw<'_>,
         y: &[f64],
         dy: &mut [f64],
-        h_block: impl Fn(&[f64; B], &[f64; B]) -> [f64; B],
-        h_one: impl Fn(f64, f64) -> f64,
+        h_block: impl Fn(&[f64; B], &[f64; B], usize) -> [f64; B],
+        h_one: impl Fn(f64, f64, f64) -> f64,
         torque: impl Fn(f64, usize) -> f64,
     ) {
         let n2 = law.target.len();
@@ -145,7 +149,7 @@ fn fused_rhs(c: &SegmentCoefficients, f: &Fused<'_>, y: &[f64], dy: &mut [f64]) 
         let (k1, k2, target) = (law.k1, law.k2, law.target);
         let component = |k: usize, kap: f64, dk: f64, h: f64| {
             let tau = torque(-k1 * (kap - target[k]) - k2 * dk, k);
-            (dk, c.accel(tau, h, dk, kap))
+            (dk, seg(k).accel(tau, h, dk, kap))
         };
         let blocks = n2 / B * B;
         let (kh, kt) = kappa.split_at(blocks);
@@ -155,32 +159,36 @@ fn fused_rhs(c: &SegmentCoefficients, f: &Fused<'_>, y: &[f64], dy: &mut [f64]) 
         let rows = kh.chunks_exact(B).zip(dh.chunks_exact(B)).zip(ph.chunks_exact_mut(B)).zip(vh.chunks_exact_mut(B));
         for (i, (((kb, db), pb), vb)) in rows.enumerate() {
             let (kb, db): ([f64; B], [f64; B]) = (std::array::from_fn(|j| kb[j]), std::array::from_fn(|j| db[j]));
-            let h = h_block(&kb, &db);
+            let h = h_block(&kb, &db, i * B);
             for j in 0..B {
                 (pb[j], vb[j]) = component(i * B + j, kb[j], db[j], h[j]);
             }
         }
         for (j, (((kap, dk), p), v)) in kt.iter().zip(dt).zip(pt).zip(vt).enumerate() {
-            (*p, *v) = component(blocks + j, *kap, *dk, h_one(*kap, *dk));
+            let k = blocks + j;
+            (*p, *v) = component(k, *kap, *dk, h_one(seg(k).length, *kap, *dk));
         }
     }
-    let l = f.length;
     let law = &f.law;
     let sv_block = |a: f64, mu: f64| {
-        move |kb: &[f64; B], db: &[f64; B]| {
-            let s = sin_block(&kb.map(|k| l * k));
+        let seg = &seg;
+        move |kb: &[f64; B], db: &[f64; B], k0: usize| {
+            let s = sin_block(&std::array::from_fn(|j| seg(k0 + j).length * kb[j]));
             std::array::from_fn(|j| a * s[j] + mu * db[j])
         }
     };
-    let zero_block = |_: &[f64; B], _: &[f64; B]| [0.0; B];
+    let zero_block = |_: &[f64; B], _: &[f64; B], _: usize| [0.0; B];
+    let zero_one = |_: f64, _: f64, _: f64| 0.0;
     match (f.h, law.feedforward) {
-        (Componentwise::Zero, None) => pass(c, law, y, dy, zero_block, |_, _| 0.0, |pd, _| pd),
-        (Componentwise::Zero, Some(tau_d)) => pass(c, law, y, dy, zero_block, |_, _| 0.0, |pd, k| pd + tau_d[k]),
+        (Componentwise::Zero, None) => pass(&seg, law, y, dy, zero_block, zero_one, |pd, _| pd),
+        (Componentwise::Zero, Some(tau_d)) => pass(&seg, law, y, dy, zero_block, zero_one, |pd, k| pd + tau_d[k]),
         (Componentwise::SineViscous { a, mu }, None) => {
-            pass(c, law, y, dy, sv_block(a, mu), |kap, dk| sine_viscous(a, mu, l, kap, dk), |pd, _| pd)
+            let one = |l, kap, dk| sine_viscous(a, mu, l, kap, dk);
+            pass(&seg, law, y, dy, sv_block(a, mu), one, |pd, _| pd)
         }
         (Componentwise::SineViscous { a, mu }, Some(tau_d)) => {
-            pass(c, law, y, dy, sv_block(a, mu), |kap, dk| sine_viscous(a, mu, l, kap, dk), |pd, k| pd + tau_d[k])
+            let one = |l, kap, dk| sine_viscous(a, mu, l, kap, dk);
+            pass(&seg, law, y, dy, sv_block(a, mu), one, |pd, k| pd + tau_d[k])
         }
     }
 }
@@ -192,8 +200,11 @@ impl OdeSystem for ClosedLoop<'_> {
 
     fn rhs(&mut self, t: f64, y: &[f64], dy: &mut [f64]) {
         let n2 = self.tau.len();
-        if let (Some(f), [c]) = (self.fused, &self.coef[..]) {
-            fused_rhs(c, &f, y, dy);
+        if let Some(f) = self.fused {
+            match &self.coef[..] {
+                [c] => fused_rhs(|_| c, &f, y, dy),
+                coef => fused_rhs(|k| &coef[k / 2], &f, y, dy),
+            }
             return;
         }
         let (kappa, dkappa) = y.split_at(n2);

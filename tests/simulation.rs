@@ -80,12 +80,20 @@ fn trajectory_round_trips_through_json() {
 
 #[test]
 fn fused_right_hand_side_matches_the_general_path() {
-    // ClosedLoop fuses a linear law with a componentwise h on a uniform arm. Wrapping the
-    // h-model in HSum (not componentwise) forces the general path: both must agree bit
-    // for bit, on 2 segments (scalar sines) and on 7 (one block of 4 segments, where the
-    // large targets push some arguments past π/4, plus a scalar tail).
-    for n in [2usize, 7] {
-        let arm = Arm::paper(n).unwrap();
+    // ClosedLoop fuses a linear law with a componentwise h. Wrapping the h-model in HSum
+    // (not componentwise) forces the general path: both must agree bit for bit, on
+    // uniform arms of 2 segments (scalar sines) and 7 (one block of 4 segments, where the
+    // large targets push some arguments past π/4, plus a scalar tail), and on graded arms
+    // of 3 and 9 segments (per-segment coefficients and lengths).
+    let graded = |n: usize| {
+        let segs = (0..n).map(|i| {
+            let f = 1.0 + 0.1 * i as f64;
+            Segment::new(SegmentParams { inertia_density: 0.05 / f, length: 0.5 * f, ..Default::default() }).unwrap()
+        });
+        Arm::new(segs.collect()).unwrap()
+    };
+    for arm in [Arm::paper(2).unwrap(), Arm::paper(7).unwrap(), graded(3), graded(9)] {
+        let n = arm.n_segments();
         let target: Vec<Vector2<f64>> =
             (0..n).map(|i| Vector2::new(-PI / 14.0 + 0.3 * i as f64, -PI / 24.0 - 2.0 * i as f64)).collect();
         let sv = SineViscous::new(-0.3, -0.1).unwrap();
