@@ -132,6 +132,7 @@ impl Default for PlantSpec {
 #[serde(deny_unknown_fields)]
 pub struct TargetSpec {
     /// `[κ_θd, κ_qd]` per segment, 1/m.
+    #[serde(deserialize_with = "rows::target_kappa")]
     pub kappa: Vec<[f64; 2]>,
 }
 
@@ -140,11 +141,123 @@ pub struct TargetSpec {
 #[serde(deny_unknown_fields)]
 pub struct InitialSpec {
     /// `[κ_θ, κ_q]` per segment; zero when absent.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(default, skip_serializing_if = "Option::is_none", deserialize_with = "rows::initial_kappa")]
     pub kappa: Option<Vec<[f64; 2]>>,
     /// `[κ̇_θ, κ̇_q]` per segment; zero when absent.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(default, skip_serializing_if = "Option::is_none", deserialize_with = "rows::initial_dkappa")]
     pub dkappa: Option<Vec<[f64; 2]>>,
+}
+
+/// Strict readers for the `[theta, q]` rows of `target.kappa`, `initial.kappa` and
+/// `initial.dkappa`. A plain `[f64; 2]` lets TOML drop the entries after the second one
+/// without a word, and gives JSON a message without the key; these readers count every
+/// entry of a row and name the key and the row (`target.kappa[0]`) when a row is not
+/// exactly two numbers.
+mod rows {
+    use std::fmt;
+
+    use serde::Deserializer;
+    use serde::de::{DeserializeSeed, Error, IgnoredAny, SeqAccess, Visitor};
+
+    pub(super) fn target_kappa<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<[f64; 2]>, D::Error> {
+        d.deserialize_seq(Rows("target.kappa"))
+    }
+
+    pub(super) fn initial_kappa<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Vec<[f64; 2]>>, D::Error> {
+        d.deserialize_option(Optional(Rows("initial.kappa")))
+    }
+
+    pub(super) fn initial_dkappa<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Vec<[f64; 2]>>, D::Error> {
+        d.deserialize_option(Optional(Rows("initial.dkappa")))
+    }
+
+    /// `null` (JSON) or the rows.
+    struct Optional(Rows);
+
+    impl<'de> Visitor<'de> for Optional {
+        type Value = Option<Vec<[f64; 2]>>;
+
+        fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+            self.0.expecting(f)
+        }
+
+        fn visit_none<E: Error>(self) -> Result<Self::Value, E> {
+            Ok(None)
+        }
+
+        fn visit_unit<E: Error>(self) -> Result<Self::Value, E> {
+            Ok(None)
+        }
+
+        fn visit_some<D: Deserializer<'de>>(self, d: D) -> Result<Self::Value, D::Error> {
+            d.deserialize_seq(self.0).map(Some)
+        }
+    }
+
+    /// The array of rows under `self.0`.
+    struct Rows(&'static str);
+
+    impl<'de> Visitor<'de> for Rows {
+        type Value = Vec<[f64; 2]>;
+
+        fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+            write!(f, "{} to be an array of [theta, q] rows", self.0)
+        }
+
+        fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Self::Value, A::Error> {
+            let mut out = Vec::with_capacity(seq.size_hint().unwrap_or(0).min(4096));
+            while let Some(row) = seq.next_element_seed(Row { key: self.0, index: out.len() })? {
+                out.push(row);
+            }
+            Ok(out)
+        }
+    }
+
+    /// Row `index` of `key`: exactly two numbers.
+    struct Row {
+        key: &'static str,
+        index: usize,
+    }
+
+    impl<'de> DeserializeSeed<'de> for Row {
+        type Value = [f64; 2];
+
+        fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<Self::Value, D::Error> {
+            d.deserialize_seq(self)
+        }
+    }
+
+    impl<'de> Visitor<'de> for Row {
+        type Value = [f64; 2];
+
+        fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+            write!(f, "{}[{}] to be a row of 2 numbers [theta, q]", self.key, self.index)
+        }
+
+        fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Self::Value, A::Error> {
+            let (key, i) = (self.key, self.index);
+            let mut row = [0.0; 2];
+            let mut found = 0;
+            for (c, slot) in row.iter_mut().enumerate() {
+                match seq.next_element::<f64>() {
+                    Ok(Some(v)) => *slot = v,
+                    Ok(None) => break,
+                    Err(e) => return Err(A::Error::custom(format_args!("{key}[{i}][{c}]: {e}"))),
+                }
+                found += 1;
+            }
+            if found == 2 {
+                // Count (without reading) whatever follows, so the message says how many.
+                while seq.next_element::<IgnoredAny>()?.is_some() {
+                    found += 1;
+                }
+            }
+            if found != 2 {
+                return Err(A::Error::custom(format_args!("{key}[{i}]: expected 2 numbers [theta, q], found {found}")));
+            }
+            Ok(row)
+        }
+    }
 }
 
 /// `controller.law`.
@@ -418,6 +531,18 @@ impl Scenario {
             length: p.length,
         })
         .map_err(|e| ScenarioError::from_core("plant", e))?;
+        if self.controller.law == Law::PdFeedforward && segment.input_gain() == 0.0 {
+            // Found by the controller, but the culprit is the plant: with c* = 0 no torque
+            // reaches the curvature, so no feedforward torque can hold a target.
+            return Err(ScenarioError::new(
+                "plant.elastic",
+                format!(
+                    "gives c* = 0: the segments cannot be actuated, so law = \"pd-feedforward\" has no torque \
+                     to hold the target; use elastic > 0 (got {})",
+                    p.elastic
+                ),
+            ));
+        }
         let arm = Arm::uniform(n, segment).map_err(|e| ScenarioError::from_core("segments", e))?;
         let target = per_segment("target.kappa", n, &self.target.kappa)?;
         let initial = match &self.initial {
@@ -682,8 +807,9 @@ mod files {
                     let line = start.map(|s| text[..s].matches('\n').count() + 1);
                     let message = e.message().trim().to_owned();
                     let message = match line.and_then(|l| toml_key_at(text, l)) {
-                        Some(key) => format!("{key}: {message}"),
-                        None => message,
+                        // The row readers name the key (and the row) themselves.
+                        Some(key) if !message.starts_with(&key) => format!("{key}: {message}"),
+                        _ => message,
                     };
                     ParseError { line, message }
                 }),

@@ -280,3 +280,36 @@ fn gain_map_writes_one_row_per_grid_point() {
     assert_eq!(bad.status.code(), Some(2));
     assert!(stderr(&bad).contains("MIN:MAX:STEPS"));
 }
+
+#[test]
+fn over_long_curvature_rows_are_rejected_with_key_and_line() {
+    // These used to run: toml dropped every entry after the second.
+    let junk = TEMPLATE.replacen(
+        "kappa = [[-0.2, -0.1], [-0.2, -0.1]]",
+        "kappa = [[0.5, 0.25, 99, \"junk\", [1]], [-0.2, -0.1]]",
+        1,
+    );
+    let (o, p) = run_toml("junk-row.toml", &junk);
+    assert_bad_input(&o, &[&p, "line 7", "target.kappa[0]", "expected 2 numbers", "found 5"]);
+    assert!(o.stdout.is_empty());
+    let fig5 = String::from_utf8(flexarm(&["scenario", "fig5"], None).stdout).unwrap();
+    let (line, row) = fig5.lines().enumerate().find(|(_, l)| l.starts_with("kappa = [[")).unwrap();
+    let three = fig5.replacen(row, &row.replacen("], [", ", 3.0], [", 1), 1);
+    let (o, p) = run_toml("fig5-three.toml", &three);
+    assert_bad_input(&o, &[&p, &format!("line {}", line + 1), "target.kappa[0]", "found 3"]);
+    // JSON: the same message, with the key and the line, not just "trailing characters".
+    let mut doc: serde_json::Value = serde_json::from_str(&Scenario::built_in("fig5").unwrap().to_json()).unwrap();
+    doc["target"]["kappa"][1] = serde_json::json!([0.1, 0.2, 0.3]);
+    let json = scratch("long-row.json", &serde_json::to_string_pretty(&doc).unwrap());
+    let o = flexarm(&["simulate", json.to_str().unwrap()], None);
+    assert_bad_input(&o, &["long-row.json", "line ", "target.kappa[1]", "found 3"]);
+}
+
+#[test]
+fn zero_elastic_is_blamed_on_plant_elastic_with_its_line() {
+    let text = TEMPLATE.replacen("inertia = 0.05", "inertia = 0.05\nelastic = 0.0", 1);
+    let (o, p) = run_toml("elastic.toml", &text);
+    assert_bad_input(&o, &[&p, "plant.elastic (line 6)", "c* = 0"]);
+    let o = flexarm(&["certify", &p], None);
+    assert_bad_input(&o, &[&p, "plant.elastic (line 6)"]);
+}

@@ -175,3 +175,81 @@ fn a_diverging_scenario_keeps_its_samples() {
         other => panic!("expected a failed run, got {:?}", other.map(|t| t.len())),
     }
 }
+
+#[test]
+fn a_curvature_row_of_the_wrong_length_is_an_error_naming_key_row_and_line() {
+    // toml reads a `[f64; 2]` from a longer array by dropping the rest: the junk row
+    // below used to drive the arm to (0.5, 0.25) without a word.
+    let junk = "segments = 1\nt_end = 1.0\n[target]\nkappa = [[0.5, 0.25, 99, \"junk\", [1]]]\n\
+                [controller]\nlaw = \"pd-feedforward\"\nk1 = 20.0\nk2 = 8.0\n";
+    let err = Scenario::parse(junk, Format::Toml).unwrap_err();
+    assert_eq!(err.line, Some(4), "{err:?}");
+    assert_eq!(err.message, "target.kappa[0]: expected 2 numbers [theta, q], found 5");
+    let target = "kappa = [[-0.2243994752564138, -0.1308996938995747], [-0.2243994752564138, -0.1308996938995747]]";
+    let cases = [
+        (target, "kappa = [[-0.2243994752564138, -0.1308996938995747, 3.0], [0.0, 0.0]]", 12, "target.kappa[0]", 3),
+        (target, "kappa = [[0.0, 0.0], [-0.2243994752564138]]", 12, "target.kappa[1]", 1),
+        (target, "kappa = [[0.0, 0.0], []]", 12, "target.kappa[1]", 0),
+        (
+            "kappa = [[0.0, 0.0], [0.0, 0.0]]\ndkappa",
+            "kappa = [[0.0, 0.0, 0.0], [0.0, 0.0]]\ndkappa",
+            14,
+            "initial.kappa[0]",
+            3,
+        ),
+        (
+            "dkappa = [[0.0, 0.0], [0.0, 0.0]]",
+            "dkappa = [[0.0, 0.0], [0.0, 0.0, 1.0, 2.0]]",
+            15,
+            "initial.dkappa[1]",
+            4,
+        ),
+        // A multi-line array: the line is the row's own.
+        (target, "kappa = [\n  [0.0, 0.0],\n  [0.0, 0.0, 7.0],\n]", 14, "target.kappa[1]", 3),
+    ];
+    for (from, to, line, key, found) in cases {
+        assert!(FIG5.contains(from), "{from}");
+        let text = FIG5.replacen(from, to, 1);
+        let err = Scenario::parse(&text, Format::Toml).unwrap_err();
+        assert_eq!(err.line, Some(line), "{to}: {err:?}");
+        assert_eq!(err.message, format!("{key}: expected 2 numbers [theta, q], found {found}"), "{to}");
+    }
+    // A non-number inside a row, and a flat array, name the key too.
+    let err = Scenario::parse(&FIG5.replacen(target, "kappa = [[0.0, \"x\"], [0.0, 0.0]]", 1), Format::Toml);
+    let err = err.unwrap_err();
+    assert!(err.line == Some(12) && err.message.starts_with("target.kappa[0][1]: invalid type"), "{err:?}");
+    let err = Scenario::parse(&FIG5.replacen(target, "kappa = [0.1, 0.2]", 1), Format::Toml).unwrap_err();
+    assert!(err.line == Some(12) && err.message.contains("target.kappa[0]"), "{err:?}");
+}
+
+#[test]
+fn json_rows_of_the_wrong_length_name_the_key_and_line() {
+    let json = "{\n  \"segments\": 1,\n  \"t_end\": 1.0,\n  \"target\": {\"kappa\": [[0.5, 0.25, 99, \"junk\", [1]]]},\n  \
+                \"controller\": {\"law\": \"pd-feedforward\", \"k1\": 20.0, \"k2\": 8.0}\n}\n";
+    let err = Scenario::parse(json, Format::Json).unwrap_err();
+    assert_eq!(err.line, Some(4), "{err:?}");
+    assert_eq!(err.message, "target.kappa[0]: expected 2 numbers [theta, q], found 5");
+    let short = json
+        .replace("[[0.5, 0.25, 99, \"junk\", [1]]]", "[[0.5, 0.25]]")
+        .replace("\"controller\"", "\"initial\": {\"dkappa\": [[0.0]]},\n  \"controller\"");
+    let err = Scenario::parse(&short, Format::Json).unwrap_err();
+    assert_eq!(err.message, "initial.dkappa[0]: expected 2 numbers [theta, q], found 1", "{err:?}");
+    // Two-number rows and an explicit `null` for an optional array still read.
+    let ok = short.replace("\"dkappa\": [[0.0]]", "\"kappa\": null, \"dkappa\": [[0.0, 1.0]]");
+    let s = Scenario::parse(&ok, Format::Json).unwrap_or_else(|e| panic!("{e}\n{ok}"));
+    assert_eq!(s.target.kappa, vec![[0.5, 0.25]]);
+    let init = s.initial.unwrap();
+    assert_eq!((init.kappa, init.dkappa), (None, Some(vec![[0.0, 1.0]])));
+}
+
+#[test]
+fn zero_elastic_with_feedforward_is_blamed_on_plant_elastic() {
+    let text = FIG5.replace("elastic = 0.8", "elastic = 0.0");
+    let err = parse_toml(&text).prepare().unwrap_err();
+    assert_eq!(err.key, "plant.elastic", "{err:?}");
+    assert!(err.message.contains("c* = 0"), "{err:?}");
+    assert_eq!(toml_line_of(&text, &err.key), Some(8));
+    // Plain PD needs no feedforward torque: c* = 0 is a (useless) valid plant there.
+    let pd = text.replace("law = \"pd-feedforward\"\nfeedforward = \"model\"", "law = \"pd\"");
+    assert!(parse_toml(&pd).prepare().is_ok());
+}
