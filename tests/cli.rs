@@ -313,3 +313,26 @@ fn zero_elastic_is_blamed_on_plant_elastic_with_its_line() {
     let o = flexarm(&["certify", &p], None);
     assert_bad_input(&o, &[&p, "plant.elastic (line 6)"]);
 }
+
+#[test]
+fn gain_map_accepts_a_grid_whose_span_times_index_overflows() {
+    // (hi - lo) * i = 2e308 overflowed to inf before the division by STEPS - 1.
+    let o = flexarm(&["gain-map", "fig5", "--k1", "0:1e308:3", "--k2", "8:8:1"], None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let csv = String::from_utf8(o.stdout).unwrap();
+    let k1: Vec<f64> = csv.lines().skip(1).map(|l| l.split(',').next().unwrap().parse().unwrap()).collect();
+    assert_eq!(k1, [0.0, 5e307, 1e308]);
+    // Right at the top of the range the values stay finite and ordered, ends exact.
+    let o = flexarm(&["gain-map", "fig5", "--k1", "1e308:1.7976931348623157e308:4", "--k2", "8:8:1"], None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let csv = String::from_utf8(o.stdout).unwrap();
+    let k1: Vec<f64> = csv.lines().skip(1).map(|l| l.split(',').next().unwrap().parse().unwrap()).collect();
+    assert!(k1.windows(2).all(|w| w[0] < w[1]) && k1[0] == 1e308 && k1[3] == f64::MAX, "{k1:?}");
+    // Ordinary grids keep their exact values.
+    let o = flexarm(&["gain-map", "fig5", "--k1", "0:30:4", "--k2", "0:3:4"], None);
+    let csv = String::from_utf8(o.stdout).unwrap();
+    let k: Vec<String> = csv.lines().skip(1).map(|l| l.split(',').take(2).collect::<Vec<_>>().join(",")).collect();
+    assert_eq!(k[..4], ["0,0", "0,1", "0,2", "0,3"]);
+    assert_eq!(k[4], "10,0");
+    assert_eq!(k[8..], ["20,0", "20,1", "20,2", "20,3", "30,0", "30,1", "30,2", "30,3"]);
+}

@@ -162,7 +162,24 @@ fn parse_grid(text: &str) -> Result<GainGrid, String> {
     if n == 0 || n > MAX_GRID_STEPS || (n == 1 && hi != lo) {
         return Err(format!("STEPS must be 1..={MAX_GRID_STEPS} (1 only when MIN = MAX), got {n}"));
     }
-    Ok(GainGrid((0..n).map(|i| if n == 1 { lo } else { lo + (hi - lo) * i as f64 / (n - 1) as f64 }).collect()))
+    Ok(GainGrid((0..n).map(|i| grid_point(lo, hi, i, n)).collect()))
+}
+
+/// Value `i` of `n >= 1` evenly spaced values from `lo` to `hi` (finite, `0 <= lo <= hi`),
+/// ends exact. Where `(hi - lo) * i` is finite this is `lo + (hi - lo) * i / (n - 1)` as
+/// before, so ordinary grids keep their values bit for bit (one rounding when the product is
+/// exact); where it would overflow (`0:1e308:3`) the fraction `i / (n - 1)` is applied first.
+/// The result never leaves `[lo, hi]`.
+fn grid_point(lo: f64, hi: f64, i: usize, n: usize) -> f64 {
+    if n == 1 || i == 0 {
+        return lo;
+    }
+    if i == n - 1 {
+        return hi;
+    }
+    let (d, i, m) = (hi - lo, i as f64, (n - 1) as f64);
+    let step = if (d * i).is_finite() { d * i / m } else { d * (i / m) };
+    (lo + step).clamp(lo, hi)
 }
 
 /// The certifier of a scenario: its arm, gains and uncertainty bound.
@@ -258,10 +275,22 @@ fn gain_map(spec: &str, k1: &[f64], k2: &[f64], out: Option<&Path>) -> Result<()
     let (certifier, prepared) = certifier(&loaded)?;
     let bound = certifier.bound();
     let progress = std::io::stderr().is_terminal();
+    // The grids come from the command line, so errors about them name `--k1` / `--k2`
+    // with the index in the whole grid (each call below sees one k1 value).
+    let grid_error = |i: usize, e: Error| match e {
+        Error::InvalidParameter { field, value, reason } if field.starts_with("k1") || field.starts_with("k2") => {
+            let (flag, index) = match field.strip_prefix("k2[").and_then(|j| j.strip_suffix(']')) {
+                Some(j) => ("k2", j.to_owned()),
+                None if field.starts_with("k1") => ("k1", i.to_string()),
+                None => ("k2", "?".to_owned()),
+            };
+            bad(format!("`--{flag}` value {index} = {value}: {reason}"))
+        }
+        other => bad(format!("{}: at k1 = {}: {other}", loaded.origin, k1[i])),
+    };
     let mut points = Vec::with_capacity(k1.len() * k2.len());
     for (i, &a) in k1.iter().enumerate() {
-        let row =
-            GainMap::compute(&prepared.arm, bound, &[a], k2).map_err(|e| bad(format!("{}: {e}", loaded.origin)))?;
+        let row = GainMap::compute(&prepared.arm, bound, &[a], k2).map_err(|e| grid_error(i, e))?;
         points.extend(row.points);
         if progress {
             let done = (i + 1) * 40 / k1.len();
