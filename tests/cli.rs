@@ -336,3 +336,33 @@ fn gain_map_accepts_a_grid_whose_span_times_index_overflows() {
     assert_eq!(k[4], "10,0");
     assert_eq!(k[8..], ["20,0", "20,1", "20,2", "20,3", "30,0", "30,1", "30,2", "30,3"]);
 }
+
+#[test]
+fn command_line_errors_are_one_line_and_help_and_version_are_not_errors() {
+    let cases: [&[&str]; 7] = [
+        &["gain-map", "fig5", "--k1", "-1:2:3", "--k2", "8:8:1"],
+        &["gain-map", "fig5", "--k1=-1:2:3", "--k2", "8:8:1"],
+        &["gain-map", "fig5", "--k1", "0:1:0", "--k2", "8:8:1"],
+        &["simulate", "fig5", "--bogus"],
+        &["certify"],
+        &["frobnicate"],
+        &[],
+    ];
+    for args in cases {
+        assert_bad_input(&flexarm(args, None), &["flexarm: error: "]);
+    }
+    assert_bad_input(
+        &flexarm(&["gain-map", "fig5", "--k1=-1:2:3", "--k2", "8:8:1"], None),
+        &["--k1", "-1:2:3", "MIN <= MAX"],
+    );
+    assert_bad_input(&flexarm(&["simulate", "fig5", "--bogus"], None), &["--bogus"]);
+    assert_bad_input(&flexarm(&["certify"], None), &["<SCENARIO>"]);
+    assert_bad_input(&flexarm(&[], None), &["subcommand", "simulate", "gain-map"]);
+    for args in [&["--help"][..], &["--version"], &["simulate", "--help"], &["help", "gain-map"]] {
+        let o = flexarm(args, None);
+        assert!(o.status.success() && o.stderr.is_empty(), "{args:?}: {}", stderr(&o));
+        assert!(!o.stdout.is_empty(), "{args:?}");
+    }
+    let help = String::from_utf8(flexarm(&["--help"], None).stdout).unwrap();
+    assert!(help.contains("Usage:") && help.lines().count() > 5, "{help}");
+}

@@ -7,7 +7,8 @@ use std::io::{IsTerminal, Read, Write};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use clap::{Parser, Subcommand};
+use clap::error::ErrorKind;
+use clap::{CommandFactory, Parser, Subcommand};
 use flexarm::Error;
 use flexarm::scenario::{Format, RunError, Scenario, toml_line_of};
 use flexarm::stability::{Certificate, Certifier, GainMap};
@@ -337,7 +338,31 @@ fn run(cli: Cli) -> Result<(), Failure> {
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        // --help and --version print as usual and exit 0.
+        Err(e) if matches!(e.kind(), ErrorKind::DisplayHelp | ErrorKind::DisplayVersion) => e.exit(),
+        Err(e) => {
+            // clap's message spans several lines (usage, tips); the contract is one line:
+            // its first paragraph, joined ("... not provided:\n  <SCENARIO>" included).
+            let first = if e.kind() == ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand {
+                let names: Vec<String> = Cli::command().get_subcommands().map(|c| c.get_name().to_owned()).collect();
+                format!("a subcommand is required: {}", names.join(", "))
+            } else {
+                let rendered = e.render().to_string();
+                let paragraph: Vec<&str> = rendered
+                    .lines()
+                    .map(str::trim)
+                    .skip_while(|l| l.is_empty())
+                    .take_while(|l| !l.is_empty())
+                    .collect();
+                let first = paragraph.join(" ");
+                first.strip_prefix("error:").map_or(first.as_str(), str::trim).to_owned()
+            };
+            eprintln!("flexarm: error: {first} (see `flexarm --help`)");
+            return ExitCode::from(2);
+        }
+    };
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(Failure { status, message }) => {
