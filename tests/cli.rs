@@ -366,3 +366,48 @@ fn command_line_errors_are_one_line_and_help_and_version_are_not_errors() {
     let help = String::from_utf8(flexarm(&["--help"], None).stdout).unwrap();
     assert!(help.contains("Usage:") && help.lines().count() > 5, "{help}");
 }
+
+/// Runs the binary, killing it (and failing) if it has not finished within `secs`.
+fn flexarm_within(args: &[&str], secs: u64) -> Output {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_flexarm"))
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("the binary runs");
+    let start = std::time::Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if start.elapsed().as_secs() >= secs {
+            child.kill().unwrap();
+            let _ = child.wait();
+            panic!("{args:?} still running after {secs} s");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    child.wait_with_output().unwrap()
+}
+
+#[test]
+fn an_unwritable_out_path_fails_before_the_work() {
+    let missing = std::env::temp_dir().join("flexarm-no-such-dir").join("sub").join("x.csv");
+    let missing = missing.to_str().unwrap();
+    // 5e8 fixed steps: minutes of work if the path were only tried afterwards.
+    let long = TEMPLATE
+        .replace("t_end = 1.0", "t_end = 500000.0")
+        .replace("output_dt = 0.1", "output_dt = 50000.0")
+        .replace("method = \"dopri5\"", "method = \"rk4\"\ndt = 1e-3");
+    let path = scratch("long.toml", &long);
+    let o = flexarm_within(&["simulate", path.to_str().unwrap(), "--out", missing], 20);
+    assert_bad_input(&o, &[missing, "cannot write"]);
+    // 1e8 grid points.
+    let o = flexarm_within(&["gain-map", "fig5", "--k1", "0:100:10000", "--k2", "0:10:10000", "--out", missing], 20);
+    assert_bad_input(&o, &[missing, "cannot write"]);
+    // A bad scenario is reported as such and leaves an existing --out file alone.
+    let kept = scratch("kept.csv", "old contents\n");
+    let bad = TEMPLATE.replace("t_end = 1.0", "t_end = -1.0");
+    let path = scratch("bad-t.toml", &bad);
+    let o = flexarm(&["simulate", path.to_str().unwrap(), "--out", kept.to_str().unwrap()], None);
+    assert_bad_input(&o, &["t_end (line 2)"]);
+    assert_eq!(std::fs::read_to_string(&kept).unwrap(), "old contents\n");
+}

@@ -117,6 +117,9 @@ impl Loaded {
 fn simulate(spec: &str, out: Option<&Path>) -> Result<(), Failure> {
     let loaded = load(spec)?;
     let arm = loaded.scenario.prepare().map_err(|e| loaded.invalid(&e.key, &e.message))?.arm;
+    // Opened before the run (after validation, so a bad scenario leaves the file alone):
+    // an unwritable path fails now, not after the whole integration.
+    let file = out.map(create).transpose()?;
     let (trajectory, failure) = match loaded.scenario.run() {
         Ok(t) => (t, None),
         Err(RunError::Invalid(e)) => return Err(loaded.invalid(&e.key, &e.message)),
@@ -133,11 +136,10 @@ fn simulate(spec: &str, out: Option<&Path>) -> Result<(), Failure> {
         }
         Err(RunError::Failed(other)) => return Err(bad(format!("{}: {other}", loaded.origin))),
     };
-    let written = match out {
-        Some(path) => std::fs::File::create(path)
-            .and_then(|f| flexarm::csv::write(&arm, &trajectory, std::io::BufWriter::new(f)))
+    let written = match (out, file) {
+        (Some(path), Some(f)) => flexarm::csv::write(&arm, &trajectory, std::io::BufWriter::new(f))
             .map_err(|e| format!("{}: cannot write: {e}", path.display())),
-        None => flexarm::csv::write(&arm, &trajectory, std::io::stdout().lock()).map_err(|e| format!("<stdout>: {e}")),
+        _ => flexarm::csv::write(&arm, &trajectory, std::io::stdout().lock()).map_err(|e| format!("<stdout>: {e}")),
     };
     written.map_err(bad)?;
     failure.map_or(Ok(()), Err)
@@ -290,6 +292,7 @@ fn gain_map(spec: &str, k1: &[f64], k2: &[f64], out: Option<&Path>) -> Result<()
         other => bad(format!("{}: at k1 = {}: {other}", loaded.origin, k1[i])),
     };
     let mut points = Vec::with_capacity(k1.len() * k2.len());
+    let mut sink = out.map(create).transpose()?;
     for (i, &a) in k1.iter().enumerate() {
         let row = GainMap::compute(&prepared.arm, bound, &[a], k2).map_err(|e| grid_error(i, e))?;
         points.extend(row.points);
@@ -304,13 +307,20 @@ fn gain_map(spec: &str, k1: &[f64], k2: &[f64], out: Option<&Path>) -> Result<()
     let map = GainMap { bound, k1: k1.to_vec(), k2: k2.to_vec(), points };
     let as_json = out.is_some_and(|p| p.extension().is_some_and(|e| e == "json"));
     let text = if as_json { serde_json::to_string_pretty(&map).unwrap_or_default() } else { map.to_csv() };
-    match out {
-        Some(path) => std::fs::write(path, text).map_err(|e| bad(format!("{}: cannot write: {e}", path.display()))),
-        None => {
+    match (out, sink.as_mut()) {
+        (Some(path), Some(file)) => {
+            file.write_all(text.as_bytes()).map_err(|e| bad(format!("{}: cannot write: {e}", path.display())))
+        }
+        _ => {
             print!("{text}");
             Ok(())
         }
     }
+}
+
+/// Creates (truncates) an `--out` file, so an unwritable path is reported before the work.
+fn create(path: &Path) -> Result<std::fs::File, Failure> {
+    std::fs::File::create(path).map_err(|e| bad(format!("{}: cannot write: {e}", path.display())))
 }
 
 fn run(cli: Cli) -> Result<(), Failure> {
