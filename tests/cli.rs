@@ -280,3 +280,134 @@ fn gain_map_writes_one_row_per_grid_point() {
     assert_eq!(bad.status.code(), Some(2));
     assert!(stderr(&bad).contains("MIN:MAX:STEPS"));
 }
+
+#[test]
+fn over_long_curvature_rows_are_rejected_with_key_and_line() {
+    // These used to run: toml dropped every entry after the second.
+    let junk = TEMPLATE.replacen(
+        "kappa = [[-0.2, -0.1], [-0.2, -0.1]]",
+        "kappa = [[0.5, 0.25, 99, \"junk\", [1]], [-0.2, -0.1]]",
+        1,
+    );
+    let (o, p) = run_toml("junk-row.toml", &junk);
+    assert_bad_input(&o, &[&p, "line 7", "target.kappa[0]", "expected 2 numbers", "found 5"]);
+    assert!(o.stdout.is_empty());
+    let fig5 = String::from_utf8(flexarm(&["scenario", "fig5"], None).stdout).unwrap();
+    let (line, row) = fig5.lines().enumerate().find(|(_, l)| l.starts_with("kappa = [[")).unwrap();
+    let three = fig5.replacen(row, &row.replacen("], [", ", 3.0], [", 1), 1);
+    let (o, p) = run_toml("fig5-three.toml", &three);
+    assert_bad_input(&o, &[&p, &format!("line {}", line + 1), "target.kappa[0]", "found 3"]);
+    // JSON: the same message, with the key and the line, not just "trailing characters".
+    let mut doc: serde_json::Value = serde_json::from_str(&Scenario::built_in("fig5").unwrap().to_json()).unwrap();
+    doc["target"]["kappa"][1] = serde_json::json!([0.1, 0.2, 0.3]);
+    let json = scratch("long-row.json", &serde_json::to_string_pretty(&doc).unwrap());
+    let o = flexarm(&["simulate", json.to_str().unwrap()], None);
+    assert_bad_input(&o, &["long-row.json", "line ", "target.kappa[1]", "found 3"]);
+}
+
+#[test]
+fn zero_elastic_is_blamed_on_plant_elastic_with_its_line() {
+    let text = TEMPLATE.replacen("inertia = 0.05", "inertia = 0.05\nelastic = 0.0", 1);
+    let (o, p) = run_toml("elastic.toml", &text);
+    assert_bad_input(&o, &[&p, "plant.elastic (line 6)", "c* = 0"]);
+    let o = flexarm(&["certify", &p], None);
+    assert_bad_input(&o, &[&p, "plant.elastic (line 6)"]);
+}
+
+#[test]
+fn gain_map_accepts_a_grid_whose_span_times_index_overflows() {
+    // (hi - lo) * i = 2e308 overflowed to inf before the division by STEPS - 1.
+    let o = flexarm(&["gain-map", "fig5", "--k1", "0:1e308:3", "--k2", "8:8:1"], None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let csv = String::from_utf8(o.stdout).unwrap();
+    let k1: Vec<f64> = csv.lines().skip(1).map(|l| l.split(',').next().unwrap().parse().unwrap()).collect();
+    assert_eq!(k1, [0.0, 5e307, 1e308]);
+    // Right at the top of the range the values stay finite and ordered, ends exact.
+    let o = flexarm(&["gain-map", "fig5", "--k1", "1e308:1.7976931348623157e308:4", "--k2", "8:8:1"], None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let csv = String::from_utf8(o.stdout).unwrap();
+    let k1: Vec<f64> = csv.lines().skip(1).map(|l| l.split(',').next().unwrap().parse().unwrap()).collect();
+    assert!(k1.windows(2).all(|w| w[0] < w[1]) && k1[0] == 1e308 && k1[3] == f64::MAX, "{k1:?}");
+    // Ordinary grids keep their exact values.
+    let o = flexarm(&["gain-map", "fig5", "--k1", "0:30:4", "--k2", "0:3:4"], None);
+    let csv = String::from_utf8(o.stdout).unwrap();
+    let k: Vec<String> = csv.lines().skip(1).map(|l| l.split(',').take(2).collect::<Vec<_>>().join(",")).collect();
+    assert_eq!(k[..4], ["0,0", "0,1", "0,2", "0,3"]);
+    assert_eq!(k[4], "10,0");
+    assert_eq!(k[8..], ["20,0", "20,1", "20,2", "20,3", "30,0", "30,1", "30,2", "30,3"]);
+}
+
+#[test]
+fn command_line_errors_are_one_line_and_help_and_version_are_not_errors() {
+    let cases: [&[&str]; 7] = [
+        &["gain-map", "fig5", "--k1", "-1:2:3", "--k2", "8:8:1"],
+        &["gain-map", "fig5", "--k1=-1:2:3", "--k2", "8:8:1"],
+        &["gain-map", "fig5", "--k1", "0:1:0", "--k2", "8:8:1"],
+        &["simulate", "fig5", "--bogus"],
+        &["certify"],
+        &["frobnicate"],
+        &[],
+    ];
+    for args in cases {
+        assert_bad_input(&flexarm(args, None), &["flexarm: error: "]);
+    }
+    assert_bad_input(
+        &flexarm(&["gain-map", "fig5", "--k1=-1:2:3", "--k2", "8:8:1"], None),
+        &["--k1", "-1:2:3", "MIN <= MAX"],
+    );
+    assert_bad_input(&flexarm(&["simulate", "fig5", "--bogus"], None), &["--bogus"]);
+    assert_bad_input(&flexarm(&["certify"], None), &["<SCENARIO>"]);
+    assert_bad_input(&flexarm(&[], None), &["subcommand", "simulate", "gain-map"]);
+    for args in [&["--help"][..], &["--version"], &["simulate", "--help"], &["help", "gain-map"]] {
+        let o = flexarm(args, None);
+        assert!(o.status.success() && o.stderr.is_empty(), "{args:?}: {}", stderr(&o));
+        assert!(!o.stdout.is_empty(), "{args:?}");
+    }
+    let help = String::from_utf8(flexarm(&["--help"], None).stdout).unwrap();
+    assert!(help.contains("Usage:") && help.lines().count() > 5, "{help}");
+}
+
+/// Runs the binary, killing it (and failing) if it has not finished within `secs`.
+fn flexarm_within(args: &[&str], secs: u64) -> Output {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_flexarm"))
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("the binary runs");
+    let start = std::time::Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if start.elapsed().as_secs() >= secs {
+            child.kill().unwrap();
+            let _ = child.wait();
+            panic!("{args:?} still running after {secs} s");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    child.wait_with_output().unwrap()
+}
+
+#[test]
+fn an_unwritable_out_path_fails_before_the_work() {
+    let missing = std::env::temp_dir().join("flexarm-no-such-dir").join("sub").join("x.csv");
+    let missing = missing.to_str().unwrap();
+    // 5e8 fixed steps: minutes of work if the path were only tried afterwards.
+    let long = TEMPLATE
+        .replace("t_end = 1.0", "t_end = 500000.0")
+        .replace("output_dt = 0.1", "output_dt = 50000.0")
+        .replace("method = \"dopri5\"", "method = \"rk4\"\ndt = 1e-3");
+    let path = scratch("long.toml", &long);
+    let o = flexarm_within(&["simulate", path.to_str().unwrap(), "--out", missing], 20);
+    assert_bad_input(&o, &[missing, "cannot write"]);
+    // 1e8 grid points.
+    let o = flexarm_within(&["gain-map", "fig5", "--k1", "0:100:10000", "--k2", "0:10:10000", "--out", missing], 20);
+    assert_bad_input(&o, &[missing, "cannot write"]);
+    // A bad scenario is reported as such and leaves an existing --out file alone.
+    let kept = scratch("kept.csv", "old contents\n");
+    let bad = TEMPLATE.replace("t_end = 1.0", "t_end = -1.0");
+    let path = scratch("bad-t.toml", &bad);
+    let o = flexarm(&["simulate", path.to_str().unwrap(), "--out", kept.to_str().unwrap()], None);
+    assert_bad_input(&o, &["t_end (line 2)"]);
+    assert_eq!(std::fs::read_to_string(&kept).unwrap(), "old contents\n");
+}

@@ -7,7 +7,8 @@ use std::io::{IsTerminal, Read, Write};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use clap::{Parser, Subcommand};
+use clap::error::ErrorKind;
+use clap::{CommandFactory, Parser, Subcommand};
 use flexarm::Error;
 use flexarm::scenario::{Format, RunError, Scenario, toml_line_of};
 use flexarm::stability::{Certificate, Certifier, GainMap};
@@ -116,6 +117,9 @@ impl Loaded {
 fn simulate(spec: &str, out: Option<&Path>) -> Result<(), Failure> {
     let loaded = load(spec)?;
     let arm = loaded.scenario.prepare().map_err(|e| loaded.invalid(&e.key, &e.message))?.arm;
+    // Opened before the run (after validation, so a bad scenario leaves the file alone):
+    // an unwritable path fails now, not after the whole integration.
+    let file = out.map(create).transpose()?;
     let (trajectory, failure) = match loaded.scenario.run() {
         Ok(t) => (t, None),
         Err(RunError::Invalid(e)) => return Err(loaded.invalid(&e.key, &e.message)),
@@ -132,11 +136,10 @@ fn simulate(spec: &str, out: Option<&Path>) -> Result<(), Failure> {
         }
         Err(RunError::Failed(other)) => return Err(bad(format!("{}: {other}", loaded.origin))),
     };
-    let written = match out {
-        Some(path) => std::fs::File::create(path)
-            .and_then(|f| flexarm::csv::write(&arm, &trajectory, std::io::BufWriter::new(f)))
+    let written = match (out, file) {
+        (Some(path), Some(f)) => flexarm::csv::write(&arm, &trajectory, std::io::BufWriter::new(f))
             .map_err(|e| format!("{}: cannot write: {e}", path.display())),
-        None => flexarm::csv::write(&arm, &trajectory, std::io::stdout().lock()).map_err(|e| format!("<stdout>: {e}")),
+        _ => flexarm::csv::write(&arm, &trajectory, std::io::stdout().lock()).map_err(|e| format!("<stdout>: {e}")),
     };
     written.map_err(bad)?;
     failure.map_or(Ok(()), Err)
@@ -162,7 +165,24 @@ fn parse_grid(text: &str) -> Result<GainGrid, String> {
     if n == 0 || n > MAX_GRID_STEPS || (n == 1 && hi != lo) {
         return Err(format!("STEPS must be 1..={MAX_GRID_STEPS} (1 only when MIN = MAX), got {n}"));
     }
-    Ok(GainGrid((0..n).map(|i| if n == 1 { lo } else { lo + (hi - lo) * i as f64 / (n - 1) as f64 }).collect()))
+    Ok(GainGrid((0..n).map(|i| grid_point(lo, hi, i, n)).collect()))
+}
+
+/// Value `i` of `n >= 1` evenly spaced values from `lo` to `hi` (finite, `0 <= lo <= hi`),
+/// ends exact. Where `(hi - lo) * i` is finite this is `lo + (hi - lo) * i / (n - 1)` as
+/// before, so ordinary grids keep their values bit for bit (one rounding when the product is
+/// exact); where it would overflow (`0:1e308:3`) the fraction `i / (n - 1)` is applied first.
+/// The result never leaves `[lo, hi]`.
+fn grid_point(lo: f64, hi: f64, i: usize, n: usize) -> f64 {
+    if n == 1 || i == 0 {
+        return lo;
+    }
+    if i == n - 1 {
+        return hi;
+    }
+    let (d, i, m) = (hi - lo, i as f64, (n - 1) as f64);
+    let step = if (d * i).is_finite() { d * i / m } else { d * (i / m) };
+    (lo + step).clamp(lo, hi)
 }
 
 /// The certifier of a scenario: its arm, gains and uncertainty bound.
@@ -258,10 +278,23 @@ fn gain_map(spec: &str, k1: &[f64], k2: &[f64], out: Option<&Path>) -> Result<()
     let (certifier, prepared) = certifier(&loaded)?;
     let bound = certifier.bound();
     let progress = std::io::stderr().is_terminal();
+    // The grids come from the command line, so errors about them name `--k1` / `--k2`
+    // with the index in the whole grid (each call below sees one k1 value).
+    let grid_error = |i: usize, e: Error| match e {
+        Error::InvalidParameter { field, value, reason } if field.starts_with("k1") || field.starts_with("k2") => {
+            let (flag, index) = match field.strip_prefix("k2[").and_then(|j| j.strip_suffix(']')) {
+                Some(j) => ("k2", j.to_owned()),
+                None if field.starts_with("k1") => ("k1", i.to_string()),
+                None => ("k2", "?".to_owned()),
+            };
+            bad(format!("`--{flag}` value {index} = {value}: {reason}"))
+        }
+        other => bad(format!("{}: at k1 = {}: {other}", loaded.origin, k1[i])),
+    };
     let mut points = Vec::with_capacity(k1.len() * k2.len());
+    let mut sink = out.map(create).transpose()?;
     for (i, &a) in k1.iter().enumerate() {
-        let row =
-            GainMap::compute(&prepared.arm, bound, &[a], k2).map_err(|e| bad(format!("{}: {e}", loaded.origin)))?;
+        let row = GainMap::compute(&prepared.arm, bound, &[a], k2).map_err(|e| grid_error(i, e))?;
         points.extend(row.points);
         if progress {
             let done = (i + 1) * 40 / k1.len();
@@ -274,13 +307,20 @@ fn gain_map(spec: &str, k1: &[f64], k2: &[f64], out: Option<&Path>) -> Result<()
     let map = GainMap { bound, k1: k1.to_vec(), k2: k2.to_vec(), points };
     let as_json = out.is_some_and(|p| p.extension().is_some_and(|e| e == "json"));
     let text = if as_json { serde_json::to_string_pretty(&map).unwrap_or_default() } else { map.to_csv() };
-    match out {
-        Some(path) => std::fs::write(path, text).map_err(|e| bad(format!("{}: cannot write: {e}", path.display()))),
-        None => {
+    match (out, sink.as_mut()) {
+        (Some(path), Some(file)) => {
+            file.write_all(text.as_bytes()).map_err(|e| bad(format!("{}: cannot write: {e}", path.display())))
+        }
+        _ => {
             print!("{text}");
             Ok(())
         }
     }
+}
+
+/// Creates (truncates) an `--out` file, so an unwritable path is reported before the work.
+fn create(path: &Path) -> Result<std::fs::File, Failure> {
+    std::fs::File::create(path).map_err(|e| bad(format!("{}: cannot write: {e}", path.display())))
 }
 
 fn run(cli: Cli) -> Result<(), Failure> {
@@ -308,7 +348,31 @@ fn run(cli: Cli) -> Result<(), Failure> {
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        // --help and --version print as usual and exit 0.
+        Err(e) if matches!(e.kind(), ErrorKind::DisplayHelp | ErrorKind::DisplayVersion) => e.exit(),
+        Err(e) => {
+            // clap's message spans several lines (usage, tips); the contract is one line:
+            // its first paragraph, joined ("... not provided:\n  <SCENARIO>" included).
+            let first = if e.kind() == ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand {
+                let names: Vec<String> = Cli::command().get_subcommands().map(|c| c.get_name().to_owned()).collect();
+                format!("a subcommand is required: {}", names.join(", "))
+            } else {
+                let rendered = e.render().to_string();
+                let paragraph: Vec<&str> = rendered
+                    .lines()
+                    .map(str::trim)
+                    .skip_while(|l| l.is_empty())
+                    .take_while(|l| !l.is_empty())
+                    .collect();
+                let first = paragraph.join(" ");
+                first.strip_prefix("error:").map_or(first.as_str(), str::trim).to_owned()
+            };
+            eprintln!("flexarm: error: {first} (see `flexarm --help`)");
+            return ExitCode::from(2);
+        }
+    };
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(Failure { status, message }) => {
