@@ -311,3 +311,284 @@ fn twenty_distinct_segments_are_certified_quickly() {
     assert!(tight.rate > corrected.rate);
     assert!(elapsed.as_secs_f64() < 5.0, "{elapsed:?}");
 }
+
+// ---------------------------------------------------------------------------------------
+// Regression tests for the verification of returned certificates (scale-invariant check,
+// per-segment regularisation, extreme η). The references below are independent of
+// `tight.rs`: nalgebra generalized eigenvalues, a seeded random-search falsifier of
+// `(V̇ + rate·V)/V ≤ 0` under the worst admissible `w`, and simulated envelopes.
+
+/// `(a0, a1, b2)` of every segment, from the segment parameters (eq. 12).
+fn loop_coeffs(arm: &Arm, k1: f64, k2: f64) -> Vec<(f64, f64, f64)> {
+    arm.segments()
+        .iter()
+        .map(|s| {
+            let a0 = (s.effective_stiffness() + s.input_gain() * k1) / s.inertia_density();
+            let a1 = (s.damping() + s.input_gain() * k2) / s.inertia_density();
+            (a0, a1, 2.0 / (s.length() * s.inertia_density()))
+        })
+        .collect()
+}
+
+/// Zero bound (`w ≡ 0`): `max_x (V̇_i + rate·V_i)/V_i` per segment, exactly, as the largest
+/// generalized eigenvalue of `(PA + AᵀP + rate·P, P)` (nalgebra Cholesky).
+fn nominal_ratio_per_segment(cert: &Certificate, arm: &Arm) -> Vec<f64> {
+    use nalgebra::Matrix2;
+    loop_coeffs(arm, cert.k1, cert.k2)
+        .iter()
+        .zip(&cert.lyapunov)
+        .map(|(&(a0, a1, _), p)| {
+            let a = Matrix2::new(0.0, 1.0, -a0, -a1);
+            let pm = Matrix2::new(p[0][0], p[0][1], p[1][0], p[1][1]);
+            let nm = pm * a + a.transpose() * pm + pm * cert.rate;
+            let Some(ch) = pm.cholesky() else { return f64::INFINITY };
+            let li = ch.l().try_inverse().unwrap();
+            (li * nm * li.transpose()).symmetric_eigenvalues().max()
+        })
+        .collect()
+}
+
+/// `(V̇ + rate·V)/V` at the stacked error `x = (e_k, ė_k)_k` under the worst admissible `w`
+/// (MODEL.md §5: along `(Bᵀ P x_k)_k` with the largest magnitude the class allows).
+fn worst_w_ratio(cert: &Certificate, lp: &[(f64, f64, f64)], x: &[f64]) -> f64 {
+    let (mut f, mut v, mut vv, mut e2, mut de2) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    for k in 0..2 * lp.len() {
+        let (a0, a1, b2) = lp[k / 2];
+        let p = cert.lyapunov[k / 2];
+        let (e, de) = (x[2 * k], x[2 * k + 1]);
+        let px = [p[0][0] * e + p[0][1] * de, p[1][0] * e + p[1][1] * de];
+        let vk = e * px[0] + de * px[1];
+        f += 2.0 * (px[0] * de + px[1] * (-a0 * e - a1 * de)) + cert.rate * vk;
+        v += vk;
+        vv += (b2 * px[1]).powi(2);
+        e2 += e * e;
+        de2 += de * de;
+    }
+    f += 2.0 * vv.sqrt() * cert.bound.max_magnitude(e2.sqrt(), de2.sqrt());
+    f / v
+}
+
+/// Seeded random search with coordinate hill-climbing for the largest [`worst_w_ratio`].
+fn falsify(cert: &Certificate, arm: &Arm, seed: u64, tries: usize) -> f64 {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let lp = loop_coeffs(arm, cert.k1, cert.k2);
+    let d = 4 * lp.len();
+    let mut best = f64::NEG_INFINITY;
+    for _ in 0..tries {
+        let mut x: Vec<f64> = (0..d).map(|_| rng.random::<f64>() * 2.0 - 1.0).collect();
+        let s = 10f64.powf(rng.random::<f64>() * 6.0 - 3.0);
+        for k in 0..d / 2 {
+            x[2 * k + 1] *= s;
+        }
+        if rng.random_bool(0.3) {
+            // Concentrate on one segment: the others' V may hide a growing one.
+            let keep = rng.random_range(0..lp.len());
+            for (k, xi) in x.iter_mut().enumerate() {
+                if k / 4 != keep {
+                    *xi *= 1e-6;
+                }
+            }
+        }
+        let mut fx = worst_w_ratio(cert, &lp, &x);
+        let mut step = 0.3;
+        for _ in 0..300 {
+            let i = rng.random_range(0..d);
+            let scale = x.iter().map(|v| v.abs()).fold(0.0, f64::max);
+            let dlt = (rng.random::<f64>() * 2.0 - 1.0) * step * scale;
+            x[i] += dlt;
+            let fy = worst_w_ratio(cert, &lp, &x);
+            if fy > fx {
+                fx = fy;
+            } else {
+                x[i] -= dlt;
+                step *= 0.99;
+            }
+        }
+        best = best.max(fx);
+    }
+    best
+}
+
+/// Worst envelope ratio of a NoH run from `start` (tight dopri5).
+fn nominal_envelope(cert: &Certificate, arm: &Arm, start: &[Vector2<f64>], t_end: f64) -> f64 {
+    let n = arm.n_segments();
+    let target = vec![Vector2::new(0.0, 0.0); n];
+    let mut pd = PdFeedforward::linear(arm, cert.k1, cert.k2, &target).unwrap();
+    let init = ArmState::new(start, &vec![Vector2::new(0.0, 0.0); n]).unwrap();
+    let run = Simulation::new(arm, &NoH, &mut pd)
+        .integrator(ExplicitRk::dopri5(1e-11, 1e-15).unwrap())
+        .time_span(0.0, t_end)
+        .output_interval(0.002)
+        .initial_state(init)
+        .run()
+        .unwrap();
+    cert.envelope(&run, &target).unwrap().worst_ratio
+}
+
+fn repro_arm() -> Arm {
+    let p = |inertia_density, damping, elastic, stiffness, length| SegmentParams {
+        inertia_density,
+        damping,
+        elastic,
+        stiffness,
+        length,
+    };
+    Arm::new(vec![
+        Segment::new(p(0.013, 2.0, 1.6, 2.5, 1.2)).unwrap(),
+        Segment::new(p(0.46, 0.0, 0.28, 4.5, 0.2)).unwrap(),
+    ])
+    .unwrap()
+}
+
+/// Reviewer's repro 1: a non-uniform arm with `h ≡ 0`. The old check (absolute 1e-10, one
+/// regularisation for all segments) certified 0.00974 while segment 0's V grew at ~16 /s.
+#[test]
+fn zero_bound_non_uniform_arm_certificate_is_true_for_every_segment() {
+    let arm = repro_arm();
+    let c = Certifier::new(&arm, 17.0, 0.4, &NoH).unwrap();
+    let t = c.tight().unwrap();
+    assert!(t.is_guarantee(), "{:?}", t.failure);
+    for (i, r) in nominal_ratio_per_segment(&t, &arm).iter().enumerate() {
+        assert!(*r <= 0.0, "segment {i}: max (V̇ + rate V)/V = {r} > 0 (rate {})", t.rate);
+    }
+    // Tight: a zero bound certifies (almost) twice the nominal decay.
+    assert!(t.rate >= 0.99 * 2.0 * c.nominal_decay(), "{} vs {}", t.rate, 2.0 * c.nominal_decay());
+    // Segment 0 off target, segment 1 at rest: the old certificate failed this (ratio 1.09).
+    let ratio = nominal_envelope(&t, &arm, &[Vector2::new(0.1, 0.0), Vector2::new(0.0, 0.0)], 2.0);
+    assert!(ratio <= 1.0 + 1e-6, "envelope ratio {ratio}");
+}
+
+/// Reviewer's repro 2: the paper's arm at k1 = 20, k2 = 8 with a zero bound (the fig5
+/// scenario). The old certificate (rate 8.235290) had λmax(LMI) = +2e-15 and
+/// max (V̇ + rV)/V = +0.00097.
+#[test]
+fn zero_bound_paper_arm_certificate_is_true_and_tight() {
+    let arm = Arm::paper(2).unwrap();
+    let c = sanity(UncertaintyBound::zero());
+    let t = c.tight().unwrap();
+    assert!(t.is_guarantee());
+    for r in nominal_ratio_per_segment(&t, &arm) {
+        assert!(r <= 0.0, "max (V̇ + rate V)/V = {r} > 0 (rate {})", t.rate);
+    }
+    assert!(t.rate >= 0.999 * 2.0 * c.nominal_decay());
+    for start in [[0.1, 0.0], [0.0, 0.1], [0.1, -0.05]] {
+        let s = Vector2::new(start[0], start[1]);
+        let ratio = nominal_envelope(&t, &arm, &[s, s], 1.5);
+        assert!(ratio <= 1.0 + 1e-7, "start {start:?}: envelope ratio {ratio}");
+    }
+}
+
+/// Tiny non-zero bounds (the regularisation used to be relative to `q ≈ 1e-13`, so `P`
+/// was rounding noise): no direction may violate the claimed rate.
+#[test]
+fn tiny_bounds_on_non_uniform_arms_certify_only_true_rates() {
+    let stiff = Segment::new(SegmentParams { stiffness: 4.0, damping: 0.8, ..SegmentParams::default() }).unwrap();
+    let soft = Segment::new(SegmentParams { stiffness: 1.0, length: 0.7, ..SegmentParams::default() }).unwrap();
+    let arms = [(Arm::new(vec![stiff, soft]).unwrap(), 20.0, 8.0), (repro_arm(), 17.0, 0.4)];
+    for (arm, k1, k2) in &arms {
+        for bound in [
+            UncertaintyBound::sum(2.85e-7, 0.0).unwrap(),
+            UncertaintyBound::sum(0.0, 2.85e-7).unwrap(),
+            UncertaintyBound::both(1e-7, 3e-8).unwrap(),
+            UncertaintyBound::sum(1e-5, 1e-6).unwrap(),
+        ] {
+            let t = Certifier::with_bound(arm, *k1, *k2, bound).unwrap().tight().unwrap();
+            assert!(t.is_guarantee(), "{bound:?}: {:?}", t.failure);
+            let worst = falsify(&t, arm, 7, 12);
+            assert!(worst <= 1e-9 * t.rate, "{bound:?}: max (V̇ + rate V)/V = {worst} (rate {})", t.rate);
+        }
+    }
+}
+
+/// Seeded random plants, gains and bounds (the reviewer's falsifier, smaller): every
+/// returned tight certificate survives the worst-w random search.
+#[test]
+fn random_plants_tight_certificates_survive_the_worst_w_falsifier() {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(20240611);
+    let lu = |rng: &mut rand_chacha::ChaCha8Rng, lo: f64, hi: f64| 10f64.powf(lo + (hi - lo) * rng.random::<f64>());
+    let mut certified = 0;
+    for case in 0..40 {
+        let n = rng.random_range(1..=3);
+        let mk = |rng: &mut rand_chacha::ChaCha8Rng| {
+            Segment::new(SegmentParams {
+                inertia_density: lu(rng, -2.0, 0.0),
+                damping: if rng.random_bool(0.2) { 0.0 } else { lu(rng, -2.0, 0.5) },
+                elastic: lu(rng, -1.0, 1.0),
+                stiffness: lu(rng, -1.0, 0.7),
+                length: lu(rng, -1.0, 0.3),
+            })
+            .unwrap()
+        };
+        let segs: Vec<Segment> = (0..n).map(|_| mk(&mut rng)).collect();
+        let arm = Arm::new(segs).unwrap();
+        let (k1, k2) = (lu(&mut rng, -1.0, 2.0), lu(&mut rng, -1.0, 2.0));
+        let e1 = if rng.random_bool(0.15) { 0.0 } else { lu(&mut rng, -8.0, 1.0) };
+        let e2 = if rng.random_bool(0.15) { 0.0 } else { lu(&mut rng, -8.0, 1.0) };
+        let bound = if rng.random_bool(0.5) {
+            UncertaintyBound::both(e1, e2).unwrap()
+        } else {
+            UncertaintyBound::sum(e1, e2).unwrap()
+        };
+        let t = Certifier::with_bound(&arm, k1, k2, bound).unwrap().tight().unwrap();
+        assert!(!matches!(t.failure, Some(Failure::VerificationFailed { .. })), "case {case}: {:?}", t.failure);
+        if !t.is_guarantee() {
+            continue;
+        }
+        certified += 1;
+        let worst = if bound.is_zero() {
+            nominal_ratio_per_segment(&t, &arm).into_iter().fold(f64::NEG_INFINITY, f64::max)
+        } else {
+            falsify(&t, &arm, case, 6)
+        };
+        assert!(worst <= 1e-9 * t.rate, "case {case} {bound:?}: max (V̇ + rate V)/V = {worst} (rate {})", t.rate);
+    }
+    assert!(certified >= 15, "only {certified} certified");
+}
+
+/// Huge η: η² used to overflow, the NaN peak was dropped by `fold(0.0, f64::max)`, and the
+/// result was `VerificationFailed{NaN}` with `max_uncertainty_scale() = Some(inf)`. The
+/// reference is homogeneity: `max_scale(λ·η) = max_scale(η)/λ`.
+#[test]
+fn huge_bounds_report_uncertainty_too_large_with_a_finite_homogeneous_scale() {
+    for class in [UncertaintyClass::Both, UncertaintyClass::Sum] {
+        let unit = sanity(UncertaintyBound::new(class, 1.0, 0.3).unwrap()).max_uncertainty_scale().unwrap();
+        for eta in [1e154, 1e155, 1e200, 1e300, f64::MAX] {
+            let c = sanity(UncertaintyBound::new(class, eta, 0.3 * eta).unwrap());
+            let t = c.tight().unwrap();
+            assert!(!t.certified, "{class:?} {eta:e}");
+            let Some(Failure::UncertaintyTooLarge { max_eta_scale: Some(s) }) = t.failure else {
+                panic!("{class:?} {eta:e}: expected UncertaintyTooLarge, got {:?}", t.failure);
+            };
+            assert!(s.is_finite() && s < 1.0, "{class:?} {eta:e}: {s}");
+            let m = c.max_uncertainty_scale().unwrap();
+            assert!(m.is_finite() && (m - s).abs() <= 1e-12 * s, "{m} vs {s}");
+            let expect = unit / eta;
+            assert!((s - expect).abs() <= 1e-6 * expect, "{class:?} {eta:e}: {s} vs {expect}");
+            if s * eta > 1e-200 {
+                let scaled = |f: f64| UncertaintyBound::new(class, f * s * eta, f * s * 0.3 * eta).unwrap();
+                assert!(c.rebound(scaled(0.999)).tight().unwrap().is_guarantee(), "{class:?} {eta:e}");
+            }
+        }
+    }
+}
+
+/// Tiny η: 1e-100 and 1e-160 used to give `VerificationFailed` while 1e-200 certified. All
+/// must certify (nearly) the zero-bound rate, and the rate must be true.
+#[test]
+fn tiny_bounds_certify_nearly_the_nominal_rate() {
+    let arm = Arm::paper(2).unwrap();
+    let zero = sanity(UncertaintyBound::zero()).nominal_decay();
+    for class in [UncertaintyClass::Both, UncertaintyClass::Sum] {
+        for eta in [1e-12, 1e-100, 1e-160, 1e-200, 1e-300, 5e-324] {
+            let c = sanity(UncertaintyBound::new(class, eta, eta).unwrap());
+            let t = c.tight().unwrap();
+            assert!(t.is_guarantee(), "{class:?} {eta:e}: {:?}", t.failure);
+            assert!(t.rate >= 0.999 * 2.0 * zero, "{class:?} {eta:e}: {}", t.rate);
+            assert!(t.lyapunov.iter().flatten().flatten().all(|v| v.is_finite()));
+            let worst = falsify(&t, &arm, 3, 6);
+            assert!(worst <= 1e-9 * t.rate, "{class:?} {eta:e}: {worst}");
+        }
+    }
+}

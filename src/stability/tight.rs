@@ -27,38 +27,48 @@
 //! multiplier (the feasible multipliers at fixed `σ` form an interval, so `σ*` is
 //! quasi-concave in it: coarse grid, then golden section), `P` from the Hamiltonian's stable
 //! subspace ([`hinf::component_riccati`]) at a slightly smaller `σ` with `Q` slightly
-//! inflated (so `P ≻ 0` and `M ≺ 0` strictly), and finally the direct check
-//! `λmax(M) ≤ tol` with the true `Q` before anything is returned.
+//! inflated (so `P ≻ 0` and `M ≺ 0` strictly), or from a plain Lyapunov solve when the
+//! bound is zero or tiny, and finally the direct, scale-invariant check with the true `Q`:
+//! the rate returned is the one `P` itself certifies, `−½ λmax(P^{-1/2} N₀ P^{-1/2})`
+//! (`N₀` the Schur complement of `M` at `σ = 0`) minus a rounding allowance, never a
+//! tolerance on `λmax(M)`, whose size depends on the arbitrary scale of `P`.
 //!
 //! Different segments get their own `P_i`, but share `σ` and the multiplier (the
 //! constraints are on the stacked norms). The reported rate is the worst segment's.
 
 use crate::error::Result;
 use crate::model::{UncertaintyBound, UncertaintyClass};
-use crate::stability::hinf::{component_lmi_max_eigenvalue, component_peak, component_riccati, sym2_eigenvalues};
+use crate::stability::hinf::{component_peak, component_riccati, sym2_eigenvalues};
 use crate::stability::{Certificate, Certifier, Failure, Method, Multiplier, SegmentLoop, Slack};
 
 /// Grid points of the multiplier search before golden-section refinement.
 const GRID: usize = 17;
 /// Bisection steps on σ.
 const BISECT: usize = 52;
+/// Golden-section steps of the per-segment scale search in [`certified_sigma`].
+const SCALE_STEPS: usize = 60;
 
 /// How the multiplier parameter `m ∈ [0, 1]` maps to the weights `(q1, q2)`.
+///
+/// The weights are kept **normalised**: `s = max(η1, η2)` and `e_j = (η_j/s)² ≤ 1`, so the
+/// true weights are `s²·q(m)` and the true peak is `s·peak(q(m))` (the H∞ norm is
+/// homogeneous in `E`). Squaring the raw η's overflows for `η ≳ 1e154` (and `0·∞ = NaN`)
+/// and underflows for `η ≲ 1e-154`; the normalised form keeps every η finite and exact.
 #[derive(Debug, Clone, Copy)]
 struct Weights {
     class: UncertaintyClass,
     e1: f64,
     e2: f64,
+    s: f64,
 }
 
 impl Weights {
     fn new(bound: &UncertaintyBound) -> Self {
-        let zero = bound.is_zero();
-        Weights {
-            class: bound.class(),
-            e1: if zero { 0.0 } else { bound.eta1() * bound.eta1() },
-            e2: if zero { 0.0 } else { bound.eta2() * bound.eta2() },
+        let s = bound.eta1().max(bound.eta2());
+        if bound.is_zero() || !(s > 0.0) {
+            return Weights { class: bound.class(), e1: 0.0, e2: 0.0, s: 0.0 };
         }
+        Weights { class: bound.class(), e1: (bound.eta1() / s).powi(2), e2: (bound.eta2() / s).powi(2), s }
     }
 
     /// Range of `m` searched, or `None` when a single value is optimal.
@@ -76,7 +86,8 @@ impl Weights {
         if self.e1 == 0.0 { 0.0 } else { 1.0 }
     }
 
-    /// `(q1, q2)`. Both: `θ = m`. Sum: `t = m = 1/(1+ρ)`, `q = (η1²/t, η2²/(1−t))`.
+    /// Normalised `(q1, q2)` (true weights `s²·q`). Both: `θ = m`. Sum: `t = m = 1/(1+ρ)`,
+    /// `q = (η1²/t, η2²/(1−t))`.
     fn q(&self, m: f64) -> (f64, f64) {
         match self.class {
             UncertaintyClass::Both => (m * self.e1, (1.0 - m) * self.e2),
@@ -100,16 +111,26 @@ impl Weights {
     }
 }
 
-fn peak_all(loops: &[SegmentLoop], q: (f64, f64), sigma: f64) -> f64 {
-    loops.iter().map(|s| component_peak(s.a0(), s.a1(), s.b2(), q.0, q.1, sigma)).fold(0.0, f64::max)
+/// The largest true peak `s·max_i ‖E_q G_i‖∞` over the segments. A NaN peak (overflow in
+/// a weight, a non-finite plant coefficient) counts as `+∞`: infeasible, never dropped.
+fn peak_all(loops: &[SegmentLoop], w: &Weights, q: (f64, f64), sigma: f64) -> f64 {
+    let mut worst = 0.0f64;
+    for s in loops {
+        let p = component_peak(s.a0(), s.a1(), s.b2(), q.0, q.1, sigma) * w.s;
+        if p.is_nan() {
+            return f64::INFINITY;
+        }
+        worst = worst.max(p);
+    }
+    worst
 }
 
 /// Largest σ with all peaks `< 1`; if even `σ = 0` fails, `1 − peak(σ = 0) ≤ 0`, so that
 /// the function stays unimodal in the multiplier (the peak at σ = 0 is convex in it and
 /// smallest inside the feasible interval) and the search walks towards feasibility instead
 /// of facing a flat plateau.
-fn best_sigma(loops: &[SegmentLoop], q: (f64, f64)) -> f64 {
-    let p0 = peak_all(loops, q, 0.0);
+fn best_sigma(loops: &[SegmentLoop], w: &Weights, q: (f64, f64)) -> f64 {
+    let p0 = peak_all(loops, w, q, 0.0);
     if !(p0 < 1.0) {
         return if p0.is_finite() { 1.0 - p0 } else { f64::MIN };
     }
@@ -117,7 +138,7 @@ fn best_sigma(loops: &[SegmentLoop], q: (f64, f64)) -> f64 {
     let mut hi = loops.iter().map(SegmentLoop::slowest_decay).fold(f64::INFINITY, f64::min);
     for _ in 0..BISECT {
         let mid = 0.5 * (lo + hi);
-        if peak_all(loops, q, mid) < 1.0 {
+        if peak_all(loops, w, q, mid) < 1.0 {
             lo = mid;
         } else {
             hi = mid;
@@ -167,21 +188,176 @@ fn search_1d(lo: f64, hi: f64, maximise: bool, f: impl Fn(f64) -> f64) -> (f64, 
     best
 }
 
+type Mat2 = [[f64; 2]; 2];
+
+/// The generalized eigenvalue `λmax(P^{-1/2} N P^{-1/2})` for symmetric `N`
+/// and `P ≻ 0` (Cholesky `P = LLᵀ`), or `None` when `P` is not safely positive definite
+/// (`λmin/λmax ≤ 1e-12`: too ill-conditioned for the rounding allowance below to hold).
+/// Also returns `cond(P)` and `λmin(P)`.
+fn relative_max_eigenvalue(n: &Mat2, p: &Mat2) -> Option<(f64, f64, f64)> {
+    let l11 = p[0][0].sqrt();
+    if !(l11 > 0.0 && l11.is_finite()) {
+        return None;
+    }
+    let l21 = p[0][1] / l11;
+    let d = p[1][1] - l21 * l21;
+    if !(d > 0.0) {
+        return None;
+    }
+    let l22 = d.sqrt();
+    let (_, pmax) = sym2_eigenvalues(p);
+    let pmin = (l11 * l22).powi(2) / pmax;
+    if !(pmin > 1e-12 * pmax && pmax.is_finite()) {
+        return None;
+    }
+    // M = L⁻¹ N L⁻ᵀ, with L⁻¹ = [[1/l11, 0], [−l21/(l11 l22), 1/l22]].
+    let li = [[1.0 / l11, 0.0], [-l21 / (l11 * l22), 1.0 / l22]];
+    let mut ln = [[0.0; 2]; 2];
+    for i in 0..2 {
+        for j in 0..2 {
+            ln[i][j] = li[i][0] * n[0][j] + li[i][1] * n[1][j];
+        }
+    }
+    let mut m = [[0.0; 2]; 2];
+    for i in 0..2 {
+        for j in 0..2 {
+            m[i][j] = ln[i][0] * li[j][0] + ln[i][1] * li[j][1];
+        }
+    }
+    let mu = sym2_eigenvalues(&m).1;
+    mu.is_finite().then_some((mu, pmax / pmin, pmin))
+}
+
+/// The decay `σ` that `V = x_kᵀ (t·P̃) x_k` certifies for one segment, **exactly** in the
+/// sense of [`Certifier::tight`]'s docs, and the best scale `u` (`t = s·u`).
+///
+/// With `N(σ) = P Ā + ĀᵀP + Q + PBBᵀP` (the Schur complement of the S-procedure matrix
+/// `M`, so `M ⪯ 0 ⟺ N ⪯ 0`), true `Q = s²q`, `P = s·u·P̃`:
+/// `N(σ)/(s·u) = N₀ + 2σP̃` with `N₀ = P̃A + AᵀP̃ + s(q/u + u P̃BBᵀP̃)`. `N` is affine in `σ`,
+/// so the largest certified `σ` is `−λmax(P̃^{-1/2} N₀ P̃^{-1/2})/2`: scale-invariant in `P̃`,
+/// no tolerance. A rounding allowance (a generous multiple of the unit roundoff times the
+/// magnitudes that enter `N₀`, relative to `λmin(P̃)`) is subtracted so the result is on the
+/// safe side of floating point. `u` is chosen by golden section on `ln u` (`λmax` of a
+/// matrix convex in `u` is convex, so `σ(u)` is unimodal). For `q = 0` the constraints force
+/// `w ≡ 0` (a zero bound, or `Both` with a zero constant) and the `B` term is dropped: a
+/// plain Lyapunov inequality.
+fn certified_sigma(p: &Mat2, a0: f64, a1: f64, b2: f64, s: f64, q: (f64, f64)) -> (f64, f64) {
+    let (_, top) = sym2_eigenvalues(p);
+    if !(top > 0.0 && top.is_finite()) {
+        return (f64::NEG_INFINITY, 1.0);
+    }
+    let p = p.map(|r| r.map(|v| v / top));
+    let a = [[0.0, 1.0], [-a0, -a1]];
+    let pb = [p[0][1] * b2, p[1][1] * b2];
+    let mut g0 = [[0.0; 2]; 2];
+    let mut mag = [[0.0; 2]; 2];
+    for i in 0..2 {
+        for j in 0..2 {
+            let (x, y) = (p[i][0] * a[0][j] + p[i][1] * a[1][j], a[0][i] * p[0][j] + a[1][i] * p[1][j]);
+            g0[i][j] = x + y;
+            mag[i][j] = (p[i][0] * a[0][j]).abs()
+                + (p[i][1] * a[1][j]).abs()
+                + (a[0][i] * p[0][j]).abs()
+                + (a[1][i] * p[1][j]).abs();
+        }
+    }
+    let w_zero = s == 0.0 || (q.0 == 0.0 && q.1 == 0.0);
+    let eval = |u: f64| -> f64 {
+        let mut n = g0;
+        let mut m = mag;
+        if !w_zero {
+            for i in 0..2 {
+                for j in 0..2 {
+                    let qd = if i == j { [q.0, q.1][i] / u } else { 0.0 };
+                    let t = s * (qd + u * pb[i] * pb[j]);
+                    n[i][j] += t;
+                    m[i][j] += t.abs();
+                }
+            }
+        }
+        let Some((mu, cond, pmin)) = relative_max_eigenvalue(&n, &p) else { return f64::NEG_INFINITY };
+        let norm = m.iter().flatten().map(|v| v * v).sum::<f64>().sqrt();
+        let err = 64.0 * f64::EPSILON * (norm / pmin + mu.abs() * cond);
+        let sigma = -0.5 * (mu + err);
+        if sigma.is_nan() { f64::NEG_INFINITY } else { sigma }
+    };
+    if w_zero {
+        return (eval(1.0), 1.0);
+    }
+    let pbb = pb[0] * pb[0] + pb[1] * pb[1];
+    let qn = q.0.max(q.1);
+    let u0 = if pbb > 0.0 { (qn / pbb).sqrt() } else { 1.0 };
+    if !(u0 > 0.0 && u0.is_finite()) {
+        return (f64::NEG_INFINITY, 1.0);
+    }
+    let (lo, hi) = (u0.ln() - 35.0, u0.ln() + 35.0);
+    let (lu, best) = search_scale(lo, hi, |x| eval(x.exp()));
+    (best, lu.exp() / top)
+}
+
+/// Golden-section maximisation of a unimodal `f` on `[lo, hi]`; `(argmax, max)`.
+fn search_scale(lo: f64, hi: f64, f: impl Fn(f64) -> f64) -> (f64, f64) {
+    let phi = 0.5 * (5f64.sqrt() - 1.0);
+    let (mut a, mut b) = (lo, hi);
+    let (mut x1, mut x2) = (b - phi * (b - a), a + phi * (b - a));
+    let (mut f1, mut f2) = (f(x1), f(x2));
+    for _ in 0..SCALE_STEPS {
+        if f1 > f2 {
+            (b, x2, f2) = (x2, x1, f1);
+            x1 = b - phi * (b - a);
+            f1 = f(x1);
+        } else {
+            (a, x1, f1) = (x1, x2, f2);
+            x2 = a + phi * (b - a);
+            f2 = f(x2);
+        }
+    }
+    if f1 > f2 { (x1, f1) } else { (x2, f2) }
+}
+
+/// `L` with `LĀ + ĀᵀL = −I` (`Ā = A + σI`, Hurwitz): the Lyapunov candidate for `P̃`,
+/// exact for a zero bound and near-optimal for tiny ones, where the Riccati solve from the
+/// Hamiltonian is dominated by rounding (its off-diagonal blocks vanish).
+fn lyapunov_candidate(a0: f64, a1: f64, sigma: f64) -> Option<Mat2> {
+    // Ā = [[a, b], [c, d]], L = [[x, y], [y, z]]:
+    // 2(a x + c y) = −1,  b x + (a + d) y + c z = 0,  2(b y + d z) = −1.
+    let (a, b, c, d) = (sigma, 1.0, -a0, sigma - a1);
+    let m = nalgebra::Matrix3::new(2.0 * a, 2.0 * c, 0.0, b, a + d, c, 0.0, 2.0 * b, 2.0 * d);
+    let x = m.lu().solve(&nalgebra::Vector3::new(-1.0, 0.0, -1.0))?;
+    let l = [[x[0], x[1]], [x[1], x[2]]];
+    l.iter().flatten().all(|v| v.is_finite()).then_some(l)
+}
+
 impl Certifier {
     /// The tight certificate (MODEL.md §5; see the `tight` module docs for the derivation):
     /// the largest `σ` such that `V = Σ x_kᵀ P_i x_k` decays as `V̇ ≤ −2σV` under every
-    /// admissible `Δh`, the multiplier, and `P_i` per segment, verified directly
-    /// (`λmax(M) ≤ 0` up to rounding) before it is returned. `rate = 2σ`.
+    /// admissible `Δh`, the multiplier, and `P_i` per segment, verified directly before it
+    /// is returned. `rate = 2σ`.
+    ///
+    /// # Verification
+    ///
+    /// The returned rate is the one the returned `P_i` **provably** give, computed from
+    /// them, not the bisection's `σ`: per segment, `σ_i = −½ λmax(P^{-1/2} N₀ P^{-1/2})`
+    /// minus a rounding allowance, where `N₀` is the Schur complement of the S-procedure
+    /// matrix at `σ = 0` (it is affine in `σ`). This is invariant under scaling `P`, so a
+    /// `P` that is tiny (a zero or tiny bound, or a segment much better damped than the
+    /// worst one) can no longer pass on an absolute tolerance: the old check,
+    /// `λmax(M) ≤ 1e-10·scale`, accepted `P ~ 1e-14` whose `V` grew. Candidates per
+    /// segment: the Riccati solution with weights inflated relative to **that** segment's
+    /// own peak, and the Lyapunov solution `LĀ + ĀᵀL = −I`; each is rescaled optimally and
+    /// the best kept. The rate reported is `min_i σ_i`, capped at the backed-off bisection
+    /// `σ` (`σ*·(1 − 10⁻⁴)` normally, larger back-offs only when that does not verify).
     ///
     /// When no certificate exists, `failure` says why: a nominally unstable segment, or an
     /// uncertainty too large, with the largest scale `s` such that `(sη1, sη2)` would still
-    /// certify (`s = 1/min_mult max_i ‖E G_i‖∞` at `σ = 0`).
+    /// certify (`s = 1/min_mult max_i ‖E G_i‖∞` at `σ = 0`, finite for every finite η:
+    /// the weights are normalised by `max(η1, η2)` so `η²` never overflows).
     ///
     /// # Errors
-    /// None at present: a failed eigen-decomposition or Riccati solve is retried with a
-    /// larger back-off on σ and, if it keeps failing, reported as
-    /// [`Failure::VerificationFailed`] inside an uncertified certificate. The `Result` is kept
-    /// so a future solver can report [`Error::NoConvergence`](crate::Error::NoConvergence).
+    /// None at present: when no candidate verifies (should not happen), the result is
+    /// [`Failure::VerificationFailed`] inside an uncertified certificate, carrying the
+    /// largest relative eigenvalue `−2σ_i` found. The `Result` is kept so a future solver
+    /// can report [`Error::NoConvergence`](crate::Error::NoConvergence).
     pub fn tight(&self) -> Result<Certificate> {
         let mut cert = self.blank(Method::Tight);
         if let Some(f) = self.nominal_failure() {
@@ -191,86 +367,116 @@ impl Certifier {
         let loops: Vec<SegmentLoop> = self.loops().map(|(_, s)| s).collect();
         let w = Weights::new(&self.bound);
         let (m, sigma) = match w.range() {
-            None => (w.fixed(), best_sigma(&loops, w.q(w.fixed()))),
-            Some((lo, hi)) => search_1d(lo, hi, true, |m| best_sigma(&loops, w.q(m))),
+            None => (w.fixed(), best_sigma(&loops, &w, w.q(w.fixed()))),
+            Some((lo, hi)) => search_1d(lo, hi, true, |m| best_sigma(&loops, &w, w.q(m))),
         };
         if sigma <= 0.0 {
             cert.failure = Some(Failure::UncertaintyTooLarge { max_eta_scale: Some(self.max_eta_scale(&loops, &w)) });
             return Ok(cert);
         }
         let q = w.q(m);
-        let mut last_eig = f64::NAN;
+        cert.multiplier = w.multiplier(m);
+        let mut best: Option<(f64, Vec<Mat2>, Vec<f64>)> = None;
         for backoff in [1e-4, 1e-3, 1e-2, 1e-1] {
             let sc = sigma * (1.0 - backoff);
-            for delta in [1e-6, 1e-8, 1e-4] {
-                let base =
-                    if q.0.max(q.1) > 0.0 { q.0.max(q.1) } else { 0.25 / peak_all(&loops, (1.0, 1.0), sc).powi(2) };
-                let qr = (q.0 * (1.0 + delta) + delta * base, q.1 * (1.0 + delta) + delta * base);
-                if !(peak_all(&loops, qr, sc) < 1.0) {
-                    continue;
-                }
-                match self.verified_matrices(&loops, q, qr, sc)? {
-                    Ok((ps, slacks)) => {
-                        cert.certified = true;
-                        cert.rate = 2.0 * sc;
-                        cert.lyapunov = self.spread(&ps);
-                        cert.multiplier = w.multiplier(m);
-                        cert.slacks = slacks;
-                        return Ok(cert);
-                    }
-                    Err(eig) => last_eig = eig,
-                }
+            let (rate_sigma, ps, per_seg) = self.verified_matrices(&loops, &w, q, sc);
+            if best.as_ref().is_none_or(|b| rate_sigma > b.0) {
+                best = Some((rate_sigma, ps, per_seg));
+            }
+            if rate_sigma >= sc {
+                break;
             }
         }
-        cert.multiplier = w.multiplier(m);
-        cert.failure = Some(Failure::VerificationFailed { max_eigenvalue: last_eig });
+        let Some((rate_sigma, ps, per_seg)) = best else { unreachable!("at least one back-off is tried") };
+        if !(rate_sigma > 0.0) {
+            cert.failure = Some(Failure::VerificationFailed { max_eigenvalue: -2.0 * rate_sigma });
+            return Ok(cert);
+        }
+        cert.certified = true;
+        cert.rate = 2.0 * rate_sigma;
+        cert.lyapunov = self.spread(&ps);
+        for (g, (s, p)) in loops.iter().zip(&ps).enumerate() {
+            let seg = self.distinct[g];
+            let (pmin, pmax) = sym2_eigenvalues(p);
+            cert.slacks.push(Slack {
+                name: format!("-lambda_max(P^-1/2 N P^-1/2) seg {seg}"),
+                value: 2.0 * (per_seg[g] - rate_sigma),
+            });
+            cert.slacks.push(Slack { name: format!("lambda_min(P)/lambda_max(P) seg {seg}"), value: pmin / pmax });
+            let peak = component_peak(s.a0(), s.a1(), s.b2(), q.0, q.1, rate_sigma) * w.s;
+            cert.slacks.push(Slack { name: format!("1 - Hinf peak seg {seg}"), value: 1.0 - peak });
+        }
         Ok(cert)
     }
 
-    /// `P_i` from the Riccati equation with inflated weights `qr`, verified against the
-    /// true weights `q`. `Ok(Err(λ))` when verification fails with largest eigenvalue `λ`.
-    #[allow(clippy::type_complexity)]
+    /// Per segment, the best verified candidate `P_i` at the bisection's `sigma` (see
+    /// [`Certifier::tight`]): returns `(min(σ_min, sigma), P_i, σ_i)`, `σ_i` being what
+    /// each `P_i` certifies exactly (`−∞` when no candidate is positive definite).
     fn verified_matrices(
         &self,
         loops: &[SegmentLoop],
+        w: &Weights,
         q: (f64, f64),
-        qr: (f64, f64),
         sigma: f64,
-    ) -> Result<std::result::Result<(Vec<[[f64; 2]; 2]>, Vec<Slack>), f64>> {
+    ) -> (f64, Vec<Mat2>, Vec<f64>) {
         let mut ps = Vec::with_capacity(loops.len());
-        let mut slacks = Vec::new();
-        for (g, s) in loops.iter().enumerate() {
-            let seg = self.distinct[g];
+        let mut per_seg = Vec::with_capacity(loops.len());
+        for s in loops {
             let (a0, a1, b2) = (s.a0(), s.a1(), s.b2());
-            let p = match component_riccati(a0, a1, b2, qr.0, qr.1, sigma) {
-                Ok(p) => p,
-                Err(_) => return Ok(Err(f64::NAN)),
-            };
-            let eig = component_lmi_max_eigenvalue(&p, a0, a1, b2, q.0, q.1, sigma);
-            let (pmin, pmax) = sym2_eigenvalues(&p);
-            let scale = 1.0 + pmax * (a0.abs() + a1.abs() + 2.0 * sigma + b2) + q.0 + q.1;
-            if !(eig <= 1e-10 * scale && pmin > 0.0) {
-                return Ok(Err(eig));
+            let mut cands: Vec<Mat2> = lyapunov_candidate(a0, a1, sigma).into_iter().collect();
+            if w.s > 0.0 && q.0.max(q.1) > 0.0 {
+                // Riccati for P̃ = P/s: weights s·q_r and input b2·√s. Regularise relative to
+                // this segment's own peak with unit weights, not the worst segment's.
+                let unit = component_peak(a0, a1, b2, 1.0, 1.0, sigma) * w.s;
+                let base = (q.0.max(q.1)).max(if unit > 0.0 { 0.25 / (unit * unit) } else { 0.0 });
+                let bs = b2 * w.s.sqrt();
+                for delta in [1e-6, 1e-8, 1e-4] {
+                    let qr = (q.0 * (1.0 + delta) + delta * base, q.1 * (1.0 + delta) + delta * base);
+                    let pk = component_peak(a0, a1, b2, qr.0, qr.1, sigma) * w.s;
+                    if !(pk < 1.0) {
+                        continue;
+                    }
+                    if let Ok(p) = component_riccati(a0, a1, bs, w.s * qr.0, w.s * qr.1, sigma) {
+                        cands.push(p);
+                    }
+                }
             }
-            slacks.push(Slack { name: format!("-lambda_max(LMI) seg {seg}"), value: -eig });
-            slacks.push(Slack { name: format!("lambda_min(P) seg {seg}"), value: pmin });
-            slacks.push(Slack {
-                name: format!("1 - Hinf peak seg {seg}"),
-                value: 1.0 - component_peak(a0, a1, b2, q.0, q.1, sigma),
-            });
-            ps.push(p);
+            let mut best = (f64::NEG_INFINITY, [[0.0; 2]; 2]);
+            for p in &cands {
+                let (sg, u) = certified_sigma(p, a0, a1, b2, w.s, q);
+                if sg > best.0 {
+                    // Store P = s·u·P̃ (the S-procedure normalisation, `w` weight 1) when
+                    // representable; otherwise drop the common factor `s` (it is shared by
+                    // all segments, and a common positive factor on V certifies the same rate).
+                    let t = if w.s > 0.0 && (w.s * u).is_normal() && (w.s * u) < 1e250 { w.s * u } else { u };
+                    let scaled = p.map(|r| r.map(|v| v * t));
+                    let scaled = if scaled.iter().flatten().all(|v| v.is_finite()) && sym2_eigenvalues(&scaled).0 > 0.0
+                    {
+                        scaled
+                    } else {
+                        p.map(|r| r.map(|v| v * u))
+                    };
+                    best = (sg, scaled);
+                }
+            }
+            per_seg.push(best.0);
+            ps.push(best.1);
         }
-        Ok(Ok((ps, slacks)))
+        let worst = per_seg.iter().copied().fold(f64::INFINITY, f64::min);
+        (worst.min(sigma), ps, per_seg)
     }
 
     /// `sup s` such that `(sη1, sη2)` certifies: `1 / min_m max_i ‖E_m G_i‖∞` at `σ = 0`.
     fn max_eta_scale(&self, loops: &[SegmentLoop], w: &Weights) -> f64 {
-        let peak = |m: f64| peak_all(loops, w.q(m), 0.0);
+        // Normalised peaks (without the factor s), so nothing overflows: the true peak is
+        // s·p and the scale 1/(s·p) is computed as (1/p)/s.
+        let unit = Weights { s: 1.0, ..*w };
+        let peak = |m: f64| peak_all(loops, &unit, w.q(m), 0.0);
         let p = match w.range() {
             None => peak(w.fixed()),
             Some((lo, hi)) => search_1d(lo, hi, false, peak).1,
         };
-        if p > 0.0 { 1.0 / p } else { f64::INFINITY }
+        if p > 0.0 && w.s > 0.0 { (1.0 / p) / w.s } else { f64::INFINITY }
     }
 
     /// The largest factor `s` such that the tight check certifies `(s·η1, s·η2)` (same
