@@ -184,3 +184,34 @@ fn corrected_search_is_at_least_as_good_as_fixed_quarter_split() {
         })
         .unwrap();
 }
+
+/// Reviewer's repro: for large η the LP's tolerance grows with the row magnitudes and it
+/// reported `t > 0` at infeasible points, so `corrected()` claimed a max scale of
+/// 0.99999999907 while 0.5, 0.1 and 1e-3 all fail. The reported scale must itself certify
+/// (exact re-evaluation by `corrected()` / `corrected_at`), and it can never exceed the
+/// necessary condition of MODEL.md §4: `EI* + c*K1 > 2η1/l` and `b + c*K2 > 2η2/l`.
+#[test]
+fn corrected_max_scale_for_large_eta_certifies_and_respects_the_necessary_bound() {
+    let arm = Arm::paper(2).unwrap();
+    let seg = arm.segments()[0];
+    let (k1, k2) = (20.0, 8.0);
+    for (eta1, eta2) in [(1e6, 3e5), (1e4, 3e3), (1e8, 1e8)] {
+        let bound = UncertaintyBound::both(eta1, eta2).unwrap();
+        let c = Certifier::with_bound(&arm, k1, k2, bound).unwrap();
+        let cert = c.corrected();
+        assert!(!cert.certified);
+        let Some(Failure::UncertaintyTooLarge { max_eta_scale: Some(s) }) = cert.failure else {
+            panic!("expected UncertaintyTooLarge, got {:?}", cert.failure);
+        };
+        let stiff = seg.effective_stiffness() + seg.input_gain() * k1;
+        let damp = seg.damping() + seg.input_gain() * k2;
+        let necessary = (stiff * seg.length() / (2.0 * eta1)).min(damp * seg.length() / (2.0 * eta2));
+        assert!(s > 0.0 && s < necessary, "({eta1:e}, {eta2:e}): {s} vs necessary {necessary}");
+        // Not uselessly small either: the C = 0 reduction is nearly attainable.
+        assert!(s > 0.5 * necessary, "({eta1:e}, {eta2:e}): {s} vs necessary {necessary}");
+        let at = c.rebound(UncertaintyBound::both(s * eta1, s * eta2).unwrap()).corrected();
+        assert!(at.is_guarantee(), "({eta1:e}, {eta2:e}) at scale {s}: {:?}", at.failure);
+        let again = c.rebound(at.bound).corrected_at(at.paper.unwrap());
+        assert!(again.certified && again.slacks.iter().all(|x| x.value > 0.0));
+    }
+}

@@ -258,18 +258,31 @@ impl Certifier {
         cert
     }
 
-    /// The largest `s ≤ 1` such that the corrected conditions hold for `(sη1, sη2)` with some
-    /// `ε` on the search grid (bisection; feasibility is monotone in `s` because every η term
-    /// enters (29′)–(30′) with a negative sign).
+    /// The largest `s ≤ 1` (bisection) such that [`Certifier::corrected`] certifies
+    /// `(sη1, sη2)`.
+    ///
+    /// Each candidate `s` is accepted only if the LP witness for some `ε` of the
+    /// `corrected()` grid (`ε = 1/4` and 13 points on `10^[-4, 4]`), **re-evaluated exactly**
+    /// with [`Certifier::corrected_at`], certifies. Trusting the LP's `t > 0` alone is not
+    /// enough: its feasibility tolerance scales with the largest row entry, so for large η
+    /// (rows ~ 1e6) infeasible points passed and a scale of ≈ 1 was reported where only
+    /// ≈ 1e-6 certifies. Feasibility is monotone in `s` (every η term enters (29′)–(30′)
+    /// with a negative sign); the bisection only moves `lo` to points that passed, so the
+    /// returned scale itself certifies.
     fn corrected_max_scale(&self) -> f64 {
+        // The same points `corrected()` evaluates first (same arithmetic), so a scale accepted
+        // here is one `corrected()` certifies.
+        let (lo, hi, n) = (-4.0, 4.0, 13);
+        let step = (hi - lo) / (n - 1) as f64;
+        let grid: Vec<f64> = std::iter::once(0.25f64.log10()).chain((0..n).map(|k| lo + k as f64 * step)).collect();
         let feasible = |s: f64| {
             let Ok(b) = UncertaintyBound::new(self.bound.class(), s * self.bound.eta1(), s * self.bound.eta2()) else {
                 return false;
             };
             let c = self.rebound(b);
-            (-4..=4).any(|k| {
-                let eps = 10f64.powf(0.5 * k as f64);
-                max_min_slack(&c.corrected_rows(eps, 0.0), &[]).is_some_and(|o| o.t > 0.0)
+            grid.iter().any(|&le| {
+                let eps = 10f64.powf(le);
+                c.corrected_from(eps, c.corrected_best_at(eps)).certified
             })
         };
         let (mut lo, mut hi) = (0.0, 1.0);
