@@ -189,13 +189,14 @@ fn corrected_search_is_at_least_as_good_as_fixed_quarter_split() {
 /// reported `t > 0` at infeasible points, so `corrected()` claimed a max scale of
 /// 0.99999999907 while 0.5, 0.1 and 1e-3 all fail. The reported scale must itself certify
 /// (exact re-evaluation by `corrected()` / `corrected_at`), and it can never exceed the
-/// necessary condition of MODEL.md §4: `EI* + c*K1 > 2η1/l` and `b + c*K2 > 2η2/l`.
+/// necessary condition of MODEL.md §4: `EI* + c*K1 > 2η1/l` and `b + c*K2 > 2η2/l`. (At
+/// η ~ 1e10 a bisection on [0, 1] with absolute resolution 1e-9 also reported 0.)
 #[test]
 fn corrected_max_scale_for_large_eta_certifies_and_respects_the_necessary_bound() {
     let arm = Arm::paper(2).unwrap();
     let seg = arm.segments()[0];
     let (k1, k2) = (20.0, 8.0);
-    for (eta1, eta2) in [(1e6, 3e5), (1e4, 3e3), (1e8, 1e8)] {
+    for (eta1, eta2) in [(1e6, 3e5), (1e4, 3e3), (1e8, 1e8), (1e10, 3e9)] {
         let bound = UncertaintyBound::both(eta1, eta2).unwrap();
         let c = Certifier::with_bound(&arm, k1, k2, bound).unwrap();
         let cert = c.corrected();

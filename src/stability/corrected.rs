@@ -267,8 +267,9 @@ impl Certifier {
     /// enough: its feasibility tolerance scales with the largest row entry, so for large η
     /// (rows ~ 1e6) infeasible points passed and a scale of ≈ 1 was reported where only
     /// ≈ 1e-6 certifies. Feasibility is monotone in `s` (every η term enters (29′)–(30′)
-    /// with a negative sign); the bisection only moves `lo` to points that passed, so the
-    /// returned scale itself certifies.
+    /// with a negative sign); the bracket is found geometrically (factors of 4 down from 1)
+    /// and refined by bisection to about 1e-9 relative, and `lo` only ever moves to points
+    /// that passed, so the returned scale itself certifies.
     fn corrected_max_scale(&self) -> f64 {
         // The same points `corrected()` evaluates first (same arithmetic), so a scale accepted
         // here is one `corrected()` certifies.
@@ -285,11 +286,21 @@ impl Certifier {
                 c.corrected_from(eps, c.corrected_best_at(eps)).certified
             })
         };
-        let (mut lo, mut hi) = (0.0, 1.0);
-        if !feasible(lo) {
+        if !feasible(0.0) {
             return 0.0;
         }
-        for _ in 0..30 {
+        // Bracket geometrically first (the boundary can be ~1e-10 for large η, below the
+        // absolute resolution of a bisection on [0, 1]), then bisect to 1e-9 relative.
+        let mut hi = 1.0;
+        let mut lo = 0.25;
+        while !feasible(lo) {
+            hi = lo;
+            lo *= 0.25;
+            if lo < 1e-300 {
+                return 0.0;
+            }
+        }
+        for _ in 0..32 {
             let mid = 0.5 * (lo + hi);
             if feasible(mid) {
                 lo = mid;
