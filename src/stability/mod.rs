@@ -185,9 +185,13 @@ pub enum Failure {
     },
     /// The given `(α, β, γ[, ε])` violate the (printed or corrected) conditions.
     ConditionsViolated,
-    /// The numerically found `P` failed the direct LMI check (should not happen).
+    /// No numerically found `P` verified a positive rate (should not happen for ordinary
+    /// plants; possible for extremely stiff loops where `P` is too ill-conditioned to verify
+    /// in double precision).
     VerificationFailed {
-        /// Largest eigenvalue of the S-procedure matrix found.
+        /// For the tight check: the smallest `λmax(P^{-1/2} N P^{-1/2})` at `σ = 0` over the
+        /// candidates tried, i.e. `−2·` the best rate found (relative to `P`, so
+        /// independent of its scale; `+∞` when no candidate was positive definite).
         max_eigenvalue: f64,
     },
 }
