@@ -476,3 +476,24 @@ fn fixed_step_dop853_outputs_between_steps_are_as_accurate_as_its_steps() {
     }
     assert!(worst < 1e-7, "worst error {worst:e}");
 }
+
+#[test]
+fn native_dopri5_spends_no_more_work_than_an_independent_implementation() {
+    // Same method, same tolerances, two implementations: the native step-size controller
+    // must not waste attempts. A rounding in the step actually taken was once mistaken for
+    // a cut at t_stop, so the step could not shrink: 26 rejections instead of 1 and 15%
+    // more evaluations than ode_solvers on fig5-bench.
+    let (arm, pd) = fig5_loop();
+    let h = SineViscous::new(-0.3, -0.1).unwrap();
+    let mut evals = Vec::new();
+    for mut integ in [
+        Box::new(ExplicitRk::dopri5(1e-6, 1e-9).unwrap()) as Box<dyn Integrator>,
+        Box::new(OdeSolversDopri5::new(1e-6, 1e-9).unwrap()),
+    ] {
+        let mut sys = ClosedLoop::new(&arm, &h, &pd).unwrap();
+        integrate_to(&mut *integ, &mut sys, 0.0, &[0.0; 8], 10.0);
+        eprintln!("{}: {:?}", integ.name(), integ.stats());
+        evals.push(integ.stats().rhs_evals);
+    }
+    assert!(evals[0] as f64 <= 1.05 * evals[1] as f64, "native {} vs ode_solvers {} evaluations", evals[0], evals[1]);
+}

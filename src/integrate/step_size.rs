@@ -179,6 +179,8 @@ pub(crate) struct StepSizer {
     /// The step size the next attempt will try (0 until the first step is chosen).
     pub h: f64,
     after_reject: bool,
+    /// The last attempt was shortened to end on `t_stop`.
+    clipped: bool,
     attempts: u64,
 }
 
@@ -201,7 +203,12 @@ impl StepSizer {
         if self.attempts > control.max_steps {
             return Err(IntegrationError { t, kind: FailureKind::StepLimit { max_steps: control.max_steps } });
         }
-        let (h, t_new) = fixed_step(t, self.h.min(control.max_step), t_stop)?;
+        let nominal = self.h.min(control.max_step);
+        let (h, t_new) = fixed_step(t, nominal, t_stop)?;
+        // Not `h < self.h`: h is t_new − t as represented, a rounding below nominal
+        // anywhere, and mistaking that for a cut would stop the step from ever shrinking
+        // (fig5-bench went from 1 to 26 rejections that way).
+        self.clipped = t_new == t_stop && h < nominal;
         if h <= 10.0 * f64::EPSILON * t.abs().max(1e-300) {
             return Err(IntegrationError { t, kind: FailureKind::StepSizeUnderflow { h } });
         }
@@ -214,7 +221,7 @@ impl StepSizer {
         let factor = control.factor(norm, q, self.after_reject);
         self.after_reject = false;
         // A step cut short by t_stop says nothing about the step size to try next.
-        self.h = if h >= self.h { h * factor } else { self.h.max(h * factor) };
+        self.h = if self.clipped { self.h.max(h * factor) } else { h * factor };
     }
 
     /// After a rejected attempt of size `h` with scaled error `norm > 1`; a non-finite
