@@ -31,7 +31,7 @@ use crate::control::Controller;
 use crate::error::{Error, IntegrationError, Result, require_finite, require_non_negative, require_positive};
 use crate::integrate::{ExplicitRk, Integrator, OdeSystem};
 use crate::model::{Arm, ArmState, HModel};
-use crate::sim::{Grid, Trajectory};
+use crate::sim::{Grid, SampleClock, Trajectory};
 
 /// How the controller gets `κ̇` (step 2 of the module docs).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -414,12 +414,12 @@ struct Loop<'r, 'a> {
 }
 
 impl Loop<'_, '_> {
-    /// Records every output time `< t_limit` (or `≤` when `inclusive`) reached so far.
-    fn emit_until(&mut self, sys: &LaggedPlant<'_>, t_limit: f64, inclusive: bool, buf: &mut [f64]) {
+    /// Records every output time `≤ t_limit` reached so far.
+    fn emit_until(&mut self, sys: &LaggedPlant<'_>, t_limit: f64, buf: &mut [f64]) {
         let n2 = sys.n2();
         let t_now = self.integrator.t();
         while let Some(t) = self.out.time(self.next_out) {
-            if !(t < t_limit || (inclusive && t == t_limit)) || t > t_now {
+            if t > t_limit || t > t_now {
                 break;
             }
             if t == t_now {
@@ -445,9 +445,10 @@ impl Loop<'_, '_> {
         let arm = sys.arm;
         let mut sensors = Measurement::new(n2, config.seed);
         let mut buf = vec![0.0; y.len()];
+        let clock = SampleClock::new(t0, config.sample_period, t_end);
         let mut k = 0u64;
         loop {
-            let t_sample = t0 + k as f64 * config.sample_period;
+            let t_sample = clock.instant(k);
             sensors.update(config, arm, &y[..n2], &y[n2..2 * n2]);
             law.torque(t_sample, &sensors.kappa, &sensors.rate, &mut sys.command);
             if let Some(limit) = config.torque_limit {
@@ -463,28 +464,17 @@ impl Loop<'_, '_> {
             });
             // The command jumps at a sample: restart the integrator there.
             self.integrator.init(sys, t_sample, y)?;
-            self.emit_until(sys, t_sample, true, &mut buf);
+            self.emit_until(sys, t_sample, &mut buf);
             k += 1;
-            // As in `Simulation`'s sampled loop: a sample instant within eps of t_end is
-            // t_end, and output times within eps of the next sample belong to it (both
-            // grids are t0 + k·Δ and may differ in the last bit; a step asked to cover that
-            // sliver would underflow).
-            let eps = 1e-9 * config.sample_period;
-            let t_next = t0 + k as f64 * config.sample_period;
-            let t_next = if t_next >= t_end - eps { t_end } else { t_next };
+            let t_next = clock.interval_end(k);
             while self.integrator.t() < t_next {
-                let mut stop = t_next;
-                if !self.integrator.has_dense_output() {
-                    if let Some(t) = self.out.time(self.next_out).filter(|&t| t < t_next - eps) {
-                        stop = stop.min(t);
-                    }
-                }
-                self.integrator.step(sys, stop)?;
-                if t_next == t_end {
-                    self.emit_until(sys, self.integrator.t(), true, &mut buf);
+                let stop = if self.integrator.has_dense_output() {
+                    t_next
                 } else {
-                    self.emit_until(sys, self.integrator.t().min(t_next - eps), true, &mut buf);
-                }
+                    self.out.step_end(self.next_out, t_next, clock.eps)
+                };
+                self.integrator.step(sys, stop)?;
+                self.emit_until(sys, clock.emit_limit(self.integrator.t(), t_next), &mut buf);
             }
             if t_next >= t_end {
                 return Ok(());

@@ -3,7 +3,7 @@
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 
-use crate::control::{Controller, LinearLaw};
+use crate::control::{Controller, LinearLaw, pd_torque};
 use crate::error::{Error, IntegrationError, Result, require_finite, require_positive};
 use crate::integrate::{ExplicitRk, Integrator, OdeSystem, Stats};
 use crate::model::{Arm, ArmState, Componentwise, HModel, SIN_BLOCK, sin_block, sine_viscous};
@@ -148,7 +148,7 @@ fn fused_rhs<'c>(seg: impl Fn(usize) -> &'c SegmentCoefficients, f: &Fused<'_>, 
         let (kappa, dkappa, dpos, dvel) = (&kappa[..n2], &dkappa[..n2], &mut dpos[..n2], &mut dvel[..n2]);
         let (k1, k2, target) = (law.k1, law.k2, law.target);
         let component = |k: usize, kap: f64, dk: f64, h: f64| {
-            let tau = torque(-k1 * (kap - target[k]) - k2 * dk, k);
+            let tau = torque(pd_torque(k1, k2, kap, target[k], dk), k);
             (dk, seg(k).accel(tau, h, dk, kap))
         };
         let blocks = n2 / B * B;
@@ -513,6 +513,51 @@ impl Grid {
     pub(crate) fn time(&self, k: usize) -> Option<f64> {
         (k < self.count).then(|| if k + 1 == self.count { self.t_end } else { self.t0 + k as f64 * self.dt })
     }
+
+    /// Where a step of an integrator without dense output must end at the latest on its way
+    /// to `limit`: output time `k`, unless that lies within `eps` of `limit` (it is emitted
+    /// at `limit`; a step asked to cover the sliver between them would underflow).
+    pub(crate) fn step_end(&self, k: usize, limit: f64, eps: f64) -> f64 {
+        self.time(k).filter(|&t| t < limit - eps).map_or(limit, |t| t.min(limit))
+    }
+}
+
+/// The sample instants `t0 + kT` of a discrete-time law on `[t0, t_end]` (shared with the
+/// platform emulation's loop). Sample instants and output times are both computed as
+/// `t0 + k·Δ` and may differ in the last bit where they are meant to be equal; `eps`
+/// reconciles them.
+pub(crate) struct SampleClock {
+    t0: f64,
+    period: f64,
+    t_end: f64,
+    /// Times within this distance of a sample instant count as that instant.
+    pub(crate) eps: f64,
+}
+
+impl SampleClock {
+    pub(crate) fn new(t0: f64, period: f64, t_end: f64) -> Self {
+        SampleClock { t0, period, t_end, eps: 1e-9 * period }
+    }
+
+    /// Sample instant `k`.
+    pub(crate) fn instant(&self, k: u64) -> f64 {
+        self.t0 + k as f64 * self.period
+    }
+
+    /// Where the interval ending at sample `k` ends: instant `k`, or `t_end` once instant
+    /// `k` reaches to within `eps` of it (3·0.3 = 0.8999999999999999 would otherwise leave
+    /// a final step of 1e-16 s that no integrator can take).
+    pub(crate) fn interval_end(&self, k: u64) -> f64 {
+        let t = self.instant(k);
+        if t >= self.t_end - self.eps { self.t_end } else { t }
+    }
+
+    /// The output times to emit after a step reaching `t` in the interval ending at
+    /// `t_next`: every one up to `t`, except those within `eps` of the next sample, which
+    /// are emitted after its update.
+    pub(crate) fn emit_limit(&self, t: f64, t_next: f64) -> f64 {
+        if t_next == self.t_end { t } else { t.min(t_next - self.eps) }
+    }
 }
 
 struct Run<'r, 'a> {
@@ -534,12 +579,11 @@ impl Run<'_, '_> {
         }
     }
 
-    /// Emits every output time `< t_limit` (or `≤` when `inclusive`) inside the last step.
-    fn emit_until(&mut self, sys: &ClosedLoop<'_>, t_limit: f64, inclusive: bool, y: &mut [f64], tau: &mut [f64]) {
+    /// Emits every output time `≤ t_limit` inside the last step.
+    fn emit_until(&mut self, sys: &ClosedLoop<'_>, t_limit: f64, y: &mut [f64], tau: &mut [f64]) {
         let t_now = self.integrator.t();
         while let Some(t) = self.grid.time(self.next_out) {
-            let due = if inclusive { t <= t_limit } else { t < t_limit };
-            if !due {
+            if t > t_limit {
                 break;
             }
             if t >= t_now {
@@ -555,28 +599,20 @@ impl Run<'_, '_> {
     }
 
     /// Where the next step must end at the latest: `limit`, or the next output time for an
-    /// integrator without dense output. Output times within `eps` of `limit` are left to
-    /// `limit` itself (they are emitted there), so no step is ever asked to cover a sliver
-    /// that rounding made of two times meant to be equal.
+    /// integrator without dense output (see [`Grid::step_end`]).
     fn next_stop(&self, limit: f64, eps: f64) -> f64 {
-        let mut stop = limit;
-        if !self.integrator.has_dense_output() {
-            if let Some(t) = self.grid.time(self.next_out).filter(|&t| t < limit - eps) {
-                stop = stop.min(t);
-            }
-        }
-        stop
+        if self.integrator.has_dense_output() { limit } else { self.grid.step_end(self.next_out, limit, eps) }
     }
 
     fn continuous(&mut self, sys: &mut ClosedLoop<'_>, y0: &[f64]) -> Result<(), IntegrationError> {
         let t_end = self.grid.t_end;
         self.integrator.init(sys, self.grid.t0, y0)?;
         let (mut y, mut tau) = (vec![0.0; y0.len()], vec![0.0; y0.len() / 2]);
-        self.emit_until(sys, self.grid.t0, true, &mut y, &mut tau);
+        self.emit_until(sys, self.grid.t0, &mut y, &mut tau);
         while self.integrator.t() < t_end {
             let stop = self.next_stop(t_end, 0.0);
             self.integrator.step(sys, stop)?;
-            self.emit_until(sys, self.integrator.t(), true, &mut y, &mut tau);
+            self.emit_until(sys, self.integrator.t(), &mut y, &mut tau);
         }
         Ok(())
     }
@@ -588,36 +624,24 @@ impl Run<'_, '_> {
         y0: &[f64],
         period: f64,
     ) -> Result<(), IntegrationError> {
-        let (t0, t_end) = (self.grid.t0, self.grid.t_end);
-        // Output times within this distance of a sample instant count as that instant
-        // (both grids are computed as t0 + k·Δ and may differ in the last bit).
-        let eps = 1e-9 * period;
+        let clock = SampleClock::new(self.grid.t0, period, self.grid.t_end);
         let n2 = y0.len() / 2;
         let (mut y, mut tau) = (y0.to_vec(), vec![0.0; n2]);
         let mut k = 0u64;
         loop {
-            let t_sample = t0 + k as f64 * period;
+            let t_sample = clock.instant(k);
             controller.sample(t_sample, &y[..n2], &y[n2..], sys.held_torque_mut());
             // The right-hand side jumps at a sample: restart the integrator there.
             self.integrator.init(sys, t_sample, &y)?;
-            self.emit_until(sys, t_sample + eps, true, &mut y, &mut tau);
+            self.emit_until(sys, t_sample + clock.eps, &mut y, &mut tau);
             k += 1;
-            // A last sample instant that rounds to within eps of t_end *is* t_end: stopping
-            // one ulp short would leave a step of 1e-16 s that no integrator can take.
-            let t_next = t0 + k as f64 * period;
-            let t_next = if t_next >= t_end - eps { t_end } else { t_next };
+            let t_next = clock.interval_end(k);
             while self.integrator.t() < t_next {
-                let stop = self.next_stop(t_next, eps);
+                let stop = self.next_stop(t_next, clock.eps);
                 self.integrator.step(sys, stop)?;
-                if t_next == t_end {
-                    self.emit_until(sys, self.integrator.t(), true, &mut y, &mut tau);
-                } else {
-                    // Output times up to the step's end, except those that belong to the
-                    // next sample instant (emitted after its update).
-                    self.emit_until(sys, self.integrator.t().min(t_next - eps), true, &mut y, &mut tau);
-                }
+                self.emit_until(sys, clock.emit_limit(self.integrator.t(), t_next), &mut y, &mut tau);
             }
-            if t_next >= t_end {
+            if t_next >= self.grid.t_end {
                 return Ok(());
             }
             y.copy_from_slice(self.integrator.y());

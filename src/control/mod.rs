@@ -6,6 +6,7 @@ mod pd;
 mod wrappers;
 
 pub use equilibrium::static_equilibrium;
+pub(crate) use pd::pd_torque;
 pub use pd::{Pd, PdFeedforward};
 pub use wrappers::{Sampled, Saturated};
 

@@ -74,7 +74,7 @@ impl Pd {
     fn write_torque(&self, kappa: &[f64], dkappa: &[f64], tau: &mut [f64]) {
         let (k1, k2) = (self.k1, self.k2);
         for (((t, k), dk), kd) in tau.iter_mut().zip(kappa).zip(dkappa).zip(&self.target) {
-            *t = -k1 * (k - kd) - k2 * dk;
+            *t = pd_torque(k1, k2, *k, *kd, *dk);
         }
     }
 }
@@ -156,7 +156,7 @@ impl Controller for PdFeedforward {
         let (k1, k2) = (self.pd.k1, self.pd.k2);
         let rows = tau.iter_mut().zip(kappa).zip(dkappa).zip(&self.pd.target).zip(&self.tau_d);
         for ((((t, k), dk), kd), d) in rows {
-            *t = (-k1 * (k - kd) - k2 * dk) + d;
+            *t = pd_torque(k1, k2, *k, *kd, *dk) + d;
         }
     }
 
@@ -168,4 +168,12 @@ impl Controller for PdFeedforward {
         let pd = &self.pd;
         Some(LinearLaw { k1: pd.k1, k2: pd.k2, target: &pd.target, feedforward: Some(&self.tau_d) })
     }
+}
+
+/// One component of the PD law of eq. (15), `−k1 (κ − κ_d) − k2 κ̇`: the one formula
+/// [`Pd`], [`PdFeedforward`] and the fused right-hand side of
+/// [`ClosedLoop`](crate::ClosedLoop) evaluate, so they agree bit for bit.
+#[inline(always)]
+pub(crate) fn pd_torque(k1: f64, k2: f64, kappa: f64, target: f64, dkappa: f64) -> f64 {
+    -k1 * (kappa - target) - k2 * dkappa
 }

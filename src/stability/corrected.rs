@@ -51,7 +51,7 @@
 use crate::model::{UncertaintyBound, UncertaintyClass};
 use crate::stability::lp::max_min_slack;
 use crate::stability::printed::row;
-use crate::stability::{Certificate, Certifier, Failure, Method, PaperParameters, SegmentLoop, Slack};
+use crate::stability::{Certificate, Certifier, Failure, Method, PaperParameters, SegmentLoop, Slack, golden_section};
 
 /// `δ1`, `δ2` of one segment for a fixed sign `s` of `C_i` (`|C_i| ≥ s·C_i`, equality for
 /// the right sign), so that they are linear in `x`.
@@ -230,22 +230,8 @@ impl Certifier {
             }
         }
         // Golden section around the best grid point.
-        let (mut a, mut b) = (best.0 - step, best.0 + step);
-        let phi = 0.5 * (5f64.sqrt() - 1.0);
-        let (mut x1, mut x2) = (b - phi * (b - a), a + phi * (b - a));
-        let (mut f1, mut f2) = (score(x1), score(x2));
-        for _ in 0..16 {
-            if f1 > f2 {
-                (b, x2, f2) = (x2, x1, f1);
-                x1 = b - phi * (b - a);
-                f1 = score(x1);
-            } else {
-                (a, x1, f1) = (x1, x2, f2);
-                x2 = a + phi * (b - a);
-                f2 = score(x2);
-            }
-        }
-        for (x, v) in [(x1, f1), (x2, f2)] {
+        let probes = golden_section(best.0 - step, best.0 + step, 16, |p, q| p > q, score);
+        for (x, v) in probes {
             if wins(v, best.1) {
                 best = (x, v);
             }

@@ -430,3 +430,31 @@ impl SegmentLoop {
         hinf::slowest_decay(self.a0(), self.a1())
     }
 }
+
+/// Golden-section search for the `better` end of a unimodal `f` on `[a, b]`: `steps`
+/// shrinks of the bracket by 0.618, then the two final probes `[(x1, f(x1)), (x2, f(x2))]`
+/// (the callers compare them with what they already have). Shared by the multiplier and
+/// scale searches of the tight check and the ε search of the corrected one.
+pub(crate) fn golden_section(
+    mut a: f64,
+    mut b: f64,
+    steps: usize,
+    better: impl Fn(f64, f64) -> bool,
+    f: impl Fn(f64) -> f64,
+) -> [(f64, f64); 2] {
+    let phi = 0.5 * (5f64.sqrt() - 1.0);
+    let (mut x1, mut x2) = (b - phi * (b - a), a + phi * (b - a));
+    let (mut f1, mut f2) = (f(x1), f(x2));
+    for _ in 0..steps {
+        if better(f1, f2) {
+            (b, x2, f2) = (x2, x1, f1);
+            x1 = b - phi * (b - a);
+            f1 = f(x1);
+        } else {
+            (a, x1, f1) = (x1, x2, f2);
+            x2 = a + phi * (b - a);
+            f2 = f(x2);
+        }
+    }
+    [(x1, f1), (x2, f2)]
+}

@@ -39,7 +39,7 @@
 use crate::error::Result;
 use crate::model::{UncertaintyBound, UncertaintyClass};
 use crate::stability::hinf::{component_peak, component_riccati, sym2_eigenvalues};
-use crate::stability::{Certificate, Certifier, Failure, Method, Multiplier, SegmentLoop, Slack};
+use crate::stability::{Certificate, Certifier, Failure, Method, Multiplier, SegmentLoop, Slack, golden_section};
 
 /// Grid points of the multiplier search before golden-section refinement.
 const GRID: usize = 17;
@@ -160,27 +160,9 @@ fn search_1d(lo: f64, hi: f64, maximise: bool, f: impl Fn(f64) -> f64) -> (f64, 
             best = (m, v);
         }
     }
-    let (mut a, mut b) = ((best.0 - step).max(lo), (best.0 + step).min(hi));
-    let phi = 0.5 * (5f64.sqrt() - 1.0);
-    let (mut x1, mut x2) = (b - phi * (b - a), a + phi * (b - a));
-    let (mut f1, mut f2) = (f(x1), f(x2));
+    let (a, b) = ((best.0 - step).max(lo), (best.0 + step).min(hi));
     // 0.618^34 ≈ 8e-8 of the bracket: far below what the rate tolerance needs.
-    for _ in 0..34 {
-        if better(f1, f2) {
-            b = x2;
-            x2 = x1;
-            f2 = f1;
-            x1 = b - phi * (b - a);
-            f1 = f(x1);
-        } else {
-            a = x1;
-            x1 = x2;
-            f1 = f2;
-            x2 = a + phi * (b - a);
-            f2 = f(x2);
-        }
-    }
-    for (x, v) in [(x1, f1), (x2, f2)] {
+    for (x, v) in golden_section(a, b, 34, better, &f) {
         if better(v, best.1) {
             best = (x, v);
         }
@@ -297,21 +279,7 @@ fn certified_sigma(p: &Mat2, a0: f64, a1: f64, b2: f64, s: f64, q: (f64, f64)) -
 
 /// Golden-section maximisation of a unimodal `f` on `[lo, hi]`; `(argmax, max)`.
 fn search_scale(lo: f64, hi: f64, f: impl Fn(f64) -> f64) -> (f64, f64) {
-    let phi = 0.5 * (5f64.sqrt() - 1.0);
-    let (mut a, mut b) = (lo, hi);
-    let (mut x1, mut x2) = (b - phi * (b - a), a + phi * (b - a));
-    let (mut f1, mut f2) = (f(x1), f(x2));
-    for _ in 0..SCALE_STEPS {
-        if f1 > f2 {
-            (b, x2, f2) = (x2, x1, f1);
-            x1 = b - phi * (b - a);
-            f1 = f(x1);
-        } else {
-            (a, x1, f1) = (x1, x2, f2);
-            x2 = a + phi * (b - a);
-            f2 = f(x2);
-        }
-    }
+    let [(x1, f1), (x2, f2)] = golden_section(lo, hi, SCALE_STEPS, |p, q| p > q, f);
     if f1 > f2 { (x1, f1) } else { (x2, f2) }
 }
 
