@@ -29,7 +29,7 @@ import numpy as np
 import scipy
 from scipy.integrate import solve_ivp
 
-# Default plant (MODEL.md §1) and fig5-bench controller / h-model (issue 5).
+# Default plant (docs/theory.md §1) and fig5-bench controller / h-model (issue 5).
 IP, B, C, EI, L = 0.05, 0.5, 0.8, 2.0, 0.5
 EI_STAR = EI / L - 0.5 * L * C  # 3.8
 C_STAR = L * C / EI  # 0.2

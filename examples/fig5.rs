@@ -1,5 +1,5 @@
 //! Fig. 5 of the paper: a 2-segment arm driven to `κ_θd = −π/14`, `κ_qd = −π/24` on both
-//! segments with `k1 = 20`, `k2 = 8` (MODEL.md §7, default plant, `h = 0`).
+//! segments with `k1 = 20`, `k2 = 8` (docs/theory.md §7, default plant, `h = 0`).
 //!
 //! Run with `cargo run --release --example fig5`. Pass `--caption` for the captions'
 //! `κ_qd = −π/64`, `--out DIR` to choose the output folder (default `out/fig5-text` or

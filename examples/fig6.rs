@@ -1,5 +1,5 @@
 //! Fig. 6 of the paper: the 2-segment arm of Fig. 5 with segment 2 bent the other way,
-//! `κ_1d = (−π/14, −π/24)`, `κ_2d = (+π/14, −π/24)`, `k1 = 20`, `k2 = 8` (MODEL.md §7).
+//! `κ_1d = (−π/14, −π/24)`, `κ_2d = (+π/14, −π/24)`, `k1 = 20`, `k2 = 8` (docs/theory.md §7).
 //!
 //! Run with `cargo run --release --example fig6` (`--caption` for `κ_qd = −π/64`,
 //! `--out DIR` for the output folder, default `out/fig6-text` or `out/fig6-caption`).

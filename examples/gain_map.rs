@@ -1,4 +1,4 @@
-//! The (K1, K2) gain map of the default plant (MODEL.md §1) under the sanity-case
+//! The (K1, K2) gain map of the default plant (docs/theory.md §1) under the sanity-case
 //! uncertainty `Both(η1 = 1.0, η2 = 0.3)` (or `Sum` with `--sum`): per grid point, whether
 //! the printed conditions (16)–(18) admit a witness, and the corrected and tight guaranteed
 //! V-rates.

@@ -1,4 +1,4 @@
-//! Curvatures → backbone in 3D (MODEL.md §6, the paper's Figs. 2, 3, 5, 6).
+//! Curvatures → backbone in 3D ([theory §6](crate::theory#6-kinematics), the paper's Figs. 2, 3, 5, 6).
 //!
 //! The orientation of the backbone at arc length `s` is given by two angles: `θ(s)`, the
 //! bending angle from the base axis `z`, and `q(s)`, the azimuth (the paper's Fig. 3). The
@@ -62,7 +62,7 @@ pub struct Pose {
 }
 
 impl Pose {
-    /// The unit tangent `t = (sin θ cos q, sin θ sin q, cos θ)` (MODEL.md §6).
+    /// The unit tangent `t = (sin θ cos q, sin θ sin q, cos θ)` ([theory §6](crate::theory#6-kinematics)).
     pub fn tangent(&self) -> Vector3<f64> {
         tangent(self.theta, self.q)
     }

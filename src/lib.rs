@@ -83,6 +83,7 @@ pub mod platform;
 pub mod scenario;
 pub mod sim;
 pub mod stability;
+pub mod theory;
 
 pub use error::{Error, FailureKind, IntegrationError, Result};
 pub use sim::{ClosedLoop, Simulation, Trajectory};

@@ -1,5 +1,5 @@
 //! The paper's scenarios as constructors (Section V, Figs. 5–6; Section VI, Figs. 8–9;
-//! MODEL.md §7), and the step-response summary the examples print.
+//! [theory §7](crate::theory#7-scenarios)), and the step-response summary the examples print.
 //!
 //! Each [`PaperScenario`] bundles the arm, the per-segment targets `κ_d`, the PD gains
 //! `k1`, `k2` (eq. 15), the initial state and the time span, so the examples, the tests and

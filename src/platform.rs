@@ -5,7 +5,7 @@
 //!
 //! 1. **Boundary angle sensors.** Only the orientation angles at the segment ends are
 //!    measured: the cumulative `Θ_i = Σ_{j≤i} l_j κ_θj` and `Q_i = Σ_{j≤i} l_j κ_qj`
-//!    (MODEL.md §6, θ and q continuous and piecewise linear). Each reading gets Gaussian
+//!    ([theory §6](crate::theory#6-kinematics), θ and q continuous and piecewise linear). Each reading gets Gaussian
 //!    noise of standard deviation `σ` and is then quantised to the encoder step `Δ`
 //!    (`Δ·round(x/Δ)`). The curvature is recovered as `κ_i^m = (Θ_i^m − Θ_{i−1}^m)/l_i`
 //!    (base angle known exactly), so its quantisation error is at most `Δ/l_i`: the

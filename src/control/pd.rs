@@ -47,7 +47,7 @@ impl Pd {
         &self.target
     }
 
-    /// The equilibrium this law converges to on `arm` under `h` (MODEL.md §3): the root of
+    /// The equilibrium this law converges to on `arm` under `h` ([theory §3](crate::theory#3-control)): the root of
     /// `(EI* + c*k1) κ − (2/l) h(κ, 0) = c*k1 κ_d`. With `h = 0` it is
     /// `κ_ss = c*k1 κ_d / (EI* + c*k1) ≠ κ_d`. Whether the loop actually reaches it depends
     /// on its stability (see the `stability` module).

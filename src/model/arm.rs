@@ -47,7 +47,7 @@ impl Arm {
         Arm::new(vec![segment; n])
     }
 
-    /// `n` segments of the documented default plant (MODEL.md §1).
+    /// `n` segments of the documented default plant ([theory §1](crate::theory#1-plant)).
     ///
     /// # Errors
     /// [`Error::NoSegments`] when `n = 0`.

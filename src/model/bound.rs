@@ -1,4 +1,4 @@
-//! The uncertainty classes of eqs. (8)–(9), as MODEL.md §2 reads them.
+//! The uncertainty classes of eqs. (8)–(9), as [theory §2](crate::theory#2-uncertainty-classes) reads them.
 
 use serde::{Deserialize, Serialize};
 

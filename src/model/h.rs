@@ -22,7 +22,7 @@ pub trait HModel: Send + Sync {
     /// right-hand-side evaluation.
     fn accumulate(&self, arm: &Arm, kappa: &[f64], dkappa: &[f64], h: &mut [f64]);
 
-    /// The bound `Δh = h(κ, κ̇) − h(κ_d, 0)` satisfies on `arm` (MODEL.md §2), for every
+    /// The bound `Δh = h(κ, κ̇) − h(κ_d, 0)` satisfies on `arm` ([theory §2](crate::theory#2-uncertainty-classes)), for every
     /// target `κ_d` unless the model's docs say otherwise.
     fn bound(&self, arm: &Arm) -> UncertaintyBound;
 
@@ -266,7 +266,7 @@ fn kernel_sin(x: f64) -> f64 {
 }
 
 /// Coupled gravity: segment `i` feels the inclination `θ_i = Σ_{j ≤ i} l_j κ_θj` of its
-/// terminal point built up by segments `1..i` (MODEL.md §6: θ is continuous across joints
+/// terminal point built up by segments `1..i` ([theory §6](crate::theory#6-kinematics): θ is continuous across joints
 /// and linear inside each segment), `h_θi = g·sin θ_i`, `h_qi = 0`.
 ///
 /// `g > 0` pulls the arm away from the vertical (gravity on an upright arm destabilises);

@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Result, require_non_negative, require_positive};
 
 /// The raw, unvalidated parameters of a segment: a plain record for building a [`Segment`]
-/// with named fields. Its [`Default`] is the crate's documented default plant (MODEL.md §1):
+/// with named fields. Its [`Default`] is the crate's documented default plant ([theory §1](crate::theory#1-plant)):
 /// `EI = 2.0, c = 0.8, l = 0.5, I_p = 0.05, b = 0.5`.
 ///
 /// The paper prints only `EI ≈ 2` (with the unit misprinted as N·m³; it is N·m²) and
@@ -112,7 +112,7 @@ impl Segment {
 }
 
 impl Default for Segment {
-    /// The documented default plant (MODEL.md §1), `EI* = 3.8`, `c* = 0.2`.
+    /// The documented default plant ([theory §1](crate::theory#1-plant)), `EI* = 3.8`, `c* = 0.2`.
     fn default() -> Self {
         // The defaults are a valid parameter set (tests/model.rs builds it).
         Segment::new(SegmentParams::default()).expect("the default segment parameters are valid")

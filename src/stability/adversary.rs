@@ -1,4 +1,4 @@
-//! The hardest admissible `h` for a certificate (MODEL.md §5).
+//! The hardest admissible `h` for a certificate ([theory §5](crate::theory#5-the-tight-certificate)).
 
 use nalgebra::Vector2;
 
@@ -10,7 +10,7 @@ use crate::stability::Certificate;
 /// `w = m·v/‖v‖` with `v = (Bᵢᵀ P_i x_k)_k` stacked over all components (`B_i = (0,
 /// 2/(l_i I_p,i))`, `x_k = (e_k, ė_k)`), and the largest magnitude the class allows on the
 /// stacked norms: `m = min(η1‖e‖, η2‖ė‖)` (`Both`) or `m = η1‖e‖ + η2‖ė‖` (`Sum`). For
-/// the paper's `V` (eq. 19) `v ∝ βė + γe`, the direction of MODEL.md §4's counterexample.
+/// the paper's `V` (eq. 19) `v ∝ βė + γe`, the direction of [theory §4](crate::theory#4-the-lyapunov-argument)'s counterexample.
 ///
 /// `h(κ_d, 0) = 0`, so `Δh = h` around the target it was built for, and it reports the
 /// certificate's bound. `O(N)` per evaluation, no allocation.

@@ -32,7 +32,7 @@
 //! (30') δ2 = min_i [β d_i − γI_p,i − |C_i|/(4ε)] − 2βη2/l_min − S/(4ε),
 //! ```
 //!
-//! with `S = 0` for `Both`. With `ε = 1/4`, one segment and `Both` these are MODEL.md §4's
+//! with `S = 0` for `Both`. With `ε = 1/4`, one segment and `Both` these are [theory §4](crate::theory#4-the-lyapunov-argument)'s
 //! `δ1 = γ(EI* + c*K1) − 2γη1/l − |C|/4`, `δ2 = β(b + c*K2) − γI_p − 2βη2/l − |C|`.
 //!
 //! **Envelope.** (21)–(22) hold per segment (Young with the paper's split), so (18) per
@@ -86,7 +86,7 @@ impl Certifier {
 
     /// The corrected conditions (29′), (30′), (18) at given `(α, β, γ, ε)` (see the
     /// `corrected` module docs for the derivation), with slacks. `certified` when all hold
-    /// strictly; then `rate = 2m*/M*` (the sharper envelope, MODEL.md §4).
+    /// strictly; then `rate = 2m*/M*` (the sharper envelope, [theory §4](crate::theory#4-the-lyapunov-argument)).
     pub fn corrected_at(&self, params: PaperParameters) -> Certificate {
         let x = [params.alpha, params.beta, params.gamma];
         let mut cert = self.blank(Method::Corrected);

@@ -1,7 +1,7 @@
 //! H∞ norms: a closed form for the second-order component systems of the tight
 //! certificate, a general Hamiltonian-based routine (Boyd–Balakrishnan) for single-input
 //! systems, and the stabilising Riccati solution from the Hamiltonian's stable invariant
-//! subspace (MODEL.md §5).
+//! subspace ([theory §5](crate::theory#5-the-tight-certificate)).
 //!
 //! # The component system
 //!
@@ -263,7 +263,7 @@ pub fn component_riccati(a0: f64, a1: f64, b2: f64, q1: f64, q2: f64, sigma: f64
 }
 
 /// Largest eigenvalue of the S-procedure matrix
-/// `[[PĀ + ĀᵀP + Q, PB], [BᵀP, −1]]` (MODEL.md §5): `≤ 0` means
+/// `[[PĀ + ĀᵀP + Q, PB], [BᵀP, −1]]` ([theory §5](crate::theory#5-the-tight-certificate)): `≤ 0` means
 /// `V̇ + 2σV ≤ 0` for every `w` obeying the (multiplied) sector constraints.
 pub fn component_lmi_max_eigenvalue(p: &[[f64; 2]; 2], a0: f64, a1: f64, b2: f64, q1: f64, q2: f64, sigma: f64) -> f64 {
     let abar = nalgebra::Matrix2::new(sigma, 1.0, -a0, sigma - a1);

@@ -3,7 +3,7 @@
 //!
 //! Every condition of Theorem 1 — printed (16)–(18) or corrected — is, for fixed gains
 //! (and a fixed rate and Young weight ε), a homogeneous linear inequality `cᵀx > 0` in
-//! `x = (α, β, γ)` (MODEL.md §4). Homogeneity allows one normalisation; we take the simplex
+//! `x = (α, β, γ)` ([theory §4](crate::theory#4-the-lyapunov-argument)). Homogeneity allows one normalisation; we take the simplex
 //! `α + β + γ = 1`, `x ≥ 0` (compact, so the optimum exists and witnesses stay O(1)), and
 //! solve
 //!

@@ -1,6 +1,6 @@
 //! Lyapunov certificates for the PD loop of Theorem 1 (eqs. 16–34): the conditions as
 //! printed, corrected ones re-derived from (27), and a tight quadratic certificate
-//! (MODEL.md §§4–5).
+//! ([theory §§4–5](crate::theory#4-the-lyapunov-argument)).
 //!
 //! # What is checked
 //!
@@ -32,7 +32,7 @@
 //! `EI* < 0`) a large enough `α` satisfies both, and (18) only bounds `α` from below. Worse,
 //! the `EI*` and `η` terms enter with flipped signs (a larger uncertainty η1 makes (16)
 //! *easier*). They are not `δ1 > 0`, `δ2 > 0` of (29)–(30), and (29)–(30) themselves are not
-//! what (27) gives (MODEL.md §4). `tests/stability_printed.rs` pins two counterexamples where
+//! what (27) gives ([theory §4](crate::theory#4-the-lyapunov-argument)). `tests/stability_printed.rs` pins two counterexamples where
 //! (16)–(18) hold and an admissible `h` makes the loop diverge.
 //!
 //! # Example
@@ -45,8 +45,8 @@
 //! let checker = Certifier::with_bound(&arm, 20.0, 8.0, UncertaintyBound::both(1.0, 0.3)?)?;
 //! let [printed, corrected, tight] = checker.all()?;
 //! assert!(printed.certified && !printed.sound); // (16)–(18) hold, and prove nothing
-//! assert!((corrected.state_rate() - 0.107).abs() < 1e-3); // MODEL.md §4
-//! assert!((tight.state_rate() - 2.455).abs() < 0.01); // MODEL.md §5
+//! assert!((corrected.state_rate() - 0.107).abs() < 1e-3); // [theory §4](crate::theory#4-the-lyapunov-argument)
+//! assert!((tight.state_rate() - 2.455).abs() < 0.01); // [theory §5](crate::theory#5-the-tight-certificate)
 //!
 //! // Drive the arm with the hardest admissible h for the tight certificate and check it.
 //! let target = [Vector2::new(-PI / 14.0, -PI / 24.0); 2];
@@ -91,9 +91,9 @@ use crate::model::{Arm, HModel, Segment, UncertaintyBound};
 pub enum Method {
     /// Conditions (16)–(18) and the rate (34) exactly as printed. Not sound.
     Printed,
-    /// Conditions re-derived from (27) for V of eq. (19) (MODEL.md §4).
+    /// Conditions re-derived from (27) for V of eq. (19) ([theory §4](crate::theory#4-the-lyapunov-argument)).
     Corrected,
-    /// General quadratic V from the S-procedure and the KYP lemma (MODEL.md §5).
+    /// General quadratic V from the S-procedure and the KYP lemma ([theory §5](crate::theory#5-the-tight-certificate)).
     Tight,
 }
 
@@ -143,7 +143,7 @@ impl PaperParameters {
     }
 }
 
-/// The S-procedure multiplier of the tight certificate (MODEL.md §5).
+/// The S-procedure multiplier of the tight certificate ([theory §5](crate::theory#5-the-tight-certificate)).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Multiplier {
@@ -256,7 +256,7 @@ impl Certificate {
 }
 
 /// A plant/gain pair to certify: the arm, PD gains `k1`, `k2` (eq. 15, `K_j = k_j I`), and
-/// the uncertainty bound on `Δh` (eqs. 8–9, MODEL.md §2).
+/// the uncertainty bound on `Δh` (eqs. 8–9, [theory §2](crate::theory#2-uncertainty-classes)).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Certifier {
     arm: Arm,

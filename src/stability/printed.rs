@@ -57,7 +57,7 @@ impl Certifier {
     /// `rate` is what (34) claims, `m*/M*` with `m* = min(δ1, δ2)` (0 if `m* ≤ 0`).
     ///
     /// The result has `sound = false`: these conditions do not imply stability (see the
-    /// [module docs](super) and MODEL.md §4).
+    /// [module docs](super) and [theory §4](crate::theory#4-the-lyapunov-argument)).
     pub fn printed_at(&self, params: PaperParameters) -> Certificate {
         let x = [params.alpha, params.beta, params.gamma];
         let (eta1, eta2) = (self.bound.eta1(), self.bound.eta2());

@@ -1,4 +1,4 @@
-//! The tight certificate (MODEL.md §5): a general quadratic `V = Σ_k x_kᵀ P_i x_k` per
+//! The tight certificate ([theory §5](crate::theory#5-the-tight-certificate)): a general quadratic `V = Σ_k x_kᵀ P_i x_k` per
 //! component, found with the S-procedure and the KYP lemma, then verified directly.
 //!
 //! # Derivation
@@ -297,7 +297,7 @@ fn lyapunov_candidate(a0: f64, a1: f64, sigma: f64) -> Option<Mat2> {
 }
 
 impl Certifier {
-    /// The tight certificate (MODEL.md §5; see the `tight` module docs for the derivation):
+    /// The tight certificate ([theory §5](crate::theory#5-the-tight-certificate); see the `tight` module docs for the derivation):
     /// the largest `σ` such that `V = Σ x_kᵀ P_i x_k` decays as `V̇ ≤ −2σV` under every
     /// admissible `Δh`, the multiplier, and `P_i` per segment, verified directly before it
     /// is returned. `rate = 2σ`.
@@ -458,7 +458,7 @@ impl Certifier {
         Some(self.max_eta_scale(&loops, &Weights::new(&self.bound)))
     }
 
-    /// The nominal loop's slowest decay rate `min_i (−max Re λ(A_i))` (MODEL.md §5: the
+    /// The nominal loop's slowest decay rate `min_i (−max Re λ(A_i))` ([theory §5](crate::theory#5-the-tight-certificate): the
     /// tight `σ` can never exceed it).
     pub fn nominal_decay(&self) -> f64 {
         self.loops().map(|(_, s)| s.slowest_decay()).fold(f64::INFINITY, f64::min)

@@ -1,8 +1,6 @@
 //! Closed-loop behaviour of the controllers on the paper's Fig. 5 set-up (MODEL.md §7):
 //! default plant, k1 = 20, k2 = 8, κ_d = (−π/14, −π/24) on both segments.
 
-mod common;
-
 use flexarm::prelude::*;
 
 const K1: f64 = 20.0;
@@ -163,7 +161,8 @@ fn sampled_run_converges_to_the_continuous_one_as_the_period_shrinks() {
     for period in [0.004, 0.002, 0.001] {
         let mut c = Sampled::new(PdFeedforward::linear(&arm, K1, K2, &target).unwrap(), period).unwrap();
         let traj = run(&arm, &NoH, &mut c, 1.0);
-        let worst = (0..traj.len()).map(|k| common::max_diff(traj.state(k), reference.state(k))).fold(0.0, f64::max);
+        let worst =
+            (0..traj.len()).map(|k| crate::common::max_diff(traj.state(k), reference.state(k))).fold(0.0, f64::max);
         diffs.push(worst);
     }
     eprintln!("sampled vs continuous: {diffs:?}");
@@ -191,7 +190,7 @@ fn open_loop_unstable_segment_is_flagged_and_stabilised_by_feedback() {
         .run()
         .unwrap();
     let grown = drifting.kappa(drifting.len() - 1, 0).x;
-    let (exact, _) = common::second_order(-0.3 / 0.05, 0.5 / 0.05, 1e-3, 0.0, 12.0);
+    let (exact, _) = crate::common::second_order(-0.3 / 0.05, 0.5 / 0.05, 1e-3, 0.0, 12.0);
     assert!(grown > 0.1, "open loop must drift away: {grown}");
     assert!((grown - exact).abs() < 1e-6 * exact, "{grown} vs closed form {exact}");
     drifting = Simulation::new(&arm, &NoH, &mut PdFeedforward::linear(&arm, 1.0, 0.5, &target).unwrap())

@@ -1,16 +1,16 @@
 //! The paper's scenarios (Figs. 5, 6, 8–9): their physics against closed forms, and the
 //! figure files the examples write (valid, non-trivial SVG and PNG).
 
-#[path = "../examples/common/mod.rs"]
-mod common;
+#[path = "../../examples/common/mod.rs"]
+mod plotting;
 
 use std::path::{Path, PathBuf};
 
-use common::{Figure, PALETTE, Run};
 use flexarm::kinematics::Backbone;
 use flexarm::paper::{KappaQ, PaperScenario, StepMetrics};
 use flexarm::prelude::*;
 use nalgebra::Vector3;
+use plotting::{Figure, PALETTE, Run};
 
 /// Poles `p1 > p2` (both real here) of `I_p s² + (b + c*k2) s + (EI* + c*k1)`, the closed
 /// loop of eq. (2) with PD + feedforward and `h = 0`, per component.
@@ -172,17 +172,17 @@ fn examples_write_valid_non_trivial_svg_and_png_files() {
     let traj = sc.simulate(0.02).unwrap();
     let dir = temp_dir("fig5");
     let runs = [Run { label: "PD + feedforward".into(), trajectory: &traj, color: PALETTE[0], width: 2 }];
-    let files = common::write_all(&dir, "Fig. 5", sc.arm(), &runs, sc.target(), &[0.0, 0.2, 1.0, 10.0]).unwrap();
+    let files = plotting::write_all(&dir, "Fig. 5", sc.arm(), &runs, sc.target(), &[0.0, 0.2, 1.0, 10.0]).unwrap();
     assert_eq!(files.len(), 9);
     let csv = std::fs::read_to_string(dir.join("run.csv")).unwrap();
     assert_eq!(csv.lines().count(), 1 + traj.len());
     assert_eq!(csv.lines().next(), Some(flexarm::csv::header(2).as_str()));
 
-    let series = common::TimeSeries {
+    let series = plotting::TimeSeries {
         title: String::new(),
         runs: &runs,
         target: sc.target(),
-        quantity: common::Quantity::Curvature,
+        quantity: plotting::Quantity::Curvature,
     };
     let time_size = series.size();
     let shape_size = (900, 800);

@@ -1,9 +1,7 @@
 //! Every integrator against the closed-form solution of the linear closed loop (h = 0):
 //! observed orders, tolerance proportionality, exact evaluation counts, adapter agreement.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use flexarm::integrate::{OdeSystem, StepControl, Tableau};
 use flexarm::prelude::*;
 use flexarm::{ClosedLoop, FailureKind};

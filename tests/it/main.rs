@@ -1,0 +1,21 @@
+//! The integration tests, one binary with a module per topic (allocation.rs stays apart: it
+//! installs a counting global allocator).
+
+mod cli;
+mod common;
+mod control;
+mod errors;
+mod figures;
+mod golden;
+mod integrators;
+mod kinematics;
+mod model;
+mod platform;
+mod scenario;
+mod scenario_properties;
+mod simulation;
+mod stability_corrected;
+mod stability_lyapunov;
+mod stability_printed;
+mod stability_properties;
+mod stability_tight;
