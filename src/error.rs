@@ -1,9 +1,16 @@
-//! The crate's one error type.
+//! The core error types: [`Error`] and the integrators' [`IntegrationError`].
 //!
-//! Every fallible public function returns [`Result<T>`](crate::Result). Input errors name
-//! the offending field and its value; a run that fails part-way returns
-//! [`Error::Diverged`], which carries the time of failure *and* the samples recorded before
-//! it, so nothing computed is lost.
+//! Every fallible function of the model, control, integration, simulation and stability
+//! modules returns [`Result<T>`](crate::Result), i.e. [`Error`]. Input errors name the
+//! offending field and its value; a run that fails part-way returns [`Error::Diverged`],
+//! which carries the time of failure *and* the samples recorded before it, so nothing
+//! computed is lost. An [`Integrator`](crate::integrate::Integrator) reports why it stopped
+//! as an [`IntegrationError`] (time and [`FailureKind`]).
+//!
+//! Scenario files have their own errors, which name the file's keys rather than Rust
+//! fields: `ScenarioError` (a value out of range), `RunError` (bad input or a failed run)
+//! and, with the `scenario-files` feature, `ParseError` (unreadable TOML or JSON), all in
+//! [`scenario`](crate::scenario).
 
 use crate::sim::Trajectory;
 

@@ -115,7 +115,7 @@ impl Summary {
 }
 
 impl MonteCarlo {
-    /// The benchmark study of issue 5: `runs` perturbations (±20 %) of "fig5-bench" — the
+    /// The benchmark study of the `montecarlo` criterion group: `runs` perturbations (±20 %) of "fig5-bench" — the
     /// default plant with 2 segments, `κ_d = (−π/14, −π/24)` for both, `k1 = 20`, `k2 = 8`,
     /// `h = SineViscous(−0.3, −0.1)`, `t ∈ [0, 10]`, `rtol = 1e-6`, `atol = 1e-9`.
     pub fn fig5_bench(runs: usize, seed: u64) -> Self {
@@ -292,7 +292,7 @@ mod tests {
         let study = MonteCarlo::fig5_bench(1, 0).with_spread(0.0).unwrap();
         let out = study.run_one(0).unwrap();
         assert!(out.failure.is_none());
-        // Reference final κ of segment 1 (issue 5), reached to 1e-6 at rtol 1e-6.
+        // The fig5-bench reference final κ of segment 1, reached to 1e-6 at rtol 1e-6.
         assert!((out.final_kappa[0] - Vector2::new(-0.208397863149, -0.121555060172)).norm() < 1e-6);
     }
 

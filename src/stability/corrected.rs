@@ -249,9 +249,9 @@ impl Certifier {
     ///
     /// Each candidate `s` is accepted only if the LP witness for some `ε` of the
     /// `corrected()` grid (`ε = 1/4` and 13 points on `10^[-4, 4]`), **re-evaluated exactly**
-    /// with [`Certifier::corrected_at`], certifies. Trusting the LP's `t > 0` alone is not
-    /// enough: its feasibility tolerance scales with the largest row entry, so for large η
-    /// (rows ~ 1e6) infeasible points passed and a scale of ≈ 1 was reported where only
+    /// with [`Certifier::corrected_at`], certifies. The LP's `t > 0` alone is not enough:
+    /// its feasibility tolerance scales with the largest row entry, so for large η (rows
+    /// ~ 1e6) it admits infeasible points, and would report a scale of ≈ 1 where only
     /// ≈ 1e-6 certifies. Feasibility is monotone in `s` (every η term enters (29′)–(30′)
     /// with a negative sign); the bracket is found geometrically (factors of 4 down from 1)
     /// and refined by bisection to about 1e-9 relative, and `lo` only ever moves to points

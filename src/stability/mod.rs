@@ -32,8 +32,9 @@
 //! `EI* < 0`) a large enough `α` satisfies both, and (18) only bounds `α` from below. Worse,
 //! the `EI*` and `η` terms enter with flipped signs (a larger uncertainty η1 makes (16)
 //! *easier*). They are not `δ1 > 0`, `δ2 > 0` of (29)–(30), and (29)–(30) themselves are not
-//! what (27) gives ([theory §4](crate::theory#4-the-lyapunov-argument)). `tests/stability_printed.rs` pins two counterexamples where
-//! (16)–(18) hold and an admissible `h` makes the loop diverge.
+//! what (27) gives ([theory §4](crate::theory#4-the-lyapunov-argument)). The test module
+//! `stability_printed` (in `tests/it/`) pins two counterexamples where (16)–(18) hold and
+//! an admissible `h` makes the loop diverge.
 //!
 //! # Example
 //!
@@ -178,7 +179,8 @@ pub enum Failure {
     /// The nominal loop is stable but the uncertainty is too large for any certificate of
     /// this kind. `max_eta_scale` is the supremum of `s` such that `(s·η1, s·η2)` would
     /// still certify: exact for the tight check; for the corrected check the largest `s`
-    /// certifying with some Young weight on a half-decade grid (a lower bound).
+    /// certifying with some Young weight `ε` among `1/4` and 13 log-spaced points on
+    /// `[10⁻⁴, 10⁴]` (two thirds of a decade apart), a lower bound.
     UncertaintyTooLarge {
         /// Largest factor on `(η1, η2)` that still certifies (`None` if not computed).
         max_eta_scale: Option<f64>,

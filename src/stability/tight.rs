@@ -309,8 +309,8 @@ impl Certifier {
     /// minus a rounding allowance, where `N₀` is the Schur complement of the S-procedure
     /// matrix at `σ = 0` (it is affine in `σ`). This is invariant under scaling `P`, so a
     /// `P` that is tiny (a zero or tiny bound, or a segment much better damped than the
-    /// worst one) can no longer pass on an absolute tolerance: the old check,
-    /// `λmax(M) ≤ 1e-10·scale`, accepted `P ~ 1e-14` whose `V` grew. Candidates per
+    /// worst one) cannot pass on an absolute tolerance; a test such as
+    /// `λmax(M) ≤ 1e-10·scale` would accept a `P ~ 1e-14` whose `V` grows. Candidates per
     /// segment: the Riccati solution with weights inflated relative to **that** segment's
     /// own peak, and the Lyapunov solution `LĀ + ĀᵀL = −I`; each is rescaled optimally and
     /// the best kept. The rate reported is `min_i σ_i`, capped at the backed-off bisection
@@ -322,10 +322,10 @@ impl Certifier {
     /// the weights are normalised by `max(η1, η2)` so `η²` never overflows).
     ///
     /// # Errors
-    /// None at present: when no candidate verifies (should not happen), the result is
+    /// None: when no candidate verifies (should not happen), the result is
     /// [`Failure::VerificationFailed`] inside an uncertified certificate, carrying the
-    /// largest relative eigenvalue `−2σ_i` found. The `Result` is kept so a future solver
-    /// can report [`Error::NoConvergence`](crate::Error::NoConvergence).
+    /// largest relative eigenvalue `−2σ_i` found. The `Result` leaves room for a solver that
+    /// can fail to converge ([`Error::NoConvergence`](crate::Error::NoConvergence)).
     pub fn tight(&self) -> Result<Certificate> {
         let mut cert = self.blank(Method::Tight);
         if let Some(f) = self.nominal_failure() {
