@@ -36,6 +36,8 @@
 //!
 //! ## Where the crate departs from the printed paper
 //!
+//! In short (each point is worked out in [theory §9](crate::theory#9-departures-from-the-printed-paper)):
+//!
 //! - **Uncertainty classes** (eqs. 8–9) are applied to `Δh = h(κ, κ̇) − h(κ_d, 0)`, and the
 //!   crate supports the literal "both bounds" class and a Lipschitz "sum" class, because
 //!   the literal bounds on `h` forbid gravity (see [`model::UncertaintyClass`]).
@@ -47,9 +49,11 @@
 //! - **Gain conditions** (16)–(18) are inconsistent with their own proof and, as printed,
 //!   hold for any gains; the [`stability`] module keeps them for comparison and adds
 //!   corrected conditions and a tight, directly verified certificate.
-//! - **Kinematics**: the unit-of-measure typo `EI ≈ 2 Nm³` is read as N·m²; Figs. 5–6
+//! - **Printed values**: the unit-of-measure typo `EI ≈ 2 Nm³` is read as N·m²; Figs. 5–6
 //!   print `κ_qd = −π/64` in their captions but `−π/24` in the text, and both are
 //!   available ([`paper::KappaQ`], the text's by default).
+//! - **Kinematics**: the paper prints no map from curvatures to the backbone; the crate
+//!   uses the constant-curvature one ([`kinematics`]).
 //!
 //! ## Quick start
 //!
