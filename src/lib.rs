@@ -32,6 +32,7 @@
 //! | [`platform`] | Section VI | emulated rig: sensors, rate filter, ZOH, saturation, motor lag |
 //! | [`scenario`] | Sections V–VI | [`Scenario`](scenario::Scenario) files (TOML/JSON) and the paper's runs built in |
 //! | [`stability`] | eqs. 16–34 | printed, corrected and tight Lyapunov certificates, adversarial h, gain map |
+//! | [`report`] | eqs. 16–34 | the three checks as one serialisable document ([`CertifyReport`](report::CertifyReport)) |
 //! | [`montecarlo`] | — | seeded Monte Carlo studies, serial or parallel (feature `parallel`) |
 //!
 //! ## Where the crate departs from the printed paper
@@ -84,6 +85,7 @@ pub mod montecarlo;
 pub mod observe;
 pub mod paper;
 pub mod platform;
+pub mod report;
 pub mod scenario;
 pub mod sim;
 pub mod stability;

@@ -10,8 +10,9 @@ use std::process::ExitCode;
 use clap::error::ErrorKind;
 use clap::{CommandFactory, Parser, Subcommand};
 use flexarm::Error;
+use flexarm::report::CertifyReport;
 use flexarm::scenario::{Format, RunError, Scenario, toml_line_of};
-use flexarm::stability::{Certificate, Certifier, GainMap};
+use flexarm::stability::{Certifier, GainMap};
 
 #[derive(Parser)]
 #[command(name = "flexarm", version, about = "Simulate and certify continuum arms (Ivanescu et al.)")]
@@ -194,44 +195,16 @@ fn certifier(loaded: &Loaded) -> Result<(Certifier, flexarm::scenario::Prepared)
     Ok((certifier, prepared))
 }
 
-fn matrix_json(p: Option<&[[f64; 2]; 2]>) -> serde_json::Value {
-    p.map_or(serde_json::Value::Null, |m| serde_json::json!([[m[0][0], m[0][1]], [m[1][0], m[1][1]]]))
-}
-
 fn certify(spec: &str, json: bool) -> Result<(), Failure> {
     let loaded = load(spec)?;
     let (certifier, _) = certifier(&loaded)?;
-    let [printed, corrected, tight] = certifier.all().map_err(|e| bad(format!("{}: {e}", loaded.origin)))?;
-    let bound = certifier.bound();
+    let checks = certifier.all().map_err(|e| bad(format!("{}: {e}", loaded.origin)))?;
     if json {
-        let paper = printed.paper;
-        let guaranteed = |c: &Certificate| {
-            let ok = c.is_guarantee();
-            serde_json::json!({
-                "certified": ok,
-                "rate": if ok { serde_json::json!(c.rate) } else { serde_json::Value::Null },
-                "p": if ok { matrix_json(c.normalized_lyapunov().first()) } else { serde_json::Value::Null },
-                "failure": serde_json::to_value(&c.failure).unwrap_or_default(),
-            })
-        };
-        let doc = serde_json::json!({
-            "printed": {
-                "holds": printed.certified,
-                "alpha": paper.map(|p| p.alpha),
-                "beta": paper.map(|p| p.beta),
-                "gamma": paper.map(|p| p.gamma),
-                "claimed_rate": printed.certified.then_some(printed.rate),
-                "sound": false,
-            },
-            "corrected": guaranteed(&corrected),
-            "tight": guaranteed(&tight),
-            "k1": certifier.k1(),
-            "k2": certifier.k2(),
-            "bound": bound,
-        });
-        println!("{}", serde_json::to_string_pretty(&doc).unwrap_or_default());
+        println!("{}", CertifyReport::new(&certifier, &checks).to_json());
         return Ok(());
     }
+    let [printed, corrected, tight] = checks;
+    let bound = certifier.bound();
     let class = match bound.class() {
         flexarm::model::UncertaintyClass::Both => "both",
         flexarm::model::UncertaintyClass::Sum => "sum",
