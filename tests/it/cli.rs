@@ -221,7 +221,7 @@ fn certify_json_has_the_contracted_fields_and_the_model_md_figures() {
     for k in ["alpha", "beta", "gamma"] {
         assert!(doc["printed"][k].as_f64().unwrap() > 0.0, "{k}");
     }
-    // MODEL.md §5: tight V-rate 2σ ≈ 4.91; corrected ≈ 2 × 0.107 with the sharper envelope.
+    // theory.md §5.5: tight V-rate 2σ ≈ 4.91; corrected ≈ 2 × 0.107 with the sharper envelope.
     let tight = doc["tight"]["rate"].as_f64().unwrap();
     assert!((tight - 4.91).abs() < 0.01 * 4.91, "{tight}");
     let corrected = doc["corrected"]["rate"].as_f64().unwrap();

@@ -1,4 +1,4 @@
-//! Closed-loop behaviour of the controllers on the paper's Fig. 5 set-up (MODEL.md §7):
+//! Closed-loop behaviour of the controllers on the paper's Fig. 5 set-up (theory.md §7):
 //! default plant, k1 = 20, k2 = 8, κ_d = (−π/14, −π/24) on both segments.
 
 use flexarm::prelude::*;

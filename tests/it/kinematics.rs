@@ -1,4 +1,4 @@
-//! Kinematics (MODEL.md §6): curvatures → backbone, against independent references
+//! Kinematics (theory.md §6): curvatures → backbone, against independent references
 //! (circular-arc closed form, Gauss–Legendre quadrature of the tangent, polyline length).
 
 use flexarm::kinematics::{Backbone, chord, tangent};

@@ -1,4 +1,4 @@
-//! The plant (eqs. 2, 4, 5) and the h-models' reported bounds (eqs. 8–9, MODEL.md §2).
+//! The plant (eqs. 2, 4, 5) and the h-models' reported bounds (eqs. 8–9, theory.md §2).
 
 use flexarm::prelude::*;
 use nalgebra::DMatrix;

@@ -1,5 +1,5 @@
 //! The corrected conditions (29′)–(30′) re-derived from (27): the derivation checked against
-//! V̇ computed directly from the dynamics (12), and the search against MODEL.md's figures.
+//! V̇ computed directly from the dynamics (12), and the search against the figures of theory.md §5.5.
 
 use flexarm::prelude::*;
 use flexarm::stability::Failure;
@@ -15,7 +15,7 @@ fn min_slack(c: &Certificate, prefix: &str) -> f64 {
     c.slacks.iter().filter(|s| s.name.starts_with(prefix)).map(|s| s.value).fold(f64::INFINITY, f64::min)
 }
 
-/// MODEL.md §4: the best (α, β, γ) certify 0.107 /s on |x| with the sharper envelope, and
+/// theory.md §5.5: the best (α, β, γ) certify 0.107 /s on |x| with the sharper envelope, and
 /// 0.053 /s with (34) as printed (half the exponent). Tolerance 0.5% (the figures are
 /// quoted to 3 digits; an independent scipy LP bisection gives 0.1070674).
 #[test]
@@ -37,7 +37,7 @@ fn sanity_case_corrected_rate_matches_model_md() {
 }
 
 /// With C = 0 available, the corrected `Both` conditions reduce to EI* + c*K1 > 2η1/l and
-/// b + c*K2 > 2η2/l (MODEL.md §4): the search certifies just inside, not just outside.
+/// b + c*K2 > 2η2/l (theory.md §4.5): the search certifies just inside, not just outside.
 #[test]
 fn corrected_both_boundary_is_stiffness_and_damping_beating_uncertainty() {
     let arm = Arm::paper(1).unwrap();
@@ -189,7 +189,7 @@ fn corrected_search_is_at_least_as_good_as_fixed_quarter_split() {
 /// reported `t > 0` at infeasible points, so `corrected()` claimed a max scale of
 /// 0.99999999907 while 0.5, 0.1 and 1e-3 all fail. The reported scale must itself certify
 /// (exact re-evaluation by `corrected()` / `corrected_at`), and it can never exceed the
-/// necessary condition of MODEL.md §4: `EI* + c*K1 > 2η1/l` and `b + c*K2 > 2η2/l`. (At
+/// necessary condition of theory.md §4.5: `EI* + c*K1 > 2η1/l` and `b + c*K2 > 2η2/l`. (At
 /// η ~ 1e10 a bisection on [0, 1] with absolute resolution 1e-9 also reported 0.)
 #[test]
 fn corrected_max_scale_for_large_eta_certifies_and_respects_the_necessary_bound() {

@@ -1,5 +1,5 @@
 //! Theorem 1's conditions as printed: evaluated exactly, searched by LP — and shown not to
-//! imply stability (MODEL.md §4).
+//! imply stability (theory.md §4).
 
 use flexarm::integrate::ExplicitRk;
 use flexarm::prelude::*;
@@ -12,7 +12,7 @@ fn slack(c: &Certificate, name: &str) -> f64 {
     c.slacks.iter().find(|s| s.name.starts_with(name)).unwrap_or_else(|| panic!("no slack {name}")).value
 }
 
-/// Hand-evaluated (16)–(18), (29)–(30) for the MODEL.md counterexample:
+/// Hand-evaluated (16)–(18), (29)–(30) for the counterexample of theory.md §4.4:
 /// EI* = 3.8, c* = 0.2, K1 = 20, K2 = 8, α = 5, β = 3, γ = 1, η = 5, l = 0.5, b = 0.5, I_p = 0.05.
 #[test]
 fn printed_slacks_match_hand_evaluation_of_16_to_18_and_29_30() {
@@ -34,7 +34,7 @@ fn printed_slacks_match_hand_evaluation_of_16_to_18_and_29_30() {
     assert_eq!(p.rate, 0.0);
 }
 
-/// MODEL.md §4: (16)–(18) hold, yet the admissible h pushing along βė + γe with magnitude
+/// theory.md §4.4: (16)–(18) hold, yet the admissible h pushing along βė + γe with magnitude
 /// min(η1|e|, η2|ė|) drives |e| from 0.1 to about 1e7 within 5 s.
 #[test]
 fn model_counterexample_printed_conditions_hold_yet_admissible_h_diverges() {
@@ -97,7 +97,7 @@ fn zero_gain_unstable_plant_satisfies_printed_conditions_but_diverges() {
     assert!(matches!(c.tight().unwrap().failure, Some(Failure::NominalUnstable { .. })));
 }
 
-/// (16) gets *easier* as η1 grows: the sign error MODEL.md §4 points out.
+/// (16) gets *easier* as η1 grows: the sign error theory.md §4.3 points out.
 #[test]
 fn larger_uncertainty_makes_printed_condition_16_easier() {
     let arm = Arm::paper(1).unwrap();

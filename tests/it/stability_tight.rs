@@ -1,5 +1,5 @@
-//! The tight certificate (MODEL.md §5) and the H∞ routines it rests on, against closed forms
-//! and MODEL.md's sanity figures.
+//! The tight certificate (theory.md §5) and the H∞ routines it rests on, against closed forms
+//! and the sanity figures of theory.md §5.5.
 
 use flexarm::integrate::ExplicitRk;
 use flexarm::prelude::*;
@@ -13,7 +13,7 @@ fn sanity(bound: UncertaintyBound) -> Certifier {
     Certifier::with_bound(&Arm::paper(2).unwrap(), 20.0, 8.0, bound).unwrap()
 }
 
-/// MODEL.md §5: nominal slowest pole 4.118 /s; tight σ ≈ 2.455 /s on |x| (V-rate 4.91).
+/// theory.md §5.5: nominal slowest pole 4.118 /s; tight σ ≈ 2.455 /s on |x| (V-rate 4.91).
 #[test]
 fn sanity_case_tight_rate_matches_model_md_within_one_percent() {
     let c = sanity(UncertaintyBound::both(1.0, 0.3).unwrap());
@@ -142,7 +142,7 @@ fn sum_class_sanity_case_is_slower_than_both() {
     let both = sanity(UncertaintyBound::both(1.0, 0.3).unwrap()).tight().unwrap();
     let sum = sanity(UncertaintyBound::sum(1.0, 0.3).unwrap()).tight().unwrap();
     assert!(sum.certified && sum.rate < both.rate);
-    // Independent check with a dense multiplier grid (MODEL.md's ρ split), 1e-3 relative.
+    // Independent check with a dense multiplier grid (the ρ split of theory.md §5.2), 1e-3 relative.
     assert!((sum.state_rate() - 1.06774).abs() / 1.06774 < 1e-3, "{}", sum.state_rate());
 }
 
@@ -212,7 +212,7 @@ fn non_uniform_arm_certifies_each_segment_and_reports_the_worst() {
     assert!(t.rate >= 0.5 * r_stiff.min(r_soft));
 }
 
-/// MODEL.md §5: the adversary built from the tight P is (nearly) the worst case: the slowest
+/// theory.md §5.4: the adversary built from the tight P is (nearly) the worst case: the slowest
 /// decay it achieves over several initial states is within 5% (Both) / 15% (Sum) of the
 /// certified rate, and never faster than... never slower than certified.
 #[test]
@@ -349,7 +349,7 @@ fn nominal_ratio_per_segment(cert: &Certificate, arm: &Arm) -> Vec<f64> {
 }
 
 /// `(V̇ + rate·V)/V` at the stacked error `x = (e_k, ė_k)_k` under the worst admissible `w`
-/// (MODEL.md §5: along `(Bᵀ P x_k)_k` with the largest magnitude the class allows).
+/// (theory.md §5.4: along `(Bᵀ P x_k)_k` with the largest magnitude the class allows).
 fn worst_w_ratio(cert: &Certificate, lp: &[(f64, f64, f64)], x: &[f64]) -> f64 {
     let (mut f, mut v, mut vv, mut e2, mut de2) = (0.0, 0.0, 0.0, 0.0, 0.0);
     for k in 0..2 * lp.len() {
