@@ -11,7 +11,7 @@ use clap::error::ErrorKind;
 use clap::{CommandFactory, Parser, Subcommand};
 use flexarm::Error;
 use flexarm::report::CertifyReport;
-use flexarm::scenario::{Format, RunError, Scenario, toml_line_of};
+use flexarm::scenario::{Format, RunError, Scenario};
 use flexarm::stability::{Certifier, GainMap};
 
 #[derive(Parser)]
@@ -107,10 +107,8 @@ fn load(spec: &str) -> Result<Loaded, Failure> {
 impl Loaded {
     /// `origin: key (line N): message` for a validation error.
     fn invalid(&self, key: &str, message: &str) -> Failure {
-        let line = match &self.text {
-            Some((text, Format::Toml)) => toml_line_of(text, key).map(|l| format!(" (line {l})")),
-            _ => None,
-        };
+        let line = self.text.as_ref().and_then(|(text, format)| format.line_of(text, key));
+        let line = line.map(|l| format!(" (line {l})"));
         bad(format!("{}: {key}{}: {message}", self.origin, line.unwrap_or_default()))
     }
 }
@@ -251,23 +249,12 @@ fn gain_map(spec: &str, k1: &[f64], k2: &[f64], out: Option<&Path>) -> Result<()
     let (certifier, prepared) = certifier(&loaded)?;
     let bound = certifier.bound();
     let progress = std::io::stderr().is_terminal();
-    // The grids come from the command line, so errors about them name `--k1` / `--k2`
-    // with the index in the whole grid (each call below sees one k1 value).
-    let grid_error = |i: usize, e: Error| match e {
-        Error::InvalidParameter { field, value, reason } if field.starts_with("k1") || field.starts_with("k2") => {
-            let (flag, index) = match field.strip_prefix("k2[").and_then(|j| j.strip_suffix(']')) {
-                Some(j) => ("k2", j.to_owned()),
-                None if field.starts_with("k1") => ("k1", i.to_string()),
-                None => ("k2", "?".to_owned()),
-            };
-            bad(format!("`--{flag}` value {index} = {value}: {reason}"))
-        }
-        other => bad(format!("{}: at k1 = {}: {other}", loaded.origin, k1[i])),
-    };
+    // `parse_grid` admits only finite gains >= 0, so an error here is about the scenario.
+    let failed_at = |i: usize, e: Error| bad(format!("{}: at k1 = {}: {e}", loaded.origin, k1[i]));
     let mut points = Vec::with_capacity(k1.len() * k2.len());
     let mut sink = out.map(create).transpose()?;
     for (i, &a) in k1.iter().enumerate() {
-        let row = GainMap::compute(&prepared.arm, bound, &[a], k2).map_err(|e| grid_error(i, e))?;
+        let row = GainMap::compute(&prepared.arm, bound, &[a], k2).map_err(|e| failed_at(i, e))?;
         points.extend(row.points);
         if progress {
             let done = (i + 1) * 40 / k1.len();

@@ -11,10 +11,14 @@ use crate::error::{Result, require_non_negative, require_positive};
 /// The paper prints only `EI ≈ 2` (with the unit misprinted as N·m³; it is N·m²) and
 /// `k_el = 0.8 N·m/rad` (read as `c`); it never prints `I_p`, `b` or `l`, so those defaults
 /// are the crate's choice.
+///
+/// Read by serde (a scenario's `[plant]` table), a missing key takes the default plant's value.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct SegmentParams {
     /// Rotational inertia density coefficient `I_p` (eq. 2). Must be finite and > 0.
+    /// Read and written as `inertia`, the key of a scenario's `[plant]` table.
+    #[serde(rename = "inertia")]
     pub inertia_density: f64,
     /// Equivalent damping coefficient `b` (eq. 2). Must be finite and ≥ 0.
     pub damping: f64,

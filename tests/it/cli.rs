@@ -144,7 +144,7 @@ fn structural_errors_name_key_and_line() {
         ("k1 = 20.0", "k1 = \"twenty\"", &["controller.k1", "line 10", "invalid type"]),
         ("method = \"dopri5\"", "method = \"euler\"", &["integrator.method", "line 17", "euler"]),
         ("law = \"pd-feedforward\"", "law = \"pid\"", &["controller.law", "line 9", "pid"]),
-        ("model = \"sine-viscous\"", "model = \"coulomb\"", &["coulomb"]),
+        ("model = \"sine-viscous\"", "model = \"coulomb\"", &["h.model", "line 13", "coulomb"]),
         ("segments = 2", "segments = 2.5", &["segments", "line 1"]),
     ];
     for (from, to, needles) in cases {
@@ -156,6 +156,23 @@ fn structural_errors_name_key_and_line() {
     let (o, _) =
         run_toml("class.toml", &format!("{TEMPLATE}[uncertainty]\nclass = \"either\"\neta1 = 1.0\neta2 = 0.3\n"));
     assert_bad_input(&o, &["uncertainty.class", "either"]);
+}
+
+#[test]
+fn json_errors_name_the_key_as_toml_errors_do() {
+    let mut doc: serde_json::Value = serde_json::from_str(&Scenario::built_in("fig5").unwrap().to_json()).unwrap();
+    doc["controller"]["k1"] = serde_json::json!("high");
+    let json = scratch("k1-high.json", &serde_json::to_string_pretty(&doc).unwrap());
+    let o = flexarm(&["simulate", json.to_str().unwrap()], None);
+    assert_bad_input(&o, &["k1-high.json", "controller.k1 (line ", "invalid type: string \"high\""]);
+    let mut doc: serde_json::Value = serde_json::from_str(&Scenario::built_in("fig5").unwrap().to_json()).unwrap();
+    doc["plant"]["mass"] = serde_json::json!(1.0);
+    let json = scratch("mass.json", &serde_json::to_string_pretty(&doc).unwrap());
+    assert_bad_input(&flexarm(&["simulate", json.to_str().unwrap()], None), &["plant.mass", "unknown field"]);
+    let mut doc: serde_json::Value = serde_json::from_str(&Scenario::built_in("fig5").unwrap().to_json()).unwrap();
+    doc["plant"]["inertia"] = serde_json::json!(-1.0);
+    let json = scratch("inertia.json", &serde_json::to_string_pretty(&doc).unwrap());
+    assert_bad_input(&flexarm(&["simulate", json.to_str().unwrap()], None), &["plant.inertia", "(got -1)"]);
 }
 
 #[test]

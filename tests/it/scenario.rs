@@ -1,6 +1,6 @@
 //! Scenario files: parsing, validation with key names, built-ins and exact round trips.
 
-use flexarm::scenario::{Format, RunError, Scenario, toml_line_of};
+use flexarm::scenario::{Format, RunError, Scenario};
 
 fn parse_toml(text: &str) -> Scenario {
     Scenario::parse(text, Format::Toml).unwrap_or_else(|e| panic!("{e}\n{text}"))
@@ -115,7 +115,7 @@ fn every_invalid_value_is_reported_with_its_key() {
         let text = FIG5.replacen(from, to, 1);
         assert_eq!(invalid_key(&text), key, "{to}");
         // Every key can be located for the one-line message.
-        assert!(toml_line_of(&text, key).is_some(), "{key}");
+        assert!(Format::Toml.line_of(&text, key).is_some(), "{key}");
     }
     let fixed = FIG5.replace("method = \"dopri5\"", "method = \"rk4\"");
     assert_eq!(invalid_key(&fixed.replace("dt = 1e-3", "dt = 0.0")), "integrator.dt");
@@ -131,18 +131,21 @@ fn structural_errors_name_the_key_and_line() {
     let unknown = FIG5.replace("damping = 0.5", "dampening = 0.5");
     let err = Scenario::parse(&unknown, Format::Toml).unwrap_err();
     assert!(err.message.contains("dampening") && err.line == Some(7), "{err:?}");
+    assert_eq!(err.key.as_deref(), Some("plant.dampening"));
     let wrong_type = FIG5.replace("k1 = 20.0", "k1 = \"twenty\"");
     let err = Scenario::parse(&wrong_type, Format::Toml).unwrap_err();
     assert_eq!(err.line, Some(19), "{err:?}");
-    assert!(err.message.starts_with("controller.k1: "), "{err:?}");
-    for (from, to, word) in [
-        ("method = \"dopri5\"", "method = \"euler\"", "euler"),
-        ("law = \"pd-feedforward\"", "law = \"pid\"", "pid"),
-        ("model = \"sine-viscous\"", "model = \"coulomb\"", "coulomb"),
-        ("class = \"both\"", "class = \"either\"", "either"),
+    assert_eq!(err.key.as_deref(), Some("controller.k1"), "{err:?}");
+    assert_eq!(err.to_string(), "controller.k1 (line 19): invalid type: string \"twenty\", expected f64");
+    for (from, to, word, key) in [
+        ("method = \"dopri5\"", "method = \"euler\"", "euler", "integrator.method"),
+        ("law = \"pd-feedforward\"", "law = \"pid\"", "pid", "controller.law"),
+        ("model = \"sine-viscous\"", "model = \"coulomb\"", "coulomb", "h.model"),
+        ("class = \"both\"", "class = \"either\"", "either", "uncertainty.class"),
     ] {
         let err = Scenario::parse(&FIG5.replace(from, to), Format::Toml).unwrap_err();
         assert!(err.message.contains(word) && err.line.is_some(), "{err:?}");
+        assert_eq!(err.key.as_deref(), Some(key), "{err:?}");
     }
     assert!(Scenario::parse("", Format::Toml).unwrap_err().message.contains("empty"));
     assert!(Scenario::parse("segments = [", Format::Toml).is_err());
@@ -184,7 +187,8 @@ fn a_curvature_row_of_the_wrong_length_is_an_error_naming_key_row_and_line() {
                 [controller]\nlaw = \"pd-feedforward\"\nk1 = 20.0\nk2 = 8.0\n";
     let err = Scenario::parse(junk, Format::Toml).unwrap_err();
     assert_eq!(err.line, Some(4), "{err:?}");
-    assert_eq!(err.message, "target.kappa[0]: expected 2 numbers [theta, q], found 5");
+    assert_eq!(err.key.as_deref(), Some("target.kappa[0]"), "{err:?}");
+    assert_eq!(err.message, "expected 2 numbers [theta, q], found 5");
     let target = "kappa = [[-0.2243994752564138, -0.1308996938995747], [-0.2243994752564138, -0.1308996938995747]]";
     let cases = [
         (target, "kappa = [[-0.2243994752564138, -0.1308996938995747, 3.0], [0.0, 0.0]]", 12, "target.kappa[0]", 3),
@@ -212,14 +216,16 @@ fn a_curvature_row_of_the_wrong_length_is_an_error_naming_key_row_and_line() {
         let text = FIG5.replacen(from, to, 1);
         let err = Scenario::parse(&text, Format::Toml).unwrap_err();
         assert_eq!(err.line, Some(line), "{to}: {err:?}");
-        assert_eq!(err.message, format!("{key}: expected 2 numbers [theta, q], found {found}"), "{to}");
+        assert_eq!(err.key.as_deref(), Some(key), "{to}: {err:?}");
+        assert_eq!(err.message, format!("expected 2 numbers [theta, q], found {found}"), "{to}");
     }
     // A non-number inside a row, and a flat array, name the key too.
     let err = Scenario::parse(&FIG5.replacen(target, "kappa = [[0.0, \"x\"], [0.0, 0.0]]", 1), Format::Toml);
     let err = err.unwrap_err();
-    assert!(err.line == Some(12) && err.message.starts_with("target.kappa[0][1]: invalid type"), "{err:?}");
+    assert!(err.line == Some(12) && err.message.starts_with("invalid type"), "{err:?}");
+    assert_eq!(err.key.as_deref(), Some("target.kappa[0][1]"), "{err:?}");
     let err = Scenario::parse(&FIG5.replacen(target, "kappa = [0.1, 0.2]", 1), Format::Toml).unwrap_err();
-    assert!(err.line == Some(12) && err.message.contains("target.kappa[0]"), "{err:?}");
+    assert!(err.line == Some(12) && err.key.as_deref() == Some("target.kappa[0]"), "{err:?}");
 }
 
 #[test]
@@ -228,12 +234,13 @@ fn json_rows_of_the_wrong_length_name_the_key_and_line() {
                 \"controller\": {\"law\": \"pd-feedforward\", \"k1\": 20.0, \"k2\": 8.0}\n}\n";
     let err = Scenario::parse(json, Format::Json).unwrap_err();
     assert_eq!(err.line, Some(4), "{err:?}");
-    assert_eq!(err.message, "target.kappa[0]: expected 2 numbers [theta, q], found 5");
+    assert_eq!(err.to_string(), "target.kappa[0] (line 4): expected 2 numbers [theta, q], found 5");
     let short = json
         .replace("[[0.5, 0.25, 99, \"junk\", [1]]]", "[[0.5, 0.25]]")
         .replace("\"controller\"", "\"initial\": {\"dkappa\": [[0.0]]},\n  \"controller\"");
     let err = Scenario::parse(&short, Format::Json).unwrap_err();
-    assert_eq!(err.message, "initial.dkappa[0]: expected 2 numbers [theta, q], found 1", "{err:?}");
+    assert_eq!(err.key.as_deref(), Some("initial.dkappa[0]"), "{err:?}");
+    assert_eq!(err.message, "expected 2 numbers [theta, q], found 1", "{err:?}");
     // Two-number rows and an explicit `null` for an optional array still read.
     let ok = short.replace("\"dkappa\": [[0.0]]", "\"kappa\": null, \"dkappa\": [[0.0, 1.0]]");
     let s = Scenario::parse(&ok, Format::Json).unwrap_or_else(|e| panic!("{e}\n{ok}"));
@@ -248,7 +255,7 @@ fn zero_elastic_with_feedforward_is_blamed_on_plant_elastic() {
     let err = parse_toml(&text).prepare().unwrap_err();
     assert_eq!(err.key, "plant.elastic", "{err:?}");
     assert!(err.message.contains("c* = 0"), "{err:?}");
-    assert_eq!(toml_line_of(&text, &err.key), Some(8));
+    assert_eq!(Format::Toml.line_of(&text, &err.key), Some(8));
     // Plain PD needs no feedforward torque: c* = 0 is a (useless) valid plant there.
     let pd = text.replace("law = \"pd-feedforward\"\nfeedforward = \"model\"", "law = \"pd\"");
     assert!(parse_toml(&pd).prepare().is_ok());

@@ -1,9 +1,9 @@
 //! Arbitrary numbers in every numeric field of a scenario never panic the library: each
 //! scenario is refused with an error naming a key, or runs to an outcome.
 
-use flexarm::model::UncertaintyClass;
+use flexarm::model::{SegmentParams, UncertaintyClass};
 use flexarm::scenario::{
-    ControllerSpec, Feedforward, HSpec, InitialSpec, IntegratorSpec, Law, Method, PlantSpec, RunError, Scenario,
+    ControllerSpec, Feedforward, HSpec, InitialSpec, IntegratorKind, IntegratorSpec, Law, RunError, Scenario,
     TargetSpec, UncertaintySpec,
 };
 use std::cell::Cell;
@@ -43,19 +43,20 @@ fn scenario() -> impl Strategy<Value = Scenario> {
             (pairs(n), prop::option::of((pairs(n), pairs(n)))),
             (any::<bool>(), any::<bool>(), number(), number(), prop::option::of(number()), prop::option::of(number())),
             (0usize..3, number(), number()),
-            (0usize..Method::ALL.len(), number(), number(), number()),
+            (0usize..IntegratorKind::ALL.len(), number(), number(), number()),
         )
             .prop_map(|(top, plant, (target, initial), c, (hk, ha, hb), (m, rtol, atol, dt))| Scenario {
                 segments: top.0,
                 t_end: top.1,
                 output_dt: top.2,
-                plant: PlantSpec {
-                    inertia: plant[0],
+                plant: SegmentParams {
+                    inertia_density: plant[0],
                     damping: plant[1],
                     elastic: plant[2],
                     stiffness: plant[3],
                     length: plant[4],
                 },
+                segment: Vec::new(),
                 target: TargetSpec { kappa: target },
                 initial: initial.map(|(k, d)| InitialSpec { kappa: Some(k), dkappa: Some(d) }),
                 controller: ControllerSpec {
@@ -72,7 +73,7 @@ fn scenario() -> impl Strategy<Value = Scenario> {
                     _ => HSpec::Gravity { g: ha },
                 },
                 uncertainty: None,
-                integrator: IntegratorSpec { method: Method::ALL[m], rtol, atol, dt },
+                integrator: IntegratorSpec { method: IntegratorKind::ALL[m], rtol, atol, dt },
             })
             .prop_flat_map(|s| {
                 (Just(s), prop::option::of((any::<bool>(), number(), number()))).prop_map(|(mut s, u)| {
@@ -106,12 +107,7 @@ fn arbitrary_numeric_fields_never_panic_the_library() {
                     let mut short = s.clone();
                     short.t_end = short.t_end.min(0.5);
                     short.output_dt = short.output_dt.max(short.t_end / 50.0);
-                    if let Method::Rk4
-                    | Method::Dopri5Fixed
-                    | Method::Dop853Fixed
-                    | Method::SemiImplicitEuler
-                    | Method::Sdirk4Fixed = short.integrator.method
-                    {
+                    if short.integrator.method.is_fixed_step() {
                         short.integrator.dt = short.integrator.dt.max(short.t_end / 2000.0);
                     }
                     match short.run() {

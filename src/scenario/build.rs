@@ -1,0 +1,322 @@
+//! Validation and construction: a [`Scenario`] becomes an arm, an h-model, a controller
+//! and an integrator, or an error naming the key that holds the bad value.
+
+use nalgebra::Vector2;
+
+use super::schema::{Feedforward, HSpec, IntegratorKind, Law, MAX_FIXED_STEPS, MAX_SEGMENTS, Scenario};
+use crate::control::{Controller, Pd, PdFeedforward, Sampled, Saturated};
+use crate::error::Error;
+use crate::integrate::{ExplicitRk, Integrator, OdeSolversDopri5, Sdirk4, SemiImplicitEuler};
+use crate::model::{Arm, ArmState, Gravity, HModel, NoH, Segment, SineViscous, UncertaintyBound};
+use crate::sim::{MAX_SAMPLES, Simulation, Trajectory};
+
+/// A scenario input that is out of range: `key` is the file's key path
+/// (`plant.inertia`, `segment[1].length`, `target.kappa[1][0]`; indices 0-based),
+/// `message` says what is wrong.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{key}: {message}")]
+pub struct ScenarioError {
+    /// Key path in the scenario file.
+    pub key: String,
+    /// What is wrong, with the bad value.
+    pub message: String,
+}
+
+impl ScenarioError {
+    fn new(key: impl Into<String>, message: impl Into<String>) -> Self {
+        ScenarioError { key: key.into(), message: message.into() }
+    }
+
+    /// A core error about the value read from `table` (`plant`, `controller`, ...). The
+    /// core names the parameter as the scenario's table does, except where noted on
+    /// [`plant_key`].
+    fn in_table(table: &str, err: Error) -> Self {
+        match err {
+            Error::InvalidParameter { field, value, reason } => {
+                ScenarioError::new(format!("{table}.{field}"), format!("{reason} (got {value})"))
+            }
+            other => ScenarioError::new(table, other.to_string()),
+        }
+    }
+
+    /// A core error about the one value held by `key`.
+    fn at(key: &str, err: Error) -> Self {
+        match err {
+            Error::InvalidParameter { value, reason, .. } => ScenarioError::new(key, format!("{reason} (got {value})")),
+            other => ScenarioError::new(key, other.to_string()),
+        }
+    }
+}
+
+/// A [`Segment::new`] error about a `[plant]` or `[[segment]]` table, named by its key
+/// there: [`SegmentParams`](crate::model::SegmentParams) reads `inertia_density` from the key `inertia` (its serde
+/// name); the other four fields are their own keys.
+fn plant_key(table: &str, err: Error) -> ScenarioError {
+    match err {
+        Error::InvalidParameter { field, value, reason } if field == "inertia_density" => {
+            ScenarioError::new(format!("{table}.inertia"), format!("{reason} (got {value})"))
+        }
+        other => ScenarioError::in_table(table, other),
+    }
+}
+
+/// Why [`Scenario::run`] did not return a trajectory.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RunError {
+    /// A bad input.
+    #[error(transparent)]
+    Invalid(ScenarioError),
+    /// The run failed part-way: an [`Error::Diverged`] with the samples up to then.
+    #[error(transparent)]
+    Failed(Error),
+}
+
+/// Everything a run needs, validated and built from a [`Scenario`].
+pub struct Prepared {
+    /// The arm.
+    pub arm: Arm,
+    /// The plant's h.
+    pub h: Box<dyn HModel>,
+    /// The controller.
+    pub controller: Box<dyn Controller>,
+    /// The integrator.
+    pub integrator: Box<dyn Integrator>,
+    /// Initial state.
+    pub initial: ArmState,
+    /// Target `κ_d` per segment.
+    pub target: Vec<Vector2<f64>>,
+    /// The bound a stability check should assume.
+    pub uncertainty: UncertaintyBound,
+    /// End time.
+    pub t_end: f64,
+    /// Output spacing.
+    pub output_dt: f64,
+}
+
+impl std::fmt::Debug for Prepared {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Prepared")
+            .field("arm", &self.arm)
+            .field("integrator", &self.integrator.name())
+            .field("t_end", &self.t_end)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Prepared {
+    /// Runs the prepared scenario.
+    ///
+    /// # Errors
+    /// [`RunError::Failed`] when the run fails part-way (it carries the samples recorded
+    /// up to then); [`RunError::Invalid`] for an input only the run can refuse.
+    pub fn run(mut self) -> Result<Trajectory, RunError> {
+        Simulation::new(&self.arm, &*self.h, &mut *self.controller)
+            .boxed_integrator(self.integrator)
+            .time_span(0.0, self.t_end)
+            .output_interval(self.output_dt)
+            .initial_state(self.initial)
+            .run()
+            .map_err(|e| match e {
+                e @ Error::Diverged { .. } => RunError::Failed(e),
+                // `prepare` checks every value the simulation checks, so this names the
+                // run as a whole only if the two ever disagree.
+                other => RunError::Invalid(ScenarioError::new("t_end", other.to_string())),
+            })
+    }
+}
+
+fn per_segment(key: &str, n: usize, rows: &[[f64; 2]]) -> Result<Vec<Vector2<f64>>, ScenarioError> {
+    if rows.len() != n {
+        return Err(ScenarioError::new(key, format!("has {} entries, expected {n} (one per segment)", rows.len())));
+    }
+    rows.iter()
+        .enumerate()
+        .map(|(i, r)| {
+            for (c, v) in r.iter().enumerate() {
+                if !v.is_finite() {
+                    return Err(ScenarioError::new(format!("{key}[{i}][{c}]"), format!("must be finite (got {v})")));
+                }
+            }
+            Ok(Vector2::new(r[0], r[1]))
+        })
+        .collect()
+}
+
+/// "gives more than 1e8 samples over t_end = ..." for `key` when `t_end / period` is too many.
+fn check_samples(key: &str, t_end: f64, period: f64) -> Result<(), ScenarioError> {
+    if t_end / period > MAX_SAMPLES {
+        return Err(ScenarioError::new(
+            key,
+            format!("gives more than {MAX_SAMPLES:e} samples over t_end = {t_end} (got {period})"),
+        ));
+    }
+    Ok(())
+}
+
+impl Scenario {
+    /// Validates every field and builds the run. Checks run in file order, so the first
+    /// error reported is the first bad key.
+    ///
+    /// # Errors
+    /// [`ScenarioError`] naming the key and the bad value.
+    pub fn prepare(&self) -> Result<Prepared, ScenarioError> {
+        let n = self.segments;
+        if n == 0 || n > MAX_SEGMENTS {
+            return Err(ScenarioError::new("segments", format!("must be between 1 and {MAX_SEGMENTS} (got {n})")));
+        }
+        if !(self.t_end.is_finite() && self.t_end > 0.0) {
+            return Err(ScenarioError::new("t_end", format!("must be finite and > 0 (got {})", self.t_end)));
+        }
+        if !(self.output_dt.is_finite() && self.output_dt > 0.0) {
+            return Err(ScenarioError::new("output_dt", format!("must be finite and > 0 (got {})", self.output_dt)));
+        }
+        check_samples("output_dt", self.t_end, self.output_dt)?;
+        let arm = self.build_arm()?;
+        let target = per_segment("target.kappa", n, &self.target.kappa)?;
+        let initial = match &self.initial {
+            None => ArmState::at_rest(n),
+            Some(init) => {
+                let zeros = vec![[0.0; 2]; n];
+                let kappa = per_segment("initial.kappa", n, init.kappa.as_deref().unwrap_or(&zeros))?;
+                let dkappa = per_segment("initial.dkappa", n, init.dkappa.as_deref().unwrap_or(&zeros))?;
+                ArmState::new(&kappa, &dkappa).map_err(|e| ScenarioError::in_table("initial", e))?
+            }
+        };
+        let h: Box<dyn HModel> = match self.h {
+            HSpec::None => Box::new(NoH),
+            HSpec::SineViscous { a, mu } => {
+                Box::new(SineViscous::new(a, mu).map_err(|e| ScenarioError::in_table("h", e))?)
+            }
+            HSpec::Gravity { g } => Box::new(Gravity::new(g).map_err(|e| ScenarioError::in_table("h", e))?),
+        };
+        let controller = self.build_controller(&arm, &target, &*h)?;
+        let uncertainty = match self.uncertainty {
+            None => h.bound(&arm),
+            Some(u) => {
+                UncertaintyBound::new(u.class, u.eta1, u.eta2).map_err(|e| ScenarioError::in_table("uncertainty", e))?
+            }
+        };
+        if let Some(period) = self.controller.sample_period.filter(|p| *p > 0.0) {
+            check_samples("controller.sample_period", self.t_end, period)?;
+        }
+        let integrator = self.build_integrator()?;
+        Ok(Prepared {
+            arm,
+            h,
+            controller,
+            integrator,
+            initial,
+            target,
+            uncertainty,
+            t_end: self.t_end,
+            output_dt: self.output_dt,
+        })
+    }
+
+    /// The segments: `[plant]`, then each `[[segment]]` table over it.
+    fn build_arm(&self) -> Result<Arm, ScenarioError> {
+        let n = self.segments;
+        if self.segment.len() > n {
+            return Err(ScenarioError::new(
+                "segment",
+                format!("has {} tables, more than segments = {n} (one table per segment at most)", self.segment.len()),
+            ));
+        }
+        let feedforward = self.controller.law == Law::PdFeedforward;
+        let plant = Segment::new(self.plant).map_err(|e| plant_key("plant", e))?;
+        check_actuated("plant", plant, feedforward)?;
+        let mut segments = vec![plant; n];
+        for (i, spec) in self.segment.iter().enumerate() {
+            // A value this table does not set was checked with `[plant]` above.
+            let table = format!("segment[{i}]");
+            let segment = Segment::new(spec.apply(self.plant)).map_err(|e| plant_key(&table, e))?;
+            check_actuated(if spec.elastic.is_some() { &table } else { "plant" }, segment, feedforward)?;
+            segments[i] = segment;
+        }
+        Arm::new(segments).map_err(|e| ScenarioError::at("segments", e))
+    }
+
+    fn build_controller(
+        &self,
+        arm: &Arm,
+        target: &[Vector2<f64>],
+        h: &dyn HModel,
+    ) -> Result<Box<dyn Controller>, ScenarioError> {
+        let c = &self.controller;
+        let core = |e| ScenarioError::in_table("controller", e);
+        let law: Box<dyn Controller> = match (c.law, c.feedforward) {
+            (Law::Pd, Some(_)) => {
+                return Err(ScenarioError::new(
+                    "controller.feedforward",
+                    "is not used by law = \"pd\"; remove it or use law = \"pd-feedforward\"",
+                ));
+            }
+            (Law::Pd, None) => Box::new(Pd::new(c.k1, c.k2, target).map_err(core)?),
+            (Law::PdFeedforward, None | Some(Feedforward::Model)) => {
+                Box::new(PdFeedforward::new(arm, c.k1, c.k2, target, h).map_err(core)?)
+            }
+            (Law::PdFeedforward, Some(Feedforward::Linear)) => {
+                Box::new(PdFeedforward::linear(arm, c.k1, c.k2, target).map_err(core)?)
+            }
+        };
+        let law: Box<dyn Controller> = match c.torque_limit {
+            Some(limit) => {
+                Box::new(Saturated::new(law, limit).map_err(|e| ScenarioError::at("controller.torque_limit", e))?)
+            }
+            None => law,
+        };
+        Ok(match c.sample_period {
+            Some(period) => {
+                Box::new(Sampled::new(law, period).map_err(|e| ScenarioError::at("controller.sample_period", e))?)
+            }
+            None => law,
+        })
+    }
+
+    fn build_integrator(&self) -> Result<Box<dyn Integrator>, ScenarioError> {
+        let s = self.integrator;
+        let core = |e| ScenarioError::in_table("integrator", e);
+        if s.method.is_fixed_step() && s.dt.is_finite() && s.dt > 0.0 && self.t_end / s.dt > MAX_FIXED_STEPS {
+            return Err(ScenarioError::new(
+                "integrator.dt",
+                format!("gives more than {MAX_FIXED_STEPS:e} steps over t_end = {} (got {})", self.t_end, s.dt),
+            ));
+        }
+        Ok(match s.method {
+            IntegratorKind::Dopri5 => Box::new(ExplicitRk::dopri5(s.rtol, s.atol).map_err(core)?),
+            IntegratorKind::Dop853 => Box::new(ExplicitRk::dop853(s.rtol, s.atol).map_err(core)?),
+            IntegratorKind::Rk4 => Box::new(ExplicitRk::rk4(s.dt).map_err(core)?),
+            IntegratorKind::Dopri5Fixed => Box::new(ExplicitRk::dopri5_fixed(s.dt).map_err(core)?),
+            IntegratorKind::Dop853Fixed => Box::new(ExplicitRk::dop853_fixed(s.dt).map_err(core)?),
+            IntegratorKind::SemiImplicitEuler => Box::new(SemiImplicitEuler::new(s.dt).map_err(core)?),
+            IntegratorKind::Sdirk4 => Box::new(Sdirk4::new(s.rtol, s.atol).map_err(core)?),
+            IntegratorKind::Sdirk4Fixed => Box::new(Sdirk4::fixed(s.dt).map_err(core)?),
+            IntegratorKind::AdapterDopri5 => Box::new(OdeSolversDopri5::new(s.rtol, s.atol).map_err(core)?),
+        })
+    }
+
+    /// Validates and runs the scenario.
+    ///
+    /// # Errors
+    /// [`RunError::Invalid`] for a bad input, [`RunError::Failed`] when the run fails
+    /// part-way (it carries the samples recorded up to then).
+    pub fn run(&self) -> Result<Trajectory, RunError> {
+        self.prepare().map_err(RunError::Invalid)?.run()
+    }
+}
+
+/// With `law = "pd-feedforward"`, a segment must be actuated (`c* > 0`): found by the
+/// controller, but the culprit is the plant's `elastic` in `table`, so it is named here.
+fn check_actuated(table: &str, segment: Segment, feedforward: bool) -> Result<(), ScenarioError> {
+    if feedforward && segment.input_gain() == 0.0 {
+        return Err(ScenarioError::new(
+            format!("{table}.elastic"),
+            format!(
+                "gives c* = 0: the segment cannot be actuated, so law = \"pd-feedforward\" has no torque \
+                 to hold the target; use elastic > 0 (got {})",
+                segment.elastic()
+            ),
+        ));
+    }
+    Ok(())
+}

@@ -1,0 +1,288 @@
+//! The file format: one serde type per table. Field names are the file's keys, so a key
+//! named in an error is the key in the file.
+
+use serde::ser::SerializeStruct;
+use serde::{Deserialize, Serialize, Serializer};
+
+use super::rows;
+use crate::model::{SegmentParams, UncertaintyClass};
+
+/// Most segments a scenario may ask for; a larger `segments` is refused before anything
+/// is allocated.
+pub const MAX_SEGMENTS: usize = 1_000_000;
+
+/// Most fixed steps a scenario may ask for (`t_end / dt`).
+pub const MAX_FIXED_STEPS: f64 = 1e9;
+
+/// A closed-loop run described as data. Field names are the file format's keys.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// Number of segments `N`.
+    pub segments: usize,
+    /// End time in s (the run starts at 0).
+    pub t_end: f64,
+    /// Output spacing in s.
+    #[serde(default = "default_output_dt")]
+    pub output_dt: f64,
+    /// `[plant]`: the parameters of every segment that `[[segment]]` does not override.
+    /// Keys `inertia` (`I_p`), `damping` (`b`), `elastic` (`c`), `stiffness` (`EI`),
+    /// `length` (`l`); each defaults to the documented default plant.
+    #[serde(default)]
+    pub plant: SegmentParams,
+    /// `[[segment]]`: per-segment overrides of `[plant]`, in order from the base (the
+    /// first table is segment 0). Fewer tables than `segments` leave the rest at `[plant]`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub segment: Vec<SegmentSpec>,
+    /// Target curvatures.
+    pub target: TargetSpec,
+    /// Initial state; vertical and at rest when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub initial: Option<InitialSpec>,
+    /// The control law.
+    pub controller: ControllerSpec,
+    /// The plant's nonlinear term.
+    #[serde(default)]
+    pub h: HSpec,
+    /// The uncertainty bound a stability check assumes; the h-model's own when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub uncertainty: Option<UncertaintySpec>,
+    /// The integrator.
+    #[serde(default)]
+    pub integrator: IntegratorSpec,
+}
+
+pub(super) fn default_output_dt() -> f64 {
+    0.01
+}
+
+/// One `[[segment]]` table: any of the five `[plant]` keys, each overriding `[plant]` for
+/// this segment only.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SegmentSpec {
+    /// `I_p`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub inertia: Option<f64>,
+    /// `b`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub damping: Option<f64>,
+    /// `c`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub elastic: Option<f64>,
+    /// `EI`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stiffness: Option<f64>,
+    /// `l`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub length: Option<f64>,
+}
+
+impl SegmentSpec {
+    /// `plant` with the keys this table sets replaced.
+    pub fn apply(&self, plant: SegmentParams) -> SegmentParams {
+        SegmentParams {
+            inertia_density: self.inertia.unwrap_or(plant.inertia_density),
+            damping: self.damping.unwrap_or(plant.damping),
+            elastic: self.elastic.unwrap_or(plant.elastic),
+            stiffness: self.stiffness.unwrap_or(plant.stiffness),
+            length: self.length.unwrap_or(plant.length),
+        }
+    }
+
+    /// The table that turns `plant` into `segment`: the keys whose values differ.
+    pub fn between(plant: SegmentParams, segment: SegmentParams) -> SegmentSpec {
+        let differs = |a: f64, b: f64| (a.to_bits() != b.to_bits()).then_some(b);
+        SegmentSpec {
+            inertia: differs(plant.inertia_density, segment.inertia_density),
+            damping: differs(plant.damping, segment.damping),
+            elastic: differs(plant.elastic, segment.elastic),
+            stiffness: differs(plant.stiffness, segment.stiffness),
+            length: differs(plant.length, segment.length),
+        }
+    }
+}
+
+/// `[target]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TargetSpec {
+    /// `[κ_θd, κ_qd]` per segment, 1/m.
+    #[serde(deserialize_with = "rows::rows")]
+    pub kappa: Vec<[f64; 2]>,
+}
+
+/// `[initial]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InitialSpec {
+    /// `[κ_θ, κ_q]` per segment; zero when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none", deserialize_with = "rows::optional_rows")]
+    pub kappa: Option<Vec<[f64; 2]>>,
+    /// `[κ̇_θ, κ̇_q]` per segment; zero when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none", deserialize_with = "rows::optional_rows")]
+    pub dkappa: Option<Vec<[f64; 2]>>,
+}
+
+/// `controller.law`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Law {
+    /// `τ = τ_d − K1 e − K2 ė` ([`PdFeedforward`](crate::control::PdFeedforward)).
+    PdFeedforward,
+    /// `τ = −K1 e − K2 ė`, eq. (15) literally ([`Pd`](crate::control::Pd)).
+    Pd,
+}
+
+/// `controller.feedforward`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Feedforward {
+    /// `τ_d` from eq. (11) with the plant's own h-model.
+    Model,
+    /// `τ_d = EI* κ_d / c*` (h ignored).
+    Linear,
+}
+
+/// `[controller]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerSpec {
+    /// The law.
+    pub law: Law,
+    /// How `τ_d` is computed (`pd-feedforward` only; default `model`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub feedforward: Option<Feedforward>,
+    /// `k1` (`K1 = k1·I`).
+    pub k1: f64,
+    /// `k2` (`K2 = k2·I`).
+    pub k2: f64,
+    /// Torque saturation per component, N·m ([`Saturated`](crate::control::Saturated)).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub torque_limit: Option<f64>,
+    /// Sampling period of a digital controller with zero-order hold, s
+    /// ([`Sampled`](crate::control::Sampled)).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sample_period: Option<f64>,
+}
+
+/// `[h]`: the plant's nonlinear term, tagged by `model`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(tag = "model", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum HSpec {
+    /// `h = 0`.
+    #[default]
+    None,
+    /// [`SineViscous`](crate::model::SineViscous): `h = a sin(l κ) + μ κ̇`.
+    SineViscous {
+        /// `a`.
+        a: f64,
+        /// `μ`.
+        mu: f64,
+    },
+    /// [`Gravity`](crate::model::Gravity): `h_θi = g sin θ_i`.
+    Gravity {
+        /// `g`.
+        g: f64,
+    },
+}
+
+/// `[uncertainty]`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct UncertaintySpec {
+    /// `both` or `sum`.
+    pub class: UncertaintyClass,
+    /// `η1`.
+    pub eta1: f64,
+    /// `η2`.
+    pub eta2: f64,
+}
+
+/// `integrator.method`: every shipped integrator, by its
+/// [`Integrator::name`](crate::integrate::Integrator::name).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum IntegratorKind {
+    /// [`ExplicitRk::dopri5`](crate::integrate::ExplicitRk::dopri5).
+    Dopri5,
+    /// [`ExplicitRk::dop853`](crate::integrate::ExplicitRk::dop853).
+    Dop853,
+    /// [`ExplicitRk::rk4`](crate::integrate::ExplicitRk::rk4).
+    Rk4,
+    /// [`ExplicitRk::dopri5_fixed`](crate::integrate::ExplicitRk::dopri5_fixed).
+    Dopri5Fixed,
+    /// [`ExplicitRk::dop853_fixed`](crate::integrate::ExplicitRk::dop853_fixed).
+    Dop853Fixed,
+    /// [`SemiImplicitEuler`](crate::integrate::SemiImplicitEuler).
+    SemiImplicitEuler,
+    /// [`Sdirk4::new`](crate::integrate::Sdirk4::new).
+    Sdirk4,
+    /// [`Sdirk4::fixed`](crate::integrate::Sdirk4::fixed).
+    Sdirk4Fixed,
+    /// [`OdeSolversDopri5`](crate::integrate::OdeSolversDopri5).
+    AdapterDopri5,
+}
+
+impl IntegratorKind {
+    /// Every method, in documentation order.
+    pub const ALL: [IntegratorKind; 9] = [
+        IntegratorKind::Dopri5,
+        IntegratorKind::Dop853,
+        IntegratorKind::Rk4,
+        IntegratorKind::Dopri5Fixed,
+        IntegratorKind::Dop853Fixed,
+        IntegratorKind::SemiImplicitEuler,
+        IntegratorKind::Sdirk4,
+        IntegratorKind::Sdirk4Fixed,
+        IntegratorKind::AdapterDopri5,
+    ];
+
+    /// `true` for methods that take `dt` rather than tolerances.
+    pub fn is_fixed_step(self) -> bool {
+        matches!(
+            self,
+            IntegratorKind::Rk4
+                | IntegratorKind::Dopri5Fixed
+                | IntegratorKind::Dop853Fixed
+                | IntegratorKind::SemiImplicitEuler
+                | IntegratorKind::Sdirk4Fixed
+        )
+    }
+}
+
+/// `[integrator]`. Written out with only the keys its method uses (`rtol`, `atol` for an
+/// adaptive method, `dt` for a fixed-step one); read with every key optional.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct IntegratorSpec {
+    /// The method.
+    pub method: IntegratorKind,
+    /// Relative tolerance (adaptive methods).
+    pub rtol: f64,
+    /// Absolute tolerance (adaptive methods).
+    pub atol: f64,
+    /// Step (fixed-step methods).
+    pub dt: f64,
+}
+
+impl Default for IntegratorSpec {
+    fn default() -> Self {
+        IntegratorSpec { method: IntegratorKind::Dopri5, rtol: 1e-8, atol: 1e-10, dt: 1e-3 }
+    }
+}
+
+impl Serialize for IntegratorSpec {
+    fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        let fixed = self.method.is_fixed_step();
+        let mut table = serializer.serialize_struct("IntegratorSpec", if fixed { 2 } else { 3 })?;
+        table.serialize_field("method", &self.method)?;
+        if fixed {
+            table.serialize_field("dt", &self.dt)?;
+        } else {
+            table.serialize_field("rtol", &self.rtol)?;
+            table.serialize_field("atol", &self.atol)?;
+        }
+        table.end()
+    }
+}
