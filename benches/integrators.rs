@@ -1,4 +1,5 @@
-//! Criterion benchmarks of issue 5. Ids are stable so results can be tracked over time:
+//! Criterion benchmarks of the integrators, the Monte Carlo study and the certificates. Ids
+//! are stable so results can be tracked over time:
 //!
 //! - `fig5/<integrator>/<setting>`: one full fig5-bench run (2 segments, `t ∈ [0, 10]`,
 //!   from rest) per iteration, integrator driven directly on a [`ClosedLoop`] (fresh

@@ -1,10 +1,10 @@
-//! Work-precision diagram for fig5-bench (issue 5), the way SciMLBenchmarks draws them:
+//! Work-precision diagram for fig5-bench, the way SciMLBenchmarks draws them:
 //! for every integrator (dopri5, dop853, the `ode_solvers` adapter, SDIRK4, RK4, fixed-step
 //! Dopri5, semi-implicit Euler) and a sweep of tolerances (or fixed steps), the error of the state at
 //! `t = 10` against a high-accuracy reference, against the wall-clock time of one run.
 //!
-//! The closed loop settles exponentially (slowest pole ≈ 3.4 /s), so by `t = 10` most of a
-//! method's transient error has decayed by `e^{-34}` and fixed-step methods all look exact.
+//! The closed loop settles exponentially (slowest pole ≈ 3.6 /s), so by `t = 10` most of a
+//! method's transient error has decayed by `e^{-36}` and fixed-step methods all look exact.
 //! The example therefore also records the error at `t = 1`, mid-transient (every run is
 //! stopped exactly at `t = 1` on its way to `t = 10`), and plots both.
 //!
@@ -14,7 +14,7 @@
 //!
 //! The reference is adaptive Dormand–Prince at `rtol = 1e-13`, cross-checked against SDIRK4
 //! at `rtol = 1e-11` and fixed-step RK4 at `dt = 1e-4` (their distances are printed) and
-//! against the published final `κ_1 = (−0.208397863149, −0.121555060172)`.
+//! against the loop's rest point `κ_1 = (−0.208397863149, −0.121555060172)`.
 //!
 //! Writes `out/work_precision/work_precision.csv` and the plot as `work_precision.svg` and
 //! `work_precision.png` in the same folder.
@@ -39,7 +39,7 @@ const T_END: f64 = 10.0;
 /// Mid-transient checkpoint.
 const T_MID: f64 = 1.0;
 const OUT_DIR: &str = "out/work_precision";
-/// Published final `κ` of segment 1 (issue 5).
+/// Final `κ` of segment 1: the loop's rest point (docs/theory.md §7.4).
 const PUBLISHED: [f64; 2] = [-0.208397863149, -0.121555060172];
 
 struct Problem {

@@ -292,7 +292,7 @@ mod tests {
         let study = MonteCarlo::fig5_bench(1, 0).with_spread(0.0).unwrap();
         let out = study.run_one(0).unwrap();
         assert!(out.failure.is_none());
-        // The fig5-bench reference final κ of segment 1, reached to 1e-6 at rtol 1e-6.
+        // The fig5-bench reference final κ of segment 1 (theory §7.4), reached to 1e-6 at rtol 1e-6.
         assert!((out.final_kappa[0] - Vector2::new(-0.208397863149, -0.121555060172)).norm() < 1e-6);
     }
 

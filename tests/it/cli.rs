@@ -105,7 +105,7 @@ fn simulate_out_writes_a_file_and_json_scenarios_work() {
     assert!(o.stdout.is_empty());
     let csv = std::fs::read_to_string(&out).unwrap();
     let last: Vec<f64> = csv.lines().last().unwrap().split(',').map(|v| v.parse().unwrap()).collect();
-    // fig5-bench reference (issue 5).
+    // fig5-bench reference: the loop's rest point (theory.md §7.4).
     assert!((last[1] - -0.208397863149).abs() < 1e-9 && (last[2] - -0.121555060172).abs() < 1e-9);
 }
 

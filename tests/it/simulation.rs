@@ -62,7 +62,7 @@ fn every_integrator_drives_the_same_loop_to_the_same_answer() {
         let mut pd = PdFeedforward::linear(&arm, 20.0, 8.0, &target).unwrap();
         let traj = Simulation::new(&arm, &h, &mut pd).boxed_integrator(integ).time_span(0.0, 10.0).run().unwrap();
         let k = traj.kappa(traj.len() - 1, 0);
-        // fig5-bench reference (issue 5); semi-implicit Euler is first order.
+        // fig5-bench reference (theory.md §7.4); semi-implicit Euler is first order.
         let tol = if name == "semi-implicit-euler" { 1e-5 } else { 1e-8 };
         assert!((k.x - -0.208397863149).abs() < tol && (k.y - -0.121555060172).abs() < tol, "{name}: {k}");
     }
