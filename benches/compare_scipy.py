@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """fig5-bench and the scaling case in scipy's solve_ivp, against flexarm's criterion medians.
 
-Issue 5, deliverable 5. Run the criterion benches first, on the same machine, then this:
+Run the criterion benches first, on the same machine, then this:
 
     cargo bench --bench integrators -- 'fig5|scaling/dopri5/'
     python3 benches/compare_scipy.py            # prints a Markdown ratio table
@@ -29,7 +29,7 @@ import numpy as np
 import scipy
 from scipy.integrate import solve_ivp
 
-# Default plant (docs/theory.md §1) and fig5-bench controller / h-model (issue 5).
+# Default plant (docs/theory.md §1) and fig5-bench controller / h-model (docs/theory.md §7.4).
 IP, B, C, EI, L = 0.05, 0.5, 0.8, 2.0, 0.5
 EI_STAR = EI / L - 0.5 * L * C  # 3.8
 C_STAR = L * C / EI  # 0.2
