@@ -89,6 +89,8 @@ fn fig5(c: &mut Criterion) {
                 .time_span(0.0, T_END)
                 .output_interval(0.1)
                 .run()
+                .expect("stable run")
+                .completed()
                 .expect("stable run");
             black_box(traj.kappa(traj.len() - 1, 0))
         })

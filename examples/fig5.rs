@@ -25,7 +25,7 @@ fn main() -> Result<(), AnyError> {
 
     let mut literal = sc.literal_controller()?;
     let offset = literal.offset_equilibrium(arm, &NoH)?;
-    let literal_run = Simulation::new(arm, &NoH, &mut literal).time_span(0.0, sc.t_end()).run()?;
+    let literal_run = Simulation::new(arm, &NoH, &mut literal).time_span(0.0, sc.t_end()).run()?.completed()?;
     println!("Literal PD (eq. 15, no feedforward) settles off target:");
     for (i, eq) in offset.iter().enumerate() {
         let k = literal_run.kappa(literal_run.len() - 1, i);

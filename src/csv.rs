@@ -10,7 +10,7 @@ use std::io::{self, Write};
 
 use crate::kinematics::Backbone;
 use crate::model::Arm;
-use crate::sim::Trajectory;
+use crate::trajectory::Trajectory;
 
 /// The header line (without the newline) for an arm of `n_segments` segments.
 pub fn header(n_segments: usize) -> String {

@@ -1,24 +1,29 @@
-//! The core error types: [`Error`] and the integrators' [`IntegrationError`].
+//! The core error types: [`Error`] and the integrators' [`IntegrationError`]. This module
+//! is a leaf: it imports nothing of the crate, so every other module can use it.
 //!
-//! Every fallible function of the model, control, integration, simulation and stability
-//! modules returns [`Result<T>`](crate::Result), i.e. [`Error`]. Input errors name the
-//! offending field and its value; a run that fails part-way returns [`Error::Diverged`],
-//! which carries the time of failure *and* the samples recorded before it, so nothing
-//! computed is lost. An [`Integrator`](crate::integrate::Integrator) reports why it stopped
-//! as an [`IntegrationError`] (time and [`FailureKind`]).
+//! - [`Error`]: every fallible function of the model, control, integration, simulation and
+//!   stability modules returns [`Result<T>`](crate::Result), i.e. [`Error`]. Input errors
+//!   name the offending field and its value.
+//! - [`IntegrationError`] (time and [`FailureKind`]): why an
+//!   [`Integrator`](crate::integrate::Integrator) stopped part-way. A run that fails
+//!   part-way is *not* an `Err` of [`Simulation::run`](crate::Simulation::run): it returns a
+//!   [`Run`](crate::Run) whose [`Outcome::Diverged`](crate::Outcome::Diverged) carries the
+//!   `IntegrationError` next to the samples recorded before it, so nothing computed is lost
+//!   and the error type need not know what a trajectory is.
+//!   [`Run::completed`](crate::Run::completed) turns a run that did not complete into
+//!   [`Error::Diverged`] or [`Error::Interrupted`] for callers that only want a full run.
 //!
 //! Scenario files have their own errors, which name the file's keys rather than Rust
-//! fields: `ScenarioError` (a value out of range), `RunError` (bad input or a failed run)
-//! and, with the `scenario-files` feature, `ParseError` (unreadable TOML or JSON), all in
+//! fields: `ScenarioError` (a bad value, or a bad set-up found when the run starts) and,
+//! with the `scenario-files` feature, `ParseError` (unreadable TOML or JSON), both in
 //! [`scenario`](crate::scenario).
-
-use crate::sim::Trajectory;
 
 /// Result alias used throughout the crate.
 pub type Result<T, E = Error> = std::result::Result<T, E>;
 
-/// Everything that can go wrong in flexarm.
+/// What can go wrong in the core library (see the [module docs](self) for the other types).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
 pub enum Error {
     /// A scalar input is outside its admissible range (non-finite, negative, zero, …).
     #[error("invalid `{field}` = {value}: {reason}")]
@@ -50,14 +55,17 @@ pub enum Error {
     /// A nonlinear solve (static equilibrium, Newton iteration) did not converge.
     #[error("no convergence: {0}")]
     NoConvergence(String),
-    /// The integration failed part-way. `trajectory` holds every sample recorded before
-    /// `source.t`.
-    #[error("integration failed at t = {t}: {kind}", t = .source.t, kind = .source.kind)]
-    Diverged {
-        /// Where and why the integrator stopped.
-        source: IntegrationError,
-        /// The samples recorded up to the failure.
-        trajectory: Box<Trajectory>,
+    /// A run did not reach its end: the integrator failed part-way. Only
+    /// [`Run::completed`](crate::Run::completed) returns it; the samples recorded before
+    /// the failure stay in the [`Run`](crate::Run).
+    #[error("integration failed {0}")]
+    Diverged(#[from] IntegrationError),
+    /// A run did not reach its end: an observer stopped it at time `t`. Only
+    /// [`Run::completed`](crate::Run::completed) returns it.
+    #[error("the run was interrupted at t = {t}")]
+    Interrupted {
+        /// The time reached.
+        t: f64,
     },
 }
 
@@ -73,6 +81,7 @@ pub struct IntegrationError {
 
 /// The ways a run can fail; see [`IntegrationError`].
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize, thiserror::Error)]
+#[non_exhaustive]
 pub enum FailureKind {
     /// The state or its derivative became NaN or infinite.
     #[error("the state became non-finite")]

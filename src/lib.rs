@@ -24,7 +24,8 @@
 //! | [`model`] | eqs. 2–9 | [`Segment`](model::Segment), [`Arm`](model::Arm), h-models and their [`UncertaintyBound`](model::UncertaintyBound) |
 //! | [`control`] | eqs. 10–15 | [`Controller`](control::Controller), [`Pd`](control::Pd), [`PdFeedforward`](control::PdFeedforward), wrappers |
 //! | [`integrate`] | — | [`Integrator`](integrate::Integrator) trait, RK engine, SDIRK, adapter |
-//! | [`sim`] | Section V | [`Simulation`] builder, [`Trajectory`] |
+//! | [`sim`] | Section V | [`Simulation`] builder and its [`Run`] |
+//! | [`trajectory`] | — | [`Trajectory`], the recorded samples |
 //! | [`csv`] | — | the trajectory CSV format of the CLI and the examples |
 //! | [`observe`] | — | [`Observer`](observe::Observer) hooks |
 //! | [`kinematics`] | eq. 1, Figs. 2–3 | curvatures → 3D backbone [`Backbone`](kinematics::Backbone), tip pose and frame |
@@ -68,7 +69,8 @@
 //!     .integrator(ExplicitRk::dopri5(1e-8, 1e-10)?)
 //!     .time_span(0.0, 10.0)
 //!     .output_interval(0.01)
-//!     .run()?;
+//!     .run()?
+//!     .completed()?;
 //! let last = trajectory.len() - 1;
 //! assert!((trajectory.kappa(last, 1) - target[1]).norm() < 1e-6);
 //! # Ok::<(), flexarm::Error>(())
@@ -90,9 +92,11 @@ pub mod scenario;
 pub mod sim;
 pub mod stability;
 pub mod theory;
+pub mod trajectory;
 
 pub use error::{Error, FailureKind, IntegrationError, Result};
-pub use sim::{ClosedLoop, Simulation, Trajectory};
+pub use sim::{ClosedLoop, Outcome, Run, Simulation};
+pub use trajectory::Trajectory;
 
 /// The names most programs need, in one import.
 pub mod prelude {
@@ -106,8 +110,9 @@ pub mod prelude {
     };
     pub use crate::paper::{KappaQ, PaperScenario, StepMetrics};
     pub use crate::platform::{PlatformConfig, PlatformSimulation, RateEstimator};
-    pub use crate::sim::{Simulation, Trajectory};
+    pub use crate::sim::{Outcome, Simulation};
     pub use crate::stability::{Adversary, Certificate, Certifier, Method, PaperParameters};
+    pub use crate::trajectory::Trajectory;
     pub use nalgebra::Vector2;
     pub use std::f64::consts::PI;
 }

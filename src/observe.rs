@@ -1,8 +1,10 @@
 //! Observers: what a [`Simulation`](crate::Simulation) streams its output samples to.
 
+use std::ops::ControlFlow;
+
 use crate::integrate::Stats;
 use crate::model::Arm;
-use crate::sim::Trajectory;
+use crate::trajectory::Trajectory;
 
 /// One output sample: the state and the torque applied at time `t`. Slices use the flat
 /// per-segment layout `[x_θ1, x_q1, x_θ2, …]` (length `2N` each).
@@ -27,6 +29,16 @@ pub trait Observer {
 
     /// Called for every output sample, in time order.
     fn on_sample(&mut self, sample: &Sample<'_>);
+
+    /// Called after every integrator step, which reached time `t` (every output sample
+    /// before `t` has been delivered). Returning [`ControlFlow::Break`] stops the run there: it
+    /// ends with [`Outcome::Interrupted`](crate::Outcome::Interrupted), keeping its samples.
+    /// This is how a caller stops a run from outside (a Ctrl-C flag, a time budget). The
+    /// default goes on.
+    fn on_step(&mut self, t: f64) -> ControlFlow<()> {
+        let _ = t;
+        ControlFlow::Continue(())
+    }
 
     /// Called once when the run ends, successfully or not, with the time reached.
     fn on_finish(&mut self, t: f64, stats: &Stats) {

@@ -15,7 +15,8 @@ use crate::control::{Pd, PdFeedforward};
 use crate::error::{Error, Result, require_positive};
 use crate::integrate::ExplicitRk;
 use crate::model::{Arm, ArmState, NoH, Segment, SegmentParams};
-use crate::sim::{Simulation, Trajectory};
+use crate::sim::Simulation;
+use crate::trajectory::Trajectory;
 
 /// Which printed value of the azimuth-curvature target `κ_qd` to use in Figs. 5–6.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -207,7 +208,7 @@ impl PaperScenario {
     /// `rtol = 1e-8`, `atol = 1e-10`), sampled every `output_interval` seconds.
     ///
     /// # Errors
-    /// As [`Simulation::run`].
+    /// As [`Simulation::run`] and [`Run::completed`](crate::Run::completed).
     pub fn simulate(&self, output_interval: f64) -> Result<Trajectory> {
         let mut law = self.controller()?;
         Simulation::new(&self.arm, &NoH, &mut law)
@@ -215,7 +216,8 @@ impl PaperScenario {
             .time_span(0.0, self.t_end)
             .output_interval(output_interval)
             .initial_state(self.initial.clone())
-            .run()
+            .run()?
+            .completed()
     }
 }
 

@@ -31,7 +31,8 @@ use crate::control::Controller;
 use crate::error::{Error, IntegrationError, Result, require_finite, require_non_negative, require_positive};
 use crate::integrate::{ExplicitRk, Integrator, OdeSystem};
 use crate::model::{Arm, ArmState, HModel};
-use crate::sim::{Grid, SampleClock, Trajectory};
+use crate::sim::{Grid, Outcome, SampleClock};
+use crate::trajectory::Trajectory;
 
 /// How the controller gets `κ̇` (step 2 of the module docs).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -143,6 +144,8 @@ pub struct PlatformRun {
     pub trajectory: Trajectory,
     /// One record per controller sample.
     pub samples: Vec<ControllerSample>,
+    /// How the run ended; a diverged run keeps the samples recorded before it.
+    pub outcome: Outcome,
 }
 
 /// The plant `I_p κ̈ + b κ̇ + EI* κ − (2/l) h = c* τ` (eq. 2) driven by motors with lag: state
@@ -354,7 +357,7 @@ impl<'a> PlatformSimulation<'a> {
     /// # Errors
     /// [`Error::InvalidParameter`] for a bad time span, output interval or initial state;
     /// [`Error::DimensionMismatch`] if the initial state does not fit the arm;
-    /// [`Error::Diverged`] if the integrator fails part-way (with the samples so far).
+    /// A run that fails part-way is not an error: see [`PlatformRun::outcome`].
     pub fn run(self) -> Result<PlatformRun> {
         let PlatformSimulation { arm, h, law, config, mut integrator, t0, t_end, output_interval, initial } = self;
         require_finite("t0", t0)?;
@@ -398,10 +401,8 @@ impl<'a> PlatformSimulation<'a> {
         let stats = looped.integrator.stats();
         let Loop { mut trajectory, samples, .. } = looped;
         trajectory.set_stats(stats);
-        match outcome {
-            Ok(()) => Ok(PlatformRun { trajectory, samples }),
-            Err(source) => Err(Error::Diverged { source, trajectory: Box::new(trajectory) }),
-        }
+        let outcome = outcome.map_or_else(Outcome::Diverged, |()| Outcome::Completed);
+        Ok(PlatformRun { trajectory, samples, outcome })
     }
 }
 

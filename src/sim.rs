@@ -1,13 +1,13 @@
 //! The closed loop as an ODE, and the [`Simulation`] builder that owns the time loop.
 
-use nalgebra::Vector2;
-use serde::{Deserialize, Serialize};
+use std::ops::ControlFlow;
 
 use crate::control::{Controller, LinearLaw, pd_torque};
 use crate::error::{Error, IntegrationError, Result, require_finite, require_positive};
-use crate::integrate::{ExplicitRk, Integrator, OdeSystem, Stats};
+use crate::integrate::{ExplicitRk, Integrator, OdeSystem};
 use crate::model::{Arm, ArmState, Componentwise, HModel, SIN_BLOCK, sin_block, sine_viscous};
 use crate::observe::{Observer, Sample, TrajectoryRecorder};
+use crate::trajectory::Trajectory;
 
 /// The closed loop `I_p κ̈ + b κ̇ + EI* κ − (2/l) h(κ, κ̇) = c* τ` (eq. 2) as a first-order
 /// system on the state layout of [`Arm`], with `τ` from a controller or held constant
@@ -239,98 +239,61 @@ impl OdeSystem for ClosedLoop<'_> {
     }
 }
 
-/// Sampled output of a run: times, states and the torques applied.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-pub struct Trajectory {
-    n_segments: usize,
-    times: Vec<f64>,
-    states: Vec<Vec<f64>>,
-    torques: Vec<Vec<f64>>,
-    stats: Stats,
-}
-
-impl Trajectory {
-    pub(crate) fn empty(n_segments: usize) -> Self {
-        Trajectory { n_segments, ..Default::default() }
-    }
-
-    pub(crate) fn push(&mut self, t: f64, kappa: &[f64], dkappa: &[f64], torque: &[f64]) {
-        self.times.push(t);
-        let mut y = Vec::with_capacity(kappa.len() + dkappa.len());
-        y.extend_from_slice(kappa);
-        y.extend_from_slice(dkappa);
-        self.states.push(y);
-        self.torques.push(torque.to_vec());
-    }
-
-    pub(crate) fn set_stats(&mut self, stats: Stats) {
-        self.stats = stats;
-    }
-
-    /// Number of segments `N`.
-    pub fn n_segments(&self) -> usize {
-        self.n_segments
-    }
-
-    /// Number of samples.
-    pub fn len(&self) -> usize {
-        self.times.len()
-    }
-
-    /// `true` when nothing was recorded.
-    pub fn is_empty(&self) -> bool {
-        self.times.is_empty()
-    }
-
-    /// Sample times.
-    pub fn times(&self) -> &[f64] {
-        &self.times
-    }
-
-    /// State `k` as a flat vector (layout of [`Arm`]).
-    pub fn state(&self, k: usize) -> &[f64] {
-        &self.states[k]
-    }
-
-    /// Torques of sample `k`, `[τ_θ1, τ_q1, …]`.
-    pub fn torques(&self, k: usize) -> &[f64] {
-        &self.torques[k]
-    }
-
-    /// `κ_i` at sample `k`.
-    pub fn kappa(&self, k: usize, i: usize) -> Vector2<f64> {
-        Vector2::new(self.states[k][2 * i], self.states[k][2 * i + 1])
-    }
-
-    /// `κ̇_i` at sample `k`.
-    pub fn dkappa(&self, k: usize, i: usize) -> Vector2<f64> {
-        let o = 2 * self.n_segments;
-        Vector2::new(self.states[k][o + 2 * i], self.states[k][o + 2 * i + 1])
-    }
-
-    /// `τ_i` at sample `k`.
-    pub fn torque(&self, k: usize, i: usize) -> Vector2<f64> {
-        Vector2::new(self.torques[k][2 * i], self.torques[k][2 * i + 1])
-    }
-
-    /// The last recorded state, if any.
-    pub fn final_state(&self) -> Option<ArmState> {
-        self.states.last().and_then(|y| ArmState::from_vec(y.clone()).ok())
-    }
-
-    /// The integrator's work counters for the run.
-    pub fn stats(&self) -> Stats {
-        self.stats
-    }
-}
-
 /// Most output samples a run may record (`(t_end − t0)/output_interval`), and most samples
 /// a discrete-time controller may take.
 pub const MAX_SAMPLES: f64 = 1e8;
 
+/// How a run ended. A run that fails part-way is a value, not an error: the samples
+/// recorded before the failure are as valid as those of a complete run, and the caller
+/// decides what a failure means (the CLI writes them and exits with its own code).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Outcome {
+    /// The run reached `t_end`.
+    Completed,
+    /// The integrator failed part-way: where and why.
+    Diverged(IntegrationError),
+    /// An observer stopped the run ([`Observer::on_step`]) at time `t`.
+    Interrupted {
+        /// The time reached: every output time before `t` was recorded.
+        t: f64,
+    },
+}
+
+impl Outcome {
+    /// `true` for [`Outcome::Completed`].
+    pub fn is_completed(&self) -> bool {
+        matches!(self, Outcome::Completed)
+    }
+}
+
+/// What [`Simulation::run`] returns: the samples recorded and how the run ended. A
+/// diverged or interrupted run keeps every sample recorded before it stopped.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Run {
+    /// The output samples, with the integrator's work counters.
+    pub trajectory: Trajectory,
+    /// How the run ended.
+    pub outcome: Outcome,
+}
+
+impl Run {
+    /// The trajectory of a completed run.
+    ///
+    /// # Errors
+    /// [`Error::Diverged`] or [`Error::Interrupted`] (dropping the partial trajectory) if
+    /// the run did not complete.
+    pub fn completed(self) -> Result<Trajectory> {
+        match self.outcome {
+            Outcome::Completed => Ok(self.trajectory),
+            Outcome::Diverged(e) => Err(Error::Diverged(e)),
+            Outcome::Interrupted { t } => Err(Error::Interrupted { t }),
+        }
+    }
+}
+
 /// A closed-loop run: arm, h-model, controller, integrator, time span and output sampling.
 /// Owns the time loop and streams samples to observers; [`Simulation::run`] returns the
-/// [`Trajectory`].
+/// [`Trajectory`] and the [`Outcome`] as a [`Run`].
 ///
 /// Defaults: adaptive Dormand–Prince with `rtol = 1e-8`, `atol = 1e-10`; `t ∈ [0, 10]`;
 /// output every 0.01 s (samples at `t0, t0 + Δ, …` and at `t_end`); the vertical arm at rest.
@@ -340,7 +303,7 @@ pub const MAX_SAMPLES: f64 = 1e8;
 /// let arm = Arm::paper(2)?;
 /// let target = [Vector2::new(-PI / 14.0, -PI / 24.0); 2];
 /// let mut pd = PdFeedforward::linear(&arm, 20.0, 8.0, &target)?;
-/// let traj = Simulation::new(&arm, &NoH, &mut pd).time_span(0.0, 10.0).run()?;
+/// let traj = Simulation::new(&arm, &NoH, &mut pd).time_span(0.0, 10.0).run()?.completed()?;
 /// assert!((traj.kappa(traj.len() - 1, 0) - target[0]).norm() < 1e-6);
 /// # Ok::<(), flexarm::Error>(())
 /// ```
@@ -404,7 +367,8 @@ impl<'a> Simulation<'a> {
         self
     }
 
-    /// Streams every sample to `observer` as well.
+    /// Streams every sample to `observer` as well; it may stop the run
+    /// ([`Observer::on_step`]).
     pub fn observe(mut self, observer: &'a mut dyn Observer) -> Self {
         self.observers.push(observer);
         self
@@ -417,9 +381,10 @@ impl<'a> Simulation<'a> {
     ///   `output_interval`, more than [`MAX_SAMPLES`] samples, or a non-finite initial state;
     /// - [`Error::DimensionMismatch`] if the initial state, `h` or the controller do not fit
     ///   the arm;
-    /// - [`Error::Diverged`] if the integrator fails part-way; it carries the samples
-    ///   recorded up to the failure.
-    pub fn run(self) -> Result<Trajectory> {
+    ///
+    /// A run that fails part-way or is stopped by an observer is not an error: see
+    /// [`Run::outcome`].
+    pub fn run(self) -> Result<Run> {
         let Simulation { arm, h, controller, mut integrator, t0, t_end, output_interval, initial, mut observers } =
             self;
         require_finite("t0", t0)?;
@@ -469,7 +434,7 @@ impl<'a> Simulation<'a> {
             o.on_start(arm, t0);
         }
         let grid = Grid::new(t0, t_end, output_interval);
-        let mut run = Run { arm, integrator: &mut *integrator, recorder, observers, grid, next_out: 0 };
+        let mut run = Driver { arm, integrator: &mut *integrator, recorder, observers, grid, next_out: 0 };
         let outcome = match period {
             None => {
                 let c: &dyn Controller = controller;
@@ -481,17 +446,22 @@ impl<'a> Simulation<'a> {
                 run.sampled(&mut sys, controller, &y0, p)
             }
         };
+        let outcome = match outcome {
+            Ok(ControlFlow::Continue(())) => Outcome::Completed,
+            Ok(ControlFlow::Break(())) => Outcome::Interrupted { t: run.integrator.t() },
+            Err(e) => Outcome::Diverged(e),
+        };
         let stats = run.integrator.stats();
-        let t_reached = outcome.err().map_or(t_end, |e| e.t);
+        let t_reached = match outcome {
+            Outcome::Completed => t_end,
+            Outcome::Diverged(e) => e.t,
+            Outcome::Interrupted { t } => t,
+        };
         run.recorder.on_finish(t_reached, &stats);
         for o in run.observers.iter_mut() {
             o.on_finish(t_reached, &stats);
         }
-        let trajectory = run.recorder.into_trajectory();
-        match outcome {
-            Ok(()) => Ok(trajectory),
-            Err(source) => Err(Error::Diverged { source, trajectory: Box::new(trajectory) }),
-        }
+        Ok(Run { trajectory: run.recorder.into_trajectory(), outcome })
     }
 }
 
@@ -560,7 +530,10 @@ impl SampleClock {
     }
 }
 
-struct Run<'r, 'a> {
+/// What a step of the loop reports: go on, or an observer stopped the run.
+type Flow = std::result::Result<ControlFlow<()>, IntegrationError>;
+
+struct Driver<'r, 'a> {
     arm: &'a Arm,
     integrator: &'r mut (dyn Integrator + 'a),
     recorder: TrajectoryRecorder,
@@ -569,7 +542,7 @@ struct Run<'r, 'a> {
     next_out: usize,
 }
 
-impl Run<'_, '_> {
+impl Driver<'_, '_> {
     fn emit(&mut self, t: f64, y: &[f64], torque: &[f64]) {
         let n2 = 2 * self.arm.n_segments();
         let sample = Sample { t, kappa: &y[..n2], dkappa: &y[n2..], torque };
@@ -598,13 +571,21 @@ impl Run<'_, '_> {
         }
     }
 
+    /// Asks every observer whether to go on after a step reaching `t`.
+    fn on_step(&mut self, t: f64) -> ControlFlow<()> {
+        for o in self.observers.iter_mut() {
+            o.on_step(t)?;
+        }
+        ControlFlow::Continue(())
+    }
+
     /// Where the next step must end at the latest: `limit`, or the next output time for an
     /// integrator without dense output (see [`Grid::step_end`]).
     fn next_stop(&self, limit: f64, eps: f64) -> f64 {
         if self.integrator.has_dense_output() { limit } else { self.grid.step_end(self.next_out, limit, eps) }
     }
 
-    fn continuous(&mut self, sys: &mut ClosedLoop<'_>, y0: &[f64]) -> Result<(), IntegrationError> {
+    fn continuous(&mut self, sys: &mut ClosedLoop<'_>, y0: &[f64]) -> Flow {
         let t_end = self.grid.t_end;
         self.integrator.init(sys, self.grid.t0, y0)?;
         let (mut y, mut tau) = (vec![0.0; y0.len()], vec![0.0; y0.len() / 2]);
@@ -613,17 +594,14 @@ impl Run<'_, '_> {
             let stop = self.next_stop(t_end, 0.0);
             self.integrator.step(sys, stop)?;
             self.emit_until(sys, self.integrator.t(), &mut y, &mut tau);
+            if self.on_step(self.integrator.t()).is_break() {
+                return Ok(ControlFlow::Break(()));
+            }
         }
-        Ok(())
+        Ok(ControlFlow::Continue(()))
     }
 
-    fn sampled(
-        &mut self,
-        sys: &mut ClosedLoop<'_>,
-        controller: &mut dyn Controller,
-        y0: &[f64],
-        period: f64,
-    ) -> Result<(), IntegrationError> {
+    fn sampled(&mut self, sys: &mut ClosedLoop<'_>, controller: &mut dyn Controller, y0: &[f64], period: f64) -> Flow {
         let clock = SampleClock::new(self.grid.t0, period, self.grid.t_end);
         let n2 = y0.len() / 2;
         let (mut y, mut tau) = (y0.to_vec(), vec![0.0; n2]);
@@ -640,9 +618,12 @@ impl Run<'_, '_> {
                 let stop = self.next_stop(t_next, clock.eps);
                 self.integrator.step(sys, stop)?;
                 self.emit_until(sys, clock.emit_limit(self.integrator.t(), t_next), &mut y, &mut tau);
+                if self.on_step(self.integrator.t()).is_break() {
+                    return Ok(ControlFlow::Break(()));
+                }
             }
             if t_next >= self.grid.t_end {
-                return Ok(());
+                return Ok(ControlFlow::Continue(()));
             }
             y.copy_from_slice(self.integrator.y());
         }

@@ -10,10 +10,10 @@ use std::error::Error;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
+use flexarm::Trajectory;
 use flexarm::kinematics::Backbone;
 use flexarm::model::Arm;
 use flexarm::paper::StepMetrics;
-use flexarm::sim::Trajectory;
 use nalgebra::{Vector2, Vector3};
 use plotters::coord::Shift;
 use plotters::coord::cartesian::Cartesian3d;

@@ -9,10 +9,10 @@ use std::process::ExitCode;
 
 use clap::error::ErrorKind;
 use clap::{CommandFactory, Parser, Subcommand};
-use flexarm::Error;
 use flexarm::report::CertifyReport;
-use flexarm::scenario::{Format, RunError, Scenario};
+use flexarm::scenario::{Format, Scenario};
 use flexarm::stability::{Certifier, GainMap};
+use flexarm::{Error, Outcome};
 
 #[derive(Parser)]
 #[command(name = "flexarm", version, about = "Simulate and certify continuum arms (Ivanescu et al.)")]
@@ -119,10 +119,11 @@ fn simulate(spec: &str, out: Option<&Path>) -> Result<(), Failure> {
     // Opened before the run (after validation, so a bad scenario leaves the file alone):
     // an unwritable path fails now, not after the whole integration.
     let file = out.map(create).transpose()?;
-    let (trajectory, failure) = match loaded.scenario.run() {
-        Ok(t) => (t, None),
-        Err(RunError::Invalid(e)) => return Err(loaded.invalid(&e.key, &e.message)),
-        Err(RunError::Failed(Error::Diverged { source, trajectory })) => {
+    let run = loaded.scenario.run().map_err(|e| loaded.invalid(&e.key, &e.message))?;
+    let trajectory = run.trajectory;
+    let failure = match run.outcome {
+        Outcome::Completed => None,
+        Outcome::Diverged(source) => {
             let reached = trajectory.times().last().copied().unwrap_or(0.0);
             let message = format!(
                 "{}: the run diverged at t = {}: {}; the CSV holds the {} samples up to t = {reached}",
@@ -131,9 +132,12 @@ fn simulate(spec: &str, out: Option<&Path>) -> Result<(), Failure> {
                 source.kind,
                 trajectory.len()
             );
-            (*trajectory, Some(Failure { status: 3, message }))
+            Some(Failure { status: 3, message })
         }
-        Err(RunError::Failed(other)) => return Err(bad(format!("{}: {other}", loaded.origin))),
+        // No observer of this run stops it.
+        Outcome::Interrupted { t } => {
+            Some(Failure { status: 3, message: format!("{}: the run was interrupted at t = {t}", loaded.origin) })
+        }
     };
     let written = match (out, file) {
         (Some(path), Some(f)) => flexarm::csv::write(&arm, &trajectory, std::io::BufWriter::new(f))

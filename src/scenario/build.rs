@@ -8,7 +8,7 @@ use crate::control::{Controller, Pd, PdFeedforward, Sampled, Saturated};
 use crate::error::Error;
 use crate::integrate::{ExplicitRk, Integrator, OdeSolversDopri5, Sdirk4, SemiImplicitEuler};
 use crate::model::{Arm, ArmState, Gravity, HModel, NoH, Segment, SineViscous, UncertaintyBound};
-use crate::sim::{MAX_SAMPLES, Simulation, Trajectory};
+use crate::sim::{MAX_SAMPLES, Run, Simulation};
 
 /// A scenario input that is out of range: `key` is the file's key path
 /// (`plant.inertia`, `segment[1].length`, `target.kappa[1][0]`; indices 0-based),
@@ -60,17 +60,6 @@ fn plant_key(table: &str, err: Error) -> ScenarioError {
     }
 }
 
-/// Why [`Scenario::run`] did not return a trajectory.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum RunError {
-    /// A bad input.
-    #[error(transparent)]
-    Invalid(ScenarioError),
-    /// The run failed part-way: an [`Error::Diverged`] with the samples up to then.
-    #[error(transparent)]
-    Failed(Error),
-}
-
 /// Everything a run needs, validated and built from a [`Scenario`].
 pub struct Prepared {
     /// The arm.
@@ -107,21 +96,18 @@ impl Prepared {
     /// Runs the prepared scenario.
     ///
     /// # Errors
-    /// [`RunError::Failed`] when the run fails part-way (it carries the samples recorded
-    /// up to then); [`RunError::Invalid`] for an input only the run can refuse.
-    pub fn run(mut self) -> Result<Trajectory, RunError> {
+    /// [`ScenarioError`] for an input only the run can refuse. A run that fails part-way
+    /// is not an error: see [`Run::outcome`].
+    pub fn run(mut self) -> Result<Run, ScenarioError> {
         Simulation::new(&self.arm, &*self.h, &mut *self.controller)
             .boxed_integrator(self.integrator)
             .time_span(0.0, self.t_end)
             .output_interval(self.output_dt)
             .initial_state(self.initial)
             .run()
-            .map_err(|e| match e {
-                e @ Error::Diverged { .. } => RunError::Failed(e),
-                // `prepare` checks every value the simulation checks, so this names the
-                // run as a whole only if the two ever disagree.
-                other => RunError::Invalid(ScenarioError::new("t_end", other.to_string())),
-            })
+            // `prepare` checks every value the simulation checks, so this names the run as
+            // a whole only if the two ever disagree.
+            .map_err(|e| ScenarioError::new("t_end", e.to_string()))
     }
 }
 
@@ -298,10 +284,10 @@ impl Scenario {
     /// Validates and runs the scenario.
     ///
     /// # Errors
-    /// [`RunError::Invalid`] for a bad input, [`RunError::Failed`] when the run fails
-    /// part-way (it carries the samples recorded up to then).
-    pub fn run(&self) -> Result<Trajectory, RunError> {
-        self.prepare().map_err(RunError::Invalid)?.run()
+    /// [`ScenarioError`] for a bad input. A run that fails part-way is not an error: see
+    /// [`Run::outcome`].
+    pub fn run(&self) -> Result<Run, ScenarioError> {
+        self.prepare()?.run()
     }
 }
 

@@ -59,7 +59,7 @@ mod files;
 mod rows;
 mod schema;
 
-pub use build::{Prepared, RunError, ScenarioError};
+pub use build::{Prepared, ScenarioError};
 pub use builtin::PLATFORM_SAMPLE_PERIOD;
 #[cfg(feature = "scenario-files")]
 pub use files::{Format, ParseError};

@@ -6,8 +6,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::model::flatten_finite;
-use crate::sim::Trajectory;
 use crate::stability::Certificate;
+use crate::trajectory::Trajectory;
 
 /// The worst point of a trajectory relative to a certificate's envelope.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

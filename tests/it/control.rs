@@ -17,6 +17,8 @@ fn run(arm: &Arm, h: &dyn HModel, c: &mut dyn Controller, t_end: f64) -> Traject
         .output_interval(0.01)
         .run()
         .unwrap()
+        .completed()
+        .unwrap()
 }
 
 #[test]
@@ -188,6 +190,8 @@ fn open_loop_unstable_segment_is_flagged_and_stabilised_by_feedback() {
         .time_span(0.0, 12.0)
         .initial_state(ArmState::from_kappa(&[Vector2::new(1e-3, 0.0)]).unwrap())
         .run()
+        .unwrap()
+        .completed()
         .unwrap();
     let grown = drifting.kappa(drifting.len() - 1, 0).x;
     let (exact, _) = crate::common::second_order(-0.3 / 0.05, 0.5 / 0.05, 1e-3, 0.0, 12.0);
@@ -196,6 +200,8 @@ fn open_loop_unstable_segment_is_flagged_and_stabilised_by_feedback() {
     drifting = Simulation::new(&arm, &NoH, &mut PdFeedforward::linear(&arm, 1.0, 0.5, &target).unwrap())
         .time_span(0.0, 30.0)
         .run()
+        .unwrap()
+        .completed()
         .unwrap();
     assert!((drifting.kappa(drifting.len() - 1, 0) - target[0]).norm() < 1e-6);
 }

@@ -3,7 +3,7 @@
 
 use flexarm::integrate::StepControl;
 use flexarm::prelude::*;
-use flexarm::{FailureKind, IntegrationError};
+use flexarm::{FailureKind, IntegrationError, Run};
 
 fn field_of(err: Error) -> String {
     match err {
@@ -145,15 +145,16 @@ fn a_diverging_run_reports_its_time_and_keeps_the_samples() {
         Box::new(Sdirk4::new(1e-6, 1e-9).unwrap()),
     ] {
         let name = integ.name().to_owned();
-        let err = Simulation::new(&arm, &Cubic(50.0), &mut pd)
+        let run = Simulation::new(&arm, &Cubic(50.0), &mut pd)
             .boxed_integrator(integ)
             .time_span(0.0, 10.0)
             .initial_state(start.clone())
             .run()
-            .unwrap_err();
-        let Error::Diverged { source: IntegrationError { t, kind }, trajectory } = err else {
-            panic!("{name}: expected Diverged, got {err:?}")
+            .unwrap();
+        let Outcome::Diverged(IntegrationError { t, kind }) = run.outcome else {
+            panic!("{name}: expected Diverged, got {:?}", run.outcome)
         };
+        let trajectory = run.trajectory;
         assert!(
             matches!(kind, FailureKind::NonFiniteState | FailureKind::StepSizeUnderflow { .. }),
             "{name}: {kind:?}"
@@ -174,12 +175,21 @@ fn a_run_that_exhausts_its_step_budget_says_so() {
     let mut pd = PdFeedforward::linear(&arm, 20.0, 8.0, &target).unwrap();
     let mut control = StepControl::new(Tolerance::new(1e-10, 1e-12).unwrap());
     control.max_steps = 50;
-    let err = Simulation::new(&arm, &NoH, &mut pd)
+    let Run { trajectory, outcome } = Simulation::new(&arm, &NoH, &mut pd)
         .integrator(ExplicitRk::adaptive(flexarm::integrate::Tableau::DOPRI5, control).unwrap())
         .run()
-        .unwrap_err();
-    let Error::Diverged { source, trajectory } = err else { panic!("{err:?}") };
+        .unwrap();
+    let Outcome::Diverged(source) = outcome else { panic!("{outcome:?}") };
     assert_eq!(source.kind, FailureKind::StepLimit { max_steps: 50 });
     assert!(source.t > 0.0 && source.t < 10.0);
     assert!(trajectory.len() > 1 && *trajectory.times().last().unwrap() <= source.t);
+}
+
+#[test]
+fn the_error_module_is_a_leaf_that_imports_nothing_of_the_crate() {
+    let source = include_str!("../../src/error.rs");
+    let code = source.lines().filter(|l| !l.trim_start().starts_with("//"));
+    for line in code {
+        assert!(!line.contains("crate::") && !line.contains("super::"), "error.rs depends on the crate: {line}");
+    }
 }

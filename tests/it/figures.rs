@@ -80,7 +80,7 @@ fn fig5_literal_pd_settles_at_the_offset_equilibrium() {
     // Without τ_d, eq. (15) on the linear plant rests at κ_ss = c*k1 κ_d / (EI* + c*k1).
     let sc = PaperScenario::fig5(KappaQ::Text).unwrap();
     let mut law = sc.literal_controller().unwrap();
-    let traj = Simulation::new(sc.arm(), &NoH, &mut law).time_span(0.0, 10.0).run().unwrap();
+    let traj = Simulation::new(sc.arm(), &NoH, &mut law).time_span(0.0, 10.0).run().unwrap().completed().unwrap();
     let s = sc.arm().segments()[0];
     let ratio = s.input_gain() * sc.gains().0 / (s.effective_stiffness() + s.input_gain() * sc.gains().0);
     for (i, goal) in sc.target().iter().enumerate() {

@@ -91,6 +91,8 @@ fn assert_error_proportional_to_tolerance(make: &dyn Fn(f64) -> Box<dyn Integrat
             .output_interval(output_interval)
             .initial_state(y0.clone())
             .run()
+            .unwrap()
+            .completed()
             .unwrap();
         let mut worst: f64 = 0.0;
         for (k, &t) in traj.times().iter().enumerate() {
@@ -189,7 +191,13 @@ fn adapter_and_native_dopri5_agree_on_fig5_run() {
     let target = [Vector2::new(-PI / 14.0, -PI / 24.0); 2];
     let run = |integ: Box<dyn Integrator>| {
         let mut pd = PdFeedforward::linear(&arm, 20.0, 8.0, &target).unwrap();
-        Simulation::new(&arm, &NoH, &mut pd).boxed_integrator(integ).time_span(0.0, 10.0).run().unwrap()
+        Simulation::new(&arm, &NoH, &mut pd)
+            .boxed_integrator(integ)
+            .time_span(0.0, 10.0)
+            .run()
+            .unwrap()
+            .completed()
+            .unwrap()
     };
     let native = run(Box::new(ExplicitRk::dopri5(1e-11, 1e-13).unwrap()));
     let adapter = run(Box::new(OdeSolversDopri5::new(1e-11, 1e-13).unwrap()));
@@ -220,6 +228,7 @@ fn long_run_of_the_paper_loop_is_not_aborted_by_a_stiffness_heuristic() {
             .time_span(0.0, 200.0)
             .output_interval(1.0)
             .run()
+            .and_then(flexarm::Run::completed)
             .unwrap_or_else(|e| panic!("{name}: {e}"));
         assert_eq!(traj.times().last(), Some(&200.0), "{name}");
     }
@@ -317,6 +326,8 @@ fn fig5_bench_scaled_error(make: &MakeAdaptive, rtol: f64) -> f64 {
             .output_interval(0.05)
             .run()
             .unwrap()
+            .completed()
+            .unwrap()
     };
     let reference = run(Box::new(ExplicitRk::dop853(1e-13, 1e-15).unwrap()));
     let traj = run(make(rtol));
@@ -391,6 +402,8 @@ fn adapter_dense_output_is_right_at_negative_times() {
             .output_interval(0.25)
             .run()
             .unwrap()
+            .completed()
+            .unwrap()
     };
     let native = run(Box::new(ExplicitRk::dopri5(1e-11, 1e-13).unwrap()));
     let adapter = run(Box::new(OdeSolversDopri5::new(1e-11, 1e-13).unwrap()));
@@ -424,6 +437,7 @@ fn adapter_steps_end_exactly_at_t_stop_for_arbitrary_spans() {
             .time_span(t0, t1)
             .output_interval(1.0)
             .run()
+            .and_then(flexarm::Run::completed)
             .unwrap_or_else(|e| panic!("span [{t0}, {t1}]: {e}"));
         assert_eq!(traj.times().last(), Some(&t1));
     }
@@ -467,6 +481,8 @@ fn fixed_step_dop853_outputs_between_steps_are_as_accurate_as_its_steps() {
         .output_interval(0.005)
         .initial_state(ArmState::from_vec(y0.clone()).unwrap())
         .run()
+        .unwrap()
+        .completed()
         .unwrap();
     let mut worst: f64 = 0.0;
     for (k, &t) in traj.times().iter().enumerate() {

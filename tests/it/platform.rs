@@ -9,12 +9,14 @@ use flexarm::prelude::*;
 fn platform_run(config: PlatformConfig, t_end: f64) -> PlatformRun {
     let sc = PaperScenario::platform().unwrap();
     let mut law = sc.controller().unwrap();
-    PlatformSimulation::new(sc.arm(), &NoH, &mut law, config)
+    let run = PlatformSimulation::new(sc.arm(), &NoH, &mut law, config)
         .unwrap()
         .time_span(0.0, t_end)
         .output_interval(0.01)
         .run()
-        .unwrap()
+        .unwrap();
+    assert!(run.outcome.is_completed(), "{:?}", run.outcome);
+    run
 }
 
 /// Largest `|κ_a − κ_b|` over all samples and components (same output grid).
@@ -30,7 +32,13 @@ fn ideal_rig_reproduces_the_core_sampled_loop() {
     let period = 0.01;
     let run = platform_run(PlatformConfig::ideal(period), 2.0);
     let mut law = Sampled::new(sc.controller().unwrap(), period).unwrap();
-    let core = Simulation::new(sc.arm(), &NoH, &mut law).time_span(0.0, 2.0).output_interval(0.01).run().unwrap();
+    let core = Simulation::new(sc.arm(), &NoH, &mut law)
+        .time_span(0.0, 2.0)
+        .output_interval(0.01)
+        .run()
+        .unwrap()
+        .completed()
+        .unwrap();
     let d = max_deviation(&run.trajectory, &core);
     eprintln!("platform vs core Sampled: {d:e}");
     assert!(d < 1e-7, "platform vs core Sampled: {d:e}");
@@ -57,7 +65,13 @@ fn motor_lag_to_zero_approaches_the_ideal_sampled_run() {
 fn fast_ideal_sampling_approaches_the_continuous_run() {
     let sc = PaperScenario::platform().unwrap();
     let mut law = sc.controller().unwrap();
-    let continuous = Simulation::new(sc.arm(), &NoH, &mut law).time_span(0.0, 2.0).output_interval(0.01).run().unwrap();
+    let continuous = Simulation::new(sc.arm(), &NoH, &mut law)
+        .time_span(0.0, 2.0)
+        .output_interval(0.01)
+        .run()
+        .unwrap()
+        .completed()
+        .unwrap();
     let devs: Vec<f64> = [4e-3, 1e-3, 2.5e-4]
         .iter()
         .map(|&t| max_deviation(&platform_run(PlatformConfig::ideal(t), 2.0).trajectory, &continuous))

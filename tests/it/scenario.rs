@@ -1,6 +1,7 @@
 //! Scenario files: parsing, validation with key names, built-ins and exact round trips.
 
-use flexarm::scenario::{Format, RunError, Scenario};
+use flexarm::Outcome;
+use flexarm::scenario::{Format, Scenario};
 
 fn parse_toml(text: &str) -> Scenario {
     Scenario::parse(text, Format::Toml).unwrap_or_else(|e| panic!("{e}\n{text}"))
@@ -44,7 +45,7 @@ dt = 1e-3
 #[test]
 fn the_issue_template_parses_and_runs() {
     let s = parse_toml(FIG5);
-    let traj = s.run().unwrap();
+    let traj = s.run().unwrap().completed().unwrap();
     assert_eq!(traj.len(), 1001);
     assert_eq!(traj.times().last(), Some(&10.0));
     // Feedforward from the plant's own model: on target.
@@ -65,7 +66,7 @@ fn every_built_in_round_trips_through_toml_and_json_bit_for_bit() {
 
 #[test]
 fn built_in_fig5_bench_reproduces_the_published_reference() {
-    let traj = Scenario::built_in("fig5-bench").unwrap().run().unwrap();
+    let traj = Scenario::built_in("fig5-bench").unwrap().run().unwrap().completed().unwrap();
     let k = traj.kappa(traj.len() - 1, 0);
     assert!((k.x - -0.208397863149).abs() < 1e-9 && (k.y - -0.121555060172).abs() < 1e-9, "{k}");
 }
@@ -169,14 +170,12 @@ fn a_diverging_scenario_keeps_its_samples() {
         .replace("[initial]\nkappa = [[0.0, 0.0], [0.0, 0.0]]", "[initial]\nkappa = [[0.1, 0.0], [0.0, 0.0]]")
         .replace("feedforward = \"model\"", "feedforward = \"linear\"");
     let s = parse_toml(&text);
-    match s.run() {
-        Err(RunError::Failed(flexarm::Error::Diverged { source, trajectory })) => {
-            // Overflow near t = ln(1e308 / 0.1) / 2000 ≈ 0.36 s.
-            assert!(source.t > 0.2 && source.t < 0.5, "{source:?}");
-            assert!(!trajectory.is_empty() && *trajectory.times().last().unwrap() <= source.t);
-        }
-        other => panic!("expected a failed run, got {:?}", other.map(|t| t.len())),
-    }
+    let run = s.run().unwrap();
+    let Outcome::Diverged(source) = run.outcome else { panic!("expected a failed run, got {:?}", run.outcome) };
+    // Overflow near t = ln(1e308 / 0.1) / 2000 ≈ 0.36 s.
+    assert!(source.t > 0.2 && source.t < 0.5, "{source:?}");
+    let trajectory = run.trajectory;
+    assert!(!trajectory.is_empty() && *trajectory.times().last().unwrap() <= source.t);
 }
 
 #[test]

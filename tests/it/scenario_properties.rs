@@ -3,8 +3,8 @@
 
 use flexarm::model::{SegmentParams, UncertaintyClass};
 use flexarm::scenario::{
-    ControllerSpec, Feedforward, HSpec, InitialSpec, IntegratorKind, IntegratorSpec, Law, RunError, Scenario,
-    TargetSpec, UncertaintySpec,
+    ControllerSpec, Feedforward, HSpec, InitialSpec, IntegratorKind, IntegratorSpec, Law, Scenario, TargetSpec,
+    UncertaintySpec,
 };
 use std::cell::Cell;
 
@@ -111,9 +111,8 @@ fn arbitrary_numeric_fields_never_panic_the_library() {
                         short.integrator.dt = short.integrator.dt.max(short.t_end / 2000.0);
                     }
                     match short.run() {
-                        Ok(t) => prop_assert!(!t.is_empty()),
-                        Err(RunError::Invalid(e)) => prop_assert!(!e.key.is_empty()),
-                        Err(RunError::Failed(_)) => {}
+                        Ok(run) => prop_assert!(!run.outcome.is_completed() || !run.trajectory.is_empty()),
+                        Err(e) => prop_assert!(!e.key.is_empty()),
                     }
                     ran.set(ran.get() + 1);
                 }

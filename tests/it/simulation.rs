@@ -36,6 +36,8 @@ fn samples_fall_on_the_grid_and_include_the_end_time() {
         .output_interval(0.1)
         .observe(&mut seen)
         .run()
+        .unwrap()
+        .completed()
         .unwrap();
     let expected: Vec<f64> = (0..8).map(|k| 0.5 + k as f64 * 0.1).chain([1.27]).collect();
     assert_eq!(traj.times(), expected.as_slice());
@@ -60,7 +62,13 @@ fn every_integrator_drives_the_same_loop_to_the_same_answer() {
     for integ in integrators {
         let name = integ.name().to_owned();
         let mut pd = PdFeedforward::linear(&arm, 20.0, 8.0, &target).unwrap();
-        let traj = Simulation::new(&arm, &h, &mut pd).boxed_integrator(integ).time_span(0.0, 10.0).run().unwrap();
+        let traj = Simulation::new(&arm, &h, &mut pd)
+            .boxed_integrator(integ)
+            .time_span(0.0, 10.0)
+            .run()
+            .unwrap()
+            .completed()
+            .unwrap();
         let k = traj.kappa(traj.len() - 1, 0);
         // fig5-bench reference (theory.md §7.4); semi-implicit Euler is first order.
         let tol = if name == "semi-implicit-euler" { 1e-5 } else { 1e-8 };
@@ -72,7 +80,7 @@ fn every_integrator_drives_the_same_loop_to_the_same_answer() {
 fn trajectory_round_trips_through_json() {
     let arm = Arm::paper(1).unwrap();
     let mut pd = Pd::new(20.0, 8.0, &[Vector2::new(0.1, 0.2)]).unwrap();
-    let traj = Simulation::new(&arm, &NoH, &mut pd).time_span(0.0, 0.2).run().unwrap();
+    let traj = Simulation::new(&arm, &NoH, &mut pd).time_span(0.0, 0.2).run().unwrap().completed().unwrap();
     let back: Trajectory = serde_json::from_str(&serde_json::to_string(&traj).unwrap()).unwrap();
     assert_eq!(back, traj);
     assert!(traj.stats().accepted_steps > 0);
@@ -129,7 +137,12 @@ fn sampled_run(integ: Box<dyn Integrator>, period: f64, t_end: f64, dt: f64) -> 
     let target = [Vector2::new(-PI / 14.0, -PI / 24.0); 2];
     let mut law = Sampled::new(PdFeedforward::linear(&arm, 20.0, 8.0, &target).unwrap(), period).unwrap();
     let h = SineViscous::new(-0.3, -0.1).unwrap();
-    Simulation::new(&arm, &h, &mut law).boxed_integrator(integ).time_span(0.0, t_end).output_interval(dt).run()
+    Simulation::new(&arm, &h, &mut law)
+        .boxed_integrator(integ)
+        .time_span(0.0, t_end)
+        .output_interval(dt)
+        .run()?
+        .completed()
 }
 
 #[test]
@@ -163,5 +176,63 @@ fn sampled_run_without_dense_output_records_every_output_time() {
         for (a, b) in stepped.state(k).iter().zip(dense.state(k)) {
             assert!((a - b).abs() < 1e-8, "t = {}: {a} vs {b}", dense.times()[k]);
         }
+    }
+}
+
+/// Stops the run at the first step that reaches `at` (as a Ctrl-C flag would), counting
+/// the steps it saw and the samples delivered after it asked to stop.
+struct StopAt {
+    at: f64,
+    stopped: Option<f64>,
+    samples_after_stop: usize,
+    finished_at: Option<f64>,
+}
+
+impl Observer for StopAt {
+    fn on_sample(&mut self, _s: &Sample<'_>) {
+        self.samples_after_stop += usize::from(self.stopped.is_some());
+    }
+    fn on_step(&mut self, t: f64) -> std::ops::ControlFlow<()> {
+        if t >= self.at {
+            self.stopped = Some(t);
+            return std::ops::ControlFlow::Break(());
+        }
+        std::ops::ControlFlow::Continue(())
+    }
+    fn on_finish(&mut self, t: f64, _stats: &Stats) {
+        self.finished_at = Some(t);
+    }
+}
+
+#[test]
+fn an_observer_interrupts_a_run_which_keeps_the_samples_of_the_full_run_up_to_then() {
+    let arm = Arm::paper(2).unwrap();
+    let target = [Vector2::new(-PI / 14.0, -PI / 24.0); 2];
+    let h = SineViscous::new(-0.3, -0.1).unwrap();
+    for period in [None, Some(0.02)] {
+        let law = PdFeedforward::linear(&arm, 20.0, 8.0, &target).unwrap();
+        let mut law: Box<dyn Controller> = match period {
+            None => Box::new(law),
+            Some(p) => Box::new(Sampled::new(law, p).unwrap()),
+        };
+        let full = Simulation::new(&arm, &h, &mut law).time_span(0.0, 3.0).run().unwrap().completed().unwrap();
+        let mut stop = StopAt { at: 1.0, stopped: None, samples_after_stop: 0, finished_at: None };
+        let run = Simulation::new(&arm, &h, &mut law).time_span(0.0, 3.0).observe(&mut stop).run().unwrap();
+        let t = stop.stopped.expect("the observer saw t = 1");
+        assert_eq!(run.outcome, Outcome::Interrupted { t }, "{period:?}");
+        assert_eq!(stop.finished_at, Some(t));
+        assert_eq!(stop.samples_after_stop, 0, "no sample after the stop");
+        // Every output time before the stop, none after it (one at the stop itself is kept
+        // unless it is a sample instant, whose output follows the sample's update); the
+        // same samples as the uninterrupted run (the same steps were taken up to there).
+        let before = full.times().iter().filter(|&&s| s < t).count();
+        let kept = run.trajectory.len();
+        assert!(t >= 1.0 && before >= 100, "{period:?}: stopped at {t}");
+        assert!(kept == before || (kept == before + 1 && full.times()[before] == t), "{period:?}: {kept} vs {before}");
+        for k in 0..kept {
+            assert_eq!(run.trajectory.state(k), full.state(k), "{period:?}, sample {k}");
+            assert_eq!(run.trajectory.torques(k), full.torques(k), "{period:?}, sample {k}");
+        }
+        assert!(matches!(run.completed(), Err(Error::Interrupted { t: s }) if s == t));
     }
 }

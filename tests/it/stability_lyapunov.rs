@@ -117,7 +117,13 @@ fn envelope_check_detects_violation_and_validates_input() {
     let adv = Adversary::new(&printed, &arm, &target).unwrap();
     let mut pd = PdFeedforward::linear(&arm, 20.0, 8.0, &target).unwrap();
     let init = ArmState::from_kappa(&[Vector2::new(0.2, 0.0)]).unwrap();
-    let traj = Simulation::new(&arm, &adv, &mut pd).time_span(0.0, 2.0).initial_state(init).run().unwrap();
+    let traj = Simulation::new(&arm, &adv, &mut pd)
+        .time_span(0.0, 2.0)
+        .initial_state(init)
+        .run()
+        .unwrap()
+        .completed()
+        .unwrap();
     let env = printed.envelope(&traj, &target).unwrap();
     assert!(!env.holds(1e-6) && env.worst_ratio > 100.0, "{}", env.worst_ratio);
     assert_eq!(env.values.len(), traj.len());

@@ -57,6 +57,8 @@ fn model_counterexample_printed_conditions_hold_yet_admissible_h_diverges() {
         .output_interval(0.01)
         .initial_state(init)
         .run()
+        .unwrap()
+        .completed()
         .unwrap();
     let last = traj.len() - 1;
     let e_end = (traj.kappa(last, 0) - target[0]).norm();
@@ -88,7 +90,13 @@ fn zero_gain_unstable_plant_satisfies_printed_conditions_but_diverges() {
     for h in [&NoH as &dyn HModel, &random] {
         let mut pd = PdFeedforward::linear(&arm, 0.0, 0.0, &target).unwrap();
         let init = ArmState::from_kappa(&[target[0] + Vector2::new(0.01, 0.0), target[1]]).unwrap();
-        let traj = Simulation::new(&arm, h, &mut pd).time_span(0.0, 20.0).initial_state(init).run().unwrap();
+        let traj = Simulation::new(&arm, h, &mut pd)
+            .time_span(0.0, 20.0)
+            .initial_state(init)
+            .run()
+            .unwrap()
+            .completed()
+            .unwrap();
         let e_end = (traj.kappa(traj.len() - 1, 0) - target[0]).norm();
         assert!(e_end > 100.0, "|e(20)| = {e_end}");
     }

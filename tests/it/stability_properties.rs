@@ -111,6 +111,7 @@ impl Case {
             .output_interval(0.02)
             .initial_state(init)
             .run()
+            .and_then(flexarm::Run::completed)
             .map_err(|e| TestCaseError::fail(format!("simulation failed: {e}")))
     }
 

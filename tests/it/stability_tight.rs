@@ -235,6 +235,8 @@ fn adversarial_decay_is_within_5_percent_both_and_15_percent_sum_of_certified_ra
                 .output_interval(0.05)
                 .initial_state(init)
                 .run()
+                .unwrap()
+                .completed()
                 .unwrap();
             let env = cert.envelope(&traj, &target).unwrap();
             assert!(env.holds(1e-6), "{bound:?}: ratio {}", env.worst_ratio);
@@ -422,6 +424,8 @@ fn nominal_envelope(cert: &Certificate, arm: &Arm, start: &[Vector2<f64>], t_end
         .output_interval(0.002)
         .initial_state(init)
         .run()
+        .unwrap()
+        .completed()
         .unwrap();
     cert.envelope(&run, &target).unwrap().worst_ratio
 }
