@@ -55,6 +55,7 @@
 //! let mut pd = PdFeedforward::linear(&arm, 20.0, 8.0, &target)?;
 //! let start = ArmState::from_kappa(&[Vector2::new(0.0, 0.0); 2])?;
 //! let run = Simulation::new(&arm, &adversary, &mut pd).time_span(0.0, 1.0).initial_state(start).run()?;
+//! let run = run.completed()?;
 //! assert!(tight.envelope(&run, &target)?.holds(1e-6));
 //! # Ok::<(), flexarm::Error>(())
 //! ```
