@@ -19,7 +19,6 @@
 //! `cargo bench --bench integrators -- fig5` (a regex filter). The self dev-dependency
 //! enables the `parallel` feature here.
 
-use std::f64::consts::PI;
 use std::hint::black_box;
 use std::time::Duration;
 
@@ -32,19 +31,17 @@ use flexarm::integrate::{ExplicitRk, Integrator, OdeSolversDopri5, Sdirk4, SemiI
 use flexarm::model::UncertaintyBound;
 use flexarm::model::{Arm, Gravity, HModel, HSum, SineViscous};
 use flexarm::montecarlo::MonteCarlo;
+use flexarm::paper::Fig5Bench;
 use flexarm::stability::Certifier;
-use nalgebra::Vector2;
 
-const T_END: f64 = 10.0;
+const T_END: f64 = Fig5Bench::T_END;
 
 /// Gravity strength of the coupled scaling case (upright arm, destabilising).
 const GRAVITY: f64 = 0.2;
 
 fn plant(n: usize) -> (Arm, PdFeedforward, SineViscous) {
-    let arm = Arm::paper(n).expect("n > 0");
-    let target = vec![Vector2::new(-PI / 14.0, -PI / 24.0); n];
-    let ctrl = PdFeedforward::linear(&arm, 20.0, 8.0, &target).expect("valid gains");
-    (arm, ctrl, SineViscous::new(-0.3, -0.1).expect("finite"))
+    let p = Fig5Bench::new(n).expect("n > 0");
+    (p.arm().clone(), p.controller().clone(), *p.h_model())
 }
 
 /// One run from rest to `t_end` with a fresh copy of `proto` (a fresh integrator: an

@@ -21,7 +21,6 @@
 //! Run with `cargo run --release --example work_precision` (times depend on machine load).
 
 use std::error::Error;
-use std::f64::consts::PI;
 use std::fs;
 use std::io::Write;
 use std::time::Instant;
@@ -30,7 +29,7 @@ use flexarm::ClosedLoop;
 use flexarm::control::PdFeedforward;
 use flexarm::integrate::{ExplicitRk, Integrator, OdeSolversDopri5, Sdirk4, SemiImplicitEuler, Stats};
 use flexarm::model::{Arm, SineViscous};
-use nalgebra::Vector2;
+use flexarm::paper::Fig5Bench;
 use plotters::prelude::*;
 
 mod common;
@@ -40,7 +39,7 @@ const T_END: f64 = 10.0;
 const T_MID: f64 = 1.0;
 const OUT_DIR: &str = "out/work_precision";
 /// Final `κ` of segment 1: the loop's rest point (docs/theory.md §7.4).
-const PUBLISHED: [f64; 2] = [-0.208397863149, -0.121555060172];
+const PUBLISHED: [f64; 2] = Fig5Bench::REFERENCE_FINAL_KAPPA;
 
 struct Problem {
     arm: Arm,
@@ -50,10 +49,8 @@ struct Problem {
 
 impl Problem {
     fn fig5_bench() -> Result<Self, flexarm::Error> {
-        let arm = Arm::paper(2)?;
-        let target = [Vector2::new(-PI / 14.0, -PI / 24.0); 2];
-        let ctrl = PdFeedforward::linear(&arm, 20.0, 8.0, &target)?;
-        Ok(Problem { arm, ctrl, h: SineViscous::new(-0.3, -0.1)? })
+        let p = Fig5Bench::new(2)?;
+        Ok(Problem { arm: p.arm().clone(), ctrl: p.controller().clone(), h: *p.h_model() })
     }
 
     /// One run with a fresh copy of `proto`: states at `T_MID` and `T_END`, work counters.

@@ -108,7 +108,7 @@ pub mod prelude {
         Arm, ArmState, Gravity, HModel, HSum, NoH, RandomAdmissible, Segment, SegmentParams, SineViscous,
         UncertaintyBound, UncertaintyClass,
     };
-    pub use crate::paper::{KappaQ, PaperScenario, StepMetrics};
+    pub use crate::paper::{Fig5Bench, KappaQ, PaperScenario, StepMetrics};
     pub use crate::platform::{PlatformConfig, PlatformSimulation, RateEstimator};
     pub use crate::sim::{Outcome, Simulation};
     pub use crate::stability::{Adversary, Certificate, Certifier, Method, PaperParameters};

@@ -22,6 +22,7 @@ use crate::control::PdFeedforward;
 use crate::error::{Error, IntegrationError, Result, require_positive};
 use crate::integrate::{ExplicitRk, Integrator, Stats, Tolerance};
 use crate::model::{Arm, Segment, SegmentParams, SineViscous};
+use crate::paper::{Fig5Bench, PAPER_K1, PAPER_K2};
 use crate::sim::ClosedLoop;
 
 /// A Monte Carlo study around a nominal closed loop: `N` segments of the nominal plant,
@@ -115,23 +116,20 @@ impl Summary {
 }
 
 impl MonteCarlo {
-    /// The benchmark study of the `montecarlo` criterion group: `runs` perturbations (±20 %) of "fig5-bench" — the
-    /// default plant with 2 segments, `κ_d = (−π/14, −π/24)` for both, `k1 = 20`, `k2 = 8`,
-    /// `h = SineViscous(−0.3, −0.1)`, `t ∈ [0, 10]`, `rtol = 1e-6`, `atol = 1e-9`.
+    /// The benchmark study of the `montecarlo` criterion group: `runs` perturbations
+    /// (±20 %) of [`Fig5Bench`] with two segments, integrated at [`Fig5Bench::tolerance`].
     pub fn fig5_bench(runs: usize, seed: u64) -> Self {
-        use std::f64::consts::PI;
         MonteCarlo {
             nominal: SegmentParams::default(),
-            target: vec![Vector2::new(-PI / 14.0, -PI / 24.0); 2],
-            k1: 20.0,
-            k2: 8.0,
-            // Finite constants: valid by construction.
-            h: SineViscous::new(-0.3, -0.1).expect("finite constants"),
+            target: Fig5Bench::target(2),
+            k1: PAPER_K1,
+            k2: PAPER_K2,
+            h: Fig5Bench::h(),
             spread: 0.2,
             runs,
             seed,
-            tolerance: Tolerance::new(1e-6, 1e-9).expect("positive tolerances"),
-            t_end: 10.0,
+            tolerance: Fig5Bench::tolerance(),
+            t_end: Fig5Bench::T_END,
         }
     }
 

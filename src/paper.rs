@@ -13,9 +13,9 @@ use std::f64::consts::PI;
 
 use crate::control::{Pd, PdFeedforward};
 use crate::error::{Error, Result, require_positive};
-use crate::integrate::ExplicitRk;
-use crate::model::{Arm, ArmState, NoH, Segment, SegmentParams};
-use crate::sim::Simulation;
+use crate::integrate::{ExplicitRk, Tolerance};
+use crate::model::{Arm, ArmState, NoH, Segment, SegmentParams, SineViscous};
+use crate::sim::{ClosedLoop, Simulation};
 use crate::trajectory::Trajectory;
 
 /// Which printed value of the azimuth-curvature target `κ_qd` to use in Figs. 5–6.
@@ -205,19 +205,107 @@ impl PaperScenario {
     }
 
     /// Runs the ideal continuous closed loop (PD with feedforward, `h = 0`, Dormand–Prince
-    /// `rtol = 1e-8`, `atol = 1e-10`), sampled every `output_interval` seconds.
+    /// at [`Tolerance::DEFAULT`]), sampled every `output_interval` seconds.
     ///
     /// # Errors
     /// As [`Simulation::run`] and [`Run::completed`](crate::Run::completed).
     pub fn simulate(&self, output_interval: f64) -> Result<Trajectory> {
         let mut law = self.controller()?;
         Simulation::new(&self.arm, &NoH, &mut law)
-            .integrator(ExplicitRk::dopri5(1e-8, 1e-10)?)
+            .integrator(ExplicitRk::default())
             .time_span(0.0, self.t_end)
             .output_interval(output_interval)
             .initial_state(self.initial.clone())
             .run()?
             .completed()
+    }
+}
+
+/// "fig5-bench" ([theory §7.4](crate::theory#74-the-benchmark-problem)), the crate's
+/// reference problem for integrators and studies: `N` default segments
+/// ([theory §1](crate::theory#1-plant)), every one driven to
+/// `κ_d = (−π/14, −π/24)` by PD with the linear feedforward of eq. (11) (`k1 = 20`,
+/// `k2 = 8`, eq. 15), under the nonlinear `h = SineViscous(−0.3, −0.1)`, from the vertical
+/// arm at rest over `t ∈ [0, 10]` s. Fig. 5's set-up with an h-term, so that the loop is
+/// not linear.
+///
+/// With two segments its final `κ_1` is [`Fig5Bench::REFERENCE_FINAL_KAPPA`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Fig5Bench {
+    arm: Arm,
+    target: Vec<Vector2<f64>>,
+    controller: PdFeedforward,
+    h: SineViscous,
+}
+
+impl Fig5Bench {
+    /// End of the time span, 10 s (the run starts at 0).
+    pub const T_END: f64 = 10.0;
+    /// The h-term's amplitude `a` (`h = a·sin(lκ) + μκ̇`).
+    pub const H_AMPLITUDE: f64 = -0.3;
+    /// The h-term's viscous coefficient `μ`.
+    pub const H_VISCOSITY: f64 = -0.1;
+    /// `κ_1(10 s)` of the two-segment problem, `(κ_θ1, κ_q1)` in 1/m: the loop's rest point
+    /// (the root of the static balance), which the run has reached to double precision by
+    /// `t = 10` s.
+    pub const REFERENCE_FINAL_KAPPA: [f64; 2] = [-0.208397863149, -0.121555060172];
+
+    /// The problem with `n_segments` identical segments.
+    ///
+    /// # Errors
+    /// [`Error::NoSegments`] when `n_segments = 0`.
+    pub fn new(n_segments: usize) -> Result<Self> {
+        let arm = Arm::paper(n_segments)?;
+        let target = Self::target(n_segments);
+        let controller = PdFeedforward::linear(&arm, PAPER_K1, PAPER_K2, &target)?;
+        Ok(Fig5Bench { arm, target, controller, h: Self::h() })
+    }
+
+    /// The targets, `(−π/14, −π/24)` for each of `n_segments` segments.
+    pub fn target(n_segments: usize) -> Vec<Vector2<f64>> {
+        vec![Vector2::new(-FIG56_KAPPA_THETA, KappaQ::Text.value()); n_segments]
+    }
+
+    /// The h-term `SineViscous(−0.3, −0.1)`.
+    pub fn h() -> SineViscous {
+        // Finite constants: valid by construction.
+        SineViscous::new(Self::H_AMPLITUDE, Self::H_VISCOSITY).expect("finite constants")
+    }
+
+    /// The tolerances the benchmarks and studies run at, `rtol = 1e-6`, `atol = 1e-9`.
+    pub fn tolerance() -> Tolerance {
+        Tolerance::new(1e-6, 1e-9).expect("positive tolerances")
+    }
+
+    /// The arm.
+    pub fn arm(&self) -> &Arm {
+        &self.arm
+    }
+
+    /// The targets `κ_d`, one per segment.
+    pub fn targets(&self) -> &[Vector2<f64>] {
+        &self.target
+    }
+
+    /// The control law, PD with linear feedforward.
+    pub fn controller(&self) -> &PdFeedforward {
+        &self.controller
+    }
+
+    /// The h-term.
+    pub fn h_model(&self) -> &SineViscous {
+        &self.h
+    }
+
+    /// The closed loop as an ODE, for driving an integrator directly.
+    pub fn closed_loop(&self) -> ClosedLoop<'_> {
+        // The controller and h were built for this arm.
+        ClosedLoop::new(&self.arm, &self.h, &self.controller).expect("dimensions fit by construction")
+    }
+
+    /// The initial state: the vertical arm at rest.
+    pub fn initial(&self) -> ArmState {
+        ArmState::at_rest(self.arm.n_segments())
     }
 }
 

@@ -191,11 +191,8 @@ impl OdeSystem for LaggedPlant<'_> {
         let has_lag = self.has_lag();
         let tau = if has_lag { &y[2 * n2..3 * n2] } else { &self.command[..] };
         for (i, s) in self.arm.segments().iter().enumerate() {
-            let inv_ip = 1.0 / s.inertia_density();
-            let two_over_l = 2.0 / s.length();
-            let (b, ei, cs) = (s.damping(), s.effective_stiffness(), s.input_gain());
             for k in 2 * i..2 * i + 2 {
-                dvel[k] = (cs * tau[k] + two_over_l * self.h_buf[k] - b * dkappa[k] - ei * kappa[k]) * inv_ip;
+                dvel[k] = s.acceleration(kappa[k], dkappa[k], self.h_buf[k], tau[k]);
             }
         }
         if has_lag {
@@ -276,7 +273,7 @@ impl Measurement {
 /// A run of the emulated platform: arm, h-model, control law, rig configuration,
 /// integrator, time span and output sampling. Mirrors [`Simulation`](crate::Simulation).
 ///
-/// Defaults: Dormand–Prince `rtol = 1e-8`, `atol = 1e-10`; `t ∈ [0, 10]`; output every
+/// Defaults: Dormand–Prince at [`Tolerance::DEFAULT`](crate::integrate::Tolerance::DEFAULT); `t ∈ [0, 10]`; output every
 /// 0.01 s; the vertical arm at rest with zero motor torque.
 ///
 /// ```
@@ -319,7 +316,7 @@ impl<'a> PlatformSimulation<'a> {
             h,
             law,
             config,
-            integrator: Box::new(ExplicitRk::dopri5(1e-8, 1e-10)?),
+            integrator: Box::new(ExplicitRk::default()),
             t0: 0.0,
             t_end: 10.0,
             output_interval: 0.01,

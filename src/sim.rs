@@ -5,7 +5,7 @@ use std::ops::ControlFlow;
 use crate::control::{Controller, LinearLaw, pd_torque};
 use crate::error::{Error, IntegrationError, Result, require_finite, require_positive};
 use crate::integrate::{ExplicitRk, Integrator, OdeSystem};
-use crate::model::{Arm, ArmState, Componentwise, HModel, SIN_BLOCK, sin_block, sine_viscous};
+use crate::model::{Arm, ArmState, Componentwise, HModel, SIN_BLOCK, Segment, sin_block, sine_viscous};
 use crate::observe::{Observer, Sample, TrajectoryRecorder};
 use crate::trajectory::Trajectory;
 
@@ -18,10 +18,9 @@ pub struct ClosedLoop<'a> {
     controller: Option<&'a dyn Controller>,
     h_buf: Vec<f64>,
     tau: Vec<f64>,
-    /// Per-segment coefficients of eq. (2), precomputed once: the right-hand side runs in
-    /// every stage of every step, and recomputing `1/I_p` and `2/l` there cost two
-    /// divisions per segment per evaluation. One entry when every segment is the same.
-    coef: Vec<SegmentCoefficients>,
+    /// The segments whose eq. (2) the right-hand side evaluates; one entry when every
+    /// segment is the same, so the uniform loop needs no per-segment loads.
+    coef: Vec<Segment>,
     /// Set when the h-model is componentwise and the controller a linear law: the
     /// right-hand side is then one pass over the components.
     fused: Option<Fused<'a>>,
@@ -33,38 +32,6 @@ pub struct ClosedLoop<'a> {
 struct Fused<'a> {
     h: Componentwise,
     law: LinearLaw<'a>,
-}
-
-/// The constants of eq. (2) for one segment, in the form the right-hand side uses.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct SegmentCoefficients {
-    length: f64,
-    input_gain: f64,
-    two_over_l: f64,
-    damping: f64,
-    effective_stiffness: f64,
-    inv_ip: f64,
-}
-
-impl SegmentCoefficients {
-    fn of(s: &crate::model::Segment) -> Self {
-        SegmentCoefficients {
-            length: s.length(),
-            input_gain: s.input_gain(),
-            two_over_l: 2.0 / s.length(),
-            damping: s.damping(),
-            effective_stiffness: s.effective_stiffness(),
-            inv_ip: 1.0 / s.inertia_density(),
-        }
-    }
-
-    /// `κ̈` of one component (eq. 2), with exactly the operation order of the textbook
-    /// formula `(c*τ + (2/l)h − bκ̇ − EI*κ)/I_p` (with `1/I_p` as a product).
-    #[inline(always)]
-    fn accel(&self, tau: f64, h: f64, dkappa: f64, kappa: f64) -> f64 {
-        (self.input_gain * tau + self.two_over_l * h - self.damping * dkappa - self.effective_stiffness * kappa)
-            * self.inv_ip
-    }
 }
 
 impl<'a> ClosedLoop<'a> {
@@ -90,11 +57,7 @@ impl<'a> ClosedLoop<'a> {
 
     fn build(arm: &'a Arm, h: &'a dyn HModel, controller: Option<&'a dyn Controller>) -> Self {
         let n2 = 2 * arm.n_segments();
-        let coef = if arm.is_uniform() {
-            vec![SegmentCoefficients::of(&arm.segments()[0])]
-        } else {
-            arm.segments().iter().map(SegmentCoefficients::of).collect()
-        };
+        let coef = if arm.is_uniform() { vec![arm.segments()[0]] } else { arm.segments().to_vec() };
         let fused = match (controller.and_then(|c| c.linear_law()), h.componentwise()) {
             (Some(law), Some(h)) if law.target.len() == n2 && law.feedforward.is_none_or(|f| f.len() == n2) => {
                 Some(Fused { h, law })
@@ -127,14 +90,14 @@ impl<'a> ClosedLoop<'a> {
 /// uniform arm). The general path makes five passes over buffers of length `2N` and three
 /// dynamic calls.
 #[inline(always)]
-fn fused_rhs<'c>(seg: impl Fn(usize) -> &'c SegmentCoefficients, f: &Fused<'_>, y: &[f64], dy: &mut [f64]) {
+fn fused_rhs<'c>(seg: impl Fn(usize) -> &'c Segment, f: &Fused<'_>, y: &[f64], dy: &mut [f64]) {
     const B: usize = SIN_BLOCK;
     // Monomorphised per (h form, feedforward) pair: h (by blocks of B components, as
     // `SineViscous` evaluates it, and one by one for the tail) and `torque(pd, k)` (which
     // adds τ_d,k to the PD part, or not) inline into loops the compiler vectorises.
     #[inline(always)]
     fn pass<'c>(
-        seg: &impl Fn(usize) -> &'c SegmentCoefficients,
+        seg: &impl Fn(usize) -> &'c Segment,
         law: &LinearLaw<'_>,
         y: &[f64],
         dy: &mut [f64],
@@ -149,7 +112,7 @@ fn fused_rhs<'c>(seg: impl Fn(usize) -> &'c SegmentCoefficients, f: &Fused<'_>, 
         let (k1, k2, target) = (law.k1, law.k2, law.target);
         let component = |k: usize, kap: f64, dk: f64, h: f64| {
             let tau = torque(pd_torque(k1, k2, kap, target[k], dk), k);
-            (dk, seg(k).accel(tau, h, dk, kap))
+            (dk, seg(k).acceleration(kap, dk, h, tau))
         };
         let blocks = n2 / B * B;
         let (kh, kt) = kappa.split_at(blocks);
@@ -166,14 +129,14 @@ fn fused_rhs<'c>(seg: impl Fn(usize) -> &'c SegmentCoefficients, f: &Fused<'_>, 
         }
         for (j, (((kap, dk), p), v)) in kt.iter().zip(dt).zip(pt).zip(vt).enumerate() {
             let k = blocks + j;
-            (*p, *v) = component(k, *kap, *dk, h_one(seg(k).length, *kap, *dk));
+            (*p, *v) = component(k, *kap, *dk, h_one(seg(k).length(), *kap, *dk));
         }
     }
     let law = &f.law;
     let sv_block = |a: f64, mu: f64| {
         let seg = &seg;
         move |kb: &[f64; B], db: &[f64; B], k0: usize| {
-            let s = sin_block(&std::array::from_fn(|j| seg(k0 + j).length * kb[j]));
+            let s = sin_block(&std::array::from_fn(|j| seg(k0 + j).length() * kb[j]));
             std::array::from_fn(|j| a * s[j] + mu * db[j])
         }
     };
@@ -221,14 +184,14 @@ impl OdeSystem for ClosedLoop<'_> {
             // and bounds checks, which the compiler vectorises.
             let dvel = &mut dvel[..n2];
             for k in 0..n2 {
-                dvel[k] = c.accel(tau[k], hb[k], dkappa[k], kappa[k]);
+                dvel[k] = c.acceleration(kappa[k], dkappa[k], hb[k], tau[k]);
             }
         } else {
             let rows = dvel.chunks_exact_mut(2).zip(tau.chunks_exact(2)).zip(hb.chunks_exact(2));
             let rows = rows.zip(dkappa.chunks_exact(2)).zip(kappa.chunks_exact(2)).zip(&self.coef);
             for (((((dv, t), hh), dk), k), c) in rows {
                 for j in 0..2 {
-                    dv[j] = c.accel(t[j], hh[j], dk[j], k[j]);
+                    dv[j] = c.acceleration(k[j], dk[j], hh[j], t[j]);
                 }
             }
         }
@@ -295,7 +258,7 @@ impl Run {
 /// Owns the time loop and streams samples to observers; [`Simulation::run`] returns the
 /// [`Trajectory`] and the [`Outcome`] as a [`Run`].
 ///
-/// Defaults: adaptive Dormand–Prince with `rtol = 1e-8`, `atol = 1e-10`; `t ∈ [0, 10]`;
+/// Defaults: adaptive Dormand–Prince at [`Tolerance::DEFAULT`](crate::integrate::Tolerance::DEFAULT); `t ∈ [0, 10]`;
 /// output every 0.01 s (samples at `t0, t0 + Δ, …` and at `t_end`); the vertical arm at rest.
 ///
 /// ```
@@ -327,7 +290,7 @@ impl<'a> Simulation<'a> {
             h,
             controller,
             // Valid tolerances: this cannot fail.
-            integrator: Box::new(ExplicitRk::dopri5(1e-8, 1e-10).expect("valid default tolerances")),
+            integrator: Box::new(ExplicitRk::default()),
             t0: 0.0,
             t_end: 10.0,
             output_interval: 0.01,

@@ -4,13 +4,11 @@
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
-use std::f64::consts::PI;
 
 use flexarm::ClosedLoop;
-use flexarm::control::PdFeedforward;
 use flexarm::integrate::{ExplicitRk, Integrator, Sdirk4, SemiImplicitEuler};
-use flexarm::model::{Arm, Gravity, HModel, HSum, SineViscous};
-use nalgebra::Vector2;
+use flexarm::model::{Gravity, HModel, HSum, SineViscous};
+use flexarm::paper::Fig5Bench;
 
 struct Counting;
 
@@ -53,11 +51,9 @@ fn allocations() -> u64 {
 /// Allocations made by `steps` calls of `step` after `init` on the fig5-bench loop with `n`
 /// segments and h-model `h`; also checks the run advanced.
 fn allocations_in_steps(integ: &mut dyn Integrator, n: usize, h: &dyn HModel, steps: usize) -> u64 {
-    let arm = Arm::paper(n).unwrap();
-    let target = vec![Vector2::new(-PI / 14.0, -PI / 24.0); n];
-    let ctrl = PdFeedforward::linear(&arm, 20.0, 8.0, &target).unwrap();
-    let mut sys = ClosedLoop::new(&arm, h, &ctrl).unwrap();
-    let y0 = vec![0.0; arm.state_dim()];
+    let p = Fig5Bench::new(n).unwrap();
+    let mut sys = ClosedLoop::new(p.arm(), h, p.controller()).unwrap();
+    let y0 = vec![0.0; p.arm().state_dim()];
     integ.init(&mut sys, 0.0, &y0).unwrap();
     let before = allocations();
     for _ in 0..steps {
@@ -69,7 +65,7 @@ fn allocations_in_steps(integ: &mut dyn Integrator, n: usize, h: &dyn HModel, st
 }
 
 fn fig5_h() -> SineViscous {
-    SineViscous::new(-0.3, -0.1).unwrap()
+    Fig5Bench::h()
 }
 
 #[test]

@@ -31,7 +31,7 @@ pub fn static_equilibrium(
         h.accumulate(arm, kappa, &zeros, out);
         for (i, s) in arm.segments().iter().enumerate() {
             for k in 2 * i..2 * i + 2 {
-                out[k] = s.input_gain() * tau[k] + 2.0 / s.length() * out[k] - s.effective_stiffness() * kappa[k];
+                out[k] = s.static_residual(kappa[k], out[k], tau[k]);
             }
         }
     };

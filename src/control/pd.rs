@@ -63,7 +63,7 @@ impl Pd {
             .iter()
             .enumerate()
             .map(|(i, s)| {
-                let stiff = s.effective_stiffness() + s.input_gain() * self.k1;
+                let stiff = s.closed_loop_stiffness(self.k1);
                 let scale = if stiff != 0.0 { s.input_gain() * self.k1 / stiff } else { 1.0 };
                 Vector2::new(self.target[2 * i], self.target[2 * i + 1]) * scale
             })
@@ -124,7 +124,7 @@ impl PdFeedforward {
                 )));
             }
             for k in 2 * i..2 * i + 2 {
-                tau_d[k] = (s.effective_stiffness() * pd.target[k] - 2.0 / s.length() * h[k]) / s.input_gain();
+                tau_d[k] = s.holding_torque(pd.target[k], h[k]);
             }
         }
         Ok(PdFeedforward { pd, tau_d })

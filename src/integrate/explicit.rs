@@ -1,19 +1,11 @@
 //! One explicit Runge–Kutta engine, driven by a [`Tableau`], fixed-step or adaptive.
 
-use crate::error::{FailureKind, IntegrationError, Result};
-use crate::integrate::{
-    HermiteStep, Integrator, OdeSystem, Stats, StepControl, Tableau, Tolerance, all_finite,
-    step_size::{StepSizer, fixed_step},
-};
+use crate::error::{IntegrationError, Result};
+use crate::integrate::stepper::{Mode, Stages, StepState, Stepper};
+use crate::integrate::{Integrator, OdeSystem, Stats, StepControl, Tableau, Tolerance};
 
 /// Most stages a tableau with a continuous extension may have.
 const MAX_STAGES: usize = 16;
-
-#[derive(Debug, Clone, Copy, PartialEq)]
-enum Mode {
-    Fixed { dt: f64 },
-    Adaptive(StepControl),
-}
 
 /// An explicit Runge–Kutta integrator: one engine for every [`Tableau`], so RK4, fixed and
 /// adaptive Dormand–Prince share the same, tested loop.
@@ -24,16 +16,19 @@ enum Mode {
 /// next step's first stage and feeds the dense output).
 #[derive(Debug, Clone)]
 pub struct ExplicitRk {
+    core: Stepper,
+    rk: RkStages,
+}
+
+/// The stages of an explicit tableau.
+#[derive(Debug, Clone)]
+struct RkStages {
     tableau: Tableau,
-    mode: Mode,
-    dense: HermiteStep,
+    /// `k_1 … k_{s−1}`; slot 0 is unused (`k_0` is the step's start slope, `dense.f1`).
     stages: Vec<Vec<f64>>,
     y_stage: Vec<f64>,
-    y_new: Vec<f64>,
     err: Vec<f64>,
     err3: Vec<f64>,
-    sizer: StepSizer,
-    stats: Stats,
 }
 
 impl ExplicitRk {
@@ -117,55 +112,33 @@ impl ExplicitRk {
 
     fn with_mode(tableau: Tableau, mode: Mode) -> Self {
         ExplicitRk {
-            tableau,
-            mode,
-            dense: HermiteStep::default(),
-            stages: Vec::new(),
-            y_stage: Vec::new(),
-            y_new: Vec::new(),
-            err: Vec::new(),
-            err3: Vec::new(),
-            sizer: StepSizer::default(),
-            stats: Stats::default(),
+            core: Stepper::new(mode),
+            rk: RkStages { tableau, stages: Vec::new(), y_stage: Vec::new(), err: Vec::new(), err3: Vec::new() },
         }
     }
 
     /// The tableau.
     pub fn tableau(&self) -> &Tableau {
-        &self.tableau
+        &self.rk.tableau
     }
 
     /// The step size the next step will try.
     pub fn next_step_size(&self) -> f64 {
-        self.sizer.h
+        self.core.sizer.h
     }
+}
 
-    /// Computes stages 1.. and `y_new` for step `h`; stage 0 is `dense.f1`. `adaptive` also
-    /// computes the error estimates (`err`, and `err3` for a tableau that has one); fixed
-    /// steps need none.
-    fn attempt(&mut self, sys: &mut dyn OdeSystem, h: f64, adaptive: bool) {
-        let t = self.dense.t1;
-        let s = self.tableau.stages();
-        for i in 1..s {
-            combine(&mut self.y_stage, &self.dense.y1, h, self.tableau.a[i], &self.dense.f1, &self.stages[1..i]);
-            sys.rhs(t + self.tableau.c[i] * h, &self.y_stage, &mut self.stages[i]);
-        }
-        self.stats.rhs_evals += s as u64 - 1;
-        let (y, f1, rest) = (&self.dense.y1, &self.dense.f1, &self.stages[1..s]);
-        match self.tableau.e {
-            Some(e) if adaptive => {
-                combine_with_error(&mut self.y_new, &mut self.err, y, h, self.tableau.b, e, f1, rest)
-            }
-            _ => combine(&mut self.y_new, y, h, self.tableau.b, f1, rest),
-        }
-        if let Some(e3) = self.tableau.e3.filter(|_| adaptive) {
-            scaled_sum(&mut self.err3, h, e3, f1, rest);
-        }
+impl Default for ExplicitRk {
+    /// Adaptive Dormand–Prince 5(4) at [`Tolerance::DEFAULT`], the crate's default
+    /// integrator.
+    fn default() -> Self {
+        Self::with_mode(Tableau::DOPRI5, Mode::Adaptive(StepControl::new(Tolerance::DEFAULT)))
     }
+}
 
-    /// The scaled error of the attempted step.
-    fn error_norm(&self, tolerance: &Tolerance) -> f64 {
-        let (y0, y1) = (&self.dense.y1, &self.y_new);
+impl RkStages {
+    /// The scaled error of the attempted step from `y0` to `y1`.
+    fn error_norm(&self, tolerance: &Tolerance, y0: &[f64], y1: &[f64]) -> f64 {
         match self.tableau.e3 {
             None => tolerance.error_norm(&self.err, y0, y1),
             Some(_) => {
@@ -175,124 +148,111 @@ impl ExplicitRk {
             }
         }
     }
+}
 
-    /// Makes the attempted step the current one.
-    fn accept(&mut self, sys: &mut dyn OdeSystem, t_new: f64) {
-        self.dense.advance();
-        self.dense.t1 = t_new;
-        std::mem::swap(&mut self.dense.y1, &mut self.y_new);
-        let s = self.tableau.stages();
-        if self.tableau.fsal {
-            std::mem::swap(&mut self.dense.f1, &mut self.stages[s - 1]);
-        } else {
-            sys.rhs(t_new, &self.dense.y1, &mut self.dense.f1);
-            self.stats.rhs_evals += 1;
+impl Stages for RkStages {
+    fn error_order(&self) -> u32 {
+        self.tableau.error_order
+    }
+
+    fn prepare(&mut self, _sys: &mut dyn OdeSystem, _t0: f64, n: usize) -> Result<(), IntegrationError> {
+        self.stages.resize_with(self.tableau.stages(), Vec::new);
+        for v in self.stages.iter_mut().chain([&mut self.y_stage, &mut self.err, &mut self.err3]) {
+            v.resize(n, 0.0);
         }
-        self.stats.accepted_steps += 1;
+        Ok(())
+    }
+
+    /// Computes stages 1.. and `y_new` for step `h`; stage 0 is `dense.f1`. With a
+    /// tolerance it also computes the error estimates (`err`, and `err3` for a tableau that
+    /// has one); fixed steps need none.
+    fn attempt(
+        &mut self,
+        sys: &mut dyn OdeSystem,
+        state: &mut StepState,
+        h: f64,
+        tolerance: Option<&Tolerance>,
+    ) -> Option<f64> {
+        let d = &state.dense;
+        let t = d.t1;
+        let s = self.tableau.stages();
+        for i in 1..s {
+            combine(&mut self.y_stage, &d.y1, h, self.tableau.a[i], &d.f1, &self.stages[1..i]);
+            sys.rhs(t + self.tableau.c[i] * h, &self.y_stage, &mut self.stages[i]);
+        }
+        state.stats.rhs_evals += s as u64 - 1;
+        let (y, f1, rest) = (&d.y1, &d.f1, &self.stages[1..s]);
+        let Some(tolerance) = tolerance else {
+            combine(&mut state.y_new, y, h, self.tableau.b, f1, rest);
+            return Some(0.0);
+        };
+        match self.tableau.e {
+            Some(e) => combine_with_error(&mut state.y_new, &mut self.err, y, h, self.tableau.b, e, f1, rest),
+            None => combine(&mut state.y_new, y, h, self.tableau.b, f1, rest),
+        }
+        if let Some(e3) = self.tableau.e3 {
+            scaled_sum(&mut self.err3, h, e3, f1, rest);
+        }
+        Some(self.error_norm(tolerance, y, &state.y_new))
+    }
+
+    fn end_slope(&mut self, sys: &mut dyn OdeSystem, state: &mut StepState) {
+        let d = &mut state.dense;
+        if self.tableau.fsal {
+            let s = self.tableau.stages();
+            std::mem::swap(&mut d.f1, &mut self.stages[s - 1]);
+        } else {
+            sys.rhs(d.t1, &d.y1, &mut d.f1);
+            state.stats.rhs_evals += 1;
+        }
     }
 }
 
 impl Integrator for ExplicitRk {
     fn name(&self) -> &str {
-        match self.mode {
-            Mode::Fixed { .. } if self.tableau.e.is_some() => match self.tableau.name {
+        let tableau = &self.rk.tableau;
+        match self.core.mode {
+            Mode::Fixed { .. } if tableau.e.is_some() => match tableau.name {
                 "dopri5" => "dopri5-fixed",
                 "dop853" => "dop853-fixed",
                 other => other,
             },
-            _ => self.tableau.name,
+            _ => tableau.name,
         }
     }
 
     fn init(&mut self, sys: &mut dyn OdeSystem, t0: f64, y0: &[f64]) -> Result<(), IntegrationError> {
-        let n = y0.len();
-        let s = self.tableau.stages();
-        self.stages.resize_with(s, Vec::new);
-        for k in &mut self.stages {
-            k.resize(n, 0.0);
-        }
-        for v in [&mut self.y_stage, &mut self.y_new, &mut self.err, &mut self.err3] {
-            v.resize(n, 0.0);
-        }
-        let mut f0 = std::mem::take(&mut self.stages[0]);
-        sys.rhs(t0, y0, &mut f0);
-        self.stats.rhs_evals += 1;
-        if !all_finite(y0) || !all_finite(&f0) {
-            return Err(IntegrationError { t: t0, kind: FailureKind::NonFiniteState });
-        }
-        self.dense.reset(t0, y0, &f0);
-        self.stages[0] = f0;
-        self.sizer.restart();
-        if let Mode::Adaptive(control) = self.mode {
-            // A restart (sampled control) keeps the step size the run had reached.
-            if self.sizer.needs_initial_step() {
-                let (y1, f1) = (&mut self.y_stage, &mut self.y_new);
-                self.sizer.h = control.initial_step(
-                    sys,
-                    t0,
-                    &self.dense.y1,
-                    &self.dense.f1,
-                    self.tableau.error_order,
-                    f64::INFINITY,
-                    y1,
-                    f1,
-                );
-                self.stats.rhs_evals += u64::from(control.first_step.is_none());
-            }
-        }
-        Ok(())
+        self.core.init(&mut self.rk, sys, t0, y0)
     }
 
     fn step(&mut self, sys: &mut dyn OdeSystem, t_stop: f64) -> Result<(), IntegrationError> {
-        let t = self.dense.t1;
-        match self.mode {
-            Mode::Fixed { dt } => {
-                let (h, t_new) = fixed_step(t, dt, t_stop)?;
-                self.attempt(sys, h, false);
-                if !all_finite(&self.y_new) {
-                    return Err(IntegrationError { t, kind: FailureKind::NonFiniteState });
-                }
-                self.accept(sys, t_new);
-                Ok(())
-            }
-            Mode::Adaptive(control) => loop {
-                let (h, t_new) = self.sizer.propose(&control, t, t_stop)?;
-                self.attempt(sys, h, true);
-                let norm = self.error_norm(&control.tolerance);
-                if norm.is_finite() && norm <= 1.0 {
-                    self.sizer.accepted(&control, h, norm, self.tableau.error_order);
-                    self.accept(sys, t_new);
-                    return Ok(());
-                }
-                self.stats.rejected_steps += 1;
-                self.sizer.rejected(&control, h, norm, self.tableau.error_order);
-            },
-        }
+        self.core.step(&mut self.rk, sys, t_stop)
     }
 
     fn t(&self) -> f64 {
-        self.dense.t1
+        self.core.t()
     }
 
     fn y(&self) -> &[f64] {
-        &self.dense.y1
+        self.core.y()
     }
 
     fn interpolate(&self, t: f64, out: &mut [f64]) {
-        let Some(p) = self.tableau.dense else {
-            self.dense.eval(t, out);
+        let tableau = &self.rk.tableau;
+        let d = &self.core.state.dense;
+        let Some(p) = tableau.dense else {
+            d.eval(t, out);
             return;
         };
         // The last accepted step's stages: k_0 = f0 and, for FSAL, k_{s-1} = f1 (moved
         // there on acceptance); the others are still in place.
-        let d = &self.dense;
         let h = d.t1 - d.t0;
         if h == 0.0 {
             out.copy_from_slice(&d.y1);
             return;
         }
         let theta = (t - d.t0) / h;
-        let s = self.tableau.stages();
+        let s = tableau.stages();
         let mut weights = [0.0; MAX_STAGES];
         for (w, row) in weights.iter_mut().zip(p) {
             let mut power = 1.0;
@@ -308,10 +268,10 @@ impl Integrator for ExplicitRk {
             }
             let k = if j == 0 {
                 &d.f0
-            } else if self.tableau.fsal && j == s - 1 {
+            } else if tableau.fsal && j == s - 1 {
                 &d.f1
             } else {
-                &self.stages[j]
+                &self.rk.stages[j]
             };
             let w = h * weights[j];
             for (o, kj) in out.iter_mut().zip(k) {
@@ -325,11 +285,12 @@ impl Integrator for ExplicitRk {
         // only. Without its own continuous extension, a higher-order method (DOP853, fixed
         // or adaptive) steps onto every output time instead: cubic Hermite between
         // fixed DOP853 steps of 1e-2 was off by 1e-4 against a step error of 1e-11.
-        self.tableau.dense.is_some() || (matches!(self.mode, Mode::Fixed { .. }) && self.tableau.order <= 4)
+        let tableau = &self.rk.tableau;
+        tableau.dense.is_some() || (matches!(self.core.mode, Mode::Fixed { .. }) && tableau.order <= 4)
     }
 
     fn stats(&self) -> Stats {
-        self.stats
+        self.core.stats()
     }
 }
 

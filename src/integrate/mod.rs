@@ -22,6 +22,7 @@ mod explicit;
 mod linear;
 mod sdirk;
 mod step_size;
+mod stepper;
 mod symplectic;
 mod tableau;
 
@@ -125,9 +126,10 @@ pub trait Integrator {
     fn y(&self) -> &[f64];
 
     /// Writes the state at `t`, which must lie in the last step `[t_prev, t]`, into `out`.
-    /// Native integrators use cubic Hermite interpolation on the step's end points and
-    /// derivatives (third order locally; error below the step's own for the tolerances
-    /// used).
+    /// A tableau with its own continuous extension uses it (Dormand–Prince 5(4): Shampine's
+    /// fourth-order extension); the other native integrators interpolate the step's end
+    /// points and derivatives by cubic Hermite (third order locally, error below the
+    /// step's own for the tolerances used).
     fn interpolate(&self, t: f64, out: &mut [f64]);
 
     /// `false` for integrators without dense output: the simulation then makes every

@@ -1,28 +1,10 @@
 //! An L-stable, singly diagonally implicit Runge–Kutta method for stiff arms.
 
-use crate::error::{FailureKind, IntegrationError, Result, require_positive};
+use crate::error::{IntegrationError, Result, require_positive};
 use crate::integrate::linear::DenseLu;
-use crate::integrate::step_size::{StepSizer, fixed_step};
-use crate::integrate::{HermiteStep, Integrator, OdeSystem, Stats, StepControl, Tolerance, all_finite};
-
-const GAMMA: f64 = 0.25;
-const STAGES: usize = 5;
-const C: [f64; STAGES] = [0.25, 0.75, 11.0 / 20.0, 0.5, 1.0];
-const A: [[f64; 4]; STAGES] = [
-    [0.0, 0.0, 0.0, 0.0],
-    [0.5, 0.0, 0.0, 0.0],
-    [17.0 / 50.0, -1.0 / 25.0, 0.0, 0.0],
-    [371.0 / 1360.0, -137.0 / 2720.0, 15.0 / 544.0, 0.0],
-    [25.0 / 24.0, -49.0 / 48.0, 125.0 / 16.0, -85.0 / 12.0],
-];
-const B: [f64; STAGES] = [25.0 / 24.0, -49.0 / 48.0, 125.0 / 16.0, -85.0 / 12.0, 0.25];
-const B_HAT: [f64; STAGES] = [59.0 / 48.0, -17.0 / 96.0, 225.0 / 32.0, -85.0 / 12.0, 0.0];
-
-#[derive(Debug, Clone, Copy, PartialEq)]
-enum Mode {
-    Fixed { dt: f64 },
-    Adaptive(StepControl),
-}
+use crate::integrate::stepper::{Mode, Stages, StepState, Stepper};
+use crate::integrate::tableau::SdirkTableau;
+use crate::integrate::{Integrator, OdeSystem, Stats, StepControl, Tolerance};
 
 /// Hairer & Wanner's SDIRK4 (*Solving ODEs II*, Table IV.6.5): five stages with the same
 /// diagonal `γ = 1/4`, order 4, embedded order 3, L-stable and stiffly accurate. For stiff
@@ -45,21 +27,24 @@ enum Mode {
 /// the method is meant for stiff arms of moderate `N`.
 #[derive(Debug, Clone)]
 pub struct Sdirk4 {
-    mode: Mode,
+    core: Stepper,
+    newton: NewtonStages,
+}
+
+/// The stages of an SDIRK tableau, each solved by simplified Newton.
+#[derive(Debug, Clone)]
+struct NewtonStages {
+    tableau: SdirkTableau,
     newton_tol: f64,
     max_newton: u32,
-    dense: HermiteStep,
     jac: Vec<f64>,
     jac_fresh: bool,
     lu: Option<DenseLu>,
-    k: [Vec<f64>; STAGES],
+    k: Vec<Vec<f64>>,
     base: Vec<f64>,
     z: Vec<f64>,
     r: Vec<f64>,
-    y_new: Vec<f64>,
     err: Vec<f64>,
-    sizer: StepSizer,
-    stats: Stats,
 }
 
 impl Sdirk4 {
@@ -90,45 +75,43 @@ impl Sdirk4 {
     }
 
     fn with_mode(mode: Mode) -> Self {
+        let fixed = matches!(mode, Mode::Fixed { .. });
         Sdirk4 {
-            mode,
-            newton_tol: match mode {
-                Mode::Fixed { .. } => 1e-12,
-                Mode::Adaptive(_) => 0.03,
+            core: Stepper::new(mode),
+            newton: NewtonStages {
+                tableau: SdirkTableau::SDIRK4,
+                newton_tol: if fixed { 1e-12 } else { 0.03 },
+                max_newton: if fixed { 20 } else { 7 },
+                jac: Vec::new(),
+                jac_fresh: false,
+                lu: None,
+                k: Vec::new(),
+                base: Vec::new(),
+                z: Vec::new(),
+                r: Vec::new(),
+                err: Vec::new(),
             },
-            max_newton: match mode {
-                Mode::Fixed { .. } => 20,
-                Mode::Adaptive(_) => 7,
-            },
-            dense: HermiteStep::default(),
-            jac: Vec::new(),
-            jac_fresh: false,
-            lu: None,
-            k: Default::default(),
-            base: Vec::new(),
-            z: Vec::new(),
-            r: Vec::new(),
-            y_new: Vec::new(),
-            err: Vec::new(),
-            sizer: StepSizer::default(),
-            stats: Stats::default(),
         }
     }
+}
 
-    /// Size of a Newton correction: the scaled RMS norm in adaptive mode (converged below
-    /// `0.03`, a fraction of the step's error budget), a relative max-norm in fixed mode.
-    fn correction_norm(&self, dz: &[f64]) -> f64 {
-        match self.mode {
-            Mode::Adaptive(c) => c.tolerance.error_norm(dz, &self.z, &self.z),
-            Mode::Fixed { .. } => dz.iter().zip(&self.z).map(|(d, z)| d.abs() / (1.0 + z.abs())).fold(0.0, f64::max),
+impl NewtonStages {
+    /// Size of a Newton correction: the scaled RMS norm under the step's `tolerance`
+    /// (converged below `0.03`, a fraction of the step's error budget), a relative max-norm
+    /// for fixed steps.
+    fn correction_norm(&self, dz: &[f64], tolerance: Option<&Tolerance>) -> f64 {
+        match tolerance {
+            Some(tol) => tol.error_norm(dz, &self.z, &self.z),
+            None => dz.iter().zip(&self.z).map(|(d, z)| d.abs() / (1.0 + z.abs())).fold(0.0, f64::max),
         }
     }
 
     /// Forward-difference Jacobian at the current point, column-major in `self.jac`.
-    fn evaluate_jacobian(&mut self, sys: &mut dyn OdeSystem) {
-        let n = self.dense.y1.len();
-        let t = self.dense.t1;
-        self.z.copy_from_slice(&self.dense.y1);
+    fn evaluate_jacobian(&mut self, sys: &mut dyn OdeSystem, state: &mut StepState) {
+        let d = &state.dense;
+        let n = d.y1.len();
+        let t = d.t1;
+        self.z.copy_from_slice(&d.y1);
         for j in 0..n {
             let saved = self.z[j];
             let delta = f64::EPSILON.sqrt() * saved.abs().max(1e-3);
@@ -137,64 +120,97 @@ impl Sdirk4 {
             self.z[j] = saved;
             let col = &mut self.jac[j * n..(j + 1) * n];
             for i in 0..n {
-                col[i] = (self.r[i] - self.dense.f1[i]) / delta;
+                col[i] = (self.r[i] - d.f1[i]) / delta;
             }
         }
-        self.stats.rhs_evals += n as u64;
-        self.stats.jacobian_evals += 1;
+        state.stats.rhs_evals += n as u64;
+        state.stats.jacobian_evals += 1;
         self.jac_fresh = true;
     }
+}
 
-    /// One attempt of size `h`. `Ok(false)` when Newton failed to converge.
-    fn attempt(&mut self, sys: &mut dyn OdeSystem, h: f64) -> bool {
-        let n = self.dense.y1.len();
-        let t = self.dense.t1;
-        let Some(lu) = self.lu.as_mut() else { return false };
+impl Stages for NewtonStages {
+    fn error_order(&self) -> u32 {
+        self.tableau.error_order
+    }
+
+    fn prepare(&mut self, _sys: &mut dyn OdeSystem, _t0: f64, n: usize) -> Result<(), IntegrationError> {
+        self.k.resize_with(self.tableau.stages(), Vec::new);
+        for v in self.k.iter_mut().chain([&mut self.base, &mut self.z, &mut self.r, &mut self.err]) {
+            v.resize(n, 0.0);
+        }
+        self.jac.resize(n * n, 0.0);
+        if self.lu.as_ref().is_none_or(|lu| lu.dim() != n) {
+            self.lu = Some(DenseLu::new(n));
+        }
+        self.jac_fresh = false;
+        Ok(())
+    }
+
+    fn begin_step(&mut self, sys: &mut dyn OdeSystem, state: &mut StepState) {
+        if !self.jac_fresh {
+            self.evaluate_jacobian(sys, state);
+        }
+    }
+
+    /// One attempt of size `h`; `None` when Newton failed to converge (or the matrix is
+    /// singular).
+    fn attempt(
+        &mut self,
+        sys: &mut dyn OdeSystem,
+        state: &mut StepState,
+        h: f64,
+        tolerance: Option<&Tolerance>,
+    ) -> Option<f64> {
+        let SdirkTableau { gamma, c, a, b, b_hat, .. } = self.tableau;
+        let (d, stats) = (&state.dense, &mut state.stats);
+        let n = d.y1.len();
+        let t = d.t1;
+        let lu = self.lu.as_mut()?;
         {
             let mut m = lu.matrix_mut();
             for j in 0..n {
                 for i in 0..n {
                     let id = if i == j { 1.0 } else { 0.0 };
-                    m[(i, j)] = id - h * GAMMA * self.jac[j * n + i];
+                    m[(i, j)] = id - h * gamma * self.jac[j * n + i];
                 }
             }
         }
-        self.stats.lu_decompositions += 1;
+        stats.lu_decompositions += 1;
         if !lu.factor() {
-            return false;
+            return None;
         }
-        for i in 0..STAGES {
+        for i in 0..self.tableau.stages() {
             for m in 0..n {
                 let mut acc = 0.0;
                 for j in 0..i {
-                    acc += A[i][j] * self.k[j][m];
+                    acc += a[i][j] * self.k[j][m];
                 }
-                self.base[m] = self.dense.y1[m] + h * acc;
+                self.base[m] = d.y1[m] + h * acc;
             }
             // Start from the previous stage's slope (the step's initial slope for stage 0).
             let (prev, cur) = self.k.split_at_mut(i);
-            cur[0].copy_from_slice(if i == 0 { &self.dense.f1 } else { &prev[i - 1] });
+            cur[0].copy_from_slice(if i == 0 { &d.f1 } else { &prev[i - 1] });
             let mut converged = false;
             let mut last = f64::INFINITY;
             for iteration in 0..self.max_newton {
                 for m in 0..n {
-                    self.z[m] = self.base[m] + h * GAMMA * self.k[i][m];
+                    self.z[m] = self.base[m] + h * gamma * self.k[i][m];
                 }
-                sys.rhs(t + C[i] * h, &self.z, &mut self.r);
-                self.stats.rhs_evals += 1;
-                self.stats.newton_iterations += 1;
+                sys.rhs(t + c[i] * h, &self.z, &mut self.r);
+                stats.rhs_evals += 1;
+                stats.newton_iterations += 1;
                 for m in 0..n {
                     self.r[m] -= self.k[i][m];
                 }
-                let Some(lu) = self.lu.as_mut() else { return false };
-                lu.solve(&mut self.r);
+                self.lu.as_mut()?.solve(&mut self.r);
                 for m in 0..n {
                     self.k[i][m] += self.r[m];
-                    self.r[m] *= h * GAMMA;
+                    self.r[m] *= h * gamma;
                 }
-                let size = self.correction_norm(&self.r);
+                let size = self.correction_norm(&self.r, tolerance);
                 if !size.is_finite() {
-                    return false;
+                    return None;
                 }
                 // The distance to the stage's solution is about θ/(1 − θ) times the last
                 // correction, θ the observed contraction rate (Hairer & Wanner IV.8): a
@@ -204,7 +220,7 @@ impl Sdirk4 {
                 } else {
                     let theta = size / last;
                     if theta >= 1.0 {
-                        return false;
+                        return None;
                     }
                     theta / (1.0 - theta) * size <= self.newton_tol
                 };
@@ -215,124 +231,65 @@ impl Sdirk4 {
                 }
             }
             if !converged {
-                return false;
+                return None;
             }
         }
         for m in 0..n {
             let (mut acc, mut err) = (0.0, 0.0);
-            for j in 0..STAGES {
-                acc += B[j] * self.k[j][m];
-                err += (B[j] - B_HAT[j]) * self.k[j][m];
+            for j in 0..self.tableau.stages() {
+                acc += b[j] * self.k[j][m];
+                err += (b[j] - b_hat[j]) * self.k[j][m];
             }
-            self.y_new[m] = self.dense.y1[m] + h * acc;
+            state.y_new[m] = d.y1[m] + h * acc;
             self.err[m] = h * err;
         }
-        if let Some(lu) = self.lu.as_mut() {
-            lu.solve(&mut self.err);
-        }
-        true
+        let Some(tolerance) = tolerance else { return Some(0.0) };
+        self.lu.as_mut()?.solve(&mut self.err);
+        Some(tolerance.error_norm(&self.err, &d.y1, &state.y_new))
     }
 
-    fn accept(&mut self, sys: &mut dyn OdeSystem, t_new: f64) {
-        self.dense.advance();
-        self.dense.t1 = t_new;
-        std::mem::swap(&mut self.dense.y1, &mut self.y_new);
+    fn end_slope(&mut self, sys: &mut dyn OdeSystem, state: &mut StepState) {
         // The method is stiffly accurate (y_new is the last stage), so K_5 ≈ f(y_new), but
         // only to the Newton tolerance. The forward-difference Jacobian divides
         // f(y + δ) − f(y) by δ ≈ 1e-8·|y|: a base slope off by the Newton residual would
         // put residual/δ into every column (the cause of wrong solutions at loose
         // tolerances, error 1e0–1e4 on fig5-bench at rtol ≥ 1e-5). One exact evaluation.
-        sys.rhs(t_new, &self.dense.y1, &mut self.dense.f1);
-        self.stats.rhs_evals += 1;
+        let d = &mut state.dense;
+        sys.rhs(d.t1, &d.y1, &mut d.f1);
+        state.stats.rhs_evals += 1;
         self.jac_fresh = false;
-        self.stats.accepted_steps += 1;
     }
 }
 
 impl Integrator for Sdirk4 {
     fn name(&self) -> &str {
-        match self.mode {
+        match self.core.mode {
             Mode::Fixed { .. } => "sdirk4-fixed",
             Mode::Adaptive(_) => "sdirk4",
         }
     }
 
     fn init(&mut self, sys: &mut dyn OdeSystem, t0: f64, y0: &[f64]) -> Result<(), IntegrationError> {
-        let n = y0.len();
-        for v in self.k.iter_mut().chain([&mut self.base, &mut self.z, &mut self.r, &mut self.y_new, &mut self.err]) {
-            v.resize(n, 0.0);
-        }
-        self.jac.resize(n * n, 0.0);
-        if self.lu.as_ref().is_none_or(|lu| lu.dim() != n) {
-            self.lu = Some(DenseLu::new(n));
-        }
-        let mut f0 = vec![0.0; n];
-        sys.rhs(t0, y0, &mut f0);
-        self.stats.rhs_evals += 1;
-        if !all_finite(y0) || !all_finite(&f0) {
-            return Err(IntegrationError { t: t0, kind: FailureKind::NonFiniteState });
-        }
-        self.dense.reset(t0, y0, &f0);
-        self.jac_fresh = false;
-        self.sizer.restart();
-        if let Mode::Adaptive(control) = self.mode {
-            if self.sizer.needs_initial_step() {
-                self.sizer.h = control.initial_step(sys, t0, y0, &f0, 3, f64::INFINITY, &mut self.z, &mut self.r);
-                self.stats.rhs_evals += u64::from(control.first_step.is_none());
-            }
-        }
-        Ok(())
+        self.core.init(&mut self.newton, sys, t0, y0)
     }
 
     fn step(&mut self, sys: &mut dyn OdeSystem, t_stop: f64) -> Result<(), IntegrationError> {
-        let t = self.dense.t1;
-        if !self.jac_fresh {
-            self.evaluate_jacobian(sys);
-        }
-        match self.mode {
-            Mode::Fixed { dt } => {
-                let (h, t_new) = fixed_step(t, dt, t_stop)?;
-                if !self.attempt(sys, h) {
-                    return Err(IntegrationError { t, kind: FailureKind::NewtonFailure });
-                }
-                if !all_finite(&self.y_new) {
-                    return Err(IntegrationError { t, kind: FailureKind::NonFiniteState });
-                }
-                self.accept(sys, t_new);
-                Ok(())
-            }
-            Mode::Adaptive(control) => loop {
-                let (h, t_new) = self.sizer.propose(&control, t, t_stop)?;
-                if !self.attempt(sys, h) {
-                    self.stats.rejected_steps += 1;
-                    self.sizer.failed(h);
-                    continue;
-                }
-                let norm = control.tolerance.error_norm(&self.err, &self.dense.y1, &self.y_new);
-                if norm.is_finite() && norm <= 1.0 {
-                    self.sizer.accepted(&control, h, norm, 3);
-                    self.accept(sys, t_new);
-                    return Ok(());
-                }
-                self.stats.rejected_steps += 1;
-                self.sizer.rejected(&control, h, norm, 3);
-            },
-        }
+        self.core.step(&mut self.newton, sys, t_stop)
     }
 
     fn t(&self) -> f64 {
-        self.dense.t1
+        self.core.t()
     }
 
     fn y(&self) -> &[f64] {
-        &self.dense.y1
+        self.core.y()
     }
 
     fn interpolate(&self, t: f64, out: &mut [f64]) {
-        self.dense.eval(t, out);
+        self.core.state.dense.eval(t, out);
     }
 
     fn stats(&self) -> Stats {
-        self.stats
+        self.core.stats()
     }
 }

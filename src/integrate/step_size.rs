@@ -15,6 +15,12 @@ pub struct Tolerance {
 }
 
 impl Tolerance {
+    /// The crate's default tolerances, `rtol = 1e-8`, `atol = 1e-10`: what a
+    /// [`Simulation`](crate::Simulation) and a scenario use unless told otherwise (tight
+    /// enough that the integration error stays below plotting and certificate resolution
+    /// for the paper's scenarios).
+    pub const DEFAULT: Tolerance = Tolerance { rtol: 1e-8, atol: 1e-10 };
+
     /// `rtol`, `atol`, both finite and > 0.
     ///
     /// # Errors
@@ -24,12 +30,12 @@ impl Tolerance {
     }
 
     /// The relative tolerance.
-    pub fn rtol(&self) -> f64 {
+    pub const fn rtol(&self) -> f64 {
         self.rtol
     }
 
     /// The absolute tolerance.
-    pub fn atol(&self) -> f64 {
+    pub const fn atol(&self) -> f64 {
         self.atol
     }
 
@@ -41,6 +47,13 @@ impl Tolerance {
             sum += (err[i] / scale).powi(2);
         }
         (sum / err.len().max(1) as f64).sqrt()
+    }
+}
+
+impl Default for Tolerance {
+    /// [`Tolerance::DEFAULT`].
+    fn default() -> Self {
+        Tolerance::DEFAULT
     }
 }
 

@@ -1,7 +1,8 @@
 //! Semi-implicit (symplectic) Euler for second-order systems.
 
 use crate::error::{FailureKind, IntegrationError, Result, require_positive};
-use crate::integrate::{HermiteStep, Integrator, OdeSystem, Stats, all_finite, step_size::fixed_step};
+use crate::integrate::stepper::{Mode, Stages, StepState, Stepper};
+use crate::integrate::{Integrator, OdeSystem, Stats, Tolerance};
 
 /// Semi-implicit Euler for `ẍ = a(t, x, ẋ)`: `v_{n+1} = v_n + h a(t_n, x_n, v_n)`,
 /// `x_{n+1} = x_n + h v_{n+1}`. First order, one evaluation per step, and symplectic for
@@ -10,10 +11,13 @@ use crate::integrate::{HermiteStep, Integrator, OdeSystem, Stats, all_finite, st
 /// Needs a system with [`OdeSystem::second_order_split`] (the closed loop has it).
 #[derive(Debug, Clone)]
 pub struct SemiImplicitEuler {
-    dt: f64,
-    dense: HermiteStep,
-    stats: Stats,
+    core: Stepper,
+    stage: EulerStage,
 }
+
+/// The one stage: the acceleration at the step's start.
+#[derive(Debug, Clone)]
+struct EulerStage;
 
 impl SemiImplicitEuler {
     /// Fixed step `dt`.
@@ -21,11 +25,37 @@ impl SemiImplicitEuler {
     /// # Errors
     /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) unless `dt` is finite and > 0.
     pub fn new(dt: f64) -> Result<Self> {
-        Ok(SemiImplicitEuler {
-            dt: require_positive("dt", dt)?,
-            dense: HermiteStep::default(),
-            stats: Stats::default(),
-        })
+        Ok(SemiImplicitEuler { core: Stepper::new(Mode::Fixed { dt: require_positive("dt", dt)? }), stage: EulerStage })
+    }
+}
+
+impl Stages for EulerStage {
+    fn error_order(&self) -> u32 {
+        1
+    }
+
+    fn prepare(&mut self, sys: &mut dyn OdeSystem, t0: f64, n: usize) -> Result<(), IntegrationError> {
+        if sys.second_order_split().map(|m| 2 * m) != Some(n) {
+            return Err(IntegrationError { t: t0, kind: FailureKind::StructureMismatch });
+        }
+        Ok(())
+    }
+
+    fn attempt(&mut self, _: &mut dyn OdeSystem, state: &mut StepState, h: f64, _: Option<&Tolerance>) -> Option<f64> {
+        let d = &state.dense;
+        let n = d.y1.len() / 2;
+        for i in 0..n {
+            let v = d.y1[n + i] + h * d.f1[n + i];
+            state.y_new[n + i] = v;
+            state.y_new[i] = d.y1[i] + h * v;
+        }
+        Some(0.0)
+    }
+
+    fn end_slope(&mut self, sys: &mut dyn OdeSystem, state: &mut StepState) {
+        let d = &mut state.dense;
+        sys.rhs(d.t1, &d.y1, &mut d.f1);
+        state.stats.rhs_evals += 1;
     }
 }
 
@@ -35,53 +65,26 @@ impl Integrator for SemiImplicitEuler {
     }
 
     fn init(&mut self, sys: &mut dyn OdeSystem, t0: f64, y0: &[f64]) -> Result<(), IntegrationError> {
-        if sys.second_order_split().map(|n| 2 * n) != Some(y0.len()) {
-            return Err(IntegrationError { t: t0, kind: FailureKind::StructureMismatch });
-        }
-        let mut f0 = vec![0.0; y0.len()];
-        sys.rhs(t0, y0, &mut f0);
-        self.stats.rhs_evals += 1;
-        if !all_finite(y0) || !all_finite(&f0) {
-            return Err(IntegrationError { t: t0, kind: FailureKind::NonFiniteState });
-        }
-        self.dense.reset(t0, y0, &f0);
-        Ok(())
+        self.core.init(&mut self.stage, sys, t0, y0)
     }
 
     fn step(&mut self, sys: &mut dyn OdeSystem, t_stop: f64) -> Result<(), IntegrationError> {
-        let t = self.dense.t1;
-        let (h, t_new) = fixed_step(t, self.dt, t_stop)?;
-        self.dense.advance();
-        let n = self.dense.y0.len() / 2;
-        let d = &mut self.dense;
-        for i in 0..n {
-            let v = d.y0[n + i] + h * d.f0[n + i];
-            d.y1[n + i] = v;
-            d.y1[i] = d.y0[i] + h * v;
-        }
-        d.t1 = t_new;
-        sys.rhs(t_new, &d.y1, &mut d.f1);
-        self.stats.rhs_evals += 1;
-        if !all_finite(&d.y1) {
-            return Err(IntegrationError { t, kind: FailureKind::NonFiniteState });
-        }
-        self.stats.accepted_steps += 1;
-        Ok(())
+        self.core.step(&mut self.stage, sys, t_stop)
     }
 
     fn t(&self) -> f64 {
-        self.dense.t1
+        self.core.t()
     }
 
     fn y(&self) -> &[f64] {
-        &self.dense.y1
+        self.core.y()
     }
 
     fn interpolate(&self, t: f64, out: &mut [f64]) {
-        self.dense.eval(t, out);
+        self.core.state.dense.eval(t, out);
     }
 
     fn stats(&self) -> Stats {
-        self.stats
+        self.core.stats()
     }
 }

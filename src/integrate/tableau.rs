@@ -309,3 +309,46 @@ impl Tableau {
         Ok(())
     }
 }
+
+/// A singly diagonally implicit Runge–Kutta method: stage `i` solves
+/// `K_i = f(t + c_i h, y + h Σ_{j<i} a_ij K_j + hγ K_i)` with the same diagonal `γ` for
+/// every stage; the solution is `y + h Σ b_j K_j`, the embedded one `y + h Σ b̂_j K_j`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct SdirkTableau {
+    /// The diagonal `γ`.
+    pub gamma: f64,
+    /// Nodes `c_i`.
+    pub c: &'static [f64],
+    /// Row `i` holds `a_i0 … a_i,i−1` (below the diagonal).
+    pub a: &'static [&'static [f64]],
+    /// Weights of the propagated solution.
+    pub b: &'static [f64],
+    /// Weights of the embedded solution.
+    pub b_hat: &'static [f64],
+    /// Order of the embedded solution.
+    pub error_order: u32,
+}
+
+impl SdirkTableau {
+    /// Hairer & Wanner's SDIRK4 (*Solving ODEs II*, Table IV.6.5): five stages with
+    /// `γ = 1/4`, order 4, embedded order 3, L-stable and stiffly accurate (`a_5 = b`).
+    pub const SDIRK4: SdirkTableau = SdirkTableau {
+        gamma: 0.25,
+        c: &[0.25, 0.75, 11.0 / 20.0, 0.5, 1.0],
+        a: &[
+            &[],
+            &[0.5],
+            &[17.0 / 50.0, -1.0 / 25.0],
+            &[371.0 / 1360.0, -137.0 / 2720.0, 15.0 / 544.0],
+            &[25.0 / 24.0, -49.0 / 48.0, 125.0 / 16.0, -85.0 / 12.0],
+        ],
+        b: &[25.0 / 24.0, -49.0 / 48.0, 125.0 / 16.0, -85.0 / 12.0, 0.25],
+        b_hat: &[59.0 / 48.0, -17.0 / 96.0, 225.0 / 32.0, -85.0 / 12.0, 0.0],
+        error_order: 3,
+    };
+
+    /// Number of stages.
+    pub fn stages(&self) -> usize {
+        self.c.len()
+    }
+}

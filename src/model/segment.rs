@@ -48,6 +48,10 @@ pub struct Segment {
     params: SegmentParams,
     effective_stiffness: f64,
     input_gain: f64,
+    /// `2/l` and `1/I_p`, precomputed: [`Segment::acceleration`] runs in every stage of
+    /// every step, and dividing there cost two divisions per component per evaluation.
+    two_over_length: f64,
+    inverse_inertia: f64,
 }
 
 impl Segment {
@@ -63,7 +67,13 @@ impl Segment {
         require_positive("stiffness", params.stiffness)?;
         require_positive("length", params.length)?;
         let SegmentParams { elastic: c, stiffness: ei, length: l, .. } = params;
-        Ok(Segment { params, effective_stiffness: ei / l - 0.5 * l * c, input_gain: l * c / ei })
+        Ok(Segment {
+            params,
+            effective_stiffness: ei / l - 0.5 * l * c,
+            input_gain: l * c / ei,
+            two_over_length: 2.0 / l,
+            inverse_inertia: 1.0 / params.inertia_density,
+        })
     }
 
     /// The raw parameters this segment was built from.
@@ -112,6 +122,56 @@ impl Segment {
     /// zero (the plant is open-loop unstable, or marginally so).
     pub fn is_open_loop_unstable(&self) -> bool {
         self.effective_stiffness <= 0.0
+    }
+
+    /// Eq. (2) solved for the curvature acceleration of one component,
+    /// `κ̈ = (c*τ + (2/l)h − bκ̇ − EI*κ)/I_p`, given the torque `τ` and the h-term `h`.
+    ///
+    /// The one evaluation of eq. (2) in the crate: the right-hand sides of
+    /// [`ClosedLoop`](crate::ClosedLoop) and of the platform's plant call it, in exactly this
+    /// operation order (with `1/I_p` as a product), so they agree bit for bit.
+    #[inline(always)]
+    pub fn acceleration(&self, kappa: f64, dkappa: f64, h: f64, tau: f64) -> f64 {
+        (self.input_gain * tau + self.two_over_length * h
+            - self.params.damping * dkappa
+            - self.effective_stiffness * kappa)
+            * self.inverse_inertia
+    }
+
+    /// Eq. (2) at rest (`κ̇ = κ̈ = 0`): the net generalised force `c*τ + (2/l)h − EI*κ`
+    /// of one component, zero at a static equilibrium.
+    pub fn static_residual(&self, kappa: f64, h: f64, tau: f64) -> f64 {
+        self.input_gain * tau + self.two_over_length * h - self.effective_stiffness * kappa
+    }
+
+    /// The torque that holds one component at rest at `κ` against the h-term `h(κ, 0)`:
+    /// the static balance (11), `τ_d = (EI*κ − (2/l)h)/c*`. Not finite when `c* = 0`
+    /// (the segment cannot be actuated); callers check [`Segment::input_gain`].
+    pub fn holding_torque(&self, kappa: f64, h: f64) -> f64 {
+        (self.effective_stiffness * kappa - self.two_over_length * h) / self.input_gain
+    }
+
+    /// The closed-loop stiffness `EI* + c*k1` of eq. (2) under the PD law (15).
+    pub fn closed_loop_stiffness(&self, k1: f64) -> f64 {
+        self.effective_stiffness + self.input_gain * k1
+    }
+
+    /// The closed-loop damping `b + c*k2` of eq. (2) under the PD law (15).
+    pub fn closed_loop_damping(&self, k2: f64) -> f64 {
+        self.params.damping + self.input_gain * k2
+    }
+
+    /// The linear part of eq. (2) under the PD law (15) for one component, as the matrix
+    /// acting on `(κ, κ̇)`: `[[0, 1], [−(EI* + c*k1)/I_p, −(b + c*k2)/I_p]]`. With
+    /// `k1 = k2 = 0` it is the open-loop plant (a torque held constant enters as forcing).
+    pub fn linear_block(&self, k1: f64, k2: f64) -> [[f64; 2]; 2] {
+        let ip = self.params.inertia_density;
+        [[0.0, 1.0], [-self.closed_loop_stiffness(k1) / ip, -self.closed_loop_damping(k2) / ip]]
+    }
+
+    /// How the h-term enters the acceleration of eq. (2): `∂κ̈/∂h = 2/(l I_p)`.
+    pub fn h_gain(&self) -> f64 {
+        self.two_over_length * self.inverse_inertia
     }
 }
 

@@ -5,6 +5,7 @@ use serde::ser::SerializeStruct;
 use serde::{Deserialize, Serialize, Serializer};
 
 use super::rows;
+use crate::integrate::Tolerance;
 use crate::model::{SegmentParams, UncertaintyClass};
 
 /// Most segments a scenario may ask for; a larger `segments` is refused before anything
@@ -268,7 +269,8 @@ pub struct IntegratorSpec {
 
 impl Default for IntegratorSpec {
     fn default() -> Self {
-        IntegratorSpec { method: IntegratorKind::Dopri5, rtol: 1e-8, atol: 1e-10, dt: 1e-3 }
+        let tolerance = Tolerance::DEFAULT;
+        IntegratorSpec { method: IntegratorKind::Dopri5, rtol: tolerance.rtol(), atol: tolerance.atol(), dt: 1e-3 }
     }
 }
 

@@ -394,6 +394,8 @@ pub(crate) struct SegmentLoop {
     pub l: f64,
     pub k1: f64,
     pub k2: f64,
+    stiff: f64,
+    damp: f64,
 }
 
 impl SegmentLoop {
@@ -406,15 +408,17 @@ impl SegmentLoop {
             l: s.length(),
             k1,
             k2,
+            stiff: s.closed_loop_stiffness(k1),
+            damp: s.closed_loop_damping(k2),
         }
     }
     /// Closed-loop stiffness `EI* + c*K1`.
     pub fn stiff(&self) -> f64 {
-        self.ei + self.cs * self.k1
+        self.stiff
     }
     /// Closed-loop damping `b + c*K2`.
     pub fn damp(&self) -> f64 {
-        self.b + self.cs * self.k2
+        self.damp
     }
     /// `a0 = (EI* + c*K1)/I_p`.
     pub fn a0(&self) -> f64 {

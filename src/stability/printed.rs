@@ -23,7 +23,7 @@ struct Printed {
 
 fn printed(s: &SegmentLoop, eta1: f64, eta2: f64, x: [f64; 3]) -> Printed {
     let [alpha, beta, gamma] = x;
-    let SegmentLoop { ip, b, ei, cs, l, k1, k2 } = *s;
+    let SegmentLoop { ip, b, ei, cs, l, k1, k2, .. } = *s;
     let cross = alpha - b * gamma - beta * ei;
     // (16): γc*K1 + ¼c*(K1β + K2γ) > γEI* − (2γ/l)η1 − ¼(α − bγ − βEI*)
     let lhs16 = gamma * cs * k1 + 0.25 * cs * (k1 * beta + k2 * gamma);

@@ -110,10 +110,9 @@ fn feedforward_with_a_wrong_nominal_model_leaves_the_predicted_residual_offset()
 #[test]
 fn fig5_bench_reproduces_the_published_reference_curvature() {
     // Issue "fig5-bench": reference final κ of segment 1 at t = 10 s.
-    let (arm, target) = fig5();
-    let h = SineViscous::new(-0.3, -0.1).unwrap();
-    let mut c = PdFeedforward::linear(&arm, K1, K2, &target).unwrap();
-    let traj = run(&arm, &h, &mut c, 10.0);
+    let p = Fig5Bench::new(2).unwrap();
+    let mut c = p.controller().clone();
+    let traj = run(p.arm(), p.h_model(), &mut c, Fig5Bench::T_END);
     let k = traj.kappa(traj.len() - 1, 0);
     assert!((k.x - -0.208397863149).abs() < 1e-9, "{}", k.x);
     assert!((k.y - -0.121555060172).abs() < 1e-9, "{}", k.y);

@@ -129,10 +129,8 @@ fn adapter_error_is_proportional_to_tolerance() {
 }
 
 fn fig5_loop() -> (Arm, PdFeedforward) {
-    let arm = Arm::paper(2).unwrap();
-    let target = [Vector2::new(-PI / 14.0, -PI / 24.0); 2];
-    let pd = PdFeedforward::linear(&arm, 20.0, 8.0, &target).unwrap();
-    (arm, pd)
+    let p = Fig5Bench::new(2).unwrap();
+    (p.arm().clone(), p.controller().clone())
 }
 
 #[test]
@@ -215,8 +213,8 @@ fn long_run_of_the_paper_loop_is_not_aborted_by_a_stiffness_heuristic() {
     // 200 s of the Fig. 5 loop with a nonlinear h: ode_solvers' own stiffness test is
     // disabled by the adapter; the native integrators have none.
     let (arm, _) = fig5_loop();
-    let target = [Vector2::new(-PI / 14.0, -PI / 24.0); 2];
-    let h = SineViscous::new(-0.3, -0.1).unwrap();
+    let target = Fig5Bench::target(2);
+    let h = Fig5Bench::h();
     for integ in [
         Box::new(ExplicitRk::dopri5(1e-6, 1e-9).unwrap()) as Box<dyn Integrator>,
         Box::new(OdeSolversDopri5::new(1e-6, 1e-9).unwrap()),
@@ -316,8 +314,8 @@ type MakeAdaptive = dyn Fn(f64) -> Box<dyn Integrator>;
 /// passed its error test.
 fn fig5_bench_scaled_error(make: &MakeAdaptive, rtol: f64) -> f64 {
     let (arm, _) = fig5_loop();
-    let target = [Vector2::new(-PI / 14.0, -PI / 24.0); 2];
-    let h = SineViscous::new(-0.3, -0.1).unwrap();
+    let target = Fig5Bench::target(2);
+    let h = Fig5Bench::h();
     let run = |integ: Box<dyn Integrator>| {
         let mut pd = PdFeedforward::linear(&arm, 20.0, 8.0, &target).unwrap();
         Simulation::new(&arm, &h, &mut pd)
@@ -498,7 +496,7 @@ fn native_dopri5_spends_no_more_work_than_an_independent_implementation() {
     // a cut at t_stop, so the step could not shrink: 26 rejections instead of 1 and 15%
     // more evaluations than ode_solvers on fig5-bench.
     let (arm, pd) = fig5_loop();
-    let h = SineViscous::new(-0.3, -0.1).unwrap();
+    let h = Fig5Bench::h();
     let mut evals = Vec::new();
     for mut integ in [
         Box::new(ExplicitRk::dopri5(1e-6, 1e-9).unwrap()) as Box<dyn Integrator>,

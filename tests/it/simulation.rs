@@ -48,9 +48,7 @@ fn samples_fall_on_the_grid_and_include_the_end_time() {
 
 #[test]
 fn every_integrator_drives_the_same_loop_to_the_same_answer() {
-    let arm = Arm::paper(2).unwrap();
-    let target = [Vector2::new(-PI / 14.0, -PI / 24.0); 2];
-    let h = SineViscous::new(-0.3, -0.1).unwrap();
+    let p = Fig5Bench::new(2).unwrap();
     let integrators: Vec<Box<dyn Integrator>> = vec![
         Box::new(ExplicitRk::dopri5(1e-10, 1e-12).unwrap()),
         Box::new(ExplicitRk::rk4(1e-3).unwrap()),
@@ -61,8 +59,8 @@ fn every_integrator_drives_the_same_loop_to_the_same_answer() {
     ];
     for integ in integrators {
         let name = integ.name().to_owned();
-        let mut pd = PdFeedforward::linear(&arm, 20.0, 8.0, &target).unwrap();
-        let traj = Simulation::new(&arm, &h, &mut pd)
+        let mut pd = p.controller().clone();
+        let traj = Simulation::new(p.arm(), p.h_model(), &mut pd)
             .boxed_integrator(integ)
             .time_span(0.0, 10.0)
             .run()
@@ -133,11 +131,9 @@ fn fused_right_hand_side_matches_the_general_path() {
 /// The paper's 2-segment loop under a sampled PD with feedforward, run to `t_end` with
 /// output every `dt`.
 fn sampled_run(integ: Box<dyn Integrator>, period: f64, t_end: f64, dt: f64) -> Result<Trajectory, Error> {
-    let arm = Arm::paper(2).unwrap();
-    let target = [Vector2::new(-PI / 14.0, -PI / 24.0); 2];
-    let mut law = Sampled::new(PdFeedforward::linear(&arm, 20.0, 8.0, &target).unwrap(), period).unwrap();
-    let h = SineViscous::new(-0.3, -0.1).unwrap();
-    Simulation::new(&arm, &h, &mut law)
+    let p = Fig5Bench::new(2).unwrap();
+    let mut law = Sampled::new(p.controller().clone(), period).unwrap();
+    Simulation::new(p.arm(), p.h_model(), &mut law)
         .boxed_integrator(integ)
         .time_span(0.0, t_end)
         .output_interval(dt)
