@@ -9,8 +9,10 @@
 //! - `scaling/dopri5/N`: the fig5-bench arm with `N` identical segments, throughput in
 //!   segment-steps; `scaling/rk4-gravity/N`: the same plus coupled [`Gravity`], fixed-step
 //!   RK4 (`dt = 1e-2`, `t ∈ [0, 1]`, the same 100 steps for every `N`);
+//! - `fig5/exponential/rtol1e-6`, `fig5/exponential/rtol1e-10`, `scaling/exponential/N`:
+//!   the same for the exponential method;
 //! - `montecarlo/dopri5/10000` (rayon) and `montecarlo/dopri5-serial/10000`: 10 000
-//!   perturbed fig5-bench runs;
+//!   perturbed fig5-bench runs; `montecarlo/exponential/10000` with the exponential method;
 //! - `certify/tight`: the tight certificate of the paper's 2-segment arm at `k1 = 20`,
 //!   `k2 = 8`, class `Both` (η1, η2) = (1, 0.3); plus `certify/tight_sum`,
 //!   `certify/corrected` and `certify/printed` for comparison.
@@ -27,10 +29,10 @@ use flexarm::ClosedLoop;
 use flexarm::Simulation;
 use flexarm::control::{Controller, PdFeedforward};
 use flexarm::integrate::Stats;
-use flexarm::integrate::{ExplicitRk, Integrator, OdeSolversDopri5, Sdirk4, SemiImplicitEuler};
+use flexarm::integrate::{ExplicitRk, Exponential, Integrator, OdeSolversDopri5, Sdirk4, SemiImplicitEuler};
 use flexarm::model::UncertaintyBound;
 use flexarm::model::{Arm, Gravity, HModel, HSum, SineViscous};
-use flexarm::montecarlo::MonteCarlo;
+use flexarm::montecarlo::{MonteCarlo, StudyMethod};
 use flexarm::paper::Fig5Bench;
 use flexarm::stability::Certifier;
 
@@ -70,6 +72,8 @@ fn fig5(c: &mut Criterion) {
     let mut g = c.benchmark_group("fig5");
     bench_one(&mut g, "dopri5/rtol1e-6", ExplicitRk::dopri5(1e-6, 1e-9).unwrap());
     bench_one(&mut g, "dopri5/rtol1e-10", ExplicitRk::dopri5(1e-10, 1e-12).unwrap());
+    bench_one(&mut g, "exponential/rtol1e-6", Exponential::new(1e-6, 1e-9).unwrap());
+    bench_one(&mut g, "exponential/rtol1e-10", Exponential::new(1e-10, 1e-12).unwrap());
     bench_one(&mut g, "dop853/rtol1e-6", ExplicitRk::dop853(1e-6, 1e-9).unwrap());
     bench_one(&mut g, "dop853/rtol1e-10", ExplicitRk::dop853(1e-10, 1e-12).unwrap());
     bench_one(&mut g, "rk4/dt1e-3", ExplicitRk::rk4(1e-3).unwrap());
@@ -95,19 +99,29 @@ fn fig5(c: &mut Criterion) {
     g.finish();
 }
 
-fn scaling(c: &mut Criterion) {
-    let mut g = c.benchmark_group("scaling");
-    let proto = ExplicitRk::dopri5(1e-6, 1e-9).unwrap();
+/// `scaling/<id>/N` for the fig5-bench arm with `N` identical segments, throughput in
+/// segment-steps.
+fn scale_fig5<I: Integrator + Clone>(
+    g: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
+    id: &str,
+    proto: I,
+) {
     for n in [2usize, 100, 1000, 10_000, 100_000] {
         let (arm, ctrl, h) = plant(n);
         // Steps are deterministic: count them once to express throughput per segment-step.
         let (_, stats) = run(&proto, &arm, &h, &ctrl, T_END);
         g.throughput(Throughput::Elements((stats.accepted_steps + stats.rejected_steps) * n as u64));
         g.sample_size(if n >= 10_000 { 10 } else { 30 });
-        g.bench_with_input(BenchmarkId::new("dopri5", n), &n, |b, _| {
+        g.bench_with_input(BenchmarkId::new(id, n), &n, |b, _| {
             b.iter(|| black_box(run(&proto, &arm, &h, &ctrl, T_END)))
         });
     }
+}
+
+fn scaling(c: &mut Criterion) {
+    let mut g = c.benchmark_group("scaling");
+    scale_fig5(&mut g, "dopri5", ExplicitRk::dopri5(1e-6, 1e-9).unwrap());
+    scale_fig5(&mut g, "exponential", Exponential::new(1e-6, 1e-9).unwrap());
     // Coupled gravity (prefix sums over the chain). Its forcing on segment i oscillates
     // ever faster with i (θ_i sums i curvatures), so an adaptive method needs more steps
     // as N grows; fixed-step RK4 over [0, 1] (100 steps for every N) isolates the cost
@@ -131,6 +145,8 @@ fn montecarlo(c: &mut Criterion) {
     g.sample_size(10);
     let study = MonteCarlo::fig5_bench(10_000, 2024);
     g.bench_function("dopri5/10000", |b| b.iter(|| black_box(study.run_parallel().expect("valid study"))));
+    let exponential = study.clone().with_method(StudyMethod::Exponential);
+    g.bench_function("exponential/10000", |b| b.iter(|| black_box(exponential.run_parallel().expect("valid study"))));
     g.bench_function("dopri5-serial/10000", |b| b.iter(|| black_box(study.run_serial().expect("valid study"))));
     g.finish();
 }

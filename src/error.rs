@@ -109,6 +109,10 @@ pub enum FailureKind {
     /// The system lacks the structure this integrator needs.
     #[error("the system is not of the second-order form this integrator requires")]
     StructureMismatch,
+    /// An exponential integrator was given a system without a known linear part
+    /// ([`OdeSystem::linear_part`](crate::integrate::OdeSystem::linear_part) is `None`).
+    #[error("the exponential integrator needs a system with a known linear part, and this one has none")]
+    NoLinearPart,
 }
 
 impl Error {

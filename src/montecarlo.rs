@@ -20,7 +20,7 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::control::PdFeedforward;
 use crate::error::{Error, IntegrationError, Result, require_positive};
-use crate::integrate::{ExplicitRk, Integrator, Stats, Tolerance};
+use crate::integrate::{ExplicitRk, Exponential, Integrator, Stats, Tolerance};
 use crate::model::{Arm, Segment, SegmentParams, SineViscous};
 use crate::paper::{Fig5Bench, PAPER_K1, PAPER_K2};
 use crate::sim::ClosedLoop;
@@ -45,6 +45,18 @@ pub struct MonteCarlo {
     seed: u64,
     tolerance: Tolerance,
     t_end: f64,
+    method: StudyMethod,
+}
+
+/// The integrator every run of a study uses, at the study's tolerances.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum StudyMethod {
+    /// Adaptive Dormand–Prince 5(4) ([`ExplicitRk::dopri5`]).
+    #[default]
+    Dopri5,
+    /// The adaptive exponential method ([`Exponential`]), which treats the loop's linear
+    /// part exactly.
+    Exponential,
 }
 
 /// The perturbed parameters of one run.
@@ -130,6 +142,7 @@ impl MonteCarlo {
             seed,
             tolerance: Fig5Bench::tolerance(),
             t_end: Fig5Bench::T_END,
+            method: StudyMethod::Dopri5,
         }
     }
 
@@ -169,6 +182,12 @@ impl MonteCarlo {
     /// The integrator tolerances.
     pub fn with_tolerance(mut self, tolerance: Tolerance) -> Self {
         self.tolerance = tolerance;
+        self
+    }
+
+    /// The integrator of every run.
+    pub fn with_method(mut self, method: StudyMethod) -> Self {
+        self.method = method;
         self
     }
 
@@ -217,10 +236,18 @@ impl MonteCarlo {
         let nominal = Arm::uniform(self.target.len(), Segment::new(self.nominal)?)?;
         let controller = PdFeedforward::linear(&nominal, draw.k1, draw.k2, &self.target)?;
         let mut sys = ClosedLoop::new(&plant, &self.h, &controller)?;
-        let mut integrator = ExplicitRk::dopri5(self.tolerance.rtol(), self.tolerance.atol())?;
-        let mut failure = integrator.init(&mut sys, 0.0, &vec![0.0; plant.state_dim()]).err();
+        let (rtol, atol) = (self.tolerance.rtol(), self.tolerance.atol());
+        match self.method {
+            StudyMethod::Dopri5 => Ok(self.finish(i, ExplicitRk::dopri5(rtol, atol)?, &mut sys, &plant)),
+            StudyMethod::Exponential => Ok(self.finish(i, Exponential::new(rtol, atol)?, &mut sys, &plant)),
+        }
+    }
+
+    /// Runs `integrator` on `sys` from rest to the end time: the outcome of run `i`.
+    fn finish(&self, i: usize, mut integrator: impl Integrator, sys: &mut ClosedLoop<'_>, plant: &Arm) -> RunOutcome {
+        let mut failure = integrator.init(&mut *sys, 0.0, &vec![0.0; plant.state_dim()]).err();
         while failure.is_none() && integrator.t() < self.t_end {
-            failure = integrator.step(&mut sys, self.t_end).err();
+            failure = integrator.step(&mut *sys, self.t_end).err();
         }
         let y = integrator.y();
         let n = self.target.len();
@@ -232,7 +259,7 @@ impl MonteCarlo {
             err2 += (k - goal).norm_squared();
             final_kappa.push(k);
         }
-        Ok(RunOutcome { index: i, final_kappa, final_error: err2.sqrt(), stats: integrator.stats(), failure })
+        RunOutcome { index: i, final_kappa, final_error: err2.sqrt(), stats: integrator.stats(), failure }
     }
 
     /// Every run, one after the other on the calling thread.

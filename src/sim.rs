@@ -4,7 +4,7 @@ use std::ops::ControlFlow;
 
 use crate::control::{Controller, LinearLaw, pd_torque};
 use crate::error::{Error, IntegrationError, Result, require_finite, require_positive};
-use crate::integrate::{ExplicitRk, Integrator, OdeSystem};
+use crate::integrate::{Block, ExplicitRk, Integrator, OdeSystem};
 use crate::model::{Arm, ArmState, Componentwise, HModel, SIN_BLOCK, Segment, sin_block, sine_viscous};
 use crate::observe::{Observer, Sample, TrajectoryRecorder};
 use crate::trajectory::Trajectory;
@@ -24,6 +24,10 @@ pub struct ClosedLoop<'a> {
     /// Set when the h-model is componentwise and the controller a linear law: the
     /// right-hand side is then one pass over the components.
     fused: Option<Fused<'a>>,
+    /// The linear part of eq. (2) under the linear PD law (or, with a held torque, the
+    /// open-loop plant), one block per component or one shared; `None` for a controller
+    /// without a linear law.
+    linear: Option<Vec<Block>>,
 }
 
 /// What the fused right-hand side needs besides the segment coefficients: the
@@ -64,7 +68,18 @@ impl<'a> ClosedLoop<'a> {
             }
             _ => None,
         };
-        ClosedLoop { arm, h, controller, h_buf: vec![0.0; n2], tau: vec![0.0; n2], coef, fused }
+        let gains = match controller {
+            Some(c) => c.linear_law().map(|law| (law.k1, law.k2)),
+            None => Some((0.0, 0.0)),
+        };
+        let linear = gains.map(|(k1, k2)| coef.iter().flat_map(|s| [s.linear_block(k1, k2); 2]).collect::<Vec<_>>());
+        let linear = linear.map(|mut b| {
+            if coef.len() == 1 {
+                b.truncate(1);
+            }
+            b
+        });
+        ClosedLoop { arm, h, controller, h_buf: vec![0.0; n2], tau: vec![0.0; n2], coef, fused, linear }
     }
 
     /// The held torque (only used when built with [`ClosedLoop::with_held_torque`]).
@@ -199,6 +214,30 @@ impl OdeSystem for ClosedLoop<'_> {
 
     fn second_order_split(&self) -> Option<usize> {
         Some(self.tau.len())
+    }
+
+    /// The 2×2 blocks of eq. (2) with the linear PD law (15) on each pair `(κ_k, κ̇_k)`:
+    /// `[[0, 1], [−(EI* + c*k1)/I_p, −(b + c*k2)/I_p]]` (one block for a uniform arm); the
+    /// open-loop plant's with a held torque. The h-term, the feedforward and the target
+    /// stay in the remainder. `None` when the controller has no linear law.
+    fn linear_part(&self) -> Option<&[Block]> {
+        self.linear.as_deref()
+    }
+
+    /// With a componentwise h, the Jacobian is block diagonal: the linear part plus
+    /// `(2/(l I_p))·[∂h/∂κ, ∂h/∂κ̇]` in the second row of each block.
+    fn jacobian_blocks(&mut self, _t: f64, y: &[f64], jac: &mut [Block]) -> bool {
+        let (Some(linear), Some(h)) = (&self.linear, self.h.componentwise()) else { return false };
+        let n2 = self.tau.len();
+        let segments = self.arm.segments();
+        for (k, j) in jac.iter_mut().enumerate().take(n2) {
+            let s = &segments[k / 2];
+            let b = linear[if linear.len() == 1 { 0 } else { k }];
+            let (dh_dkappa, dh_ddkappa) = h.partials(s.length(), y[k], y[n2 + k]);
+            let g = s.h_gain();
+            *j = [b[0], [b[1][0] + g * dh_dkappa, b[1][1] + g * dh_ddkappa]];
+        }
+        true
     }
 }
 

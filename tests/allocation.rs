@@ -6,7 +6,7 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
 use flexarm::ClosedLoop;
-use flexarm::integrate::{ExplicitRk, Integrator, Sdirk4, SemiImplicitEuler};
+use flexarm::integrate::{ExplicitRk, Exponential, Integrator, Linearisation, Sdirk4, SemiImplicitEuler};
 use flexarm::model::{Gravity, HModel, HSum, SineViscous};
 use flexarm::paper::Fig5Bench;
 
@@ -130,4 +130,18 @@ fn adaptive_sdirk4_steps_allocate_nothing() {
 fn fixed_sdirk4_steps_allocate_nothing() {
     let mut i = Sdirk4::fixed(1e-2).unwrap();
     assert_eq!(allocations_in_steps(&mut i, 2, &fig5_h(), 100), 0);
+}
+
+#[test]
+fn adaptive_exponential_steps_allocate_nothing() {
+    // 50 segments: after the first step the refreshed linear part has one block per
+    // component, and the φ-functions one set per block.
+    let mut i = Exponential::new(1e-6, 1e-9).unwrap();
+    assert_eq!(allocations_in_steps(&mut i, 50, &fig5_h(), 10), 0);
+}
+
+#[test]
+fn fixed_exponential_steps_allocate_nothing() {
+    let mut i = Exponential::fixed(1e-2).unwrap().with_linearisation(Linearisation::Fixed);
+    assert_eq!(allocations_in_steps(&mut i, 2, &fig5_h(), 500), 0);
 }

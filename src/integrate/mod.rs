@@ -8,6 +8,7 @@
 //! | [`ExplicitRk::dop853`] | Dormand–Prince 8(5,3), FSAL | 8 | adaptive (or `dop853_fixed`) |
 //! | [`SemiImplicitEuler`] | symplectic Euler for `ẍ = a(x, ẋ)` | 1 | fixed |
 //! | [`Sdirk4`] | L-stable SDIRK, Hairer–Wanner, Newton + faer LU | 4 | adaptive or fixed |
+//! | [`Exponential`] | exponential RK (Krogstad), exact on a known linear part | 4 | adaptive or fixed |
 //! | [`OdeSolversDopri5`] | adapter to the `ode_solvers` crate | 5 | adaptive |
 //!
 //! An [`Integrator`] advances an [`OdeSystem`] one step at a time and owns its state, like
@@ -19,7 +20,9 @@
 
 mod adapter;
 mod explicit;
+mod exponential;
 mod linear;
+mod phi;
 mod sdirk;
 mod step_size;
 mod stepper;
@@ -28,6 +31,7 @@ mod tableau;
 
 pub use adapter::OdeSolversDopri5;
 pub use explicit::ExplicitRk;
+pub use exponential::{Exponential, Linearisation};
 pub use sdirk::Sdirk4;
 pub use step_size::{StepControl, Tolerance};
 pub use symplectic::SemiImplicitEuler;
@@ -53,7 +57,32 @@ pub trait OdeSystem {
     fn second_order_split(&self) -> Option<usize> {
         None
     }
+
+    /// A known linear part `L` of the right-hand side, `f(t, y) = L y + g(t, y)`, which an
+    /// exponential integrator ([`Exponential`]) treats exactly. `None` by default.
+    ///
+    /// `L` is block diagonal in the layout `y = (x, v)`, `n = dim/2`: block `k` is the 2×2
+    /// matrix (row major) acting on the pair `(x_k, v_k) = (y[k], y[n + k])`. Return one
+    /// block when every pair shares it, else `n` blocks. Any `L` gives a correct method;
+    /// the closer `L` is to the Jacobian of `f`, the larger the steps.
+    fn linear_part(&self) -> Option<&[Block]> {
+        None
+    }
+
+    /// The Jacobian of `f` at `(t, y)` in the block structure of
+    /// [`linear_part`](OdeSystem::linear_part), written into `jac` (`n` blocks), when `f` is
+    /// blockwise (the rate of each pair depends only on that pair). Returns `false`, the
+    /// default, when the system cannot provide it. An exponential integrator can refresh
+    /// its linear part from it at every step (exponential Rosenbrock-type), so that only the
+    /// second-order remainder of `f` is treated explicitly.
+    fn jacobian_blocks(&mut self, _t: f64, _y: &[f64], _jac: &mut [Block]) -> bool {
+        false
+    }
 }
+
+/// A 2×2 block of a linear part, row major: `[[∂ẋ/∂x, ∂ẋ/∂v], [∂v̇/∂x, ∂v̇/∂v]]` for one
+/// pair (see [`OdeSystem::linear_part`]).
+pub type Block = [[f64; 2]; 2];
 
 impl<S: OdeSystem + ?Sized> OdeSystem for &mut S {
     fn dim(&self) -> usize {
@@ -64,6 +93,12 @@ impl<S: OdeSystem + ?Sized> OdeSystem for &mut S {
     }
     fn second_order_split(&self) -> Option<usize> {
         (**self).second_order_split()
+    }
+    fn linear_part(&self) -> Option<&[Block]> {
+        (**self).linear_part()
+    }
+    fn jacobian_blocks(&mut self, t: f64, y: &[f64], jac: &mut [Block]) -> bool {
+        (**self).jacobian_blocks(t, y, jac)
     }
 }
 

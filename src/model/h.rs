@@ -99,6 +99,17 @@ pub enum Componentwise {
     },
 }
 
+impl Componentwise {
+    /// `(∂h/∂κ, ∂h/∂κ̇)` of one component of a segment of length `l` at `(κ, κ̇)`: the
+    /// h-term's part of the closed loop's Jacobian.
+    pub fn partials(&self, l: f64, kappa: f64, _dkappa: f64) -> (f64, f64) {
+        match *self {
+            Componentwise::Zero => (0.0, 0.0),
+            Componentwise::SineViscous { a, mu } => (a * l * (l * kappa).cos(), mu),
+        }
+    }
+}
+
 /// `h ≡ 0`: the linear plant.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct NoH;

@@ -2,7 +2,7 @@
 //! observed orders, tolerance proportionality, exact evaluation counts, adapter agreement.
 
 use crate::common::*;
-use flexarm::integrate::{OdeSystem, StepControl, Tableau};
+use flexarm::integrate::{Exponential, Linearisation, OdeSystem, Stats, StepControl, Tableau};
 use flexarm::prelude::*;
 use flexarm::{ClosedLoop, FailureKind};
 
@@ -508,4 +508,124 @@ fn native_dopri5_spends_no_more_work_than_an_independent_implementation() {
         evals.push(integ.stats().rhs_evals);
     }
     assert!(evals[0] as f64 <= 1.05 * evals[1] as f64, "native {} vs ode_solvers {} evaluations", evals[0], evals[1]);
+}
+
+/// The closed loop with only the open-loop plant as its linear part: the PD terms are then
+/// part of the explicit remainder, so the exponential method's order shows on a problem
+/// with a closed-form solution.
+struct PlantOnlyLinearPart<'a> {
+    inner: ClosedLoop<'a>,
+    plant: Vec<flexarm::integrate::Block>,
+}
+
+impl OdeSystem for PlantOnlyLinearPart<'_> {
+    fn dim(&self) -> usize {
+        self.inner.dim()
+    }
+    fn rhs(&mut self, t: f64, y: &[f64], dy: &mut [f64]) {
+        self.inner.rhs(t, y, dy)
+    }
+    fn linear_part(&self) -> Option<&[flexarm::integrate::Block]> {
+        Some(&self.plant)
+    }
+}
+
+fn exponential_fixed(dt: f64) -> Exponential {
+    Exponential::fixed(dt).unwrap().with_linearisation(Linearisation::Fixed)
+}
+
+#[test]
+fn exponential_converges_with_order_four_when_the_pd_terms_are_explicit() {
+    let arm = smooth_arm();
+    let target = targets();
+    let pd = PdFeedforward::linear(&arm, K1, K2, &target).unwrap();
+    let y0 = initial();
+    let t_end = 2.0;
+    let exact = linear_closed_loop_exact(&arm, K1, K2, &target, &y0, t_end);
+    let plant: Vec<_> = arm.segments().iter().flat_map(|s| [s.linear_block(0.0, 0.0); 2]).collect();
+    let (mut hs, mut errs) = (Vec::new(), Vec::new());
+    for n in [10usize, 20, 40, 80] {
+        let dt = t_end / n as f64;
+        let mut sys = PlantOnlyLinearPart { inner: ClosedLoop::new(&arm, &NoH, &pd).unwrap(), plant: plant.clone() };
+        let mut integ = exponential_fixed(dt);
+        let y = integrate_to(&mut integ, &mut sys, 0.0, &y0, t_end);
+        assert_eq!(integ.stats().accepted_steps, n as u64);
+        hs.push(dt);
+        errs.push(max_diff(&y, &exact));
+    }
+    let p = observed_order(&hs, &errs);
+    eprintln!("exponential, PD explicit: h = {hs:?}, errors = {errs:?}, observed order {p:.3}");
+    assert!((p - 4.0).abs() <= 0.3, "observed order {p:.3}");
+}
+
+#[test]
+fn exponential_is_exact_to_rounding_on_the_linear_loop_for_any_step() {
+    // h = 0 and PD with feedforward: ẏ = L y + const with L the loop's own blocks, which
+    // the method integrates exactly whatever the step, up to the stiff limit hλ ≈ −400.
+    let arm = smooth_arm();
+    let target = targets();
+    let pd = PdFeedforward::linear(&arm, K1, K2, &target).unwrap();
+    let y0 = initial();
+    for (dt, t_end) in [(0.01, 0.5), (0.37, 3.7), (2.5, 10.0), (40.0, 80.0)] {
+        for lin in [Linearisation::Fixed, Linearisation::EveryStep] {
+            let exact = linear_closed_loop_exact(&arm, K1, K2, &target, &y0, t_end);
+            let mut sys = ClosedLoop::new(&arm, &NoH, &pd).unwrap();
+            let mut integ = Exponential::fixed(dt).unwrap().with_linearisation(lin);
+            let y = integrate_to(&mut integ, &mut sys, 0.0, &y0, t_end);
+            let scale = exact.iter().chain(&y0).fold(0.0f64, |m, v| m.max(v.abs()));
+            let err = max_diff(&y, &exact);
+            eprintln!("dt {dt} {lin:?}: error {err:e}");
+            assert!(err <= 1e-13 * scale.max(1.0), "dt {dt} {lin:?}: error {err:e}");
+        }
+    }
+}
+
+#[test]
+fn exponential_refuses_a_system_without_linear_part() {
+    let arm = smooth_arm();
+    let target = targets();
+    let sat = Saturated::new(Pd::new(K1, K2, &target).unwrap(), 1.0).unwrap();
+    let mut sys = ClosedLoop::new(&arm, &NoH, &sat).unwrap();
+    let mut integ = Exponential::new(1e-6, 1e-9).unwrap();
+    let err = integ.init(&mut sys, 0.0, &initial()).unwrap_err();
+    assert_eq!(err.kind, FailureKind::NoLinearPart);
+    assert!(err.to_string().contains("linear part"), "{err}");
+}
+
+/// Every 0.01 s output of fig5-bench by `integ`, against DOP853 at rtol 1e-13 (the
+/// reference is a second method): the largest deviation of any state component, the
+/// final κ₁, and the work counters.
+fn fig5_bench_against_reference(integ: Box<dyn Integrator>) -> (f64, Vector2<f64>, Stats) {
+    let p = Fig5Bench::new(2).unwrap();
+    let run = |integ: Box<dyn Integrator>| {
+        let mut c = p.controller().clone();
+        Simulation::new(p.arm(), p.h_model(), &mut c)
+            .boxed_integrator(integ)
+            .time_span(0.0, Fig5Bench::T_END)
+            .output_interval(0.01)
+            .run()
+            .unwrap()
+            .completed()
+            .unwrap()
+    };
+    let reference = run(Box::new(ExplicitRk::dop853(1e-13, 1e-15).unwrap()));
+    let traj = run(integ);
+    assert_eq!(traj.times(), reference.times());
+    let mut worst: f64 = 0.0;
+    for k in 0..traj.len() {
+        worst = worst.max(max_diff(traj.state(k), reference.state(k)));
+    }
+    (worst, traj.kappa(traj.len() - 1, 0), traj.stats())
+}
+
+#[test]
+fn exponential_reaches_the_fig5_bench_reference_trajectory_to_1e_6_with_fewer_steps_than_dopri5() {
+    let (worst, k, stats) = fig5_bench_against_reference(Box::new(Exponential::new(1e-6, 1e-9).unwrap()));
+    let (dp_worst, _, dp) = fig5_bench_against_reference(Box::new(ExplicitRk::dopri5(1e-6, 1e-9).unwrap()));
+    eprintln!("exponential: worst {worst:e}, final κ1 {k:?}, {stats:?}");
+    eprintln!("dopri5: worst {dp_worst:e}, {dp:?}");
+    let [r0, r1] = Fig5Bench::REFERENCE_FINAL_KAPPA;
+    assert!((k.x - r0).abs() < 1e-6 && (k.y - r1).abs() < 1e-6, "{k:?}");
+    assert!(worst < 1e-6, "trajectory off by {worst:e}");
+    assert!(stats.accepted_steps + stats.rejected_steps < dp.accepted_steps + dp.rejected_steps);
 }

@@ -1,0 +1,366 @@
+//! An exponential Runge–Kutta method for systems with a known linear part.
+
+use crate::error::{FailureKind, IntegrationError, Result, require_positive};
+use crate::integrate::phi::{Phi, apply, phi, phi_half_and_full};
+use crate::integrate::stepper::{Mode, Stages, StepState, Stepper};
+use crate::integrate::{Block, Integrator, OdeSystem, Stats, StepControl, Tolerance};
+
+/// Which linear part [`Exponential`] treats exactly.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum Linearisation {
+    /// The system's [`linear_part`](OdeSystem::linear_part), fixed for the run: the
+    /// φ-functions are recomputed only when the step size changes.
+    Fixed,
+    /// The Jacobian blocks at the start of every step
+    /// ([`jacobian_blocks`](OdeSystem::jacobian_blocks); exponential Rosenbrock-type), so
+    /// that only the second-order remainder of `f` is explicit; the fixed linear part for
+    /// a system that does not provide them. The default.
+    #[default]
+    EveryStep,
+}
+
+/// Krogstad's exponential Runge–Kutta method (ETDRK4-B; Krogstad, *J. Comput. Phys.* 203,
+/// 2005) with an embedded second-order estimate, for `ẏ = L y + g(t, y)` with `L` the
+/// system's 2×2-block linear part ([`OdeSystem::linear_part`]).
+///
+/// With `φ_k` of `hL/2` and of `hL` (and `g_i` the remainder `f − L y` at stage `i`):
+///
+/// ```text
+/// U2 = φ0(hL/2) y + (h/2) φ1(hL/2) g1                              c = 1/2
+/// U3 = U2 + h φ2(hL/2) (g2 − g1)                                   c = 1/2
+/// U4 = φ0(hL) y + h [φ1 g1 + 2 φ2 (g3 − g1)]                       c = 1
+/// y+ = φ0(hL) y + h [φ1 g1 + φ2 (−3g1 + 2g2 + 2g3 − g4) + 4 φ3 (g1 − g2 − g3 + g4)]
+/// ```
+///
+/// The linear part is integrated exactly: with `g` constant the step is exact for any `h`,
+/// so the step size is set by the accuracy of the remainder, not by the stiffness of `L`
+/// (the explicit methods' stability limit, which holds dopri5 at `h ≈ 0.06` s on
+/// fig5-bench). The embedded solution is the exponential trapezoidal rule on the same
+/// step, `ŷ = φ0 y + h [(φ1 − φ2) g1 + φ2 g5]` with `g5` at `y+` (first-same-as-last: it is
+/// also the next step's `g1`), so a step costs four evaluations. It is second order, so the
+/// estimate is pessimistic for the fourth-order solution; unlike an estimate that only
+/// compares stages at equal times, it also sees the error of a time-dependent forcing.
+///
+/// Why this method: Lawson (integrating-factor) methods are not exact for a constant
+/// forcing, which the feedforward of eq. (11) is, so their error grows with `h‖L‖`;
+/// exponential Rosenbrock methods such as exprb43 lose their order unless `L` is the exact
+/// Jacobian at every step, which a fixed or approximate `L` is not. Krogstad's method
+/// keeps order four for any `L` (classically; stiff order three in the worst case), so
+/// both a fixed linear part and a refreshed one ([`Linearisation`]) are correct.
+///
+/// φ-functions: by scaling and squaring of a Taylor series (no eigenvalues, so no special
+/// case for repeated or complex ones), cached for the step size and the linear part of the
+/// last attempt. Dense output is the method's continuous extension (the weights with
+/// `θ`-scaled φ-functions: exact on the linear part, third order).
+///
+/// A system without a linear part is refused at [`init`](Integrator::init) with
+/// [`FailureKind::NoLinearPart`].
+#[derive(Debug, Clone)]
+pub struct Exponential {
+    core: Stepper,
+    exp: ExpStages,
+}
+
+#[derive(Debug, Clone)]
+struct ExpStages {
+    linearisation: Linearisation,
+    /// The linear part of the current step: one block shared by every pair, or one each.
+    blocks: Vec<Block>,
+    /// `(φ(hL/2), φ(hL))` per block, valid for step `phi_h` (NaN: stale).
+    phis: Vec<(Phi, Phi)>,
+    phi_h: f64,
+    /// `g1 … g4` of the last attempt.
+    g: [Vec<f64>; 4],
+    /// A stage state.
+    u: Vec<f64>,
+    /// A stage slope; after an attempt, `f(t + h, y+)` (the next step's first slope).
+    f: Vec<f64>,
+    /// Scratch for the Jacobian blocks of [`Linearisation::EveryStep`].
+    jac: Vec<Block>,
+}
+
+impl Exponential {
+    /// Adaptive steps with tolerances `rtol`, `atol`, the linear part refreshed every step.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) for non-positive tolerances.
+    pub fn new(rtol: f64, atol: f64) -> Result<Self> {
+        Self::adaptive(StepControl::new(Tolerance::new(rtol, atol)?))
+    }
+
+    /// Adaptive steps under `control`.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) for bad safeguards.
+    pub fn adaptive(control: StepControl) -> Result<Self> {
+        control.validate()?;
+        Ok(Self::with_mode(Mode::Adaptive(control)))
+    }
+
+    /// A fixed step `dt` (for order studies).
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) unless `dt` is finite and > 0.
+    pub fn fixed(dt: f64) -> Result<Self> {
+        require_positive("dt", dt)?;
+        Ok(Self::with_mode(Mode::Fixed { dt }))
+    }
+
+    /// The same method with linear part `linearisation`.
+    pub fn with_linearisation(mut self, linearisation: Linearisation) -> Self {
+        self.exp.linearisation = linearisation;
+        self
+    }
+
+    fn with_mode(mode: Mode) -> Self {
+        Exponential {
+            core: Stepper::new(mode),
+            exp: ExpStages {
+                linearisation: Linearisation::default(),
+                blocks: Vec::new(),
+                phis: Vec::new(),
+                phi_h: f64::NAN,
+                g: Default::default(),
+                u: Vec::new(),
+                f: Vec::new(),
+                jac: Vec::new(),
+            },
+        }
+    }
+
+    /// The step size the next step will try.
+    pub fn next_step_size(&self) -> f64 {
+        self.core.sizer.h
+    }
+}
+
+/// The pair `k` of `y` (layout `(x, v)`, `n` pairs).
+#[inline(always)]
+fn pair(y: &[f64], n: usize, k: usize) -> [f64; 2] {
+    [y[k], y[n + k]]
+}
+
+#[inline(always)]
+fn set_pair(y: &mut [f64], n: usize, k: usize, p: [f64; 2]) {
+    y[k] = p[0];
+    y[n + k] = p[1];
+}
+
+#[inline(always)]
+fn lin(a: [f64; 2], ca: f64, b: [f64; 2]) -> [f64; 2] {
+    [a[0] + ca * b[0], a[1] + ca * b[1]]
+}
+
+impl ExpStages {
+    /// Sets the linear part to `blocks` (one shared block when all are equal).
+    fn set_blocks(&mut self, blocks: &[Block]) {
+        let shared = blocks.iter().all(|b| *b == blocks[0]);
+        let blocks = if shared { &blocks[..1] } else { blocks };
+        if self.blocks != blocks {
+            self.blocks.clear();
+            self.blocks.extend_from_slice(blocks);
+            self.phi_h = f64::NAN;
+        }
+    }
+
+    /// The φ-functions for step `h`, recomputed only when `h` or the linear part changed.
+    fn update_phis(&mut self, h: f64) {
+        if self.phi_h == h {
+            return;
+        }
+        self.phis.resize(self.blocks.len(), Default::default());
+        for (p, b) in self.phis.iter_mut().zip(&self.blocks) {
+            let hb = [[h * b[0][0], h * b[0][1]], [h * b[1][0], h * b[1][1]]];
+            *p = phi_half_and_full(&hb);
+        }
+        self.phi_h = h;
+    }
+}
+
+impl Stages for ExpStages {
+    fn error_order(&self) -> u32 {
+        2
+    }
+
+    fn prepare(&mut self, sys: &mut dyn OdeSystem, t0: f64, n: usize) -> Result<(), IntegrationError> {
+        let pairs = n / 2;
+        let blocks = match sys.linear_part() {
+            Some(b) if n % 2 == 0 && (b.len() == 1 || b.len() == pairs) && !b.is_empty() => b,
+            _ => return Err(IntegrationError { t: t0, kind: FailureKind::NoLinearPart }),
+        };
+        self.blocks.clear();
+        self.blocks.extend_from_slice(blocks);
+        self.phi_h = f64::NAN;
+        // Room for one block per pair, so that a refresh never allocates inside a step.
+        self.blocks.reserve(pairs);
+        self.phis.reserve(pairs);
+        self.jac.resize(pairs, [[0.0; 2]; 2]);
+        for v in self.g.iter_mut().chain([&mut self.u, &mut self.f]) {
+            v.resize(n, 0.0);
+        }
+        Ok(())
+    }
+
+    fn begin_step(&mut self, sys: &mut dyn OdeSystem, state: &mut StepState) {
+        let d = &state.dense;
+        if self.linearisation == Linearisation::EveryStep {
+            let mut jac = std::mem::take(&mut self.jac);
+            if sys.jacobian_blocks(d.t1, &d.y1, &mut jac) {
+                self.set_blocks(&jac);
+            }
+            self.jac = jac;
+        }
+        remainder(&self.blocks, &d.y1, &d.f1, &mut self.g[0]);
+    }
+
+    fn attempt(
+        &mut self,
+        sys: &mut dyn OdeSystem,
+        state: &mut StepState,
+        h: f64,
+        tolerance: Option<&Tolerance>,
+    ) -> Option<f64> {
+        self.update_phis(h);
+        let d = &state.dense;
+        let (t, y) = (d.t1, &d.y1);
+        let n = y.len() / 2;
+        let [g1, g2, g3, g4] = &mut self.g;
+        // Stage 2 and 3 at t + h/2.
+        for k in 0..n {
+            let Phi([e, p1, ..]) = self.phis[at(self.blocks.len(), k)].0;
+            let u = lin(apply(&e, pair(y, n, k)), 0.5 * h, apply(&p1, pair(g1, n, k)));
+            set_pair(&mut self.u, n, k, u);
+        }
+        sys.rhs(t + 0.5 * h, &self.u, &mut self.f);
+        remainder(&self.blocks, &self.u, &self.f, g2);
+        for k in 0..n {
+            let Phi([_, _, p2, _]) = self.phis[at(self.blocks.len(), k)].0;
+            let (a, b) = (pair(g2, n, k), pair(g1, n, k));
+            let u = lin(pair(&self.u, n, k), h, apply(&p2, [a[0] - b[0], a[1] - b[1]]));
+            set_pair(&mut self.u, n, k, u);
+        }
+        sys.rhs(t + 0.5 * h, &self.u, &mut self.f);
+        remainder(&self.blocks, &self.u, &self.f, g3);
+        // Stage 4 at t + h.
+        for k in 0..n {
+            let Phi([e, p1, p2, _]) = self.phis[at(self.blocks.len(), k)].1;
+            let (a1, a3) = (pair(g1, n, k), pair(g3, n, k));
+            let w = lin(apply(&p1, a1), 2.0, apply(&p2, [a3[0] - a1[0], a3[1] - a1[1]]));
+            set_pair(&mut self.u, n, k, lin(apply(&e, pair(y, n, k)), h, w));
+        }
+        sys.rhs(t + h, &self.u, &mut self.f);
+        remainder(&self.blocks, &self.u, &self.f, g4);
+        // The solution, then its slope (the next step's first, and g5 of the estimate).
+        for k in 0..n {
+            let Phi([e, p1, p2, p3]) = self.phis[at(self.blocks.len(), k)].1;
+            let (a1, a2, a3, a4) = (pair(g1, n, k), pair(g2, n, k), pair(g3, n, k), pair(g4, n, k));
+            let c2 = std::array::from_fn(|i| -3.0 * a1[i] + 2.0 * a2[i] + 2.0 * a3[i] - a4[i]);
+            let c3 = std::array::from_fn(|i| 4.0 * (a1[i] - a2[i] - a3[i] + a4[i]));
+            let w = lin(lin(apply(&p1, a1), 1.0, apply(&p2, c2)), 1.0, apply(&p3, c3));
+            set_pair(&mut state.y_new, n, k, lin(apply(&e, pair(y, n, k)), h, w));
+        }
+        sys.rhs(t + h, &state.y_new, &mut self.f);
+        state.stats.rhs_evals += 4;
+        let Some(tolerance) = tolerance else { return Some(0.0) };
+        // err = y+ − ŷ = h [φ2 (−2g1 + 2g2 + 2g3 − g4 − g5) + 4 φ3 (g1 − g2 − g3 + g4)],
+        // written into `u` (free now).
+        for k in 0..n {
+            let b = &self.blocks[at(self.blocks.len(), k)];
+            let Phi([_, _, p2, p3]) = self.phis[at(self.blocks.len(), k)].1;
+            let (a1, a2, a3, a4) = (pair(g1, n, k), pair(g2, n, k), pair(g3, n, k), pair(g4, n, k));
+            let ly = apply(b, pair(&state.y_new, n, k));
+            let f5 = pair(&self.f, n, k);
+            let a5 = [f5[0] - ly[0], f5[1] - ly[1]];
+            let c2 = std::array::from_fn(|i| -2.0 * a1[i] + 2.0 * a2[i] + 2.0 * a3[i] - a4[i] - a5[i]);
+            let c3 = std::array::from_fn(|i| 4.0 * (a1[i] - a2[i] - a3[i] + a4[i]));
+            let e = lin(apply(&p2, c2), 1.0, apply(&p3, c3));
+            set_pair(&mut self.u, n, k, [h * e[0], h * e[1]]);
+        }
+        Some(tolerance.error_norm(&self.u, y, &state.y_new))
+    }
+
+    fn end_slope(&mut self, _sys: &mut dyn OdeSystem, state: &mut StepState) {
+        std::mem::swap(&mut state.dense.f1, &mut self.f);
+    }
+}
+
+/// The index of pair `k`'s block among `len` blocks (one shared, or one per pair).
+#[inline(always)]
+fn at(len: usize, k: usize) -> usize {
+    if len == 1 { 0 } else { k }
+}
+
+/// `out = f − L y` for the linear part `blocks`.
+fn remainder(blocks: &[Block], y: &[f64], f: &[f64], out: &mut [f64]) {
+    let n = y.len() / 2;
+    for k in 0..n {
+        let ly = apply(&blocks[at(blocks.len(), k)], pair(y, n, k));
+        let fk = pair(f, n, k);
+        set_pair(out, n, k, [fk[0] - ly[0], fk[1] - ly[1]]);
+    }
+}
+
+impl Integrator for Exponential {
+    fn name(&self) -> &str {
+        match self.core.mode {
+            Mode::Fixed { .. } => "exponential-fixed",
+            Mode::Adaptive(_) => "exponential",
+        }
+    }
+
+    fn init(&mut self, sys: &mut dyn OdeSystem, t0: f64, y0: &[f64]) -> Result<(), IntegrationError> {
+        self.core.init(&mut self.exp, sys, t0, y0)
+    }
+
+    fn step(&mut self, sys: &mut dyn OdeSystem, t_stop: f64) -> Result<(), IntegrationError> {
+        self.core.step(&mut self.exp, sys, t_stop)
+    }
+
+    fn t(&self) -> f64 {
+        self.core.t()
+    }
+
+    fn y(&self) -> &[f64] {
+        self.core.y()
+    }
+
+    /// The continuous extension at `θ = (t − t0)/h`:
+    /// `y(θ) = φ0(θhL) y0 + h [θ φ1 g1 + θ² φ2 (−3g1 + 2g2 + 2g3 − g4) + 4θ³ φ3 (g1 − g2 − g3 + g4)]`
+    /// with `φ_k = φ_k(θhL)`, which is the step itself at `θ = 1`.
+    fn interpolate(&self, t: f64, out: &mut [f64]) {
+        let d = &self.core.state.dense;
+        let h = d.t1 - d.t0;
+        if h == 0.0 || t == d.t1 {
+            out.copy_from_slice(&d.y1);
+            return;
+        }
+        let x = &self.exp;
+        let theta = (t - d.t0) / h;
+        let th = theta * h;
+        let n = out.len() / 2;
+        let [g1, g2, g3, g4] = &x.g;
+        let mut cached: Option<(usize, Phi)> = None;
+        for k in 0..n {
+            let b = at(x.blocks.len(), k);
+            let p = match cached {
+                Some((i, p)) if i == b => p,
+                _ => {
+                    let m = &x.blocks[b];
+                    let p = phi(&[[th * m[0][0], th * m[0][1]], [th * m[1][0], th * m[1][1]]]);
+                    cached = Some((b, p));
+                    p
+                }
+            };
+            let Phi([e, p1, p2, p3]) = p;
+            let (a1, a2, a3, a4) = (pair(g1, n, k), pair(g2, n, k), pair(g3, n, k), pair(g4, n, k));
+            let c2 = std::array::from_fn(|i| -3.0 * a1[i] + 2.0 * a2[i] + 2.0 * a3[i] - a4[i]);
+            let c3 = std::array::from_fn(|i| 4.0 * (a1[i] - a2[i] - a3[i] + a4[i]));
+            let w = lin(lin(apply(&p1, a1), theta, apply(&p2, c2)), theta * theta, apply(&p3, c3));
+            set_pair(out, n, k, lin(apply(&e, pair(&d.y0, n, k)), th, w));
+        }
+    }
+
+    fn stats(&self) -> Stats {
+        self.core.stats()
+    }
+}
