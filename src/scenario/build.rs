@@ -6,7 +6,7 @@ use nalgebra::Vector2;
 use super::schema::{Feedforward, HSpec, IntegratorKind, Law, MAX_FIXED_STEPS, MAX_SEGMENTS, Scenario};
 use crate::control::{Controller, Pd, PdFeedforward, Sampled, Saturated};
 use crate::error::Error;
-use crate::integrate::{ExplicitRk, Integrator, OdeSolversDopri5, Sdirk4, SemiImplicitEuler};
+use crate::integrate::{ExplicitRk, Exponential, Integrator, OdeSolversDopri5, Sdirk4, SemiImplicitEuler};
 use crate::model::{Arm, ArmState, Gravity, HModel, NoH, Segment, SineViscous, UncertaintyBound};
 use crate::sim::{MAX_SAMPLES, Run, Simulation};
 
@@ -278,6 +278,7 @@ impl Scenario {
             IntegratorKind::Sdirk4 => Box::new(Sdirk4::new(s.rtol, s.atol).map_err(core)?),
             IntegratorKind::Sdirk4Fixed => Box::new(Sdirk4::fixed(s.dt).map_err(core)?),
             IntegratorKind::AdapterDopri5 => Box::new(OdeSolversDopri5::new(s.rtol, s.atol).map_err(core)?),
+            IntegratorKind::Exponential => Box::new(Exponential::new(s.rtol, s.atol).map_err(core)?),
         })
     }
 

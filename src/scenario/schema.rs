@@ -223,11 +223,13 @@ pub enum IntegratorKind {
     Sdirk4Fixed,
     /// [`OdeSolversDopri5`](crate::integrate::OdeSolversDopri5).
     AdapterDopri5,
+    /// [`Exponential::new`](crate::integrate::Exponential::new).
+    Exponential,
 }
 
 impl IntegratorKind {
     /// Every method, in documentation order.
-    pub const ALL: [IntegratorKind; 9] = [
+    pub const ALL: [IntegratorKind; 10] = [
         IntegratorKind::Dopri5,
         IntegratorKind::Dop853,
         IntegratorKind::Rk4,
@@ -237,6 +239,7 @@ impl IntegratorKind {
         IntegratorKind::Sdirk4,
         IntegratorKind::Sdirk4Fixed,
         IntegratorKind::AdapterDopri5,
+        IntegratorKind::Exponential,
     ];
 
     /// `true` for methods that take `dt` rather than tolerances.
