@@ -5,7 +5,9 @@
 //!   from rest) per iteration, integrator driven directly on a [`ClosedLoop`] (fresh
 //!   integrator and work space per run, as a user would pay for them), plus
 //!   `fig5/simulation-dopri5/rtol1e-6`: the same through [`Simulation`] with output every
-//!   0.1 s;
+//!   0.1 s; `fig5/scenario-fig5-bench`: the built-in scenario `fig5-bench` exactly as
+//!   `flexarm simulate` and Python's `flexarm.simulate` run it (its tolerances, 0.01 s
+//!   output, the tip of every sample);
 //! - `scaling/dopri5/N`: the fig5-bench arm with `N` identical segments, throughput in
 //!   segment-steps; `scaling/rk4-gravity/N`: the same plus coupled [`Gravity`], fixed-step
 //!   RK4 (`dt = 1e-2`, `t ∈ [0, 1]`, the same 100 steps for every `N`);
@@ -30,10 +32,12 @@ use flexarm::Simulation;
 use flexarm::control::{Controller, PdFeedforward};
 use flexarm::integrate::Stats;
 use flexarm::integrate::{ExplicitRk, Exponential, Integrator, OdeSolversDopri5, Sdirk4, SemiImplicitEuler};
+use flexarm::kinematics::Backbone;
 use flexarm::model::UncertaintyBound;
 use flexarm::model::{Arm, Gravity, HModel, HSum, SineViscous};
 use flexarm::montecarlo::{MonteCarlo, StudyMethod};
 use flexarm::paper::Fig5Bench;
+use flexarm::scenario::Scenario;
 use flexarm::stability::Certifier;
 
 const T_END: f64 = Fig5Bench::T_END;
@@ -94,6 +98,18 @@ fn fig5(c: &mut Criterion) {
                 .completed()
                 .expect("stable run");
             black_box(traj.kappa(traj.len() - 1, 0))
+        })
+    });
+    let scenario = Scenario::built_in("fig5-bench").expect("a built-in");
+    g.bench_function("scenario-fig5-bench", |b| {
+        b.iter(|| {
+            let arm = scenario.prepare().expect("valid").arm;
+            let traj = scenario.run().expect("stable run");
+            let n2 = 2 * arm.n_segments();
+            let tips: Vec<_> = (0..traj.len())
+                .map(|k| Backbone::from_flat(&arm, &traj.state(k)[..n2]).map(|b| b.tip().position))
+                .collect();
+            black_box(tips)
         })
     });
     g.finish();

@@ -11,7 +11,7 @@ use clap::error::ErrorKind;
 use clap::{CommandFactory, Parser, Subcommand};
 use flexarm::report::CertifyReport;
 use flexarm::scenario::{Format, Scenario};
-use flexarm::stability::{Certifier, GainMap};
+use flexarm::stability::{Certifier, GainMap, gain_grid};
 use flexarm::{Error, Outcome};
 
 #[derive(Parser)]
@@ -148,44 +148,18 @@ fn simulate(spec: &str, out: Option<&Path>) -> Result<(), Failure> {
     failure.map_or(Ok(()), Err)
 }
 
-/// Most values on one axis of a gain grid.
-const MAX_GRID_STEPS: usize = 10_000;
-
 /// Gain values parsed from `MIN:MAX:STEPS`.
 #[derive(Debug, Clone)]
 struct GainGrid(Vec<f64>);
 
-/// `MIN:MAX:STEPS` → `STEPS` evenly spaced values from `MIN` to `MAX`.
+/// `MIN:MAX:STEPS` → `STEPS` evenly spaced values from `MIN` to `MAX` ([`gain_grid`]).
 fn parse_grid(text: &str) -> Result<GainGrid, String> {
     let parts: Vec<&str> = text.split(':').collect();
     let [lo, hi, n] = parts[..] else { return Err(format!("expected MIN:MAX:STEPS, got `{text}`")) };
     let num = |s: &str| s.trim().parse::<f64>().map_err(|_| format!("`{s}` is not a number"));
     let (lo, hi) = (num(lo)?, num(hi)?);
     let n: usize = n.trim().parse().map_err(|_| format!("STEPS `{n}` is not a whole number"))?;
-    if !(lo.is_finite() && hi.is_finite() && lo >= 0.0 && hi >= lo) {
-        return Err(format!("need finite 0 <= MIN <= MAX, got {lo}:{hi}"));
-    }
-    if n == 0 || n > MAX_GRID_STEPS || (n == 1 && hi != lo) {
-        return Err(format!("STEPS must be 1..={MAX_GRID_STEPS} (1 only when MIN = MAX), got {n}"));
-    }
-    Ok(GainGrid((0..n).map(|i| grid_point(lo, hi, i, n)).collect()))
-}
-
-/// Value `i` of `n >= 1` evenly spaced values from `lo` to `hi` (finite, `0 <= lo <= hi`),
-/// ends exact. Where `(hi - lo) * i` is finite this is `lo + (hi - lo) * i / (n - 1)` as
-/// before, so ordinary grids keep their values bit for bit (one rounding when the product is
-/// exact); where it would overflow (`0:1e308:3`) the fraction `i / (n - 1)` is applied first.
-/// The result never leaves `[lo, hi]`.
-fn grid_point(lo: f64, hi: f64, i: usize, n: usize) -> f64 {
-    if n == 1 || i == 0 {
-        return lo;
-    }
-    if i == n - 1 {
-        return hi;
-    }
-    let (d, i, m) = (hi - lo, i as f64, (n - 1) as f64);
-    let step = if (d * i).is_finite() { d * i / m } else { d * (i / m) };
-    (lo + step).clamp(lo, hi)
+    gain_grid(lo, hi, n).map(GainGrid)
 }
 
 /// The certifier of a scenario: its arm, gains and uncertainty bound.

@@ -6,6 +6,40 @@ use crate::error::{Error, Result, require_non_negative};
 use crate::model::{Arm, UncertaintyBound};
 use crate::stability::{Certifier, Failure, Method};
 
+/// Most values on one axis of a gain grid.
+pub const MAX_GRID_STEPS: usize = 10_000;
+
+/// `steps` evenly spaced gains from `min` to `max`, ends included and exact: the grid of
+/// the CLI's `MIN:MAX:STEPS` and of the Python `gain_map`'s `(min, max, steps)`.
+///
+/// Value `i` is `min + (max − min)·i/(steps − 1)` (one rounding when the product is exact);
+/// where `(max − min)·i` would overflow (`0:1e308:3`) the fraction `i/(steps − 1)` is applied
+/// first. No value leaves `[min, max]`.
+///
+/// # Errors
+/// A one-line message unless `0 ≤ min ≤ max` are finite and `1 ≤ steps ≤`
+/// [`MAX_GRID_STEPS`] (`steps = 1` only when `min = max`).
+pub fn gain_grid(min: f64, max: f64, steps: usize) -> std::result::Result<Vec<f64>, String> {
+    if !(min.is_finite() && max.is_finite() && min >= 0.0 && max >= min) {
+        return Err(format!("need finite 0 <= MIN <= MAX, got {min}:{max}"));
+    }
+    if steps == 0 || steps > MAX_GRID_STEPS || (steps == 1 && max != min) {
+        return Err(format!("STEPS must be 1..={MAX_GRID_STEPS} (1 only when MIN = MAX), got {steps}"));
+    }
+    let point = |i: usize| {
+        if steps == 1 || i == 0 {
+            return min;
+        }
+        if i == steps - 1 {
+            return max;
+        }
+        let (d, i, m) = (max - min, i as f64, (steps - 1) as f64);
+        let step = if (d * i).is_finite() { d * i / m } else { d * (i / m) };
+        (min + step).clamp(min, max)
+    };
+    Ok((0..steps).map(point).collect())
+}
+
 /// One grid point of a [`GainMap`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct GainPoint {

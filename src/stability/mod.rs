@@ -78,7 +78,7 @@ mod printed;
 mod tight;
 
 pub use adversary::Adversary;
-pub use gain_map::{GainMap, GainPoint};
+pub use gain_map::{GainMap, GainPoint, MAX_GRID_STEPS, gain_grid};
 pub use lyapunov::EnvelopeCheck;
 
 use serde::{Deserialize, Serialize};

@@ -1,0 +1,78 @@
+"""Simulate, control and certify continuum arms (Ivanescu et al.'s lumped curvature model).
+
+Every function takes a scenario as a dict (the scenario schema, as `scenario()` returns
+it), a TOML or JSON string, a path (`str` or `os.PathLike`) or a built-in name (see
+`scenarios()`). Bad input raises `ValueError` with the one line the `flexarm` CLI prints,
+naming the key. Long computations release the GIL; Ctrl-C raises `KeyboardInterrupt`.
+"""
+
+import os
+from typing import Any, Dict, List, Tuple, Union
+
+import numpy as np
+import numpy.typing as npt
+
+__version__: str
+
+Scenario = Union[Dict[str, Any], str, os.PathLike]
+"""A scenario: dict, TOML/JSON text, path, or built-in name."""
+
+Grid = Tuple[float, float, int]
+"""`(min, max, steps)`: `steps` evenly spaced values from `min` to `max`, ends included."""
+
+class Trajectory:
+    """Sampled output of a run (`n` samples, `N` segments)."""
+
+    t: npt.NDArray[np.float64]
+    """Sample times, shape `(n,)`."""
+    kappa: npt.NDArray[np.float64]
+    """Curvatures, shape `(n, N, 2)`; the last axis is `(kappa_theta, kappa_q)` (eq. 6)."""
+    dkappa: npt.NDArray[np.float64]
+    """Curvature rates, shape `(n, N, 2)`."""
+    tau: npt.NDArray[np.float64]
+    """Cable torques applied at each sample, shape `(n, N, 2)`."""
+    tip: npt.NDArray[np.float64]
+    """Tip position `(x, y, z)` of the backbone (eq. 1), shape `(n, 3)`."""
+    stats: Dict[str, int]
+    """The integrator's work: `rhs_evals`, `accepted_steps`, `rejected_steps`,
+    `jacobian_evals`, `lu_decompositions`, `newton_iterations`."""
+    def __len__(self) -> int: ...
+
+class DivergedError(RuntimeError):
+    """A run that failed part-way (non-finite state, step-size underflow, step limit)."""
+
+    t: float
+    """The time of failure."""
+    trajectory: Trajectory
+    """The samples recorded before the failure."""
+
+def simulate(scenario: Scenario) -> Trajectory:
+    """Run a scenario, as `flexarm simulate` does.
+
+    Raises `ValueError` for bad input and `DivergedError` when the run fails part-way.
+    """
+
+def certify(scenario: Scenario) -> Dict[str, Any]:
+    """Check the scenario's gains against its uncertainty bound, as `flexarm certify --json`.
+
+    Returns the CLI's document: `printed` (conditions (16)-(18) as printed, never sound),
+    `corrected` and `tight` (`certified`, `rate`, `p`, `failure`), `k1`, `k2`, `bound`.
+    """
+
+def gain_map(scenario: Scenario, *, k1: Grid, k2: Grid) -> Dict[str, npt.NDArray[Any]]:
+    """Run the three checks over a `(k1, k2)` grid, as `flexarm gain-map`.
+
+    Returns `k1` `(a,)`, `k2` `(b,)`, the certified masks `printed`, `corrected`, `tight`
+    `(a, b)` (bool) and the rates `printed_claimed_rate`, `corrected_rate`, `tight_rate`
+    (NaN where not certified) and `best_rate` (0 where nothing certifies), `(a, b)`.
+    """
+
+def scenario(spec: Scenario) -> Dict[str, Any]:
+    """A scenario as a dict of the scenario schema: a built-in by name, or any scenario
+    `simulate` accepts, read and normalised (defaults filled in)."""
+
+def to_toml(spec: Scenario) -> str:
+    """A scenario as TOML text (what `flexarm scenario NAME` prints)."""
+
+def scenarios() -> List[str]:
+    """The names of the built-in scenarios."""

@@ -1,0 +1,372 @@
+//! Python bindings of flexarm: the CLI's contracts (`simulate`, `certify --json`,
+//! `gain-map`, `scenario`, `scenarios`) as functions returning numpy arrays and dicts.
+//!
+//! Every function takes a scenario as a dict (the scenario schema), a TOML or JSON string,
+//! a path (`str` or `os.PathLike`) or a built-in name, exactly as the CLI takes a file or a
+//! name. Bad input raises `ValueError` with the one line the CLI prints (without its
+//! `flexarm: error: ` prefix), naming the key. Long computations run on a worker thread
+//! with the GIL released; the calling thread wakes every few milliseconds to let Python
+//! handle signals, so Ctrl-C raises `KeyboardInterrupt` at once.
+
+use std::path::PathBuf;
+use std::sync::mpsc::{RecvTimeoutError, channel};
+use std::time::Duration;
+
+use flexarm::Error;
+use flexarm::kinematics::Backbone;
+use flexarm::model::Arm;
+use flexarm::report::CertifyReport;
+use flexarm::scenario::{Format, ParseError, RunError, Scenario, ScenarioError, toml_line_of};
+use flexarm::stability::{Certifier, GainMap, gain_grid};
+use numpy::ndarray::{Array1, Array2, Array3};
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3};
+use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyString};
+
+pyo3::create_exception!(
+    flexarm,
+    DivergedError,
+    pyo3::exceptions::PyRuntimeError,
+    "A run that failed part-way. `.t` is the time of failure, `.trajectory` the samples recorded before it."
+);
+
+/// A scenario and where it came from (for messages), with its text when read from one.
+struct Loaded {
+    scenario: Scenario,
+    origin: String,
+    text: Option<(String, Format)>,
+}
+
+impl Loaded {
+    /// `origin: key (line N): message`, the CLI's line for a validation error.
+    fn invalid(&self, e: &ScenarioError) -> PyErr {
+        let line = match &self.text {
+            Some((text, Format::Toml)) => toml_line_of(text, &e.key).map(|l| format!(" (line {l})")),
+            _ => None,
+        };
+        PyValueError::new_err(format!("{}: {}{}: {}", self.origin, e.key, line.unwrap_or_default(), e.message))
+    }
+
+    /// `origin: message` for an error that is not about one key.
+    fn failed(&self, e: impl std::fmt::Display) -> PyErr {
+        PyValueError::new_err(format!("{}: {e}", self.origin))
+    }
+}
+
+fn parse(text: String, format: Format, origin: String) -> PyResult<Loaded> {
+    let scenario = Scenario::parse(&text, format).map_err(|e| PyValueError::new_err(format!("{origin}: {e}")))?;
+    Ok(Loaded { scenario, origin, text: Some((text, format)) })
+}
+
+/// A dict, through its JSON text: errors name the key, but not a line of a text the
+/// caller never saw.
+fn parse_dict(dict: &Bound<'_, PyAny>) -> PyResult<Loaded> {
+    let text: String = dict.py().import("json")?.call_method1("dumps", (dict,))?.extract()?;
+    let origin = "<dict>";
+    let scenario = Scenario::parse(&text, Format::Json)
+        .map_err(|e| PyValueError::new_err(format!("{origin}: {}", ParseError { line: None, ..e })))?;
+    Ok(Loaded { scenario, origin: origin.to_owned(), text: None })
+}
+
+/// Reads `spec`: a dict, a built-in name, TOML/JSON text, or a path.
+fn load(spec: &Bound<'_, PyAny>) -> PyResult<Loaded> {
+    if spec.is_instance_of::<PyDict>() {
+        return parse_dict(spec);
+    }
+    if spec.is_instance_of::<PyString>() {
+        let s: String = spec.extract()?;
+        let s = s.as_str();
+        if let Some(scenario) = Scenario::built_in(s) {
+            return Ok(Loaded { scenario, origin: format!("built-in `{s}`"), text: None });
+        }
+        // A scenario text has a key (`=` in TOML, `{` in JSON); a name or a path has none.
+        if s.contains(['=', '{', '\n']) {
+            return parse(s.to_owned(), Format::detect(None, s), "<string>".to_owned());
+        }
+        let path = std::path::Path::new(s);
+        if !path.exists() && !s.contains(['.', '/', '\\']) {
+            return Err(PyValueError::new_err(format!(
+                "{s}: no such built-in scenario or file (built-ins: {})",
+                Scenario::BUILT_IN.join(", ")
+            )));
+        }
+        return read_file(path.to_owned());
+    }
+    if let Ok(path) = spec.extract::<PathBuf>() {
+        return read_file(path);
+    }
+    Err(PyTypeError::new_err(format!(
+        "a scenario is a dict, a TOML/JSON string, a path or a built-in name, not {}",
+        spec.get_type().name()?
+    )))
+}
+
+fn read_file(path: PathBuf) -> PyResult<Loaded> {
+    let origin = path.display().to_string();
+    let text =
+        std::fs::read_to_string(&path).map_err(|e| PyValueError::new_err(format!("{origin}: cannot read: {e}")))?;
+    let format = Format::detect(Some(&path), &text);
+    parse(text, format, origin)
+}
+
+/// Runs `work` on a worker thread with the GIL released, waking every 20 ms to let Python
+/// run its signal handlers: Ctrl-C raises `KeyboardInterrupt` without waiting for the work.
+/// The interrupted worker is left to finish on its own (its result is discarded).
+fn interruptible<T: Send + 'static>(py: Python<'_>, work: impl FnOnce() -> T + Send + 'static) -> PyResult<T> {
+    let (tx, mut rx) = channel();
+    std::thread::spawn(move || {
+        // The receiver is gone only after an interrupt; nobody wants the result then.
+        let _ = tx.send(work());
+    });
+    loop {
+        // The receiver moves into the GIL-free closure and back (it is `Send`, not `Sync`).
+        let (back, waited) = py.detach(move || {
+            let waited = rx.recv_timeout(Duration::from_millis(20));
+            (rx, waited)
+        });
+        rx = back;
+        match waited {
+            Ok(result) => return Ok(result),
+            Err(RecvTimeoutError::Timeout) => py.check_signals()?,
+            Err(RecvTimeoutError::Disconnected) => {
+                return Err(PyRuntimeError::new_err("flexarm: the computation panicked (a bug; please report it)"));
+            }
+        }
+    }
+}
+
+/// Sampled output of a run, as numpy arrays (`n` samples, `N` segments; the last axis of
+/// `kappa`, `dkappa` and `tau` is `(θ, q)`).
+#[pyclass(frozen, module = "flexarm")]
+struct Trajectory {
+    /// Sample times, shape `(n,)`.
+    #[pyo3(get)]
+    t: Py<PyArray1<f64>>,
+    /// Curvatures `κ`, shape `(n, N, 2)`.
+    #[pyo3(get)]
+    kappa: Py<PyArray3<f64>>,
+    /// Curvature rates `κ̇`, shape `(n, N, 2)`.
+    #[pyo3(get)]
+    dkappa: Py<PyArray3<f64>>,
+    /// Cable torques `τ`, shape `(n, N, 2)`.
+    #[pyo3(get)]
+    tau: Py<PyArray3<f64>>,
+    /// Tip position `(x, y, z)` of the backbone (eq. 1), shape `(n, 3)`.
+    #[pyo3(get)]
+    tip: Py<PyArray2<f64>>,
+    /// The integrator's work counters.
+    #[pyo3(get)]
+    stats: Py<PyDict>,
+    /// Number of samples `n`.
+    samples: usize,
+    /// Number of segments `N`.
+    segments: usize,
+    /// The last sample time.
+    t_end: f64,
+}
+
+#[pymethods]
+impl Trajectory {
+    fn __len__(&self) -> usize {
+        self.samples
+    }
+
+    fn __repr__(&self) -> String {
+        format!("Trajectory(n={}, segments={}, t_end={})", self.samples, self.segments, self.t_end)
+    }
+}
+
+impl Trajectory {
+    fn new(py: Python<'_>, arm: &Arm, run: &flexarm::Trajectory) -> PyResult<Self> {
+        let (n, segs) = (run.len(), run.n_segments());
+        let mut kappa = Vec::with_capacity(n * 2 * segs);
+        let mut dkappa = Vec::with_capacity(n * 2 * segs);
+        let mut tau = Vec::with_capacity(n * 2 * segs);
+        let mut tip = Vec::with_capacity(n * 3);
+        for k in 0..n {
+            let state = run.state(k);
+            kappa.extend_from_slice(&state[..2 * segs]);
+            dkappa.extend_from_slice(&state[2 * segs..]);
+            tau.extend_from_slice(run.torques(k));
+            // Recorded samples are finite, so the backbone exists; NaN marks the impossible
+            // case, as in the CLI's CSV.
+            match Backbone::from_flat(arm, &state[..2 * segs]) {
+                Ok(b) => {
+                    let p = b.tip().position;
+                    tip.extend_from_slice(&[p.x, p.y, p.z]);
+                }
+                Err(_) => tip.extend_from_slice(&[f64::NAN; 3]),
+            }
+        }
+        let cube = |v: Vec<f64>| -> PyResult<Py<PyArray3<f64>>> {
+            let a = Array3::from_shape_vec((n, segs, 2), v).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+            Ok(a.into_pyarray(py).unbind())
+        };
+        let s = run.stats();
+        let stats = PyDict::new(py);
+        stats.set_item("rhs_evals", s.rhs_evals)?;
+        stats.set_item("accepted_steps", s.accepted_steps)?;
+        stats.set_item("rejected_steps", s.rejected_steps)?;
+        stats.set_item("jacobian_evals", s.jacobian_evals)?;
+        stats.set_item("lu_decompositions", s.lu_decompositions)?;
+        stats.set_item("newton_iterations", s.newton_iterations)?;
+        Ok(Trajectory {
+            t: Array1::from(run.times().to_vec()).into_pyarray(py).unbind(),
+            kappa: cube(kappa)?,
+            dkappa: cube(dkappa)?,
+            tau: cube(tau)?,
+            tip: Array2::from_shape_vec((n, 3), tip)
+                .map_err(|e| PyRuntimeError::new_err(e.to_string()))?
+                .into_pyarray(py)
+                .unbind(),
+            stats: stats.unbind(),
+            samples: n,
+            segments: segs,
+            t_end: run.times().last().copied().unwrap_or(f64::NAN),
+        })
+    }
+}
+
+/// Runs a scenario (as `flexarm simulate`) and returns its `Trajectory`.
+///
+/// Raises `ValueError` for bad input (naming the key) and `DivergedError` when the run
+/// fails part-way; the error's `.trajectory` holds the samples up to then.
+#[pyfunction]
+fn simulate(py: Python<'_>, scenario: &Bound<'_, PyAny>) -> PyResult<Trajectory> {
+    let loaded = load(scenario)?;
+    let arm = loaded.scenario.prepare().map_err(|e| loaded.invalid(&e))?.arm;
+    let to_run = loaded.scenario.clone();
+    match interruptible(py, move || to_run.run())? {
+        Ok(run) => Trajectory::new(py, &arm, &run),
+        Err(RunError::Invalid(e)) => Err(loaded.invalid(&e)),
+        Err(RunError::Failed(Error::Diverged { source, trajectory })) => {
+            let reached = trajectory.times().last().copied().unwrap_or(0.0);
+            let message = format!(
+                "{}: the run diverged at t = {}: {}; the trajectory holds the {} samples up to t = {reached}",
+                loaded.origin,
+                source.t,
+                source.kind,
+                trajectory.len()
+            );
+            let err = DivergedError::new_err(message);
+            let value = err.value(py);
+            value.setattr("t", source.t)?;
+            value.setattr("trajectory", Trajectory::new(py, &arm, &trajectory)?)?;
+            Err(err)
+        }
+        Err(RunError::Failed(other)) => Err(loaded.failed(other)),
+    }
+}
+
+/// The certifier of a scenario: its arm, gains and uncertainty bound.
+fn certifier(loaded: &Loaded) -> PyResult<(Certifier, flexarm::scenario::Prepared)> {
+    let prepared = loaded.scenario.prepare().map_err(|e| loaded.invalid(&e))?;
+    let c = &loaded.scenario.controller;
+    let certifier =
+        Certifier::with_bound(&prepared.arm, c.k1, c.k2, prepared.uncertainty).map_err(|e| loaded.failed(e))?;
+    Ok((certifier, prepared))
+}
+
+/// Checks the scenario's gains (as `flexarm certify --json`) and returns the same document
+/// as a dict: `printed`, `corrected`, `tight`, `k1`, `k2`, `bound`.
+#[pyfunction]
+fn certify<'py>(py: Python<'py>, scenario: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+    let loaded = load(scenario)?;
+    let (certifier, _) = certifier(&loaded)?;
+    let checks = interruptible(py, {
+        let certifier = certifier.clone();
+        move || certifier.all()
+    })?
+    .map_err(|e| loaded.failed(e))?;
+    let json = CertifyReport::new(&certifier, &checks).to_json();
+    py.import("json")?.call_method1("loads", (json,))
+}
+
+/// `(min, max, steps)` → the grid the CLI's `MIN:MAX:STEPS` gives; errors name the keyword.
+fn grid(name: &str, spec: (f64, f64, usize)) -> PyResult<Vec<f64>> {
+    gain_grid(spec.0, spec.1, spec.2).map_err(|e| PyValueError::new_err(format!("`{name}` = {spec:?}: {e}")))
+}
+
+/// Runs the three checks over a gain grid (as `flexarm gain-map`). `k1` and `k2` are
+/// `(min, max, steps)`: `steps` values from `min` to `max`, ends included.
+///
+/// Returns a dict of numpy arrays: `k1` (a,), `k2` (b,), and over the grid (a, b) the masks
+/// `printed`, `corrected`, `tight` (certified) and the rates `printed_claimed_rate`,
+/// `corrected_rate`, `tight_rate` (NaN where not certified), `best_rate` (0 where nothing
+/// certifies).
+#[pyfunction]
+#[pyo3(signature = (scenario, *, k1, k2))]
+fn gain_map<'py>(
+    py: Python<'py>,
+    scenario: &Bound<'py, PyAny>,
+    k1: (f64, f64, usize),
+    k2: (f64, f64, usize),
+) -> PyResult<Bound<'py, PyDict>> {
+    let loaded = load(scenario)?;
+    let (k1, k2) = (grid("k1", k1)?, grid("k2", k2)?);
+    let (certifier, prepared) = certifier(&loaded)?;
+    let (arm, bound) = (prepared.arm, certifier.bound());
+    let (rows, cols) = (k1.len(), k2.len());
+    let map = interruptible(py, {
+        let (k1, k2) = (k1.clone(), k2.clone());
+        move || GainMap::compute(&arm, bound, &k1, &k2)
+    })?
+    .map_err(|e| loaded.failed(e))?;
+    let out = PyDict::new(py);
+    let plane = |v: Vec<f64>| Array2::from_shape_vec((rows, cols), v).map(|a| a.into_pyarray(py));
+    let mask = |v: Vec<bool>| Array2::from_shape_vec((rows, cols), v).map(|a| a.into_pyarray(py));
+    let shape_err = |e: numpy::ndarray::ShapeError| PyRuntimeError::new_err(e.to_string());
+    let p = &map.points;
+    let rate =
+        |f: fn(&flexarm::stability::GainPoint) -> Option<f64>| p.iter().map(|q| f(q).unwrap_or(f64::NAN)).collect();
+    out.set_item("k1", Array1::from(k1).into_pyarray(py))?;
+    out.set_item("k2", Array1::from(k2).into_pyarray(py))?;
+    out.set_item("printed", mask(p.iter().map(|q| q.printed).collect()).map_err(shape_err)?)?;
+    out.set_item("corrected", mask(p.iter().map(|q| q.corrected_rate.is_some()).collect()).map_err(shape_err)?)?;
+    out.set_item("tight", mask(p.iter().map(|q| q.tight_rate.is_some()).collect()).map_err(shape_err)?)?;
+    out.set_item(
+        "printed_claimed_rate",
+        plane(p.iter().map(|q| if q.printed { q.printed_claimed_rate } else { f64::NAN }).collect())
+            .map_err(shape_err)?,
+    )?;
+    out.set_item("corrected_rate", plane(rate(|q| q.corrected_rate)).map_err(shape_err)?)?;
+    out.set_item("tight_rate", plane(rate(|q| q.tight_rate)).map_err(shape_err)?)?;
+    out.set_item("best_rate", plane(p.iter().map(|q| q.best_rate).collect()).map_err(shape_err)?)?;
+    Ok(out)
+}
+
+/// A scenario as a dict of the scenario schema: a built-in by name, or any scenario
+/// `simulate` accepts, read and normalised (every key present, defaults filled in).
+#[pyfunction]
+fn scenario<'py>(py: Python<'py>, spec: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+    let loaded = load(spec)?;
+    py.import("json")?.call_method1("loads", (loaded.scenario.to_json(),))
+}
+
+/// A scenario as TOML text (what `flexarm scenario NAME` prints): a template to edit.
+#[pyfunction]
+fn to_toml(spec: &Bound<'_, PyAny>) -> PyResult<String> {
+    Ok(load(spec)?.scenario.to_toml())
+}
+
+/// The names of the built-in scenarios.
+#[pyfunction]
+fn scenarios() -> Vec<&'static str> {
+    Scenario::BUILT_IN.to_vec()
+}
+
+/// Simulate, control and certify continuum arms (Ivanescu et al.'s lumped curvature model).
+#[pymodule(name = "flexarm")]
+fn flexarm_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(simulate, m)?)?;
+    m.add_function(wrap_pyfunction!(certify, m)?)?;
+    m.add_function(wrap_pyfunction!(gain_map, m)?)?;
+    m.add_function(wrap_pyfunction!(scenario, m)?)?;
+    m.add_function(wrap_pyfunction!(scenarios, m)?)?;
+    m.add_function(wrap_pyfunction!(to_toml, m)?)?;
+    m.add_class::<Trajectory>()?;
+    m.add("DivergedError", m.py().get_type::<DivergedError>())?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}
