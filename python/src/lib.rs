@@ -16,7 +16,7 @@ use flexarm::Error;
 use flexarm::kinematics::Backbone;
 use flexarm::model::Arm;
 use flexarm::report::CertifyReport;
-use flexarm::scenario::{Format, ParseError, RunError, Scenario, ScenarioError, toml_line_of};
+use flexarm::scenario::{Format, ParseError, RunError, Scenario, ScenarioError};
 use flexarm::stability::{Certifier, GainMap, gain_grid};
 use numpy::ndarray::{Array1, Array2, Array3};
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3};
@@ -41,10 +41,8 @@ struct Loaded {
 impl Loaded {
     /// `origin: key (line N): message`, the CLI's line for a validation error.
     fn invalid(&self, e: &ScenarioError) -> PyErr {
-        let line = match &self.text {
-            Some((text, Format::Toml)) => toml_line_of(text, &e.key).map(|l| format!(" (line {l})")),
-            _ => None,
-        };
+        let line = self.text.as_ref().and_then(|(text, format)| format.line_of(text, &e.key));
+        let line = line.map(|l| format!(" (line {l})"));
         PyValueError::new_err(format!("{}: {}{}: {}", self.origin, e.key, line.unwrap_or_default(), e.message))
     }
 

@@ -32,16 +32,7 @@ BAD = {
 }
 
 
-# JSON parse errors name no key yet (TOML ones do); the scenario reader's move to
-# serde_path_to_error names it in both.
-JSON_UNNAMED = {"wrong type"}
-
-
-def cases():
-    return [pytest.param(c, marks=pytest.mark.xfail(reason="JSON type errors name no key yet")) if c in JSON_UNNAMED else c for c in sorted(BAD)]
-
-
-@pytest.mark.parametrize("case", cases())
+@pytest.mark.parametrize("case", sorted(BAD))
 def test_bad_dict_raises_value_error_naming_the_key(case):
     scenario, key = BAD[case]
     for call in (flexarm.simulate, flexarm.certify, flexarm.scenario):
