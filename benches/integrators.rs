@@ -104,7 +104,7 @@ fn fig5(c: &mut Criterion) {
     g.bench_function("scenario-fig5-bench", |b| {
         b.iter(|| {
             let arm = scenario.prepare().expect("valid").arm;
-            let traj = scenario.run().expect("stable run");
+            let traj = scenario.run().expect("valid").completed().expect("stable run");
             let n2 = 2 * arm.n_segments();
             let tips: Vec<_> = (0..traj.len())
                 .map(|k| Backbone::from_flat(&arm, &traj.state(k)[..n2]).map(|b| b.tip().position))

@@ -8,19 +8,23 @@
 //! with the GIL released; the calling thread wakes every few milliseconds to let Python
 //! handle signals, so Ctrl-C raises `KeyboardInterrupt` at once.
 
+use std::ops::ControlFlow;
 use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{RecvTimeoutError, channel};
 use std::time::Duration;
 
-use flexarm::Error;
+use flexarm::Outcome;
 use flexarm::kinematics::Backbone;
 use flexarm::model::Arm;
+use flexarm::observe::{Observer, Sample};
 use flexarm::report::CertifyReport;
-use flexarm::scenario::{Format, ParseError, RunError, Scenario, ScenarioError};
+use flexarm::scenario::{Format, ParseError, Scenario, ScenarioError};
 use flexarm::stability::{Certifier, GainMap, gain_grid};
 use numpy::ndarray::{Array1, Array2, Array3};
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3};
-use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
+use pyo3::exceptions::{PyKeyboardInterrupt, PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyString};
 
@@ -109,13 +113,20 @@ fn read_file(path: PathBuf) -> PyResult<Loaded> {
 }
 
 /// Runs `work` on a worker thread with the GIL released, waking every 20 ms to let Python
-/// run its signal handlers: Ctrl-C raises `KeyboardInterrupt` without waiting for the work.
-/// The interrupted worker is left to finish on its own (its result is discarded).
-fn interruptible<T: Send + 'static>(py: Python<'_>, work: impl FnOnce() -> T + Send + 'static) -> PyResult<T> {
+/// run its signal handlers. When one raises (Ctrl-C: `KeyboardInterrupt`), the stop flag
+/// passed to `work` is set; work that `honours_stop` is waited for (a simulation ends at
+/// its next step), other work is left to finish on its own and its result discarded.
+fn interruptible<T: Send + 'static>(
+    py: Python<'_>,
+    honours_stop: bool,
+    work: impl FnOnce(&AtomicBool) -> T + Send + 'static,
+) -> PyResult<T> {
+    let stop = Arc::new(AtomicBool::new(false));
     let (tx, mut rx) = channel();
+    let flag = Arc::clone(&stop);
     std::thread::spawn(move || {
         // The receiver is gone only after an interrupt; nobody wants the result then.
-        let _ = tx.send(work());
+        let _ = tx.send(work(&flag));
     });
     loop {
         // The receiver moves into the GIL-free closure and back (it is `Send`, not `Sync`).
@@ -126,11 +137,30 @@ fn interruptible<T: Send + 'static>(py: Python<'_>, work: impl FnOnce() -> T + S
         rx = back;
         match waited {
             Ok(result) => return Ok(result),
-            Err(RecvTimeoutError::Timeout) => py.check_signals()?,
+            Err(RecvTimeoutError::Timeout) => {
+                if let Err(signal) = py.check_signals() {
+                    stop.store(true, Ordering::Relaxed);
+                    if honours_stop {
+                        let _ = py.detach(move || rx.recv());
+                    }
+                    return Err(signal);
+                }
+            }
             Err(RecvTimeoutError::Disconnected) => {
                 return Err(PyRuntimeError::new_err("flexarm: the computation panicked (a bug; please report it)"));
             }
         }
+    }
+}
+
+/// Ends a run at its next step once the flag is set.
+struct StopWhen<'f>(&'f AtomicBool);
+
+impl Observer for StopWhen<'_> {
+    fn on_sample(&mut self, _: &Sample<'_>) {}
+
+    fn on_step(&mut self, _t: f64) -> ControlFlow<()> {
+        if self.0.load(Ordering::Relaxed) { ControlFlow::Break(()) } else { ControlFlow::Continue(()) }
     }
 }
 
@@ -234,26 +264,31 @@ impl Trajectory {
 fn simulate(py: Python<'_>, scenario: &Bound<'_, PyAny>) -> PyResult<Trajectory> {
     let loaded = load(scenario)?;
     let arm = loaded.scenario.prepare().map_err(|e| loaded.invalid(&e))?.arm;
+    // The prepared models are not `Send`: the worker prepares its own copy.
     let to_run = loaded.scenario.clone();
-    match interruptible(py, move || to_run.run())? {
-        Ok(run) => Trajectory::new(py, &arm, &run),
-        Err(RunError::Invalid(e)) => Err(loaded.invalid(&e)),
-        Err(RunError::Failed(Error::Diverged { source, trajectory })) => {
-            let reached = trajectory.times().last().copied().unwrap_or(0.0);
+    let run =
+        interruptible(py, true, move |stop| to_run.prepare().and_then(|p| p.run_observed(&mut [&mut StopWhen(stop)])))?
+            .map_err(|e| loaded.invalid(&e))?;
+    match run.outcome {
+        Outcome::Completed => Trajectory::new(py, &arm, &run.trajectory),
+        Outcome::Diverged(source) => {
+            let partial = &run.trajectory;
+            let reached = partial.times().last().copied().unwrap_or(0.0);
             let message = format!(
                 "{}: the run diverged at t = {}: {}; the trajectory holds the {} samples up to t = {reached}",
                 loaded.origin,
                 source.t,
                 source.kind,
-                trajectory.len()
+                partial.len()
             );
             let err = DivergedError::new_err(message);
             let value = err.value(py);
             value.setattr("t", source.t)?;
-            value.setattr("trajectory", Trajectory::new(py, &arm, &trajectory)?)?;
+            value.setattr("trajectory", Trajectory::new(py, &arm, partial)?)?;
             Err(err)
         }
-        Err(RunError::Failed(other)) => Err(loaded.failed(other)),
+        // Only the stop flag ends a run early, and then `interruptible` raised already.
+        Outcome::Interrupted { t } => Err(PyKeyboardInterrupt::new_err(format!("interrupted at t = {t}"))),
     }
 }
 
@@ -272,9 +307,9 @@ fn certifier(loaded: &Loaded) -> PyResult<(Certifier, flexarm::scenario::Prepare
 fn certify<'py>(py: Python<'py>, scenario: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
     let loaded = load(scenario)?;
     let (certifier, _) = certifier(&loaded)?;
-    let checks = interruptible(py, {
+    let checks = interruptible(py, false, {
         let certifier = certifier.clone();
-        move || certifier.all()
+        move |_| certifier.all()
     })?
     .map_err(|e| loaded.failed(e))?;
     let json = CertifyReport::new(&certifier, &checks).to_json();
@@ -306,9 +341,9 @@ fn gain_map<'py>(
     let (certifier, prepared) = certifier(&loaded)?;
     let (arm, bound) = (prepared.arm, certifier.bound());
     let (rows, cols) = (k1.len(), k2.len());
-    let map = interruptible(py, {
+    let map = interruptible(py, false, {
         let (k1, k2) = (k1.clone(), k2.clone());
-        move || GainMap::compute(&arm, bound, &k1, &k2)
+        move |_| GainMap::compute(&arm, bound, &k1, &k2)
     })?
     .map_err(|e| loaded.failed(e))?;
     let out = PyDict::new(py);

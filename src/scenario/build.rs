@@ -8,6 +8,7 @@ use crate::control::{Controller, Pd, PdFeedforward, Sampled, Saturated};
 use crate::error::Error;
 use crate::integrate::{ExplicitRk, Exponential, Integrator, OdeSolversDopri5, Sdirk4, SemiImplicitEuler};
 use crate::model::{Arm, ArmState, Gravity, HModel, NoH, Segment, SineViscous, UncertaintyBound};
+use crate::observe::Observer;
 use crate::sim::{MAX_SAMPLES, Run, Simulation};
 
 /// A scenario input that is out of range: `key` is the file's key path
@@ -98,13 +99,25 @@ impl Prepared {
     /// # Errors
     /// [`ScenarioError`] for an input only the run can refuse. A run that fails part-way
     /// is not an error: see [`Run::outcome`].
-    pub fn run(mut self) -> Result<Run, ScenarioError> {
-        Simulation::new(&self.arm, &*self.h, &mut *self.controller)
+    pub fn run(self) -> Result<Run, ScenarioError> {
+        self.run_observed(&mut [])
+    }
+
+    /// Runs the prepared scenario, streaming its samples to `observers`, any of which may
+    /// stop it ([`Observer::on_step`](crate::observe::Observer::on_step)).
+    ///
+    /// # Errors
+    /// As [`Prepared::run`].
+    pub fn run_observed(mut self, observers: &mut [&mut dyn Observer]) -> Result<Run, ScenarioError> {
+        let mut sim = Simulation::new(&self.arm, &*self.h, &mut *self.controller)
             .boxed_integrator(self.integrator)
             .time_span(0.0, self.t_end)
             .output_interval(self.output_dt)
-            .initial_state(self.initial)
-            .run()
+            .initial_state(self.initial);
+        for o in observers.iter_mut() {
+            sim = sim.observe(&mut **o);
+        }
+        sim.run()
             // `prepare` checks every value the simulation checks, so this names the run as
             // a whole only if the two ever disagree.
             .map_err(|e| ScenarioError::new("t_end", e.to_string()))
