@@ -26,11 +26,12 @@
 //! | [`integrate`] | — | [`Integrator`](integrate::Integrator) trait, RK engine, SDIRK, adapter |
 //! | [`sim`] | Section V | [`Simulation`] builder and its [`Run`] |
 //! | [`trajectory`] | — | [`Trajectory`], the recorded samples |
-//! | [`csv`] | — | the trajectory CSV format of the CLI and the examples |
+//! | [`csv`] | — | the trajectory and backbone CSV formats of the CLI and the examples |
 //! | [`observe`] | — | [`Observer`](observe::Observer) hooks |
 //! | [`kinematics`] | eq. 1, Figs. 2–3 | curvatures → 3D backbone [`Backbone`](kinematics::Backbone), tip pose and frame |
 //! | [`paper`] | Sections V–VI | the paper's scenarios ([`PaperScenario`](paper::PaperScenario)), step-response metrics |
 //! | [`platform`] | Section VI | emulated rig: sensors, rate filter, ZOH, saturation, motor lag |
+//! | `plots` | Figs. 5–9 | curvature, torque, backbone and tip-path figures, SVG and PNG (feature `plots`) |
 //! | [`scenario`] | Sections V–VI | [`Scenario`](scenario::Scenario) files (TOML/JSON) and the paper's runs built in |
 //! | [`stability`] | eqs. 16–34 | printed, corrected and tight Lyapunov certificates, adversarial h, gain map |
 //! | [`report`] | eqs. 16–34 | the three checks as one serialisable document ([`CertifyReport`](report::CertifyReport)) |
@@ -87,6 +88,8 @@ pub mod montecarlo;
 pub mod observe;
 pub mod paper;
 pub mod platform;
+#[cfg(feature = "plots")]
+pub mod plots;
 pub mod report;
 pub mod scenario;
 pub mod sim;

@@ -244,6 +244,25 @@ impl Certificate {
         self.certified && self.sound
     }
 
+    /// The segment (0-based; the first of its kind when several are equal) whose own decay
+    /// rate is the certified one: the segment that limits the rate. Reported by the tight
+    /// check, which verifies every distinct segment's rate (its slack
+    /// `-lambda_max(P^-1/2 N P^-1/2) seg i` is the margin of segment `i` over the rate);
+    /// `None` for the other checks and when not certified.
+    pub fn limiting_segment(&self) -> Option<usize> {
+        if !self.certified {
+            return None;
+        }
+        self.slacks
+            .iter()
+            .filter_map(|s| {
+                let seg = s.name.strip_prefix(tight::RATE_SLACK)?.trim().parse::<usize>().ok()?;
+                Some((seg, s.value))
+            })
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|(seg, _)| seg)
+    }
+
     /// The Lyapunov matrices divided by their common largest eigenvalue, so the largest
     /// eigenvalue is one. `V` and any positive multiple certify the same rate; the tight check's raw
     /// matrices carry the arbitrary scale of its Riccati solve (often ~1e-12), which this

@@ -41,6 +41,10 @@ use crate::model::{UncertaintyBound, UncertaintyClass};
 use crate::stability::hinf::{component_peak, component_riccati, sym2_eigenvalues};
 use crate::stability::{Certificate, Certifier, Failure, Method, Multiplier, SegmentLoop, Slack, golden_section};
 
+/// Name of the slack that carries segment `i`'s margin over the certified rate, as
+/// `"{RATE_SLACK} {i}"` (read back by [`Certificate::limiting_segment`]).
+pub(crate) const RATE_SLACK: &str = "-lambda_max(P^-1/2 N P^-1/2) seg";
+
 /// Grid points of the multiplier search before golden-section refinement.
 const GRID: usize = 17;
 /// Bisection steps on σ.
@@ -366,10 +370,7 @@ impl Certifier {
         for (g, (s, p)) in loops.iter().zip(&ps).enumerate() {
             let seg = self.distinct[g];
             let (pmin, pmax) = sym2_eigenvalues(p);
-            cert.slacks.push(Slack {
-                name: format!("-lambda_max(P^-1/2 N P^-1/2) seg {seg}"),
-                value: 2.0 * (per_seg[g] - rate_sigma),
-            });
+            cert.slacks.push(Slack { name: format!("{RATE_SLACK} {seg}"), value: 2.0 * (per_seg[g] - rate_sigma) });
             cert.slacks.push(Slack { name: format!("lambda_min(P)/lambda_max(P) seg {seg}"), value: pmin / pmax });
             let peak = component_peak(s.a0(), s.a1(), s.b2(), q.0, q.1, rate_sigma) * w.s;
             cert.slacks.push(Slack { name: format!("1 - Hinf peak seg {seg}"), value: 1.0 - peak });

@@ -48,7 +48,8 @@ fn assert_bad_input(o: &Output, needles: &[&str]) {
 fn scenarios_lists_every_built_in() {
     let o = flexarm(&["scenarios"], None);
     assert!(o.status.success());
-    let names: Vec<String> = String::from_utf8(o.stdout).unwrap().lines().map(str::to_owned).collect();
+    let text = String::from_utf8(o.stdout).unwrap();
+    let names: Vec<&str> = text.lines().filter_map(|l| l.split_whitespace().next()).collect();
     for required in ["fig5", "fig5-caption", "fig6", "fig6-caption", "platform", "fig5-bench"] {
         assert!(names.iter().any(|n| n == required), "{required} missing: {names:?}");
     }
@@ -427,4 +428,200 @@ fn an_unwritable_out_path_fails_before_the_work() {
     let o = flexarm(&["simulate", path.to_str().unwrap(), "--out", kept.to_str().unwrap()], None);
     assert_bad_input(&o, &["t_end (line 2)"]);
     assert_eq!(std::fs::read_to_string(&kept).unwrap(), "old contents\n");
+}
+
+#[test]
+fn simulate_summarises_every_built_in_on_stderr_without_a_warning() {
+    for name in Scenario::BUILT_IN {
+        let o = flexarm(&["simulate", name], None);
+        let err = stderr(&o);
+        assert!(o.status.success(), "{name}: {err}");
+        assert_eq!(err.lines().count(), 1, "{name}: one paragraph: {err}");
+        let n = Scenario::built_in(name).unwrap().segments;
+        for i in 0..n {
+            assert!(err.contains(&format!("segment[{i}] settled (2%) at ")) || name == "fig5-bench", "{name}: {err}");
+            assert!(err.contains(&format!("segment[{i}] ")) && err.contains("final error"), "{name}: {err}");
+        }
+        assert!(err.contains("tip at (") && !err.contains("warning"), "{name}: {err}");
+        let quiet = flexarm(&["simulate", name, "--quiet"], None);
+        assert!(quiet.status.success() && quiet.stderr.is_empty(), "{name}: {}", stderr(&quiet));
+        assert!(quiet.stdout == o.stdout, "{name}: --quiet changes the CSV");
+    }
+    // fig5: the closed-form 2% settling time of the slowest pole is 0.98 s (tests/it/figures.rs),
+    // and the tip of the arm is the CSV's last tip.
+    let o = flexarm(&["simulate", "fig5"], None);
+    let err = stderr(&o);
+    let csv = String::from_utf8(o.stdout).unwrap();
+    let last: Vec<f64> = csv.lines().last().unwrap().split(',').map(|v| v.parse().unwrap()).collect();
+    let tip = format!("tip at ({:.4}, {:.4}, {:.4}) m.", last[13], last[14], last[15]);
+    assert!(err.contains("segment[0] settled (2%) at 0.98 s") && err.ends_with(&format!("{tip}\n")), "{err}");
+}
+
+#[test]
+fn simulate_warns_when_gravity_flips_the_default_arm_over() {
+    // h.g = 9.81 on the default arm: kappa_theta of segment 0 ends near 3.9 against -0.2.
+    let text = String::from_utf8(flexarm(&["scenario", "fig5"], None).stdout)
+        .unwrap()
+        .replace("model = \"none\"", "model = \"gravity\"\ng = 9.81");
+    let (o, _) = run_toml("gravity.toml", &text);
+    let err = stderr(&o);
+    assert!(o.status.success(), "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(err.contains("warning: segment[0] ends ") && err.contains("of the commanded step"), "{err}");
+    let csv = String::from_utf8(o.stdout).unwrap();
+    let last: Vec<f64> = csv.lines().last().unwrap().split(',').map(|v| v.parse().unwrap()).collect();
+    let (theta, q) = (last[1], last[2]);
+    let error = (theta + std::f64::consts::PI / 14.0).hypot(q + std::f64::consts::PI / 24.0);
+    assert!(error > 0.1 * (std::f64::consts::PI / 14.0).hypot(std::f64::consts::PI / 24.0), "{theta}, {q}");
+    assert!(err.contains(&format!("segment[0] ends {error:.3} 1/m")), "{err}");
+    let quiet = flexarm(&["simulate", "-", "--quiet"], Some(&text));
+    assert!(quiet.status.success() && quiet.stderr.is_empty(), "{}", stderr(&quiet));
+}
+
+#[test]
+fn a_closed_standard_output_ends_quietly_with_status_0() {
+    use std::io::Read;
+    for args in [&["simulate", "fig5", "--quiet"][..], &["gain-map", "fig5", "--k1", "0:40:200", "--k2", "0:10:200"]] {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_flexarm"))
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        // Read one line's worth, as `head -1` does, and close the pipe. The CSV is far
+        // larger than a pipe's buffer, so the tool is still writing when it closes.
+        let mut first = [0u8; 64];
+        child.stdout.take().unwrap().read_exact(&mut first).unwrap();
+        let o = child.wait_with_output().unwrap();
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(0), "{args:?}: {err}");
+        assert!(err.is_empty(), "{args:?}: {err}");
+    }
+}
+
+#[test]
+fn simulate_stats_count_the_fixed_step_work_exactly() {
+    // rk4 with dt = 1e-3 over 1 s: 1000 steps of 4 stages. Each step's first stage is the
+    // derivative at its start, evaluated once at t0 and then at the end of every step:
+    // 3 * 1000 + 1000 + 1 evaluations.
+    let text = TEMPLATE.replace("method = \"dopri5\"", "method = \"rk4\"\ndt = 1e-3");
+    let path = scratch("stats.toml", &text);
+    let o = flexarm(&["simulate", path.to_str().unwrap(), "--stats", "--quiet"], None);
+    let err = stderr(&o);
+    assert!(o.status.success(), "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(
+        err.starts_with(
+            "flexarm: rk4: 1000 steps (1000 accepted, 0 rejected), 4001 right-hand-side evaluations, wall time "
+        ),
+        "{err}"
+    );
+    assert!(err.trim_end().ends_with(" ms"), "{err}");
+    // An adaptive method reports its own (rejected steps included), with the summary after it.
+    let o = flexarm(&["simulate", "fig5", "--stats"], None);
+    let err = stderr(&o);
+    assert!(
+        err.lines().count() == 2 && err.starts_with("flexarm: dopri5: ") && err.contains("right-hand-side"),
+        "{err}"
+    );
+}
+
+#[test]
+fn simulate_backbone_writes_the_backbone_at_every_output_time() {
+    let out = std::env::temp_dir().join(format!("flexarm-cli-{}", std::process::id())).join("backbone.csv");
+    let o = flexarm(&["simulate", "platform", "--quiet", "--backbone", out.to_str().unwrap()], None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let csv = String::from_utf8(o.stdout).unwrap();
+    let text = std::fs::read_to_string(&out).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some("t,s,x,y,z"));
+    let rows: Vec<Vec<f64>> = lines.map(|l| l.split(',').map(|v| v.parse().unwrap()).collect()).collect();
+    // 401 samples of 3 segments x 8 points + the base.
+    assert_eq!(rows.len(), 401 * (3 * 8 + 1));
+    // At t = 0 the arm is straight and vertical: (0, 0, s).
+    for r in &rows[..25] {
+        assert!(r[0] == 0.0 && r[2] == 0.0 && r[3] == 0.0 && (r[4] - r[1]).abs() < 1e-15, "{r:?}");
+    }
+    // Each sample's last point is the tip column of the trajectory CSV, at the same time.
+    let traj: Vec<Vec<f64>> = csv.lines().skip(1).map(|l| l.split(',').map(|v| v.parse().unwrap()).collect()).collect();
+    for (k, sample) in traj.iter().enumerate() {
+        let tip = &rows[k * 25 + 24];
+        assert_eq!(tip[0], sample[0]);
+        assert!((tip[1] - 1.5).abs() < 1e-15);
+        let n = sample.len();
+        assert!((0..3).all(|c| (tip[2 + c] - sample[n - 3 + c]).abs() < 1e-15), "{tip:?} vs {:?}", &sample[n - 3..]);
+    }
+    // Consecutive points are never farther apart than the arc between them.
+    for w in rows.windows(2).filter(|w| w[0][0] == w[1][0]) {
+        let d = ((w[1][2] - w[0][2]).powi(2) + (w[1][3] - w[0][3]).powi(2) + (w[1][4] - w[0][4]).powi(2)).sqrt();
+        assert!(d <= w[1][1] - w[0][1] + 1e-12, "{w:?}");
+    }
+}
+
+#[test]
+fn simulate_plots_writes_the_four_figures_as_svg_and_png() {
+    let dir = std::env::temp_dir().join(format!("flexarm-cli-{}", std::process::id())).join("plots");
+    let _ = std::fs::remove_dir_all(&dir);
+    let o = flexarm(&["simulate", "fig6", "--quiet", "--plots", dir.to_str().unwrap()], None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    for stem in ["curvature", "torque", "backbone", "tip_path"] {
+        let svg = std::fs::read_to_string(dir.join(format!("{stem}.svg"))).unwrap();
+        assert!(svg.starts_with("<svg") && svg.contains("fig6") && svg.len() > 5_000, "{stem}.svg");
+        let png =
+            png::Decoder::new(std::io::BufReader::new(std::fs::File::open(dir.join(format!("{stem}.png"))).unwrap()));
+        let info = png.read_info().unwrap().info().clone();
+        assert!(info.width >= 800 && info.height >= 600, "{stem}.png: {}x{}", info.width, info.height);
+    }
+    let o = flexarm(&["simulate", "fig6", "--plots", "/proc/no-such-dir/x"], None);
+    assert_bad_input(&o, &["/proc/no-such-dir/x", "cannot create"]);
+}
+
+#[test]
+fn scenarios_describes_each_built_in_on_one_line() {
+    let o = flexarm(&["scenarios"], None);
+    let text = String::from_utf8(o.stdout).unwrap();
+    assert_eq!(text.lines().count(), Scenario::BUILT_IN.len());
+    for (line, name) in text.lines().zip(Scenario::BUILT_IN) {
+        let description = Scenario::describe_built_in(name).unwrap();
+        assert!(line.starts_with(name) && line.ends_with(description), "{line}");
+    }
+}
+
+#[test]
+fn a_tapered_arm_certifies_with_every_distinct_p_and_its_limiting_segment() {
+    // Four segments, two of them equal: three distinct P; the softest, longest segment
+    // has the slowest closed loop and limits the rate.
+    let text = "segments = 4\nt_end = 1.0\n[plant]\nstiffness = 2.0\n[[segment]]\nlength = 0.8\nstiffness = 1.0\n\
+                [[segment]]\n[[segment]]\nlength = 0.4\n[[segment]]\nlength = 0.4\n[target]\n\
+                kappa = [[-0.2, -0.1], [-0.2, -0.1], [-0.2, -0.1], [-0.2, -0.1]]\n[controller]\n\
+                law = \"pd-feedforward\"\nk1 = 20.0\nk2 = 8.0\n[uncertainty]\nclass = \"both\"\neta1 = 0.5\neta2 = 0.2\n";
+    let path = scratch("tapered.toml", text);
+    let o = flexarm(&["certify", path.to_str().unwrap()], None);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = String::from_utf8(o.stdout).unwrap();
+    assert!(out.contains("tight: certified") && out.contains(", limited by segment[0]\n"), "{out}");
+    for p in [
+        "    segment[0]: P/lambda_max = [[",
+        "    segment[1]: P/lambda_max",
+        "    segment[2], segment[3]: P/lambda_max",
+    ] {
+        assert!(out.contains(p), "`{p}` missing: {out}");
+    }
+    // The limiting segment is the one whose own loop certifies the lowest rate alone.
+    let alone = |length: &str, stiffness: &str| {
+        let one = format!(
+            "segments = 1\nt_end = 1.0\n[plant]\nlength = {length}\nstiffness = {stiffness}\n[target]\nkappa = [[-0.2, -0.1]]\n\
+             [controller]\nlaw = \"pd-feedforward\"\nk1 = 20.0\nk2 = 8.0\n[uncertainty]\nclass = \"both\"\neta1 = 0.5\neta2 = 0.2\n"
+        );
+        let o = flexarm(&["certify", "-", "--json"], Some(&one));
+        let doc: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        doc["tight"]["rate"].as_f64().unwrap()
+    };
+    let rates = [alone("0.8", "1.0"), alone("0.5", "2.0"), alone("0.4", "2.0")];
+    assert!(rates[0] < rates[1] && rates[0] < rates[2], "{rates:?}");
+    // JSON keeps its shape.
+    let o = flexarm(&["certify", path.to_str().unwrap(), "--json"], None);
+    let doc: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(doc["tight"]["rate"].as_f64().unwrap() <= rates[0] * (1.0 + 1e-6), "{}", doc["tight"]["rate"]);
 }

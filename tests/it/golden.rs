@@ -41,7 +41,7 @@ fn json_contained(sub: &serde_json::Value, full: &serde_json::Value, path: &str)
 #[test]
 fn simulate_output_is_byte_identical_to_the_frozen_files() {
     for name in BUILTINS {
-        let now = flexarm(&["simulate", name]);
+        let now = flexarm(&["simulate", name, "--quiet"]);
         assert!(now == golden(&format!("simulate-{name}.csv")), "simulate {name} changed");
     }
 }

@@ -259,3 +259,137 @@ fn zero_elastic_with_feedforward_is_blamed_on_plant_elastic() {
     let pd = text.replace("law = \"pd-feedforward\"\nfeedforward = \"model\"", "law = \"pd\"");
     assert!(parse_toml(&pd).prepare().is_ok());
 }
+
+/// A tapered arm: each segment shorter, stiffer per length and lighter than the one below.
+const TAPERED: &str = r#"
+segments = 4
+t_end = 4.0
+[plant]
+inertia = 0.05
+stiffness = 2.0
+length = 0.5
+[[segment]]
+length = 0.6
+inertia = 0.08
+[[segment]]
+length = 0.5
+[[segment]]
+length = 0.4
+inertia = 0.03
+stiffness = 1.6
+[[segment]]
+length = 0.3
+inertia = 0.02
+stiffness = 1.2
+damping = 0.3
+[target]
+kappa = [[-0.2, -0.1], [-0.3, 0.1], [0.2, 0.2], [0.4, -0.3]]
+[controller]
+law = "pd-feedforward"
+k1 = 20.0
+k2 = 8.0
+"#;
+
+#[test]
+fn a_tapered_arm_in_toml_runs_bit_for_bit_as_the_same_arm_built_in_rust() {
+    use flexarm::control::PdFeedforward;
+    use flexarm::integrate::ExplicitRk;
+    use flexarm::model::{Arm, NoH, Segment, SegmentParams};
+    use flexarm::sim::Simulation;
+    use nalgebra::Vector2;
+
+    let from_file = parse_toml(TAPERED).run().unwrap().completed().unwrap();
+    let base = SegmentParams::default();
+    let params = [
+        SegmentParams { length: 0.6, inertia_density: 0.08, ..base },
+        SegmentParams { length: 0.5, ..base },
+        SegmentParams { length: 0.4, inertia_density: 0.03, stiffness: 1.6, ..base },
+        SegmentParams { length: 0.3, inertia_density: 0.02, stiffness: 1.2, damping: 0.3, ..base },
+    ];
+    let arm = Arm::new(params.iter().map(|p| Segment::new(*p).unwrap()).collect()).unwrap();
+    assert!(!arm.is_uniform());
+    let target = [Vector2::new(-0.2, -0.1), Vector2::new(-0.3, 0.1), Vector2::new(0.2, 0.2), Vector2::new(0.4, -0.3)];
+    let mut law = PdFeedforward::new(&arm, 20.0, 8.0, &target, &NoH).unwrap();
+    let in_rust = Simulation::new(&arm, &NoH, &mut law)
+        .integrator(ExplicitRk::dopri5(1e-8, 1e-10).unwrap())
+        .time_span(0.0, 4.0)
+        .output_interval(0.01)
+        .run()
+        .unwrap()
+        .completed()
+        .unwrap();
+    assert_eq!(from_file.len(), 401);
+    assert_eq!(from_file.times(), in_rust.times());
+    for k in 0..from_file.len() {
+        let (a, b) = (from_file.state(k), in_rust.state(k));
+        assert!(a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits()), "sample {k} differs");
+        assert_eq!(from_file.torques(k), in_rust.torques(k));
+    }
+}
+
+#[test]
+fn segment_tables_override_the_plant_per_segment_and_name_their_keys() {
+    let s = parse_toml(TAPERED);
+    assert_eq!(s.segment.len(), 4);
+    let arm = s.prepare().unwrap().arm;
+    let lengths: Vec<f64> = arm.segments().iter().map(|g| g.length()).collect();
+    assert_eq!(lengths, [0.6, 0.5, 0.4, 0.3]);
+    // Keys the tables leave out keep [plant]'s value.
+    assert_eq!(arm.segments()[1].inertia_density(), 0.05);
+    assert_eq!(arm.segments()[3].elastic(), 0.8);
+    // Fewer tables than segments: the rest keep [plant].
+    let three = TAPERED.replacen("segments = 4", "segments = 5", 1).replace(
+        "[[-0.2, -0.1], [-0.3, 0.1], [0.2, 0.2], [0.4, -0.3]]",
+        "[[-0.2, -0.1], [-0.3, 0.1], [0.2, 0.2], [0.4, -0.3], [0.0, 0.0]]",
+    );
+    assert_eq!(parse_toml(&three).prepare().unwrap().arm.segments()[4].length(), 0.5);
+    // Bad values name the table by its 0-based index, and the line.
+    let bad =
+        TAPERED.replacen("length = 0.5\n[[segment]]\nlength = 0.4", "length = -0.5\n[[segment]]\nlength = 0.4", 1);
+    let err = parse_toml(&bad).prepare().unwrap_err();
+    assert_eq!(err.key, "segment[1].length", "{err}");
+    assert_eq!(Format::Toml.line_of(&bad, &err.key), Some(12));
+    let bad = TAPERED.replacen("inertia = 0.03", "inertia = 0.0", 1);
+    assert_eq!(parse_toml(&bad).prepare().unwrap_err().key, "segment[2].inertia");
+    let bad = TAPERED.replacen("damping = 0.3", "elastic = 0.0", 1);
+    assert_eq!(parse_toml(&bad).prepare().unwrap_err().key, "segment[3].elastic");
+    // A bad [plant] value inherited by a table is the [plant] key's fault.
+    let bad = TAPERED.replacen("stiffness = 2.0", "stiffness = -2.0", 1);
+    assert_eq!(parse_toml(&bad).prepare().unwrap_err().key, "plant.stiffness");
+    // More tables than segments; an unknown key; a wrong type: each names its key.
+    let err = parse_toml(&TAPERED.replacen("segments = 4", "segments = 3", 1)).prepare().unwrap_err();
+    assert_eq!(err.key, "segment", "{err}");
+    assert!(err.message.contains("4 tables") && err.message.contains("segments = 3"), "{err}");
+    let err = Scenario::parse(&TAPERED.replacen("damping = 0.3", "dampng = 0.3", 1), Format::Toml).unwrap_err();
+    assert_eq!((err.key.as_deref(), err.line), (Some("segment[3].dampng"), Some(21)), "{err}");
+    let err = Scenario::parse(&TAPERED.replacen("length = 0.4", "length = \"short\"", 1), Format::Toml).unwrap_err();
+    assert_eq!((err.key.as_deref(), err.line), (Some("segment[2].length"), Some(14)), "{err}");
+    // The same in JSON, and a round trip keeps the tables.
+    let json = s.to_json();
+    assert_eq!(Scenario::parse(&json, Format::Json).unwrap(), s);
+    assert_eq!(parse_toml(&s.to_toml()), s);
+    let err = Scenario::parse(&json.replacen("\"length\": 0.4", "\"length\": \"short\"", 1), Format::Json).unwrap_err();
+    assert_eq!(err.key.as_deref(), Some("segment[2].length"), "{err}");
+}
+
+#[test]
+fn templates_show_only_the_keys_the_method_uses_in_readable_numbers() {
+    let mut s = Scenario::built_in("fig5").unwrap();
+    let adaptive = s.to_toml();
+    assert!(adaptive.contains("rtol = 1e-8\n") && adaptive.contains("atol = 1e-10\n"), "{adaptive}");
+    assert!(!adaptive.contains("0.00000001") && !adaptive.contains("\ndt ="), "{adaptive}");
+    assert!(adaptive.contains("k1 = 20.0\n") && adaptive.contains("output_dt = 0.01\n"), "{adaptive}");
+    s.integrator.method = flexarm::scenario::IntegratorKind::Rk4;
+    s.integrator.dt = 2.5e-5;
+    let fixed = s.to_toml();
+    assert!(fixed.contains("dt = 2.5e-5\n") && !fixed.contains("rtol"), "{fixed}");
+    assert_eq!(parse_toml(&fixed), s);
+    // Readable numbers read back bit for bit, large and small.
+    s.controller.k1 = 1.234e17;
+    s.t_end = 12345.678;
+    s.target.kappa[0][0] = -3.3e-7;
+    assert_eq!(parse_toml(&s.to_toml()), s);
+    for name in Scenario::BUILT_IN {
+        assert!(Scenario::describe_built_in(name).is_some_and(|d| !d.is_empty() && !d.contains('\n')), "{name}");
+    }
+}

@@ -1,0 +1,205 @@
+//! `flexarm`: run scenarios, check gains and write CSVs without writing Rust.
+//!
+//! Exit status: 0 on success (also when standard output is closed early, as by `| head`),
+//! 2 for bad input (one line on stderr naming the file, the key and, for TOML, the line),
+//! 3 when a run diverges (the CSV up to that time is written).
+
+mod certify;
+mod gain_map;
+mod simulate;
+
+use std::io::{Read, Write};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use clap::error::ErrorKind;
+use clap::{CommandFactory, Parser, Subcommand};
+use flexarm::scenario::{Format, Scenario};
+
+use crate::gain_map::{GainGrid, parse_grid};
+
+#[derive(Parser)]
+#[command(name = "flexarm", version, about = "Simulate and certify continuum arms (Ivanescu et al.)")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a scenario and write its trajectory as CSV.
+    Simulate {
+        /// A built-in name (see `scenarios`), a .toml/.json file, or - for standard input.
+        scenario: String,
+        /// Write the CSV here instead of standard output.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Do not print the summary of the run on standard error.
+        #[arg(long)]
+        quiet: bool,
+        /// Print the integrator's steps, right-hand-side evaluations and the wall time on
+        /// standard error.
+        #[arg(long)]
+        stats: bool,
+        /// Write the curvature, torque, backbone and tip-path figures (SVG and PNG) into
+        /// this folder (created if missing).
+        #[arg(long, value_name = "DIR")]
+        plots: Option<PathBuf>,
+        /// Write the backbone points at every output time as CSV (`t,s,x,y,z`) to this file.
+        #[arg(long, value_name = "FILE")]
+        backbone: Option<PathBuf>,
+    },
+    /// Check the scenario's gains against its uncertainty bound: the paper's printed
+    /// conditions (16)-(18), the corrected conditions and the tight certificate.
+    Certify {
+        /// A built-in name, a .toml/.json file, or - for standard input.
+        scenario: String,
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Run the three checks over a grid of gains.
+    GainMap {
+        /// A built-in name, a .toml/.json file, or - for standard input.
+        scenario: String,
+        /// k1 grid as MIN:MAX:STEPS (STEPS values, ends included).
+        #[arg(long, value_parser = parse_grid)]
+        k1: GainGrid,
+        /// k2 grid as MIN:MAX:STEPS.
+        #[arg(long, value_parser = parse_grid)]
+        k2: GainGrid,
+        /// Write here (.json for JSON, anything else CSV) instead of CSV on standard output.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// List the built-in scenarios, one line each.
+    Scenarios,
+    /// Print a built-in scenario as TOML: a template to edit.
+    Scenario {
+        /// The built-in's name.
+        name: String,
+    },
+}
+
+/// Why the tool stops: the exit status and the one line for stderr.
+pub(crate) struct Failure {
+    status: u8,
+    message: String,
+}
+
+pub(crate) fn bad(message: impl Into<String>) -> Failure {
+    Failure { status: 2, message: message.into() }
+}
+
+/// A scenario and where it came from (for messages), with its text when read from one.
+pub(crate) struct Loaded {
+    pub(crate) scenario: Scenario,
+    pub(crate) origin: String,
+    text: Option<(String, Format)>,
+}
+
+pub(crate) fn load(spec: &str) -> Result<Loaded, Failure> {
+    if let Some(scenario) = Scenario::built_in(spec) {
+        return Ok(Loaded { scenario, origin: format!("built-in `{spec}`"), text: None });
+    }
+    let (origin, text, path) = if spec == "-" {
+        let mut text = String::new();
+        std::io::stdin().read_to_string(&mut text).map_err(|e| bad(format!("<stdin>: cannot read: {e}")))?;
+        ("<stdin>".to_owned(), text, None)
+    } else {
+        let path = Path::new(spec);
+        if !path.exists() && !spec.contains(['.', '/', '\\']) {
+            return Err(bad(format!(
+                "{spec}: no such built-in scenario or file (built-ins: {})",
+                Scenario::BUILT_IN.join(", ")
+            )));
+        }
+        let text = std::fs::read_to_string(path).map_err(|e| bad(format!("{spec}: cannot read: {e}")))?;
+        (spec.to_owned(), text, Some(path))
+    };
+    let format = Format::detect(path, &text);
+    let scenario = Scenario::parse(&text, format).map_err(|e| bad(format!("{origin}: {e}")))?;
+    Ok(Loaded { scenario, origin, text: Some((text, format)) })
+}
+
+impl Loaded {
+    /// `origin: key (line N): message` for a validation error.
+    pub(crate) fn invalid(&self, key: &str, message: &str) -> Failure {
+        let line = self.text.as_ref().and_then(|(text, format)| format.line_of(text, key));
+        let line = line.map(|l| format!(" (line {l})"));
+        bad(format!("{}: {key}{}: {message}", self.origin, line.unwrap_or_default()))
+    }
+}
+
+/// Creates (truncates) an `--out` file, so an unwritable path is reported before the work.
+pub(crate) fn create(path: &Path) -> Result<std::fs::File, Failure> {
+    std::fs::File::create(path).map_err(|e| bad(format!("{}: cannot write: {e}", path.display())))
+}
+
+/// Writes to standard output through `write`. A closed standard output (the reader of a
+/// pipe has gone, as `head` does) ends the output quietly: it is not an error.
+pub(crate) fn to_stdout(write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>) -> Result<(), Failure> {
+    let mut out = std::io::stdout().lock();
+    match write(&mut out).and_then(|()| out.flush()) {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(bad(format!("<stdout>: {e}"))),
+        _ => Ok(()),
+    }
+}
+
+fn run(cli: Cli) -> Result<(), Failure> {
+    match cli.command {
+        Command::Simulate { scenario, out, quiet, stats, plots, backbone } => {
+            let outputs = simulate::Outputs { csv: out, summary: !quiet, stats, plots, backbone };
+            simulate::simulate(&scenario, &outputs)
+        }
+        Command::Certify { scenario, json } => certify::certify(&scenario, json),
+        Command::GainMap { scenario, k1, k2, out } => gain_map::gain_map(&scenario, &k1.0, &k2.0, out.as_deref()),
+        Command::Scenarios => to_stdout(|out| {
+            for name in Scenario::BUILT_IN {
+                writeln!(out, "{name:<13} {}", Scenario::describe_built_in(name).unwrap_or_default())?;
+            }
+            Ok(())
+        }),
+        Command::Scenario { name } => match Scenario::built_in(&name) {
+            Some(s) => to_stdout(|out| out.write_all(s.to_toml().as_bytes())),
+            None => {
+                Err(bad(format!("{name}: no such built-in scenario (built-ins: {})", Scenario::BUILT_IN.join(", "))))
+            }
+        },
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        // --help and --version print as usual and exit 0.
+        Err(e) if matches!(e.kind(), ErrorKind::DisplayHelp | ErrorKind::DisplayVersion) => e.exit(),
+        Err(e) => {
+            // clap's message spans several lines (usage, tips); the contract is one line:
+            // its first paragraph, joined ("... not provided:\n  <SCENARIO>" included).
+            let first = if e.kind() == ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand {
+                let names: Vec<String> = Cli::command().get_subcommands().map(|c| c.get_name().to_owned()).collect();
+                format!("a subcommand is required: {}", names.join(", "))
+            } else {
+                let rendered = e.render().to_string();
+                let paragraph: Vec<&str> = rendered
+                    .lines()
+                    .map(str::trim)
+                    .skip_while(|l| l.is_empty())
+                    .take_while(|l| !l.is_empty())
+                    .collect();
+                let first = paragraph.join(" ");
+                first.strip_prefix("error:").map_or(first.as_str(), str::trim).to_owned()
+            };
+            eprintln!("flexarm: error: {first} (see `flexarm --help`)");
+            return ExitCode::from(2);
+        }
+    };
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(Failure { status, message }) => {
+            eprintln!("flexarm: error: {message}");
+            ExitCode::from(status)
+        }
+    }
+}
