@@ -51,7 +51,7 @@ fn scenarios_lists_every_built_in() {
     let text = String::from_utf8(o.stdout).unwrap();
     let names: Vec<&str> = text.lines().filter_map(|l| l.split_whitespace().next()).collect();
     for required in ["fig5", "fig5-caption", "fig6", "fig6-caption", "platform", "fig5-bench"] {
-        assert!(names.iter().any(|n| n == required), "{required} missing: {names:?}");
+        assert!(names.contains(&required), "{required} missing: {names:?}");
     }
 }
 
