@@ -22,7 +22,7 @@
 //! | module | paper | what |
 //! |---|---|---|
 //! | [`model`] | eqs. 2–9 | [`Segment`](model::Segment), [`Arm`](model::Arm), h-models and their [`UncertaintyBound`](model::UncertaintyBound) |
-//! | [`control`] | eqs. 10–15 | [`Controller`](control::Controller), [`Pd`](control::Pd), [`PdFeedforward`](control::PdFeedforward), wrappers |
+//! | [`control`] | eqs. 10–15 | [`Controller`](control::Controller), [`Pd`](control::Pd), [`PdFeedforward`](control::PdFeedforward), [`Pid`](control::Pid), wrappers |
 //! | [`integrate`] | — | [`Integrator`](integrate::Integrator) trait, RK engine, SDIRK, adapter |
 //! | [`sim`] | Section V | [`Simulation`] builder and its [`Run`] |
 //! | [`trajectory`] | — | [`Trajectory`], the recorded samples |
@@ -30,7 +30,7 @@
 //! | [`observe`] | — | [`Observer`](observe::Observer) hooks |
 //! | [`kinematics`] | eq. 1, Figs. 2–3 | curvatures → 3D backbone [`Backbone`](kinematics::Backbone), tip pose and frame |
 //! | [`paper`] | Sections V–VI | the paper's scenarios ([`PaperScenario`](paper::PaperScenario)), step-response metrics |
-//! | [`platform`] | Section VI | emulated rig: sensors, rate filter, ZOH, saturation, motor lag |
+//! | [`platform`] | Section VI | emulated rig as a controller ([`Rig`](platform::Rig)): sensors, rate filter, ZOH, saturation, motor lag |
 //! | [`scenario`] | Sections V–VI | [`Scenario`](scenario::Scenario) files (TOML/JSON) and the paper's runs built in |
 //! | [`stability`] | eqs. 16–34 | printed, corrected and tight Lyapunov certificates, adversarial h, gain map |
 //! | [`report`] | eqs. 16–34 | the three checks as one serialisable document ([`CertifyReport`](report::CertifyReport)) |
@@ -100,7 +100,7 @@ pub use trajectory::Trajectory;
 
 /// The names most programs need, in one import.
 pub mod prelude {
-    pub use crate::control::{Controller, Pd, PdFeedforward, Sampled, Saturated};
+    pub use crate::control::{Controller, Pd, PdFeedforward, Pid, Sampled, Saturated};
     pub use crate::error::{Error, Result};
     pub use crate::integrate::{ExplicitRk, Integrator, OdeSolversDopri5, Sdirk4, SemiImplicitEuler, Tolerance};
     pub use crate::kinematics::{Backbone, Pose};

@@ -16,6 +16,9 @@ pub struct Sample<'a> {
     pub kappa: &'a [f64],
     /// Curvature rates `κ̇`.
     pub dkappa: &'a [f64],
+    /// The controller's continuous states `z` (empty for a law without states; see
+    /// [`Controller::state_dim`](crate::control::Controller::state_dim)).
+    pub controller_state: &'a [f64],
     /// Torques `τ` (for a sampled controller, the value held at `t`).
     pub torque: &'a [f64],
 }

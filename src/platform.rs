@@ -20,18 +20,23 @@
 //!    `T_m τ̇ = τ_cmd − τ` (first order), carried as extra states of the integrated system
 //!    `(κ, κ̇, τ)`; with `T_m = 0` the command is applied directly.
 //!
-//! The plant between samples is integrated with any [`Integrator`], restarted at every
-//! sample because the right-hand side jumps there. The noise comes from a seeded ChaCha8
-//! generator: a run is reproducible from its [`PlatformConfig::seed`].
+//! Steps 1–3 and the motor lag are one stateful controller, [`Rig`]: its
+//! [`Controller::sample`] runs the sensors, the rate estimate, the law and the saturation,
+//! and the motor torques are its continuous states ([`Controller::state_dim`]), the closed
+//! loop's one extension point for extra states. [`PlatformSimulation`] only configures a
+//! [`Simulation`] with it, so the rig runs through the same time loop as every other run.
+//! The noise comes from a seeded ChaCha8 generator: a run is reproducible from its
+//! [`PlatformConfig::seed`].
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::control::Controller;
-use crate::error::{Error, IntegrationError, Result, require_finite, require_non_negative, require_positive};
-use crate::integrate::{ExplicitRk, Integrator, OdeSystem};
+use crate::error::{Error, Result, require_non_negative, require_positive};
+use crate::integrate::{ExplicitRk, Integrator};
 use crate::model::{Arm, ArmState, HModel};
-use crate::sim::{Grid, Outcome, SampleClock};
+use crate::observe::Observer;
+use crate::sim::{Outcome, Simulation};
 use crate::trajectory::Trajectory;
 
 /// How the controller gets `κ̇` (step 2 of the module docs).
@@ -148,62 +153,6 @@ pub struct PlatformRun {
     pub outcome: Outcome,
 }
 
-/// The plant `I_p κ̈ + b κ̇ + EI* κ − (2/l) h = c* τ` (eq. 2) driven by motors with lag: state
-/// `(κ, κ̇, τ)` of length `6N` (or `(κ, κ̇)` of length `4N` without lag).
-struct LaggedPlant<'a> {
-    arm: &'a Arm,
-    h: &'a dyn HModel,
-    command: Vec<f64>,
-    h_buf: Vec<f64>,
-    motor_time_constant: f64,
-}
-
-impl LaggedPlant<'_> {
-    fn n2(&self) -> usize {
-        self.command.len()
-    }
-
-    fn has_lag(&self) -> bool {
-        self.motor_time_constant > 0.0
-    }
-
-    /// The torque the cables apply in state `y`.
-    fn applied<'y>(&'y self, y: &'y [f64]) -> &'y [f64] {
-        let n2 = self.n2();
-        if self.has_lag() { &y[2 * n2..3 * n2] } else { &self.command }
-    }
-}
-
-impl OdeSystem for LaggedPlant<'_> {
-    fn dim(&self) -> usize {
-        if self.has_lag() { 3 * self.n2() } else { 2 * self.n2() }
-    }
-
-    fn rhs(&mut self, _t: f64, y: &[f64], dy: &mut [f64]) {
-        let n2 = self.n2();
-        let (kappa, rest) = y.split_at(n2);
-        let dkappa = &rest[..n2];
-        self.h_buf.fill(0.0);
-        self.h.accumulate(self.arm, kappa, dkappa, &mut self.h_buf);
-        let (dpos, rest) = dy.split_at_mut(n2);
-        dpos.copy_from_slice(dkappa);
-        let (dvel, dtau) = rest.split_at_mut(n2);
-        let has_lag = self.has_lag();
-        let tau = if has_lag { &y[2 * n2..3 * n2] } else { &self.command[..] };
-        for (i, s) in self.arm.segments().iter().enumerate() {
-            for k in 2 * i..2 * i + 2 {
-                dvel[k] = s.acceleration(kappa[k], dkappa[k], self.h_buf[k], tau[k]);
-            }
-        }
-        if has_lag {
-            let inv_tm = 1.0 / self.motor_time_constant;
-            for k in 0..n2 {
-                dtau[k] = (self.command[k] - tau[k]) * inv_tm;
-            }
-        }
-    }
-}
-
 /// Sensors and rate estimator: the controller's view of the arm.
 struct Measurement {
     rng: ChaCha8Rng,
@@ -224,12 +173,12 @@ impl Measurement {
         }
     }
 
-    fn update(&mut self, config: &PlatformConfig, arm: &Arm, kappa: &[f64], dkappa: &[f64]) {
+    fn update(&mut self, config: &PlatformConfig, lengths: &[f64], kappa: &[f64], dkappa: &[f64]) {
         // Cumulative boundary angles Θ_i, Q_i, then noise and quantisation per reading.
         let (mut theta, mut q) = (0.0, 0.0);
-        for (i, s) in arm.segments().iter().enumerate() {
-            theta += s.length() * kappa[2 * i];
-            q += s.length() * kappa[2 * i + 1];
+        for (i, l) in lengths.iter().enumerate() {
+            theta += l * kappa[2 * i];
+            q += l * kappa[2 * i + 1];
             self.angles[2 * i] = theta;
             self.angles[2 * i + 1] = q;
         }
@@ -242,9 +191,9 @@ impl Measurement {
             }
         }
         let (mut prev_theta, mut prev_q) = (0.0, 0.0);
-        for (i, s) in arm.segments().iter().enumerate() {
-            self.kappa[2 * i] = (self.angles[2 * i] - prev_theta) / s.length();
-            self.kappa[2 * i + 1] = (self.angles[2 * i + 1] - prev_q) / s.length();
+        for (i, l) in lengths.iter().enumerate() {
+            self.kappa[2 * i] = (self.angles[2 * i] - prev_theta) / l;
+            self.kappa[2 * i + 1] = (self.angles[2 * i + 1] - prev_q) / l;
             prev_theta = self.angles[2 * i];
             prev_q = self.angles[2 * i + 1];
         }
@@ -270,8 +219,108 @@ impl Measurement {
     }
 }
 
+/// The emulated rig as a controller: at each sample it measures the arm (step 1), estimates
+/// the rate (step 2), evaluates the continuous law `law` on what it measured and saturates
+/// the command (step 3); the motor torques `τ` are its continuous states, following
+/// `T_m τ̇ = τ_cmd − τ` (step 4), and [`Controller::torque`] is what the motors apply.
+/// Without lag (`T_m = 0`) it has no states and applies the held command.
+///
+/// The law runs on measured values only, through its [`Controller::torque`]: a law with
+/// continuous states or its own sampling period is refused, not run as its static part.
+pub struct Rig<'a> {
+    law: &'a dyn Controller,
+    config: PlatformConfig,
+    lengths: Vec<f64>,
+    sensors: Measurement,
+    command: Vec<f64>,
+    log: Vec<ControllerSample>,
+}
+
+impl<'a> Rig<'a> {
+    /// The rig `config` running the continuous law `law` digitally on `arm`.
+    ///
+    /// # Errors
+    /// As [`PlatformConfig::validate`]; [`Error::DimensionMismatch`] if `law` does not fit
+    /// `arm`; [`Error::Unsupported`] for a law with continuous states or a sampling period.
+    pub fn new(arm: &Arm, law: &'a dyn Controller, config: PlatformConfig) -> Result<Self> {
+        config.validate()?;
+        law.check(arm)?;
+        if law.state_dim() > 0 || law.sample_period().is_some() {
+            return Err(Error::Unsupported(
+                "the rig runs a static continuous law; a law with states or a sampling period cannot run on it".into(),
+            ));
+        }
+        let n2 = 2 * arm.n_segments();
+        Ok(Rig {
+            law,
+            config,
+            lengths: arm.segments().iter().map(|s| s.length()).collect(),
+            sensors: Measurement::new(n2, config.seed),
+            command: vec![0.0; n2],
+            log: Vec::new(),
+        })
+    }
+
+    /// What the digital controller saw and did at every sample so far.
+    pub fn samples(&self) -> &[ControllerSample] {
+        &self.log
+    }
+
+    /// Takes the sample records.
+    pub fn into_samples(self) -> Vec<ControllerSample> {
+        self.log
+    }
+
+    fn has_lag(&self) -> bool {
+        self.config.motor_time_constant > 0.0
+    }
+}
+
+impl Controller for Rig<'_> {
+    fn torque(&self, _t: f64, _kappa: &[f64], _dkappa: &[f64], state: &[f64], tau: &mut [f64]) {
+        tau.copy_from_slice(if self.has_lag() { state } else { &self.command });
+    }
+
+    fn state_dim(&self) -> usize {
+        if self.has_lag() { self.command.len() } else { 0 }
+    }
+
+    fn state_derivative(&self, _t: f64, _kappa: &[f64], _dkappa: &[f64], state: &[f64], dstate: &mut [f64]) {
+        let inv_tm = 1.0 / self.config.motor_time_constant;
+        for ((d, c), tau) in dstate.iter_mut().zip(&self.command).zip(state) {
+            *d = (c - tau) * inv_tm;
+        }
+    }
+
+    fn sample_period(&self) -> Option<f64> {
+        Some(self.config.sample_period)
+    }
+
+    fn sample(&mut self, t: f64, kappa: &[f64], dkappa: &[f64], _state: &mut [f64]) {
+        self.sensors.update(&self.config, &self.lengths, kappa, dkappa);
+        self.law.torque(t, &self.sensors.kappa, &self.sensors.rate, &[], &mut self.command);
+        if let Some(limit) = self.config.torque_limit {
+            for c in self.command.iter_mut() {
+                *c = c.clamp(-limit, limit);
+            }
+        }
+        self.log.push(ControllerSample {
+            t,
+            measured: self.sensors.kappa.clone(),
+            rate_estimate: self.sensors.rate.clone(),
+            command: self.command.clone(),
+        });
+    }
+
+    fn check(&self, arm: &Arm) -> Result<()> {
+        arm.check_len("rig segments", self.lengths.len())?;
+        self.law.check(arm)
+    }
+}
+
 /// A run of the emulated platform: arm, h-model, control law, rig configuration,
-/// integrator, time span and output sampling. Mirrors [`Simulation`](crate::Simulation).
+/// integrator, time span, output sampling and observers: a [`Simulation`] of the law on a
+/// [`Rig`].
 ///
 /// Defaults: Dormand–Prince at [`Tolerance::DEFAULT`](crate::integrate::Tolerance::DEFAULT); `t ∈ [0, 10]`; output every
 /// 0.01 s; the vertical arm at rest with zero motor torque.
@@ -298,6 +347,7 @@ pub struct PlatformSimulation<'a> {
     t_end: f64,
     output_interval: f64,
     initial: Option<ArmState>,
+    observers: Vec<&'a mut dyn Observer>,
 }
 
 impl<'a> PlatformSimulation<'a> {
@@ -305,12 +355,10 @@ impl<'a> PlatformSimulation<'a> {
     /// nonlinear term `h`.
     ///
     /// # Errors
-    /// As [`PlatformConfig::validate`]; [`Error::DimensionMismatch`] if `h` or `law` do
-    /// not fit `arm`.
+    /// As [`Rig::new`]; [`Error::DimensionMismatch`] if `h` does not fit `arm`.
     pub fn new(arm: &'a Arm, h: &'a dyn HModel, law: &'a mut dyn Controller, config: PlatformConfig) -> Result<Self> {
-        config.validate()?;
+        Rig::new(arm, law, config)?;
         h.check(arm)?;
-        law.check(arm)?;
         Ok(PlatformSimulation {
             arm,
             h,
@@ -321,6 +369,7 @@ impl<'a> PlatformSimulation<'a> {
             t_end: 10.0,
             output_interval: 0.01,
             initial: None,
+            observers: Vec::new(),
         })
     }
 
@@ -349,136 +398,34 @@ impl<'a> PlatformSimulation<'a> {
         self
     }
 
+    /// Streams every sample to `observer` as well; it may stop the run
+    /// ([`Observer::on_step`]).
+    pub fn observe(mut self, observer: &'a mut dyn Observer) -> Self {
+        self.observers.push(observer);
+        self
+    }
+
     /// Runs the emulation.
     ///
     /// # Errors
-    /// [`Error::InvalidParameter`] for a bad time span, output interval or initial state;
-    /// [`Error::DimensionMismatch`] if the initial state does not fit the arm;
-    /// A run that fails part-way is not an error: see [`PlatformRun::outcome`].
+    /// As [`Simulation::run`]. A run that fails part-way is not an error: see
+    /// [`PlatformRun::outcome`].
     pub fn run(self) -> Result<PlatformRun> {
-        let PlatformSimulation { arm, h, law, config, mut integrator, t0, t_end, output_interval, initial } = self;
-        require_finite("t0", t0)?;
-        if !(t_end.is_finite() && t_end > t0) {
-            return Err(Error::invalid("t_end", t_end, format!("must be finite and > t0 = {t0}")));
+        let PlatformSimulation { arm, h, law, config, integrator, t0, t_end, output_interval, initial, observers } =
+            self;
+        let mut rig = Rig::new(arm, law, config)?;
+        let mut sim = Simulation::new(arm, h, &mut rig)
+            .boxed_integrator(integrator)
+            .time_span(t0, t_end)
+            .output_interval(output_interval);
+        if let Some(state) = initial {
+            sim = sim.initial_state(state);
         }
-        require_positive("output_interval", output_interval)?;
-        let span = t_end - t0;
-        if span / output_interval > crate::sim::MAX_SAMPLES || span / config.sample_period > crate::sim::MAX_SAMPLES {
-            return Err(Error::invalid("output_interval", output_interval, "too many samples for the time span"));
+        for o in observers {
+            sim = sim.observe(o);
         }
-        let n2 = 2 * arm.n_segments();
-        let state = initial.unwrap_or_else(|| ArmState::at_rest(arm.n_segments()));
-        if state.as_slice().len() != arm.state_dim() {
-            return Err(Error::DimensionMismatch {
-                field: "initial".into(),
-                expected: arm.state_dim(),
-                found: state.as_slice().len(),
-            });
-        }
-        if let Some(i) = state.as_slice().iter().position(|v| !v.is_finite()) {
-            return Err(Error::invalid(format!("initial[{i}]"), state.as_slice()[i], "must be finite"));
-        }
-        let mut sys = LaggedPlant {
-            arm,
-            h,
-            command: vec![0.0; n2],
-            h_buf: vec![0.0; n2],
-            motor_time_constant: config.motor_time_constant,
-        };
-        let mut y = state.into_vec();
-        y.resize(sys.dim(), 0.0);
-        let mut looped = Loop {
-            trajectory: Trajectory::empty(arm.n_segments()),
-            samples: Vec::with_capacity((span / config.sample_period).ceil() as usize + 1),
-            integrator: &mut *integrator,
-            out: Grid::new(t0, t_end, output_interval),
-            next_out: 0,
-        };
-        let outcome = looped.run(&mut sys, law, &config, &mut y, t0, t_end);
-        let stats = looped.integrator.stats();
-        let Loop { mut trajectory, samples, .. } = looped;
-        trajectory.set_stats(stats);
-        let outcome = outcome.map_or_else(Outcome::Diverged, |()| Outcome::Completed);
-        Ok(PlatformRun { trajectory, samples, outcome })
-    }
-}
-
-struct Loop<'r, 'a> {
-    trajectory: Trajectory,
-    samples: Vec<ControllerSample>,
-    integrator: &'r mut (dyn Integrator + 'a),
-    out: Grid,
-    next_out: usize,
-}
-
-impl Loop<'_, '_> {
-    /// Records every output time `≤ t_limit` reached so far.
-    fn emit_until(&mut self, sys: &LaggedPlant<'_>, t_limit: f64, buf: &mut [f64]) {
-        let n2 = sys.n2();
-        let t_now = self.integrator.t();
-        while let Some(t) = self.out.time(self.next_out) {
-            if t > t_limit || t > t_now {
-                break;
-            }
-            if t == t_now {
-                buf.copy_from_slice(self.integrator.y());
-            } else {
-                self.integrator.interpolate(t, buf);
-            }
-            self.trajectory.push(t, &buf[..n2], &buf[n2..2 * n2], sys.applied(buf));
-            self.next_out += 1;
-        }
-    }
-
-    fn run(
-        &mut self,
-        sys: &mut LaggedPlant<'_>,
-        law: &mut dyn Controller,
-        config: &PlatformConfig,
-        y: &mut [f64],
-        t0: f64,
-        t_end: f64,
-    ) -> Result<(), IntegrationError> {
-        let n2 = sys.n2();
-        let arm = sys.arm;
-        let mut sensors = Measurement::new(n2, config.seed);
-        let mut buf = vec![0.0; y.len()];
-        let clock = SampleClock::new(t0, config.sample_period, t_end);
-        let mut k = 0u64;
-        loop {
-            let t_sample = clock.instant(k);
-            sensors.update(config, arm, &y[..n2], &y[n2..2 * n2]);
-            law.torque(t_sample, &sensors.kappa, &sensors.rate, &mut sys.command);
-            if let Some(limit) = config.torque_limit {
-                for c in sys.command.iter_mut() {
-                    *c = c.clamp(-limit, limit);
-                }
-            }
-            self.samples.push(ControllerSample {
-                t: t_sample,
-                measured: sensors.kappa.clone(),
-                rate_estimate: sensors.rate.clone(),
-                command: sys.command.clone(),
-            });
-            // The command jumps at a sample: restart the integrator there.
-            self.integrator.init(sys, t_sample, y)?;
-            self.emit_until(sys, t_sample, &mut buf);
-            k += 1;
-            let t_next = clock.interval_end(k);
-            while self.integrator.t() < t_next {
-                let stop = if self.integrator.has_dense_output() {
-                    t_next
-                } else {
-                    self.out.step_end(self.next_out, t_next, clock.eps)
-                };
-                self.integrator.step(sys, stop)?;
-                self.emit_until(sys, clock.emit_limit(self.integrator.t(), t_next), &mut buf);
-            }
-            if t_next >= t_end {
-                return Ok(());
-            }
-            y.copy_from_slice(self.integrator.y());
-        }
+        let run = sim.run()?;
+        Ok(PlatformRun { trajectory: run.trajectory, samples: rig.into_samples(), outcome: run.outcome })
     }
 }
 

@@ -10,12 +10,16 @@ use crate::observe::{Observer, Sample, TrajectoryRecorder};
 use crate::trajectory::Trajectory;
 
 /// The closed loop `I_p κ̈ + b κ̇ + EI* κ − (2/l) h(κ, κ̇) = c* τ` (eq. 2) as a first-order
-/// system on the state layout of [`Arm`], with `τ` from a controller or held constant
-/// (zero-order hold between the samples of a discrete-time controller).
+/// system, with `τ` from a controller. The state is `(κ, κ̇, z)`: the layout of [`Arm`]
+/// followed by the controller's continuous states `z` (`ż` from
+/// [`Controller::state_derivative`]; none for a static law), the one way extra states
+/// enter the loop.
 pub struct ClosedLoop<'a> {
     arm: &'a Arm,
     h: &'a dyn HModel,
-    controller: Option<&'a dyn Controller>,
+    controller: Law<'a>,
+    /// `m`, the number of controller states.
+    n_states: usize,
     h_buf: Vec<f64>,
     tau: Vec<f64>,
     /// The segments whose eq. (2) the right-hand side evaluates; one entry when every
@@ -30,6 +34,22 @@ pub struct ClosedLoop<'a> {
     linear: Option<Vec<Block>>,
 }
 
+/// The controller as the closed loop holds it: shared for a continuous law, exclusive for
+/// a sampled one, which the simulation updates at every sample instant.
+enum Law<'a> {
+    Shared(&'a dyn Controller),
+    Exclusive(&'a mut dyn Controller),
+}
+
+impl Law<'_> {
+    fn get(&self) -> &dyn Controller {
+        match self {
+            Law::Shared(c) => *c,
+            Law::Exclusive(c) => &**c,
+        }
+    }
+}
+
 /// What the fused right-hand side needs besides the segment coefficients: the
 /// componentwise h and the linear control law.
 #[derive(Debug, Clone, Copy)]
@@ -42,35 +62,37 @@ impl<'a> ClosedLoop<'a> {
     /// The loop closed by the continuous-time law `controller`.
     ///
     /// # Errors
-    /// [`Error::DimensionMismatch`] if `h` or `controller` do not fit `arm`.
+    /// [`Error::DimensionMismatch`] if `h` or `controller` do not fit `arm`;
+    /// [`Error::Unsupported`] for a discrete-time law (it needs the sample clock of a
+    /// [`Simulation`]).
     pub fn new(arm: &'a Arm, h: &'a dyn HModel, controller: &'a dyn Controller) -> Result<Self> {
         h.check(arm)?;
         controller.check(arm)?;
-        Ok(Self::build(arm, h, Some(controller)))
+        if controller.sample_period().is_some() {
+            return Err(Error::Unsupported("a sampled law in a ClosedLoop: run it through a Simulation".into()));
+        }
+        Ok(Self::build(arm, h, Law::Shared(controller)))
     }
 
-    /// The plant driven by a torque held constant at `torque()` (initially zero); set it
-    /// with [`ClosedLoop::held_torque_mut`].
-    ///
-    /// # Errors
-    /// [`Error::DimensionMismatch`] if `h` does not fit `arm`.
-    pub fn with_held_torque(arm: &'a Arm, h: &'a dyn HModel) -> Result<Self> {
-        h.check(arm)?;
-        Ok(Self::build(arm, h, None))
-    }
-
-    fn build(arm: &'a Arm, h: &'a dyn HModel, controller: Option<&'a dyn Controller>) -> Self {
+    fn build(arm: &'a Arm, h: &'a dyn HModel, controller: Law<'a>) -> Self {
         let n2 = 2 * arm.n_segments();
         let coef = if arm.is_uniform() { vec![arm.segments()[0]] } else { arm.segments().to_vec() };
-        let fused = match (controller.and_then(|c| c.linear_law()), h.componentwise()) {
-            (Some(law), Some(h)) if law.target.len() == n2 && law.feedforward.is_none_or(|f| f.len() == n2) => {
-                Some(Fused { h, law })
-            }
+        let n_states = controller.get().state_dim();
+        let fused = match (&controller, h.componentwise()) {
+            (Law::Shared(c), Some(h)) if n_states == 0 => match c.linear_law() {
+                Some(law) if law.target.len() == n2 && law.feedforward.is_none_or(|f| f.len() == n2) => {
+                    Some(Fused { h, law })
+                }
+                _ => None,
+            },
             _ => None,
         };
-        let gains = match controller {
-            Some(c) => c.linear_law().map(|law| (law.k1, law.k2)),
-            None => Some((0.0, 0.0)),
+        // The linear part: the law's gains for a linear law; none (a torque held between
+        // samples) for a sampled law; unknown with controller states.
+        let gains = match &controller {
+            _ if n_states > 0 => None,
+            Law::Shared(c) => c.linear_law().map(|law| (law.k1, law.k2)),
+            Law::Exclusive(_) => Some((0.0, 0.0)),
         };
         let linear = gains.map(|(k1, k2)| coef.iter().flat_map(|s| [s.linear_block(k1, k2); 2]).collect::<Vec<_>>());
         let linear = linear.map(|mut b| {
@@ -79,20 +101,33 @@ impl<'a> ClosedLoop<'a> {
             }
             b
         });
-        ClosedLoop { arm, h, controller, h_buf: vec![0.0; n2], tau: vec![0.0; n2], coef, fused, linear }
+        ClosedLoop { arm, h, controller, n_states, h_buf: vec![0.0; n2], tau: vec![0.0; n2], coef, fused, linear }
     }
 
-    /// The held torque (only used when built with [`ClosedLoop::with_held_torque`]).
-    pub fn held_torque_mut(&mut self) -> &mut [f64] {
-        &mut self.tau
+    /// The initial state `(κ, κ̇, z)` of the loop from the arm's: the controller's states
+    /// from [`Controller::initial_state`].
+    pub fn initial_state(&self, arm_state: &ArmState) -> Vec<f64> {
+        let n2 = self.tau.len();
+        let mut y = arm_state.as_slice().to_vec();
+        y.resize(2 * n2 + self.n_states, 0.0);
+        let (x, z) = y.split_at_mut(2 * n2);
+        self.controller.get().initial_state(&x[..n2], &x[n2..], z);
+        y
     }
 
     /// The torque applied at `(t, y)`, written into `tau`.
     pub fn torque(&self, t: f64, y: &[f64], tau: &mut [f64]) {
         let n2 = self.tau.len();
-        match self.controller {
-            Some(c) => c.torque(t, &y[..n2], &y[n2..], tau),
-            None => tau.copy_from_slice(&self.tau),
+        self.controller.get().torque(t, &y[..n2], &y[n2..2 * n2], &y[2 * n2..], tau);
+    }
+
+    /// A sample instant of a discrete-time law: the controller updates what it holds and
+    /// may reset its states in `y`.
+    fn sample(&mut self, t: f64, y: &mut [f64]) {
+        let n2 = self.tau.len();
+        if let Law::Exclusive(c) = &mut self.controller {
+            let (x, z) = y.split_at_mut(2 * n2);
+            c.sample(t, &x[..n2], &x[n2..], z);
         }
     }
 }
@@ -173,7 +208,7 @@ fn fused_rhs<'c>(seg: impl Fn(usize) -> &'c Segment, f: &Fused<'_>, y: &[f64], d
 
 impl OdeSystem for ClosedLoop<'_> {
     fn dim(&self) -> usize {
-        2 * self.tau.len()
+        2 * self.tau.len() + self.n_states
     }
 
     fn rhs(&mut self, t: f64, y: &[f64], dy: &mut [f64]) {
@@ -185,13 +220,17 @@ impl OdeSystem for ClosedLoop<'_> {
             }
             return;
         }
-        let (kappa, dkappa) = y.split_at(n2);
+        let (kappa, rest) = y.split_at(n2);
+        let (dkappa, z) = rest.split_at(n2);
         self.h_buf.fill(0.0);
         self.h.accumulate(self.arm, kappa, dkappa, &mut self.h_buf);
-        if let Some(c) = self.controller {
-            c.torque(t, kappa, dkappa, &mut self.tau);
+        let controller = self.controller.get();
+        controller.torque(t, kappa, dkappa, z, &mut self.tau);
+        let (dpos, rest) = dy.split_at_mut(n2);
+        let (dvel, dz) = rest.split_at_mut(n2);
+        if self.n_states > 0 {
+            controller.state_derivative(t, kappa, dkappa, z, dz);
         }
-        let (dpos, dvel) = dy.split_at_mut(n2);
         dpos.copy_from_slice(dkappa);
         let (tau, hb, kappa, dkappa) = (&self.tau[..n2], &self.h_buf[..n2], &kappa[..n2], &dkappa[..n2]);
         if let [c] = self.coef[..] {
@@ -213,7 +252,8 @@ impl OdeSystem for ClosedLoop<'_> {
     }
 
     fn second_order_split(&self) -> Option<usize> {
-        Some(self.tau.len())
+        // Controller states make the system more than `κ̇ = v, v̇ = f`.
+        (self.n_states == 0).then_some(self.tau.len())
     }
 
     /// The 2×2 blocks of eq. (2) with the linear PD law (15) on each pair `(κ_k, κ̇_k)`:
@@ -402,16 +442,17 @@ impl<'a> Simulation<'a> {
                 format!("gives more than {MAX_SAMPLES:e} samples over {span} s"),
             ));
         }
-        let y0 = initial.map_or_else(|| ArmState::at_rest(arm.n_segments()).into_vec(), ArmState::into_vec);
-        if y0.len() != arm.state_dim() {
+        let initial = initial.unwrap_or_else(|| ArmState::at_rest(arm.n_segments()));
+        let x0 = initial.as_slice();
+        if x0.len() != arm.state_dim() {
             return Err(Error::DimensionMismatch {
                 field: "initial".into(),
                 expected: arm.state_dim(),
-                found: y0.len(),
+                found: x0.len(),
             });
         }
-        if let Some(i) = y0.iter().position(|v| !v.is_finite()) {
-            return Err(Error::invalid(format!("initial[{i}]"), y0[i], "must be finite"));
+        if let Some(i) = x0.iter().position(|v| !v.is_finite()) {
+            return Err(Error::invalid(format!("initial[{i}]"), x0[i], "must be finite"));
         }
         h.check(arm)?;
         controller.check(arm)?;
@@ -437,17 +478,15 @@ impl<'a> Simulation<'a> {
         }
         let grid = Grid::new(t0, t_end, output_interval);
         let mut run = Driver { arm, integrator: &mut *integrator, recorder, observers, grid, next_out: 0 };
-        let outcome = match period {
-            None => {
-                let c: &dyn Controller = controller;
-                let mut sys = ClosedLoop::build(arm, h, Some(c));
-                run.continuous(&mut sys, &y0)
-            }
-            Some(p) => {
-                let mut sys = ClosedLoop::build(arm, h, None);
-                run.sampled(&mut sys, controller, &y0, p)
-            }
+        // A continuous law is shared for the whole run (and may take the fused path); a
+        // sampled one is updated at every sample instant.
+        let (law, clock) = match period {
+            None => (Law::Shared(&*controller), None),
+            Some(p) => (Law::Exclusive(controller), Some(SampleClock::new(t0, p, t_end))),
         };
+        let mut sys = ClosedLoop::build(arm, h, law);
+        let y0 = sys.initial_state(&initial);
+        let outcome = run.drive(&mut sys, y0, clock.as_ref());
         let outcome = match outcome {
             Ok(ControlFlow::Continue(())) => Outcome::Completed,
             Ok(ControlFlow::Break(())) => Outcome::Interrupted { t: run.integrator.t() },
@@ -467,8 +506,8 @@ impl<'a> Simulation<'a> {
     }
 }
 
-/// Output times `t0 + kΔ`, then `t_end` (shared with the platform emulation's loop).
-pub(crate) struct Grid {
+/// Output times `t0 + kΔ`, then `t_end` .
+struct Grid {
     t0: f64,
     dt: f64,
     t_end: f64,
@@ -476,20 +515,20 @@ pub(crate) struct Grid {
 }
 
 impl Grid {
-    pub(crate) fn new(t0: f64, t_end: f64, dt: f64) -> Self {
+    fn new(t0: f64, t_end: f64, dt: f64) -> Self {
         let k_max = ((t_end - t0) / dt * (1.0 + 1e-12)).floor() as usize;
         let count = if t0 + k_max as f64 * dt < t_end - 1e-9 * dt { k_max + 2 } else { k_max + 1 };
         Grid { t0, dt, t_end, count }
     }
 
-    pub(crate) fn time(&self, k: usize) -> Option<f64> {
+    fn time(&self, k: usize) -> Option<f64> {
         (k < self.count).then(|| if k + 1 == self.count { self.t_end } else { self.t0 + k as f64 * self.dt })
     }
 
     /// Where a step of an integrator without dense output must end at the latest on its way
     /// to `limit`: output time `k`, unless that lies within `eps` of `limit` (it is emitted
     /// at `limit`; a step asked to cover the sliver between them would underflow).
-    pub(crate) fn step_end(&self, k: usize, limit: f64, eps: f64) -> f64 {
+    fn step_end(&self, k: usize, limit: f64, eps: f64) -> f64 {
         self.time(k).filter(|&t| t < limit - eps).map_or(limit, |t| t.min(limit))
     }
 }
@@ -498,28 +537,28 @@ impl Grid {
 /// platform emulation's loop). Sample instants and output times are both computed as
 /// `t0 + k·Δ` and may differ in the last bit where they are meant to be equal; `eps`
 /// reconciles them.
-pub(crate) struct SampleClock {
+struct SampleClock {
     t0: f64,
     period: f64,
     t_end: f64,
     /// Times within this distance of a sample instant count as that instant.
-    pub(crate) eps: f64,
+    eps: f64,
 }
 
 impl SampleClock {
-    pub(crate) fn new(t0: f64, period: f64, t_end: f64) -> Self {
+    fn new(t0: f64, period: f64, t_end: f64) -> Self {
         SampleClock { t0, period, t_end, eps: 1e-9 * period }
     }
 
     /// Sample instant `k`.
-    pub(crate) fn instant(&self, k: u64) -> f64 {
+    fn instant(&self, k: u64) -> f64 {
         self.t0 + k as f64 * self.period
     }
 
     /// Where the interval ending at sample `k` ends: instant `k`, or `t_end` once instant
     /// `k` reaches to within `eps` of it (3·0.3 = 0.8999999999999999 would otherwise leave
     /// a final step of 1e-16 s that no integrator can take).
-    pub(crate) fn interval_end(&self, k: u64) -> f64 {
+    fn interval_end(&self, k: u64) -> f64 {
         let t = self.instant(k);
         if t >= self.t_end - self.eps { self.t_end } else { t }
     }
@@ -527,7 +566,7 @@ impl SampleClock {
     /// The output times to emit after a step reaching `t` in the interval ending at
     /// `t_next`: every one up to `t`, except those within `eps` of the next sample, which
     /// are emitted after its update.
-    pub(crate) fn emit_limit(&self, t: f64, t_next: f64) -> f64 {
+    fn emit_limit(&self, t: f64, t_next: f64) -> f64 {
         if t_next == self.t_end { t } else { t.min(t_next - self.eps) }
     }
 }
@@ -547,7 +586,7 @@ struct Driver<'r, 'a> {
 impl Driver<'_, '_> {
     fn emit(&mut self, t: f64, y: &[f64], torque: &[f64]) {
         let n2 = 2 * self.arm.n_segments();
-        let sample = Sample { t, kappa: &y[..n2], dkappa: &y[n2..], torque };
+        let sample = Sample { t, kappa: &y[..n2], dkappa: &y[n2..2 * n2], controller_state: &y[2 * n2..], torque };
         self.recorder.on_sample(&sample);
         for o in self.observers.iter_mut() {
             o.on_sample(&sample);
@@ -587,44 +626,37 @@ impl Driver<'_, '_> {
         if self.integrator.has_dense_output() { limit } else { self.grid.step_end(self.next_out, limit, eps) }
     }
 
-    fn continuous(&mut self, sys: &mut ClosedLoop<'_>, y0: &[f64]) -> Flow {
-        let t_end = self.grid.t_end;
-        self.integrator.init(sys, self.grid.t0, y0)?;
-        let (mut y, mut tau) = (vec![0.0; y0.len()], vec![0.0; y0.len() / 2]);
-        self.emit_until(sys, self.grid.t0, &mut y, &mut tau);
-        while self.integrator.t() < t_end {
-            let stop = self.next_stop(t_end, 0.0);
-            self.integrator.step(sys, stop)?;
-            self.emit_until(sys, self.integrator.t(), &mut y, &mut tau);
-            if self.on_step(self.integrator.t()).is_break() {
-                return Ok(ControlFlow::Break(()));
-            }
-        }
-        Ok(ControlFlow::Continue(()))
-    }
-
-    fn sampled(&mut self, sys: &mut ClosedLoop<'_>, controller: &mut dyn Controller, y0: &[f64], period: f64) -> Flow {
-        let clock = SampleClock::new(self.grid.t0, period, self.grid.t_end);
-        let n2 = y0.len() / 2;
-        let (mut y, mut tau) = (y0.to_vec(), vec![0.0; n2]);
+    /// The one time loop. Without a sample clock: one interval `[t0, t_end]`. With one:
+    /// at each sample instant the controller samples the state, and the integrator
+    /// restarts there because the right-hand side jumps. Output times within the clock's
+    /// tolerance of a sample instant (`t0 + kΔ` and `t0 + jT` meant to be equal but a few
+    /// ulps apart, on either side) are emitted at that instant, after its update, with the
+    /// state there: never a step of a few ulps to reach them.
+    fn drive(&mut self, sys: &mut ClosedLoop<'_>, mut y: Vec<f64>, clock: Option<&SampleClock>) -> Flow {
+        let (t0, t_end) = (self.grid.t0, self.grid.t_end);
+        let eps = clock.map_or(0.0, |c| c.eps);
+        let mut tau = vec![0.0; self.arm.state_dim() / 2];
         let mut k = 0u64;
         loop {
-            let t_sample = clock.instant(k);
-            controller.sample(t_sample, &y[..n2], &y[n2..], sys.held_torque_mut());
-            // The right-hand side jumps at a sample: restart the integrator there.
+            let t_sample = clock.map_or(t0, |c| c.instant(k));
+            if clock.is_some() {
+                sys.sample(t_sample, &mut y);
+            }
             self.integrator.init(sys, t_sample, &y)?;
-            self.emit_until(sys, t_sample + clock.eps, &mut y, &mut tau);
+            self.emit_until(sys, t_sample + eps, &mut y, &mut tau);
             k += 1;
-            let t_next = clock.interval_end(k);
+            let t_next = clock.map_or(t_end, |c| c.interval_end(k));
             while self.integrator.t() < t_next {
-                let stop = self.next_stop(t_next, clock.eps);
+                let stop = self.next_stop(t_next, eps);
                 self.integrator.step(sys, stop)?;
-                self.emit_until(sys, clock.emit_limit(self.integrator.t(), t_next), &mut y, &mut tau);
-                if self.on_step(self.integrator.t()).is_break() {
+                let reached = self.integrator.t();
+                let limit = clock.map_or(reached, |c| c.emit_limit(reached, t_next));
+                self.emit_until(sys, limit, &mut y, &mut tau);
+                if self.on_step(reached).is_break() {
                     return Ok(ControlFlow::Break(()));
                 }
             }
-            if t_next >= self.grid.t_end {
+            if t_next >= t_end {
                 return Ok(ControlFlow::Continue(()));
             }
             y.copy_from_slice(self.integrator.y());

@@ -11,6 +11,8 @@ use crate::model::{Arm, HModel, flatten_finite};
 /// from `guess` with a finite-difference Jacobian.
 ///
 /// # Errors
+/// [`Error::Unsupported`] for a law with continuous states or a sampling period: its
+/// torque at rest depends on more than `κ` (an integral, a held command);
 /// [`Error::DimensionMismatch`] if `guess`, `h` or `controller` do not fit `arm`;
 /// [`Error::NoConvergence`] if Newton's method fails (singular Jacobian, no root nearby).
 pub fn static_equilibrium(
@@ -22,11 +24,16 @@ pub fn static_equilibrium(
     arm.check_len("guess", guess.len())?;
     h.check(arm)?;
     controller.check(arm)?;
+    if controller.state_dim() > 0 || controller.sample_period().is_some() {
+        return Err(Error::Unsupported(
+            "the static equilibrium of a law with continuous states or a sampling period".into(),
+        ));
+    }
     let n2 = 2 * arm.n_segments();
     let zeros = vec![0.0; n2];
     let mut tau = vec![0.0; n2];
     let mut residual = |kappa: &[f64], out: &mut [f64]| {
-        controller.torque(0.0, kappa, &zeros, &mut tau);
+        controller.torque(0.0, kappa, &zeros, &[], &mut tau);
         out.fill(0.0);
         h.accumulate(arm, kappa, &zeros, out);
         for (i, s) in arm.segments().iter().enumerate() {

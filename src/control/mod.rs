@@ -1,31 +1,71 @@
 //! Boundary controllers (Section IV): the PD law of eq. (15), with and without the
-//! feedforward `τ_d` of eq. (11), and wrappers for torque saturation and sampling.
+//! feedforward `τ_d` of eq. (11), a PID that carries its integral as a continuous state,
+//! and wrappers for torque saturation and sampling.
 
 mod equilibrium;
 mod pd;
+mod pid;
 mod wrappers;
 
 pub use equilibrium::static_equilibrium;
 pub(crate) use pd::pd_torque;
 pub use pd::{Pd, PdFeedforward};
+pub use pid::Pid;
 pub use wrappers::{Sampled, Saturated};
 
 use crate::error::Result;
 use crate::model::Arm;
 
-/// A boundary control law `τ(t, κ, κ̇)` producing one torque 2-vector per segment
-/// (eq. 7). Only boundary quantities enter: the terminal curvature of each segment and its
-/// rate.
+/// A boundary control law `τ(t, κ, κ̇, z)` producing one torque 2-vector per segment
+/// (eq. 7). Only boundary quantities enter: the terminal curvature of each segment, its
+/// rate, and the law's own states `z`.
 ///
-/// A continuous-time law implements [`Controller::torque`] only. A discrete-time law also
-/// returns a [`Controller::sample_period`]; the simulation then calls
-/// [`Controller::sample`] at `t0, t0 + T, t0 + 2T, …` and holds the torque it writes
-/// (zero-order hold), restarting the integrator at each sample instant because the
-/// right-hand side jumps there.
+/// # Continuous states: the closed loop's one extension point
+///
+/// A law may carry `m = `[`Controller::state_dim`] continuous states `z` (a PID's
+/// integral, an observer, the lag of the motors that apply the torque). The closed loop
+/// then integrates the state `(κ, κ̇, z)` of length `4N + m`: `z` starts at
+/// [`Controller::initial_state`] and follows [`Controller::state_derivative`], and
+/// [`Controller::torque`] reads it. This is the only way extra states enter the loop, so
+/// they run through the same integrator, step-size control and output grid as the arm.
+/// The torque cannot be evaluated without the states: every caller passes `z`, and the
+/// places that have none to pass (the static equilibrium solver, the emulated rig's
+/// digital law) refuse a law with states with [`Error::Unsupported`](crate::Error::Unsupported).
+///
+/// # Sampled laws
+///
+/// A discrete-time law returns a [`Controller::sample_period`] `T`; the simulation then
+/// calls [`Controller::sample`] at `t0, t0 + T, t0 + 2T, …` with the true state, and the
+/// law updates what it holds there (the command of a zero-order hold, filters, sensor
+/// models). Between samples the simulation integrates with the law's
+/// [`Controller::torque`] (which returns the held command, or a function of it and `z`),
+/// restarting the integrator at each sample instant because the right-hand side jumps
+/// there.
 pub trait Controller: Send + Sync {
     /// Writes the torques `τ` (length `2N`, layout `[τ_θ1, τ_q1, …]`) for curvatures
-    /// `kappa` and rates `dkappa` (same layout) at time `t`. Must not allocate.
-    fn torque(&self, t: f64, kappa: &[f64], dkappa: &[f64], tau: &mut [f64]);
+    /// `kappa` and rates `dkappa` (same layout) and the law's states `state` (length
+    /// [`Controller::state_dim`], empty for a law without states) at time `t`. Must not
+    /// allocate.
+    fn torque(&self, t: f64, kappa: &[f64], dkappa: &[f64], state: &[f64], tau: &mut [f64]);
+
+    /// The number `m` of continuous states the law carries (0, the default, for a static
+    /// law). It may depend on the arm the law was built for, never on time.
+    fn state_dim(&self) -> usize {
+        0
+    }
+
+    /// Writes the states at the start of a run from the initial arm state. The default is
+    /// zero (an empty integral, motors at rest).
+    fn initial_state(&self, kappa: &[f64], dkappa: &[f64], state: &mut [f64]) {
+        let _ = (kappa, dkappa);
+        state.fill(0.0);
+    }
+
+    /// Writes `ż` (length [`Controller::state_dim`]) at `(t, κ, κ̇, z)`. Must not allocate.
+    /// The default, for a law without states, writes nothing.
+    fn state_derivative(&self, t: f64, kappa: &[f64], dkappa: &[f64], state: &[f64], dstate: &mut [f64]) {
+        let _ = (t, kappa, dkappa, state, dstate);
+    }
 
     /// The sampling period `T` of a discrete-time law, `None` (the default) for a
     /// continuous one.
@@ -33,12 +73,12 @@ pub trait Controller: Send + Sync {
         None
     }
 
-    /// Called at each sample instant of a discrete-time law with the true state; writes
-    /// the torque to hold until the next sample. The default evaluates
-    /// [`Controller::torque`]; stateful laws (filters, observers, sensor models) update
-    /// their state here.
-    fn sample(&mut self, t: f64, kappa: &[f64], dkappa: &[f64], tau: &mut [f64]) {
-        self.torque(t, kappa, dkappa, tau)
+    /// Called at each sample instant of a discrete-time law with the true state; updates
+    /// what the law holds until the next sample. It may also reset the continuous states
+    /// (`state`). Only called when [`Controller::sample_period`] is `Some`; the default
+    /// does nothing.
+    fn sample(&mut self, t: f64, kappa: &[f64], dkappa: &[f64], state: &mut [f64]) {
+        let _ = (t, kappa, dkappa, state);
     }
 
     /// Checks that the law fits `arm` (one target per segment, …).
@@ -54,8 +94,8 @@ pub trait Controller: Send + Sync {
     /// (see [`LinearLaw`]). [`ClosedLoop`](crate::ClosedLoop) then fuses it with a
     /// componentwise h-model and eq. (2) into a single pass per evaluation. The default,
     /// `None`, is always correct; a law that returns `Some` must compute exactly what
-    /// [`Controller::torque`] writes. Wrappers that change the law (saturation, sampling)
-    /// return `None`.
+    /// [`Controller::torque`] writes, and have no states. Wrappers that change the law
+    /// (saturation, sampling) return `None`.
     fn linear_law(&self) -> Option<LinearLaw<'_>> {
         None
     }

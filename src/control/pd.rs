@@ -80,7 +80,7 @@ impl Pd {
 }
 
 impl Controller for Pd {
-    fn torque(&self, _t: f64, kappa: &[f64], dkappa: &[f64], tau: &mut [f64]) {
+    fn torque(&self, _t: f64, kappa: &[f64], dkappa: &[f64], _state: &[f64], tau: &mut [f64]) {
         self.write_torque(kappa, dkappa, tau);
     }
 
@@ -150,7 +150,7 @@ impl PdFeedforward {
 }
 
 impl Controller for PdFeedforward {
-    fn torque(&self, _t: f64, kappa: &[f64], dkappa: &[f64], tau: &mut [f64]) {
+    fn torque(&self, _t: f64, kappa: &[f64], dkappa: &[f64], _state: &[f64], tau: &mut [f64]) {
         // One fused pass (this runs in every stage of every step): the same arithmetic,
         // in the same order, as `write_torque` followed by `+= τ_d`.
         let (k1, k2) = (self.pd.k1, self.pd.k2);

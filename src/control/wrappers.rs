@@ -1,8 +1,25 @@
-//! Controller wrappers: torque saturation and zero-order-hold sampling.
+//! Controller wrappers: torque saturation and zero-order-hold sampling. Both pass the
+//! wrapped law's continuous states through.
 
 use crate::control::Controller;
 use crate::error::{Result, require_positive};
 use crate::model::Arm;
+
+/// The continuous-state methods of a wrapper: those of the wrapped law `$inner`, which
+/// owns the states.
+macro_rules! forward_states {
+    ($self:ident => $inner:expr) => {
+        fn state_dim(&$self) -> usize {
+            $inner.state_dim()
+        }
+        fn initial_state(&$self, kappa: &[f64], dkappa: &[f64], state: &mut [f64]) {
+            $inner.initial_state(kappa, dkappa, state);
+        }
+        fn state_derivative(&$self, t: f64, kappa: &[f64], dkappa: &[f64], state: &[f64], dstate: &mut [f64]) {
+            $inner.state_derivative(t, kappa, dkappa, state, dstate);
+        }
+    };
+}
 
 /// Clamps every torque component of the wrapped law to `[−limit, limit]`: each cable motor
 /// saturates on its own.
@@ -30,25 +47,21 @@ impl<C: Controller> Saturated<C> {
     pub fn inner(&self) -> &C {
         &self.inner
     }
+}
 
-    fn clamp(&self, tau: &mut [f64]) {
+impl<C: Controller> Controller for Saturated<C> {
+    fn torque(&self, t: f64, kappa: &[f64], dkappa: &[f64], state: &[f64], tau: &mut [f64]) {
+        self.inner.torque(t, kappa, dkappa, state, tau);
         for t in tau {
             *t = t.clamp(-self.limit, self.limit);
         }
     }
-}
-
-impl<C: Controller> Controller for Saturated<C> {
-    fn torque(&self, t: f64, kappa: &[f64], dkappa: &[f64], tau: &mut [f64]) {
-        self.inner.torque(t, kappa, dkappa, tau);
-        self.clamp(tau);
-    }
+    forward_states!(self => self.inner);
     fn sample_period(&self) -> Option<f64> {
         self.inner.sample_period()
     }
-    fn sample(&mut self, t: f64, kappa: &[f64], dkappa: &[f64], tau: &mut [f64]) {
-        self.inner.sample(t, kappa, dkappa, tau);
-        self.clamp(tau);
+    fn sample(&mut self, t: f64, kappa: &[f64], dkappa: &[f64], state: &mut [f64]) {
+        self.inner.sample(t, kappa, dkappa, state);
     }
     fn check(&self, arm: &Arm) -> Result<()> {
         self.inner.check(arm)
@@ -56,11 +69,15 @@ impl<C: Controller> Controller for Saturated<C> {
 }
 
 /// Runs the wrapped continuous law as a discrete-time one: evaluated every `period`
-/// seconds and held in between (zero-order hold), as a digital controller does.
+/// seconds and held in between (zero-order hold), as a digital controller does. The
+/// wrapped law's continuous states, if any, still evolve continuously; only its torque is
+/// sampled.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Sampled<C> {
     inner: C,
     period: f64,
+    /// The torque held since the last sample; empty before the first one.
+    held: Vec<f64>,
 }
 
 impl<C: Controller> Sampled<C> {
@@ -69,7 +86,7 @@ impl<C: Controller> Sampled<C> {
     /// # Errors
     /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) unless `period` is finite and > 0.
     pub fn new(inner: C, period: f64) -> Result<Self> {
-        Ok(Sampled { inner, period: require_positive("period", period)? })
+        Ok(Sampled { inner, period: require_positive("period", period)?, held: Vec::new() })
     }
 
     /// The wrapped law.
@@ -79,14 +96,22 @@ impl<C: Controller> Sampled<C> {
 }
 
 impl<C: Controller> Controller for Sampled<C> {
-    fn torque(&self, t: f64, kappa: &[f64], dkappa: &[f64], tau: &mut [f64]) {
-        self.inner.torque(t, kappa, dkappa, tau);
+    /// The torque held since the last [`Controller::sample`] (zero before the first).
+    fn torque(&self, _t: f64, _kappa: &[f64], _dkappa: &[f64], _state: &[f64], tau: &mut [f64]) {
+        if self.held.len() == tau.len() {
+            tau.copy_from_slice(&self.held);
+        } else {
+            tau.fill(0.0);
+        }
     }
+    forward_states!(self => self.inner);
     fn sample_period(&self) -> Option<f64> {
         Some(self.period)
     }
-    fn sample(&mut self, t: f64, kappa: &[f64], dkappa: &[f64], tau: &mut [f64]) {
-        self.inner.sample(t, kappa, dkappa, tau);
+    fn sample(&mut self, t: f64, kappa: &[f64], dkappa: &[f64], state: &mut [f64]) {
+        self.inner.sample(t, kappa, dkappa, state);
+        self.held.resize(kappa.len(), 0.0);
+        self.inner.torque(t, kappa, dkappa, state, &mut self.held);
     }
     fn check(&self, arm: &Arm) -> Result<()> {
         self.inner.check(arm)
@@ -94,14 +119,15 @@ impl<C: Controller> Controller for Sampled<C> {
 }
 
 impl<C: Controller + ?Sized> Controller for Box<C> {
-    fn torque(&self, t: f64, kappa: &[f64], dkappa: &[f64], tau: &mut [f64]) {
-        (**self).torque(t, kappa, dkappa, tau);
+    fn torque(&self, t: f64, kappa: &[f64], dkappa: &[f64], state: &[f64], tau: &mut [f64]) {
+        (**self).torque(t, kappa, dkappa, state, tau);
     }
+    forward_states!(self => (**self));
     fn sample_period(&self) -> Option<f64> {
         (**self).sample_period()
     }
-    fn sample(&mut self, t: f64, kappa: &[f64], dkappa: &[f64], tau: &mut [f64]) {
-        (**self).sample(t, kappa, dkappa, tau);
+    fn sample(&mut self, t: f64, kappa: &[f64], dkappa: &[f64], state: &mut [f64]) {
+        (**self).sample(t, kappa, dkappa, state);
     }
     fn check(&self, arm: &Arm) -> Result<()> {
         (**self).check(arm)

@@ -204,3 +204,104 @@ fn open_loop_unstable_segment_is_flagged_and_stabilised_by_feedback() {
         .unwrap();
     assert!((drifting.kappa(drifting.len() - 1, 0) - target[0]).norm() < 1e-6);
 }
+
+/// Records the controller states of every output sample.
+#[derive(Default)]
+struct ControllerStates(Vec<Vec<f64>>);
+
+impl flexarm::observe::Observer for ControllerStates {
+    fn on_sample(&mut self, s: &flexarm::observe::Sample<'_>) {
+        self.0.push(s.controller_state.to_vec());
+    }
+}
+
+#[test]
+fn pid_integral_runs_in_continuous_time_and_matches_the_matrix_exponential_of_the_linear_loop() {
+    // h = 0: every component is the linear loop x = (e, ė, z), e = κ − κ_d, ż = e,
+    // I_p ë = −(EI* + c*k1) e − (b + c*k2) ė − c*ki z − EI* κ_d, solved exactly by the
+    // exponential of the augmented 4×4 matrix [[A, g], [0, 0]] (nalgebra's Padé
+    // scaling-and-squaring, independent of the crate's integrators).
+    use flexarm::control::Pid;
+    use nalgebra::{Matrix4, Vector4};
+    let (arm, target) = fig5();
+    let ki = 30.0;
+    let mut pid = Pid::new(K1, K2, ki, &target).unwrap();
+    let mut states = ControllerStates::default();
+    let traj = Simulation::new(&arm, &NoH, &mut pid)
+        .integrator(ExplicitRk::dopri5(1e-11, 1e-13).unwrap())
+        .time_span(0.0, 6.0)
+        .output_interval(0.05)
+        .observe(&mut states)
+        .run()
+        .unwrap()
+        .completed()
+        .unwrap();
+    let s = arm.segments()[0];
+    let (ip, b, ei, cs) = (s.inertia_density(), s.damping(), s.effective_stiffness(), s.input_gain());
+    let mut worst: f64 = 0.0;
+    for (c, kd) in [target[0].x, target[0].y].into_iter().enumerate() {
+        #[rustfmt::skip]
+        let m = Matrix4::new(
+            0.0, 1.0, 0.0, 0.0,
+            -(ei + cs * K1) / ip, -(b + cs * K2) / ip, -cs * ki / ip, -ei * kd / ip,
+            1.0, 0.0, 0.0, 0.0,
+            0.0, 0.0, 0.0, 0.0,
+        );
+        let x0 = Vector4::new(-kd, 0.0, 0.0, 1.0);
+        for (k, &t) in traj.times().iter().enumerate() {
+            let x = (m * t).exp() * x0;
+            for i in 0..2 {
+                worst = worst.max((traj.kappa(k, i)[c] - (kd + x[0])).abs());
+                worst = worst.max((traj.dkappa(k, i)[c] - x[1]).abs());
+                worst = worst.max((states.0[k][2 * i + c] - x[2]).abs());
+            }
+        }
+        // The integral removes the offset the literal PD keeps: at rest e = 0 and
+        // z = −EI* κ_d / (c* ki).
+        let last = traj.len() - 1;
+        assert!((traj.kappa(last, 1)[c] - kd).abs() < 1e-3, "component {c}");
+        assert!((states.0[last][2 + c] + ei * kd / (cs * ki)).abs() < 1e-2, "component {c}");
+    }
+    eprintln!("PID against the matrix exponential: {worst:e}");
+    assert!(worst < 1e-9, "{worst:e}");
+}
+
+#[test]
+fn pid_reaches_the_target_under_h_where_the_literal_pd_keeps_its_offset() {
+    use flexarm::control::Pid;
+    let (arm, target) = fig5();
+    let h = SineViscous::new(-0.3, -0.1).unwrap();
+    let mut pd = Pd::new(K1, K2, &target).unwrap();
+    let offset = pd.offset_equilibrium(&arm, &h).unwrap();
+    let pd_end = run(&arm, &h, &mut pd, 20.0);
+    let mut pid = Pid::new(K1, K2, 30.0, &target).unwrap();
+    let pid_end = run(&arm, &h, &mut pid, 20.0);
+    let last = pd_end.len() - 1;
+    for i in 0..2 {
+        // The PD rests at its offset equilibrium (Newton's method on the static balance),
+        // far from the target; the PID at the target.
+        assert!((pd_end.kappa(last, i) - offset[i]).norm() < 1e-6);
+        assert!((offset[i] - target[i]).norm() > 1e-2);
+        assert!((pid_end.kappa(last, i) - target[i]).norm() < 1e-5, "{}", (pid_end.kappa(last, i) - target[i]).norm());
+    }
+}
+
+#[test]
+fn a_law_with_states_is_never_run_as_its_static_part() {
+    use flexarm::control::{Pid, static_equilibrium};
+    use flexarm::platform::{PlatformConfig, PlatformSimulation};
+    let (arm, target) = fig5();
+    let mut pid = Pid::new(K1, K2, 30.0, &target).unwrap();
+    // Where only the static torque could be evaluated, the law is refused.
+    assert!(matches!(static_equilibrium(&arm, &NoH, &pid, &target), Err(Error::Unsupported(_))));
+    assert!(matches!(
+        PlatformSimulation::new(&arm, &NoH, &mut pid, PlatformConfig::default()),
+        Err(Error::Unsupported(_))
+    ));
+    // Where the loop runs, the states are part of it: (κ, κ̇, z) of length 4N + 2N.
+    let sys = flexarm::ClosedLoop::new(&arm, &NoH, &pid).unwrap();
+    assert_eq!(flexarm::integrate::OdeSystem::dim(&sys), 12);
+    // A sampled law needs the simulation's sample clock.
+    let sampled = Sampled::new(Pd::new(K1, K2, &target).unwrap(), 0.01).unwrap();
+    assert!(matches!(flexarm::ClosedLoop::new(&arm, &NoH, &sampled), Err(Error::Unsupported(_))));
+}

@@ -200,3 +200,32 @@ fn invalid_configurations_are_rejected_with_the_field_name() {
         Err(Error::DimensionMismatch { .. })
     ));
 }
+
+#[test]
+fn an_output_time_a_few_ulps_past_a_sample_instant_is_that_instant_after_its_update() {
+    // 3·0.1 = 0.30000000000000004 lies 5.6e-17 s past the sample instant 1·0.3. It is
+    // emitted at the instant, after the controller's update there, with the state the
+    // controller sampled: the rate sensor is exact, so the recorded rate is bit for bit
+    // the sampled one, and the torque is the new command. (Waiting for the next step
+    // instead would, without dense output, force a step of 5.6e-17 s.)
+    let sc = PaperScenario::platform().unwrap();
+    for integ in [
+        Box::new(ExplicitRk::dopri5(1e-8, 1e-10).unwrap()) as Box<dyn Integrator>,
+        Box::new(SemiImplicitEuler::new(1e-3).unwrap()),
+    ] {
+        let name = integ.name().to_owned();
+        let mut law = sc.controller().unwrap();
+        let mut sim = PlatformSimulation::new(sc.arm(), &NoH, &mut law, PlatformConfig::ideal(0.3)).unwrap();
+        sim = sim.time_span(0.0, 0.9).output_interval(0.1);
+        let run = sim.integrator(integ).run().unwrap();
+        assert!(run.outcome.is_completed(), "{name}: {:?}", run.outcome);
+        let traj = &run.trajectory;
+        assert_eq!(traj.len(), 10, "{name}");
+        let (k, sample) = (3, &run.samples[1]);
+        assert!(traj.times()[k] > sample.t && traj.times()[k] - sample.t < 1e-15, "{name}");
+        for i in 0..3 {
+            assert_eq!([traj.dkappa(k, i).x, traj.dkappa(k, i).y], sample.rate_estimate[2 * i..2 * i + 2], "{name}");
+            assert_eq!(traj.torques(k)[2 * i..2 * i + 2], sample.command[2 * i..2 * i + 2], "{name}");
+        }
+    }
+}
