@@ -10,6 +10,8 @@ pub(crate) use pd::pd_torque;
 pub use pd::{Pd, PdFeedforward};
 pub use wrappers::{Sampled, Saturated};
 
+use std::borrow::Cow;
+
 use crate::error::Result;
 use crate::model::Arm;
 
@@ -59,6 +61,42 @@ pub trait Controller: Send + Sync {
     fn linear_law(&self) -> Option<LinearLaw<'_>> {
         None
     }
+
+    /// What the law is, as far as a certificate can see into it (see [`LawDescription`]).
+    /// The loop certificate ([`LoopCertifier`](crate::stability::LoopCertifier)) certifies
+    /// only what is described here and refuses the rest with the reason. The default,
+    /// [`LawDescription::Unsupported`], is always correct: a user's own law, or a stateful
+    /// sensor, filter or observer law, is refused rather than certified as plain PD.
+    fn describe(&self) -> LawDescription<'_> {
+        LawDescription::Unsupported(Cow::Borrowed(
+            "a user Controller type the certifier cannot see into (it does not describe itself)",
+        ))
+    }
+}
+
+/// A control law as a certificate sees it: returned by [`Controller::describe`].
+#[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+pub enum LawDescription<'a> {
+    /// The continuous, memoryless PD of eq. (15), with or without a feedforward `τ_d`
+    /// ([`Pd`], [`PdFeedforward`]).
+    Linear(LinearLaw<'a>),
+    /// `inner` clamped per torque component to `[−limit, limit]` ([`Saturated`]).
+    Saturated {
+        /// The law before the clamp.
+        inner: Box<LawDescription<'a>>,
+        /// The torque limit, N·m.
+        limit: f64,
+    },
+    /// `inner` evaluated every `period` seconds and held in between ([`Sampled`]).
+    Sampled {
+        /// The law that is sampled.
+        inner: Box<LawDescription<'a>>,
+        /// The sampling period `T`, s.
+        period: f64,
+    },
+    /// A law the certifier cannot see into, with the reason.
+    Unsupported(Cow<'a, str>),
 }
 
 /// `τ_k = −k1 (κ_k − κ_d,k) − k2 κ̇_k`, plus `τ_d,k` when there is a feedforward, for every

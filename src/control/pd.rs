@@ -2,7 +2,7 @@
 
 use nalgebra::Vector2;
 
-use crate::control::{Controller, LinearLaw, static_equilibrium};
+use crate::control::{Controller, LawDescription, LinearLaw, static_equilibrium};
 use crate::error::{Error, Result, require_non_negative};
 use crate::model::{Arm, HModel, NoH, flatten_finite};
 
@@ -88,6 +88,10 @@ impl Controller for Pd {
         Some(LinearLaw { k1: self.k1, k2: self.k2, target: &self.target, feedforward: None })
     }
 
+    fn describe(&self) -> LawDescription<'_> {
+        LawDescription::Linear(LinearLaw { k1: self.k1, k2: self.k2, target: &self.target, feedforward: None })
+    }
+
     fn check(&self, arm: &Arm) -> Result<()> {
         arm.check_len("target", self.target.len() / 2)
     }
@@ -167,6 +171,11 @@ impl Controller for PdFeedforward {
     fn linear_law(&self) -> Option<LinearLaw<'_>> {
         let pd = &self.pd;
         Some(LinearLaw { k1: pd.k1, k2: pd.k2, target: &pd.target, feedforward: Some(&self.tau_d) })
+    }
+
+    fn describe(&self) -> LawDescription<'_> {
+        let pd = &self.pd;
+        LawDescription::Linear(LinearLaw { k1: pd.k1, k2: pd.k2, target: &pd.target, feedforward: Some(&self.tau_d) })
     }
 }
 

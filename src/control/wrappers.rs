@@ -1,6 +1,6 @@
 //! Controller wrappers: torque saturation and zero-order-hold sampling.
 
-use crate::control::Controller;
+use crate::control::{Controller, LawDescription};
 use crate::error::{Result, require_positive};
 use crate::model::Arm;
 
@@ -53,6 +53,9 @@ impl<C: Controller> Controller for Saturated<C> {
     fn check(&self, arm: &Arm) -> Result<()> {
         self.inner.check(arm)
     }
+    fn describe(&self) -> LawDescription<'_> {
+        LawDescription::Saturated { inner: Box::new(self.inner.describe()), limit: self.limit }
+    }
 }
 
 /// Runs the wrapped continuous law as a discrete-time one: evaluated every `period`
@@ -91,6 +94,9 @@ impl<C: Controller> Controller for Sampled<C> {
     fn check(&self, arm: &Arm) -> Result<()> {
         self.inner.check(arm)
     }
+    fn describe(&self) -> LawDescription<'_> {
+        LawDescription::Sampled { inner: Box::new(self.inner.describe()), period: self.period }
+    }
 }
 
 impl<C: Controller + ?Sized> Controller for Box<C> {
@@ -108,5 +114,8 @@ impl<C: Controller + ?Sized> Controller for Box<C> {
     }
     fn linear_law(&self) -> Option<crate::control::LinearLaw<'_>> {
         (**self).linear_law()
+    }
+    fn describe(&self) -> LawDescription<'_> {
+        (**self).describe()
     }
 }

@@ -239,9 +239,38 @@ impl Certifier {
         let eps = 10f64.powf(best.0);
         let mut cert = self.corrected_from(eps, self.corrected_best_at(eps).filter(|_| best.1 >= 0.0));
         if let Some(Failure::UncertaintyTooLarge { max_eta_scale }) = &mut cert.failure {
-            *max_eta_scale = Some(self.corrected_max_scale());
+            let s = self.corrected_max_scale();
+            *max_eta_scale = Some(s);
+            cert.margin = s;
+        }
+        if cert.certified {
+            if let Some(p) = cert.paper {
+                cert.margin = self.witness_scale(p);
+            }
         }
         cert
+    }
+
+    /// The largest `s` such that the witness `p` itself satisfies (29′)–(30′) with
+    /// `(sη1, sη2)`: every η term enters `δ1`, `δ2` linearly with a negative sign, so each
+    /// condition is `δ(s) = δ(0) − s·(δ(0) − δ(1))` and the supremum is `min δ(0)/(δ(0) − δ(1))`
+    /// over the conditions whose `δ` falls (`+∞` when none does: a zero bound). A lower
+    /// bound on the corrected check's margin (another witness may survive more).
+    fn witness_scale(&self, p: PaperParameters) -> f64 {
+        let x = [p.alpha, p.beta, p.gamma];
+        let zero = self.rebound(UncertaintyBound::zero());
+        let mut scale = f64::INFINITY;
+        for (_, s) in self.loops() {
+            let c = (p.alpha - p.beta * s.stiff() - p.gamma * s.damp()).abs();
+            let (d0, d1) = (zero.deltas(&s, x, p.epsilon, c), self.deltas(&s, x, p.epsilon, c));
+            for (a, b) in [(d0.d1, d1.d1), (d0.d2, d1.d2)] {
+                let fall = a - b;
+                if fall > 0.0 {
+                    scale = scale.min(a / fall);
+                }
+            }
+        }
+        scale.max(0.0)
     }
 
     /// The largest `s ≤ 1` (bisection) such that [`Certifier::corrected`] certifies

@@ -72,6 +72,7 @@ mod adversary;
 mod corrected;
 mod gain_map;
 pub mod hinf;
+pub mod loop_cert;
 pub mod lp;
 mod lyapunov;
 mod printed;
@@ -79,6 +80,7 @@ mod tight;
 
 pub use adversary::Adversary;
 pub use gain_map::{GainMap, GainPoint};
+pub use loop_cert::{LoopCertificate, LoopCertifier, LoopUncertainty};
 pub use lyapunov::EnvelopeCheck;
 
 use serde::{Deserialize, Serialize};
@@ -86,6 +88,60 @@ use serde::{Deserialize, Serialize};
 use crate::control::PdFeedforward;
 use crate::error::{Result, require_non_negative};
 use crate::model::{Arm, HModel, Segment, UncertaintyBound};
+
+/// The assumptions certificates state in [`Certificate::assumes`] and
+/// [`LoopCertificate::assumes`], and list in `violated` when the configured loop breaks them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Assumption {}
+
+impl Assumption {
+    /// The law is the memoryless PD of eq. (15) (with or without a feedforward), as
+    /// [`Controller::describe`](crate::control::Controller::describe) reports it.
+    pub const PD_LAW: &'static str = "PD law (eq. 15)";
+    /// `τ_d` balances the plant's h at the target exactly (eq. 11), so the loop rests at `κ_d`.
+    pub const EXACT_FEEDFORWARD: &'static str = "exact feedforward";
+    /// The law acts continuously (no zero-order hold).
+    pub const CONTINUOUS: &'static str = "continuous-time control";
+    /// The torque is never clamped.
+    pub const NO_SATURATION: &'static str = "no saturation";
+    /// `Δh` is bounded on the stacked (whole-arm) norms of the bound's class.
+    pub const STACKED: &'static str = "stacked-norm bound";
+    /// The plant's h satisfies the bound assumed (the h-model's own report fits inside it).
+    pub const H_IN_BOUND: &'static str = "h within the stated bound";
+    /// The value of h at the target is within `η0` of the model's.
+    pub const OFFSET_BOUND: &'static str = "|h(kappa_d, 0) - h_model(kappa_d, 0)| <= eta0";
+    /// The configured initial state lies in the certificate's region.
+    pub const INITIAL_IN_REGION: &'static str = "initial state inside region";
+
+    /// What the idealised checks (printed, corrected, tight) assume.
+    pub const IDEALISED: [&'static str; 6] =
+        [Self::PD_LAW, Self::EXACT_FEEDFORWARD, Self::CONTINUOUS, Self::NO_SATURATION, Self::STACKED, Self::H_IN_BOUND];
+}
+
+/// `margin` fields: a number, or the string `"unbounded"` for `+∞`.
+pub(crate) mod margin_serde {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(m: &f64, s: S) -> Result<S::Ok, S::Error> {
+        if *m == f64::INFINITY { s.serialize_str("unbounded") } else { s.serialize_f64(*m) }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        #[derive(Deserialize)]
+        #[serde(untagged)]
+        enum Margin {
+            Number(f64),
+            Text(String),
+        }
+        match Margin::deserialize(d)? {
+            Margin::Number(v) => Ok(v),
+            Margin::Text(t) if t == "unbounded" => Ok(f64::INFINITY),
+            Margin::Text(t) => {
+                Err(serde::de::Error::custom(format!("margin: expected a number or \"unbounded\", got {t:?}")))
+            }
+        }
+    }
+}
 
 /// Which of the three checks produced a [`Certificate`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -231,6 +287,20 @@ pub struct Certificate {
     pub slacks: Vec<Slack>,
     /// Why not, when not certified.
     pub failure: Option<Failure>,
+    /// What the check assumes about the loop ([`Assumption::IDEALISED`]).
+    pub assumes: Vec<String>,
+    /// `true` when the configured loop meets every assumption. A bare [`Certifier`] knows
+    /// no configured loop and says `false` with nothing in `violated`;
+    /// [`LoopCertifier::idealised`] compares the assumptions with the configured loop.
+    pub applies_to_configured_loop: bool,
+    /// The assumptions the configured loop breaks.
+    pub violated: Vec<String>,
+    /// `sup{s ≥ 0 : the check certifies with s·(η1, η2)}` (`+∞` = unbounded, `0` when it
+    /// fails for a reason no scaling cures). Exact for the tight check; for the corrected
+    /// check a lower bound (the scale its own witness survives); for the printed check the
+    /// verdict of (16)–(18), found by bracketing and bisection.
+    #[serde(with = "margin_serde")]
+    pub margin: f64,
 }
 
 impl Certificate {
@@ -372,6 +442,10 @@ impl Certifier {
             multiplier: None,
             slacks: Vec::new(),
             failure: None,
+            assumes: Assumption::IDEALISED.iter().map(|a| (*a).to_owned()).collect(),
+            applies_to_configured_loop: false,
+            violated: Vec::new(),
+            margin: 0.0,
         }
     }
 

@@ -6,6 +6,7 @@
 //! plant and gains. They are kept for comparison with the paper; a [`Certificate`] from here
 //! has `sound = false`.
 
+use crate::model::UncertaintyBound;
 use crate::stability::lp::max_min_slack;
 use crate::stability::{Certificate, Certifier, Failure, Method, PaperParameters, SegmentLoop, Slack};
 
@@ -97,7 +98,49 @@ impl Certifier {
     /// slack. The witness is rescaled to `γ = 1` and evaluated with
     /// [`Certifier::printed_at`]. Because of the `−α` terms the answer is almost always
     /// "yes" — which is the point: `sound = false`.
+    ///
+    /// `margin` is the largest `s` at which (16)–(18) still hold for `(sη1, sη2)`, found by
+    /// bracketing (factors of 2, up to `2^40`, beyond which it is `+∞`) and bisection.
     pub fn printed(&self) -> Certificate {
+        let mut cert = self.printed_search();
+        cert.margin = self.printed_margin(cert.certified);
+        cert
+    }
+
+    fn printed_margin(&self, holds_at_one: bool) -> f64 {
+        let holds = |s: f64| {
+            UncertaintyBound::new(self.bound.class(), s * self.bound.eta1(), s * self.bound.eta2())
+                .is_ok_and(|b| self.rebound(b).printed_search().certified)
+        };
+        let (mut lo, mut hi) = if holds_at_one {
+            let mut lo = 1.0;
+            loop {
+                if lo >= 2f64.powi(40) || self.bound.is_zero() {
+                    return f64::INFINITY;
+                }
+                if !holds(2.0 * lo) {
+                    break (lo, 2.0 * lo);
+                }
+                lo *= 2.0;
+            }
+        } else {
+            if !holds(0.0) {
+                return 0.0;
+            }
+            (0.0, 1.0)
+        };
+        for _ in 0..30 {
+            let mid = 0.5 * (lo + hi);
+            if holds(mid) {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        lo
+    }
+
+    fn printed_search(&self) -> Certificate {
         let (eta1, eta2) = (self.bound.eta1(), self.bound.eta2());
         let mut rows = vec![[0.0, 0.0, 1.0]];
         for (_, s) in self.loops() {

@@ -55,15 +55,15 @@ const SCALE_STEPS: usize = 60;
 /// homogeneous in `E`). Squaring the raw η's overflows for `η ≳ 1e154` (and `0·∞ = NaN`)
 /// and underflows for `η ≲ 1e-154`; the normalised form keeps every η finite and exact.
 #[derive(Debug, Clone, Copy)]
-struct Weights {
+pub(crate) struct Weights {
     class: UncertaintyClass,
     e1: f64,
     e2: f64,
-    s: f64,
+    pub(crate) s: f64,
 }
 
 impl Weights {
-    fn new(bound: &UncertaintyBound) -> Self {
+    pub(crate) fn new(bound: &UncertaintyBound) -> Self {
         let s = bound.eta1().max(bound.eta2());
         if bound.is_zero() || !(s > 0.0) {
             return Weights { class: bound.class(), e1: 0.0, e2: 0.0, s: 0.0 };
@@ -72,7 +72,7 @@ impl Weights {
     }
 
     /// Range of `m` searched, or `None` when a single value is optimal.
-    fn range(&self) -> Option<(f64, f64)> {
+    pub(crate) fn range(&self) -> Option<(f64, f64)> {
         match self.class {
             _ if self.e1 == 0.0 && self.e2 == 0.0 => None,
             UncertaintyClass::Both => Some((0.0, 1.0)),
@@ -82,13 +82,13 @@ impl Weights {
     }
 
     /// The single optimal `m` when [`Weights::range`] is `None`.
-    fn fixed(&self) -> f64 {
+    pub(crate) fn fixed(&self) -> f64 {
         if self.e1 == 0.0 { 0.0 } else { 1.0 }
     }
 
     /// Normalised `(q1, q2)` (true weights `s²·q`). Both: `θ = m`. Sum: `t = m = 1/(1+ρ)`,
     /// `q = (η1²/t, η2²/(1−t))`.
-    fn q(&self, m: f64) -> (f64, f64) {
+    pub(crate) fn q(&self, m: f64) -> (f64, f64) {
         match self.class {
             UncertaintyClass::Both => (m * self.e1, (1.0 - m) * self.e2),
             UncertaintyClass::Sum => {
@@ -99,7 +99,17 @@ impl Weights {
         }
     }
 
-    fn multiplier(&self, m: f64) -> Option<Multiplier> {
+    /// The parameter `m` of a certificate's multiplier (the inverse of
+    /// [`Weights::multiplier`]); [`Weights::fixed`] when there is none.
+    pub(crate) fn parameter(&self, multiplier: Option<Multiplier>) -> f64 {
+        match (self.range(), multiplier) {
+            (None, _) | (_, None) => self.fixed(),
+            (Some(_), Some(Multiplier::Theta(t))) => t,
+            (Some((lo, hi)), Some(Multiplier::Rho(rho))) => (1.0 / (1.0 + rho)).clamp(lo, hi),
+        }
+    }
+
+    pub(crate) fn multiplier(&self, m: f64) -> Option<Multiplier> {
         if self.e1 == 0.0 && self.e2 == 0.0 {
             return None;
         }
@@ -149,7 +159,7 @@ fn best_sigma(loops: &[SegmentLoop], w: &Weights, q: (f64, f64)) -> f64 {
 
 /// Maximises (`maximise = true`) or minimises a unimodal `f` on `[lo, hi]`: grid, then
 /// golden section around the best grid point. Returns `(argbest, best)`.
-fn search_1d(lo: f64, hi: f64, maximise: bool, f: impl Fn(f64) -> f64) -> (f64, f64) {
+pub(crate) fn search_1d(lo: f64, hi: f64, maximise: bool, f: impl Fn(f64) -> f64) -> (f64, f64) {
     let better = |a: f64, b: f64| if maximise { a > b } else { a < b };
     let step = (hi - lo) / (GRID - 1) as f64;
     let mut best = (lo, f(lo));
@@ -170,7 +180,7 @@ fn search_1d(lo: f64, hi: f64, maximise: bool, f: impl Fn(f64) -> f64) -> (f64, 
     best
 }
 
-type Mat2 = [[f64; 2]; 2];
+pub(crate) type Mat2 = [[f64; 2]; 2];
 
 /// The generalized eigenvalue `λmax(P^{-1/2} N P^{-1/2})` for symmetric `N`
 /// and `P ≻ 0` (Cholesky `P = LLᵀ`), or `None` when `P` is not safely positive definite
@@ -223,47 +233,18 @@ fn relative_max_eigenvalue(n: &Mat2, p: &Mat2) -> Option<(f64, f64, f64)> {
 /// matrix convex in `u` is convex, so `σ(u)` is unimodal). For `q = 0` the constraints force
 /// `w ≡ 0` (a zero bound, or `Both` with a zero constant) and the `B` term is dropped: a
 /// plain Lyapunov inequality.
-fn certified_sigma(p: &Mat2, a0: f64, a1: f64, b2: f64, s: f64, q: (f64, f64)) -> (f64, f64) {
-    let (_, top) = sym2_eigenvalues(p);
-    if !(top > 0.0 && top.is_finite()) {
-        return (f64::NEG_INFINITY, 1.0);
-    }
-    let p = p.map(|r| r.map(|v| v / top));
-    let a = [[0.0, 1.0], [-a0, -a1]];
-    let pb = [p[0][1] * b2, p[1][1] * b2];
-    let mut g0 = [[0.0; 2]; 2];
-    let mut mag = [[0.0; 2]; 2];
-    for i in 0..2 {
-        for j in 0..2 {
-            let (x, y) = (p[i][0] * a[0][j] + p[i][1] * a[1][j], a[0][i] * p[0][j] + a[1][i] * p[1][j]);
-            g0[i][j] = x + y;
-            mag[i][j] = (p[i][0] * a[0][j]).abs()
-                + (p[i][1] * a[1][j]).abs()
-                + (a[0][i] * p[0][j]).abs()
-                + (a[1][i] * p[1][j]).abs();
-        }
-    }
-    let w_zero = s == 0.0 || (q.0 == 0.0 && q.1 == 0.0);
-    let eval = |u: f64| -> f64 {
-        let mut n = g0;
-        let mut m = mag;
-        if !w_zero {
-            for i in 0..2 {
-                for j in 0..2 {
-                    let qd = if i == j { [q.0, q.1][i] / u } else { 0.0 };
-                    let t = s * (qd + u * pb[i] * pb[j]);
-                    n[i][j] += t;
-                    m[i][j] += t.abs();
-                }
-            }
-        }
-        let Some((mu, cond, pmin)) = relative_max_eigenvalue(&n, &p) else { return f64::NEG_INFINITY };
-        let norm = m.iter().flatten().map(|v| v * v).sum::<f64>().sqrt();
-        let err = 64.0 * f64::EPSILON * (norm / pmin + mu.abs() * cond);
-        let sigma = -0.5 * (mu + err);
-        if sigma.is_nan() { f64::NEG_INFINITY } else { sigma }
-    };
-    if w_zero {
+///
+/// `vertices` lists the `(a0, a1)` of `A = [[0, 1], [−a0, −a1]]` that must all be
+/// certified by the same `P` and the same S-procedure multiplier: one for the plain loop,
+/// the vertices of a polytopic linear differential inclusion for a saturated one (`N` is
+/// affine in `A`, so the vertices certify the whole polytope). The result is the worst
+/// vertex's `σ` at the `u` best for that worst case (`min` of functions concave in `u` is
+/// concave, so still unimodal).
+pub(crate) fn certified_sigma(p: &Mat2, vertices: &[(f64, f64)], b2: f64, s: f64, q: (f64, f64)) -> (f64, f64) {
+    let Some((top, eval)) = sigma_at_scale(p, vertices, b2, s, q) else { return (f64::NEG_INFINITY, 1.0) };
+    let pn = p.map(|r| r.map(|v| v / top));
+    let pb = [pn[0][1] * b2, pn[1][1] * b2];
+    if s == 0.0 || (q.0 == 0.0 && q.1 == 0.0) {
         return (eval(1.0), 1.0);
     }
     let pbb = pb[0] * pb[0] + pb[1] * pb[1];
@@ -277,6 +258,76 @@ fn certified_sigma(p: &Mat2, a0: f64, a1: f64, b2: f64, s: f64, q: (f64, f64)) -
     (best, lu.exp() / top)
 }
 
+/// The `σ` that `P` certifies **at its own scale**, with the S-procedure multiplier fixed at
+/// 1 (the normalisation of the stored matrices: `P = s·u·P̃`, so `u = λmax(P)/s`). This is
+/// the check of a returned certificate, in which the segments' relative scales matter (they
+/// share one multiplier). For `q = 0` or `s = 0` the scale is irrelevant.
+pub(crate) fn sigma_at_unit_multiplier(p: &Mat2, vertices: &[(f64, f64)], b2: f64, s: f64, q: (f64, f64)) -> f64 {
+    let Some((top, eval)) = sigma_at_scale(p, vertices, b2, s, q) else { return f64::NEG_INFINITY };
+    if s == 0.0 || (q.0 == 0.0 && q.1 == 0.0) { eval(1.0) } else { eval(top / s) }
+}
+
+/// `λmax(P)` and `u ↦ σ(u)` for `P̃ = P/λmax(P)` (see [`certified_sigma`]); `None` when `P`
+/// has no positive eigenvalue or there is no vertex.
+fn sigma_at_scale(
+    p: &Mat2,
+    vertices: &[(f64, f64)],
+    b2: f64,
+    s: f64,
+    q: (f64, f64),
+) -> Option<(f64, impl Fn(f64) -> f64)> {
+    let (_, top) = sym2_eigenvalues(p);
+    if !(top > 0.0 && top.is_finite()) || vertices.is_empty() {
+        return None;
+    }
+    let p = p.map(|r| r.map(|v| v / top));
+    let pb = [p[0][1] * b2, p[1][1] * b2];
+    let lyapunov_parts = |&(a0, a1): &(f64, f64)| {
+        let a = [[0.0, 1.0], [-a0, -a1]];
+        let mut g0 = [[0.0; 2]; 2];
+        let mut mag = [[0.0; 2]; 2];
+        for i in 0..2 {
+            for j in 0..2 {
+                let (x, y) = (p[i][0] * a[0][j] + p[i][1] * a[1][j], a[0][i] * p[0][j] + a[1][i] * p[1][j]);
+                g0[i][j] = x + y;
+                mag[i][j] = (p[i][0] * a[0][j]).abs()
+                    + (p[i][1] * a[1][j]).abs()
+                    + (a[0][i] * p[0][j]).abs()
+                    + (a[1][i] * p[1][j]).abs();
+            }
+        }
+        (g0, mag)
+    };
+    let parts: Vec<(Mat2, Mat2)> = vertices.iter().map(lyapunov_parts).collect();
+    let w_zero = s == 0.0 || (q.0 == 0.0 && q.1 == 0.0);
+    let eval = move |u: f64| -> f64 {
+        let mut worst = f64::INFINITY;
+        for (g0, mag) in &parts {
+            let (mut n, mut m) = (*g0, *mag);
+            if !w_zero {
+                for i in 0..2 {
+                    for j in 0..2 {
+                        let qd = if i == j { [q.0, q.1][i] / u } else { 0.0 };
+                        let t = s * (qd + u * pb[i] * pb[j]);
+                        n[i][j] += t;
+                        m[i][j] += t.abs();
+                    }
+                }
+            }
+            let Some((mu, cond, pmin)) = relative_max_eigenvalue(&n, &p) else { return f64::NEG_INFINITY };
+            let norm = m.iter().flatten().map(|v| v * v).sum::<f64>().sqrt();
+            let err = 64.0 * f64::EPSILON * (norm / pmin + mu.abs() * cond);
+            let sigma = -0.5 * (mu + err);
+            if sigma.is_nan() {
+                return f64::NEG_INFINITY;
+            }
+            worst = worst.min(sigma);
+        }
+        worst
+    };
+    Some((top, eval))
+}
+
 /// Golden-section maximisation of a unimodal `f` on `[lo, hi]`; `(argmax, max)`.
 fn search_scale(lo: f64, hi: f64, f: impl Fn(f64) -> f64) -> (f64, f64) {
     let [(x1, f1), (x2, f2)] = golden_section(lo, hi, SCALE_STEPS, |p, q| p > q, f);
@@ -286,7 +337,7 @@ fn search_scale(lo: f64, hi: f64, f: impl Fn(f64) -> f64) -> (f64, f64) {
 /// `L` with `LĀ + ĀᵀL = −I` (`Ā = A + σI`, Hurwitz): the Lyapunov candidate for `P̃`,
 /// exact for a zero bound and near-optimal for tiny ones, where the Riccati solve from the
 /// Hamiltonian is dominated by rounding (its off-diagonal blocks vanish).
-fn lyapunov_candidate(a0: f64, a1: f64, sigma: f64) -> Option<Mat2> {
+pub(crate) fn lyapunov_candidate(a0: f64, a1: f64, sigma: f64) -> Option<Mat2> {
     // Ā = [[a, b], [c, d]], L = [[x, y], [y, z]]:
     // 2(a x + c y) = −1,  b x + (a + d) y + c z = 0,  2(b y + d z) = −1.
     let (a, b, c, d) = (sigma, 1.0, -a0, sigma - a1);
@@ -316,6 +367,8 @@ impl Certifier {
     /// the best kept. The rate reported is `min_i σ_i`, capped at the backed-off bisection
     /// `σ` (`σ*·(1 − 10⁻⁴)` normally, larger back-offs only when that does not verify).
     ///
+    /// `margin` is [`Certifier::max_uncertainty_scale`] (0 for a nominally unstable loop).
+    ///
     /// When no certificate exists, `failure` says why: a nominally unstable segment, or an
     /// uncertainty too large, with the largest scale `s` such that `(sη1, sη2)` would still
     /// certify (`s = 1/min_mult max_i ‖E G_i‖∞` at `σ = 0`, finite for every finite η:
@@ -327,6 +380,13 @@ impl Certifier {
     /// largest relative eigenvalue `−2σ_i` found. The `Result` leaves room for a solver that
     /// can fail to converge ([`Error::NoConvergence`](crate::Error::NoConvergence)).
     pub fn tight(&self) -> Result<Certificate> {
+        let mut cert = self.tight_search()?;
+        cert.margin = self.max_uncertainty_scale().unwrap_or(0.0);
+        Ok(cert)
+    }
+
+    /// [`Certifier::tight`] without the margin.
+    fn tight_search(&self) -> Result<Certificate> {
         let mut cert = self.blank(Method::Tight);
         if let Some(f) = self.nominal_failure() {
             cert.failure = Some(f);
@@ -411,7 +471,7 @@ impl Certifier {
             }
             let mut best = (f64::NEG_INFINITY, [[0.0; 2]; 2]);
             for p in &cands {
-                let (sg, u) = certified_sigma(p, a0, a1, b2, w.s, q);
+                let (sg, u) = certified_sigma(p, &[(a0, a1)], b2, w.s, q);
                 if sg > best.0 {
                     // Store P = s·u·P̃ (the S-procedure normalisation, `w` weight 1) when
                     // representable; otherwise drop the common factor `s` (it is shared by

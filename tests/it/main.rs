@@ -15,6 +15,7 @@ mod scenario;
 mod scenario_properties;
 mod simulation;
 mod stability_corrected;
+mod stability_loop;
 mod stability_lyapunov;
 mod stability_printed;
 mod stability_properties;
