@@ -15,7 +15,8 @@
 //!   perturbed fig5-bench runs; `montecarlo/exponential/10000` with the exponential method;
 //! - `certify/tight`: the tight certificate of the paper's 2-segment arm at `k1 = 20`,
 //!   `k2 = 8`, class `Both` (η1, η2) = (1, 0.3); plus `certify/tight_sum`,
-//!   `certify/corrected` and `certify/printed` for comparison.
+//!   `certify/corrected` and `certify/printed` for comparison; `certify/loop`: the loop
+//!   certificate of the `fig5-bench` built-in as configured (linear feedforward, offset).
 //!
 //! Run everything with `cargo bench --bench integrators`; one group with
 //! `cargo bench --bench integrators -- fig5` (a regex filter). The self dev-dependency
@@ -161,6 +162,9 @@ fn certify(c: &mut Criterion) {
     g.bench_function("tight_sum", |b| b.iter(|| black_box(&sum).tight().expect("eigen-solver")));
     g.bench_function("corrected", |b| b.iter(|| black_box(&certifier).corrected()));
     g.bench_function("printed", |b| b.iter(|| black_box(&certifier).printed()));
+    let bench = flexarm::scenario::Scenario::built_in("fig5-bench").expect("built in").prepare().expect("valid");
+    let looped = bench.loop_certifier().expect("fits the arm");
+    g.bench_function("loop", |b| b.iter(|| black_box(&looped).certify().expect("no solver failure")));
     g.finish();
 }
 

@@ -1,5 +1,8 @@
-//! The certify report: a scenario's three gain checks as one document, the one the
-//! `flexarm certify --json` command prints and the Python bindings return.
+//! The certify report: a scenario's gain checks as one document, the one the
+//! `flexarm certify --json` command prints and the Python bindings return: the certificate
+//! of the loop as configured (`loop`, [`LoopCertificate`]) and the three idealised checks.
+//! Every check carries what it assumes, whether that applies to the configured loop, the
+//! assumptions the loop breaks, and its margin (a number, or `"unbounded"`).
 //!
 //! Only sound, certified checks carry a rate and a Lyapunov matrix: a check that did not
 //! certify reports `null` for both, so a reader cannot mistake a number for a guarantee.
@@ -9,11 +12,89 @@
 use serde::Serialize;
 
 use crate::model::UncertaintyBound;
-use crate::stability::{Certificate, Certifier, Failure};
+use crate::stability::{Certificate, Certifier, Failure, LoopCertificate};
+
+type Mat2 = [[f64; 2]; 2];
+
+/// What every check reports about its scope (flattened into each check's object).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Scope {
+    /// What the check assumes about the loop.
+    pub assumes: Vec<String>,
+    /// `true` when the configured loop meets every assumption.
+    pub applies_to_configured_loop: bool,
+    /// The assumptions the configured loop breaks.
+    pub violated: Vec<String>,
+    /// `sup{s : the check certifies with s·(η0, η1, η2)}`; `"unbounded"` for `+∞`.
+    #[serde(serialize_with = "crate::stability::margin_serde::serialize")]
+    pub margin: f64,
+}
+
+impl Scope {
+    fn of(c: &Certificate) -> Self {
+        Scope {
+            assumes: c.assumes.clone(),
+            applies_to_configured_loop: c.applies_to_configured_loop,
+            violated: c.violated.clone(),
+            margin: c.margin,
+        }
+    }
+}
+
+/// The loop certificate as reported: numbers only when certified (see
+/// [`LoopCertificate`] for their meaning).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LoopReport {
+    /// `true` when the claim is proven for the configured loop.
+    pub certified: bool,
+    /// Why not, when not certified.
+    pub reason: Option<String>,
+    /// `[θ, q]` per segment, when a rest point was found.
+    pub center: Option<Vec<[f64; 2]>>,
+    /// Per segment `[P_θ, P_q]` (unnormalised), when certified.
+    pub p: Option<Vec<[Mat2; 2]>>,
+    /// The V-rate, when certified.
+    pub rate: Option<f64>,
+    /// The gain on `V(0)`, when certified.
+    pub gain: Option<f64>,
+    /// The floor, when certified.
+    pub v_inf: Option<f64>,
+    /// `V(0) ≤ region` required; `null`: every initial state (or not certified).
+    pub region: Option<f64>,
+    /// Scope and margin.
+    #[serde(flatten)]
+    pub scope: Scope,
+}
+
+impl LoopReport {
+    /// The report of `c`.
+    pub fn of(c: &LoopCertificate) -> Self {
+        let ok = c.certified;
+        LoopReport {
+            certified: ok,
+            reason: c.reason.clone(),
+            center: (!c.center.is_empty()).then(|| c.center.clone()),
+            p: ok.then(|| c.p.clone()),
+            rate: ok.then_some(c.rate),
+            gain: ok.then_some(c.gain),
+            v_inf: ok.then_some(c.v_inf),
+            region: if ok { c.region } else { None },
+            scope: Scope {
+                assumes: c.assumes.clone(),
+                applies_to_configured_loop: c.applies_to_configured_loop,
+                violated: c.violated.clone(),
+                margin: c.margin,
+            },
+        }
+    }
+}
 
 /// The three checks of one plant/gain pair (see the [module docs](self)).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct CertifyReport {
+    /// The certificate of the loop as configured, when the report is of a configured loop.
+    #[serde(rename = "loop", skip_serializing_if = "Option::is_none")]
+    pub loop_certificate: Option<LoopReport>,
     /// The paper's printed conditions (16)–(18).
     pub printed: PrintedReport,
     /// The corrected conditions ([theory §4](crate::theory#4-the-lyapunov-argument)).
@@ -44,6 +125,9 @@ pub struct PrintedReport {
     pub claimed_rate: Option<f64>,
     /// Always `false`: the printed conditions do not imply stability.
     pub sound: bool,
+    /// Scope and margin.
+    #[serde(flatten)]
+    pub scope: Scope,
 }
 
 /// A sound check (corrected or tight): its rate and Lyapunov matrix when it certifies.
@@ -58,16 +142,26 @@ pub struct GuaranteeReport {
     pub p: Option<[[f64; 2]; 2]>,
     /// Why not, when not certified.
     pub failure: Option<Failure>,
+    /// Every segment's `P` as `[P_θ, P_q]` (the same matrix for both components), scaled
+    /// as `p`: the tight check only, when certified.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub p_segments: Option<Vec<[Mat2; 2]>>,
+    /// Scope and margin.
+    #[serde(flatten)]
+    pub scope: Scope,
 }
 
 impl GuaranteeReport {
-    fn of(c: &Certificate) -> Self {
+    fn of(c: &Certificate, per_segment: bool) -> Self {
         let ok = c.is_guarantee();
+        let p_segments = (per_segment && ok).then(|| c.normalized_lyapunov().into_iter().map(|p| [p, p]).collect());
         GuaranteeReport {
             certified: ok,
             rate: ok.then_some(c.rate),
             p: if ok { c.normalized_lyapunov().first().copied() } else { None },
             failure: c.failure.clone(),
+            p_segments,
+            scope: Scope::of(c),
         }
     }
 }
@@ -85,13 +179,21 @@ impl CertifyReport {
                 gamma: paper.map(|p| p.gamma),
                 claimed_rate: printed.certified.then_some(printed.rate),
                 sound: printed.sound,
+                scope: Scope::of(printed),
             },
-            corrected: GuaranteeReport::of(corrected),
-            tight: GuaranteeReport::of(tight),
+            corrected: GuaranteeReport::of(corrected, false),
+            tight: GuaranteeReport::of(tight, true),
+            loop_certificate: None,
             k1: certifier.k1(),
             k2: certifier.k2(),
             bound: certifier.bound(),
         }
+    }
+
+    /// The same report with the loop certificate `c` (see [`LoopCertificate`]).
+    pub fn with_loop(mut self, c: &LoopCertificate) -> Self {
+        self.loop_certificate = Some(LoopReport::of(c));
+        self
     }
 
     /// The report as pretty-printed JSON, keys sorted at every level (the

@@ -199,10 +199,13 @@ fn certifier(loaded: &Loaded) -> Result<(Certifier, flexarm::scenario::Prepared)
 
 fn certify(spec: &str, json: bool) -> Result<(), Failure> {
     let loaded = load(spec)?;
-    let (certifier, _) = certifier(&loaded)?;
-    let checks = certifier.all().map_err(|e| bad(format!("{}: {e}", loaded.origin)))?;
+    let (certifier, prepared) = certifier(&loaded)?;
+    let failed = |e: Error| bad(format!("{}: {e}", loaded.origin));
+    let loop_certifier = prepared.loop_certifier().map_err(failed)?;
+    let looped = loop_certifier.certify().map_err(failed)?;
+    let checks = loop_certifier.idealised().map_err(failed)?;
     if json {
-        println!("{}", CertifyReport::new(&certifier, &checks).to_json());
+        println!("{}", CertifyReport::new(&certifier, &checks).with_loop(&looped).to_json());
         return Ok(());
     }
     let [printed, corrected, tight] = checks;
@@ -219,6 +222,7 @@ fn certify(spec: &str, json: bool) -> Result<(), Failure> {
         bound.eta1(),
         bound.eta2()
     );
+    print_loop(&looped);
     match printed.paper.filter(|_| printed.certified) {
         Some(p) => println!(
             "  printed (16)-(18): hold with alpha = {:.6}, beta = {:.6}, gamma = {:.6} -- not a guarantee: as printed they hold for any gains (see flexarm::stability)",
@@ -226,6 +230,7 @@ fn certify(spec: &str, json: bool) -> Result<(), Failure> {
         ),
         None => println!("  printed (16)-(18): no (alpha, beta, gamma) satisfies them"),
     }
+    println!("    {}", scope_line(&printed, "margin"));
     for (name, c) in [("corrected", &corrected), ("tight", &tight)] {
         if c.is_guarantee() {
             let p = c.normalized_lyapunov().first().copied().unwrap_or_default();
@@ -244,8 +249,49 @@ fn certify(spec: &str, json: bool) -> Result<(), Failure> {
                 c.failure.as_ref().map_or_else(|| "no certificate".into(), |f| format!("{f:?}"))
             );
         }
+        let lower = name == "corrected" && c.margin.is_finite();
+        println!("    {}", scope_line(c, if lower { "margin >=" } else { "margin" }));
     }
     Ok(())
+}
+
+/// A margin as printed: a number or "unbounded".
+fn margin_text(m: f64) -> String {
+    if m == f64::INFINITY { "unbounded".into() } else { format!("{m:.6}") }
+}
+
+/// The margin of an idealised check and whether it applies to the configured loop.
+fn scope_line(c: &flexarm::stability::Certificate, margin: &str) -> String {
+    let applies = if c.applies_to_configured_loop {
+        "applies to the configured loop".to_owned()
+    } else {
+        format!("does NOT apply to the configured loop (violated: {})", c.violated.join(", "))
+    };
+    format!("{margin} {}; idealised check, {applies}", margin_text(c.margin))
+}
+
+/// The loop certificate's lines: the verdict first, then the bound and its scope.
+fn print_loop(c: &flexarm::stability::LoopCertificate) {
+    if !c.certified {
+        println!("  loop (as configured): NOT certified: {}", c.reason.as_deref().unwrap_or("no certificate"));
+        println!("    margin {}", margin_text(c.margin));
+        return;
+    }
+    let center: Vec<String> = c.center.iter().map(|r| format!("[{:.6}, {:.6}]", r[0], r[1])).collect();
+    println!(
+        "  loop (as configured): certified, V(t) <= {} exp(-{:.6} t) V(0) + {:.6e} around center [{}]",
+        c.gain,
+        c.rate,
+        c.v_inf,
+        center.join(", ")
+    );
+    let region = c.region.map_or_else(|| "every initial state".to_owned(), |r| format!("V(0) <= {r:.6e}"));
+    let applies = if c.applies_to_configured_loop {
+        "applies to the configured loop".to_owned()
+    } else {
+        format!("violated: {}", c.violated.join(", "))
+    };
+    println!("    {region}; margin {}; {applies}", margin_text(c.margin));
 }
 
 fn gain_map(spec: &str, k1: &[f64], k2: &[f64], out: Option<&Path>) -> Result<(), Failure> {

@@ -9,6 +9,7 @@ use crate::error::Error;
 use crate::integrate::{ExplicitRk, Exponential, Integrator, OdeSolversDopri5, Sdirk4, SemiImplicitEuler};
 use crate::model::{Arm, ArmState, Gravity, HModel, NoH, Segment, SineViscous, UncertaintyBound};
 use crate::sim::{MAX_SAMPLES, Run, Simulation};
+use crate::stability::{LoopCertifier, LoopUncertainty};
 
 /// A scenario input that is out of range: `key` is the file's key path
 /// (`plant.inertia`, `segment[1].length`, `target.kappa[1][0]`; indices 0-based),
@@ -74,8 +75,11 @@ pub struct Prepared {
     pub initial: ArmState,
     /// Target `κ_d` per segment.
     pub target: Vec<Vector2<f64>>,
-    /// The bound a stability check should assume.
+    /// The class bound the stability checks assume: `[uncertainty]`'s, or the h-model's own,
+    /// times `scale`.
     pub uncertainty: UncertaintyBound,
+    /// `[uncertainty]` as the loop certificate reads it (explicit bound, `eta0`, `scale`).
+    pub loop_uncertainty: LoopUncertainty,
     /// End time.
     pub t_end: f64,
     /// Output spacing.
@@ -93,6 +97,16 @@ impl std::fmt::Debug for Prepared {
 }
 
 impl Prepared {
+    /// The certifier of the loop exactly as prepared: arm, h-model, controller,
+    /// `[uncertainty]` and the initial state ([`LoopCertifier`]).
+    ///
+    /// # Errors
+    /// As [`LoopCertifier::new`].
+    pub fn loop_certifier(&self) -> Result<LoopCertifier<'_>, Error> {
+        LoopCertifier::new(&self.arm, &*self.h, &*self.controller, self.loop_uncertainty)?
+            .initial_state(self.initial.clone())
+    }
+
     /// Runs the prepared scenario.
     ///
     /// # Errors
@@ -176,12 +190,29 @@ impl Scenario {
             HSpec::Gravity { g } => Box::new(Gravity::new(g).map_err(|e| ScenarioError::in_table("h", e))?),
         };
         let controller = self.build_controller(&arm, &target, &*h)?;
-        let uncertainty = match self.uncertainty {
-            None => h.bound(&arm),
-            Some(u) => {
-                UncertaintyBound::new(u.class, u.eta1, u.eta2).map_err(|e| ScenarioError::in_table("uncertainty", e))?
+        let u = self.uncertainty.unwrap_or_default();
+        let explicit = match (u.class, u.eta1, u.eta2) {
+            (None, None, None) => None,
+            (Some(class), Some(eta1), Some(eta2)) => {
+                Some(UncertaintyBound::new(class, eta1, eta2).map_err(|e| ScenarioError::in_table("uncertainty", e))?)
+            }
+            (class, eta1, _) => {
+                let missing = if class.is_none() {
+                    "class"
+                } else if eta1.is_none() {
+                    "eta1"
+                } else {
+                    "eta2"
+                };
+                return Err(ScenarioError::new(
+                    format!("uncertainty.{missing}"),
+                    "is missing: class, eta1 and eta2 go together (or leave all three out for the h-model's own bound)",
+                ));
             }
         };
+        let loop_uncertainty = LoopUncertainty::new(explicit, u.eta0.unwrap_or(0.0), u.scale.unwrap_or(1.0))
+            .map_err(|e| ScenarioError::in_table("uncertainty", e))?;
+        let uncertainty = loop_uncertainty.effective(h.bound(&arm)).0;
         if let Some(period) = self.controller.sample_period.filter(|p| *p > 0.0) {
             check_samples("controller.sample_period", self.t_end, period)?;
         }
@@ -194,6 +225,7 @@ impl Scenario {
             initial,
             target,
             uncertainty,
+            loop_uncertainty,
             t_end: self.t_end,
             output_dt: self.output_dt,
         })

@@ -30,9 +30,11 @@
 //! a = -0.3
 //! mu = -0.1
 //! [uncertainty]           # optional: bound for certify; default = the h-model's own report
-//! class = "both"          # or "sum"
+//! class = "both"          # or "sum"; class, eta1, eta2 go together
 //! eta1 = 1.0
 //! eta2 = 0.3
+//! eta0 = 0.0              # bound on |h(kappa_d, 0) - h_model(kappa_d, 0)|
+//! scale = 1.0             # multiplies the effective eta0, eta1, eta2
 //! [integrator]
 //! method = "dopri5"       # every shipped integrator, by name
 //! rtol = 1e-8             # adaptive methods

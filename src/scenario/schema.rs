@@ -188,16 +188,29 @@ pub enum HSpec {
     },
 }
 
-/// `[uncertainty]`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+/// `[uncertainty]`: the bound the certificates assume (see
+/// [`LoopUncertainty`](crate::stability::LoopUncertainty)). `class`, `eta1` and `eta2` go
+/// together; without them the h-model's own bound is used. `eta0` bounds
+/// `‖h(κ_d, 0) − h_model(κ_d, 0)‖` (default 0); `scale` multiplies the effective `η0, η1, η2`
+/// (default 1).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct UncertaintySpec {
     /// `both` or `sum`.
-    pub class: UncertaintyClass,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub class: Option<UncertaintyClass>,
     /// `η1`.
-    pub eta1: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub eta1: Option<f64>,
     /// `η2`.
-    pub eta2: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub eta2: Option<f64>,
+    /// `η0`, the bound on the value of h at the target relative to the model.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub eta0: Option<f64>,
+    /// The factor on the effective `η0, η1, η2`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scale: Option<f64>,
 }
 
 /// `integrator.method`: every shipped integrator, by its

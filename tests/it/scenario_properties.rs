@@ -78,9 +78,11 @@ fn scenario() -> impl Strategy<Value = Scenario> {
             .prop_flat_map(|s| {
                 (Just(s), prop::option::of((any::<bool>(), number(), number()))).prop_map(|(mut s, u)| {
                     s.uncertainty = u.map(|(sum, eta1, eta2)| UncertaintySpec {
-                        class: if sum { UncertaintyClass::Sum } else { UncertaintyClass::Both },
-                        eta1,
-                        eta2,
+                        class: Some(if sum { UncertaintyClass::Sum } else { UncertaintyClass::Both }),
+                        eta1: Some(eta1),
+                        eta2: Some(eta2),
+                        eta0: None,
+                        scale: None,
                     });
                     s
                 })

@@ -113,6 +113,7 @@ fn worst_ratio(
         .output_interval(0.01)
         .initial_state(start.clone())
         .run()
+        .and_then(|r| r.completed())
         .expect("the run completes");
     let v0 = v_of(cert, run.state(0));
     let mut worst = 0.0f64;
@@ -203,7 +204,7 @@ fn fig5_bench_certifies_around_its_offset_rest_point_and_its_runs_satisfy_the_bo
     let cert = LoopCertifier::new(&arm, &h, &pd, LoopUncertainty::model()).unwrap().certify().unwrap();
     assert!(cert.certified, "{:?}", cert.reason);
     // The rest point, against a long simulation of the configured loop (independent).
-    let run = Simulation::new(&arm, &h, &mut pd.clone()).time_span(0.0, 30.0).run().unwrap();
+    let run = Simulation::new(&arm, &h, &mut pd.clone()).time_span(0.0, 30.0).run().unwrap().completed().unwrap();
     let last = run.final_state().unwrap();
     for i in 0..2 {
         for c in 0..2 {
@@ -479,4 +480,71 @@ fn whenever_the_loop_certificate_certifies_the_simulated_configured_loop_satisfi
         worst.lock().unwrap()
     );
     assert!(certified.load(Ordering::Relaxed) > cases() as usize / 4);
+}
+
+#[test]
+fn the_certify_report_carries_the_loop_object_and_every_check_its_scope_and_margin() {
+    let prepared = flexarm::scenario::Scenario::built_in("fig5-bench").unwrap().prepare().unwrap();
+    let lc = prepared.loop_certifier().unwrap();
+    let looped = lc.certify().unwrap();
+    let checks = lc.idealised().unwrap();
+    let certifier = Certifier::with_bound(&prepared.arm, 20.0, 8.0, prepared.uncertainty).unwrap();
+    let doc =
+        serde_json::to_value(flexarm::report::CertifyReport::new(&certifier, &checks).with_loop(&looped)).unwrap();
+    let l = &doc["loop"];
+    for key in [
+        "certified",
+        "reason",
+        "center",
+        "p",
+        "rate",
+        "gain",
+        "v_inf",
+        "region",
+        "assumes",
+        "applies_to_configured_loop",
+        "violated",
+        "margin",
+    ] {
+        assert!(l.get(key).is_some(), "loop.{key} missing");
+    }
+    assert_eq!(l["certified"], true);
+    assert_eq!(l["region"], serde_json::Value::Null);
+    assert_eq!(l["p"][1][0].as_array().unwrap().len(), 2, "P_theta is 2x2");
+    for check in ["printed", "corrected", "tight"] {
+        for key in ["assumes", "applies_to_configured_loop", "violated", "margin"] {
+            assert!(doc[check].get(key).is_some(), "{check}.{key} missing");
+        }
+    }
+    assert_eq!(doc["tight"]["applies_to_configured_loop"], false);
+    assert_eq!(doc["tight"]["violated"], serde_json::json!(["exact feedforward"]));
+    assert_eq!(doc["tight"]["p_segments"].as_array().unwrap().len(), 2);
+}
+
+#[test]
+fn uncertainty_eta0_and_scale_keys_scale_the_models_own_bound_and_incomplete_classes_name_the_key() {
+    use flexarm::scenario::{Format, Scenario};
+    let mut s = Scenario::built_in("fig5-bench").unwrap();
+    let text = s.to_toml() + "\n[uncertainty]\neta0 = 0.02\nscale = 1.3\n";
+    s = Scenario::parse(&text, Format::Toml).unwrap();
+    let p = s.prepare().unwrap();
+    // SineViscous(-0.3, -0.1) on l = 0.5: Sum(0.15, 0.1), times 1.3.
+    assert_eq!(p.uncertainty.class(), UncertaintyClass::Sum);
+    assert!((p.uncertainty.eta1() - 0.195).abs() < 1e-15 && (p.uncertainty.eta2() - 0.13).abs() < 1e-15);
+    let c = p.loop_certifier().unwrap().certify().unwrap();
+    assert!((c.eta0 - 0.026).abs() < 1e-15);
+    // Scaled above the model's own bound, the configured h stays admissible.
+    assert!(c.violated.is_empty(), "{:?}", c.violated);
+    let bad = Scenario::built_in("fig5-bench").unwrap().to_toml() + "\n[uncertainty]\nclass = \"sum\"\neta1 = 0.1\n";
+    let err = Scenario::parse(&bad, Format::Toml).unwrap().prepare().unwrap_err();
+    assert_eq!(err.key, "uncertainty.eta2");
+    let neg = Scenario::built_in("fig5-bench").unwrap().to_toml() + "\n[uncertainty]\nscale = -1.0\n";
+    let err = Scenario::parse(&neg, Format::Toml).unwrap().prepare().unwrap_err();
+    assert_eq!(err.key, "uncertainty.scale");
+    // A smaller explicit bound than the model's own: the configured h is not covered.
+    let small = Scenario::built_in("fig5-bench").unwrap().to_toml() + "\n[uncertainty]\nscale = 0.5\n";
+    let c =
+        Scenario::parse(&small, Format::Toml).unwrap().prepare().unwrap().loop_certifier().unwrap().certify().unwrap();
+    assert!(c.certified && !c.applies_to_configured_loop);
+    assert_eq!(c.violated, vec![Assumption::H_IN_BOUND.to_owned()]);
 }
