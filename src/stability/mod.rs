@@ -25,6 +25,20 @@
 //! [`Trajectory`](crate::Trajectory) against it, and [`Adversary`] is the hardest admissible
 //! `h` for it. [`GainMap`] sweeps a `(K1, K2)` grid.
 //!
+//! # The loop as configured, and what each check assumes
+//!
+//! The three checks above are **idealised**: they assume [`Assumption::IDEALISED`] — the
+//! PD law, an exact feedforward (the loop rests at `κ_d`), continuous-time control, no
+//! saturation, a stacked-norm bound that the plant's h satisfies. A configured loop can
+//! break any of these (a `linear` feedforward on a plant with h, the literal PD law, a
+//! `torque_limit`, a `sample_period`), and then their verdict is not about the run the user
+//! makes. [`LoopCertifier`] certifies the loop exactly as configured (see [`loop_cert`]:
+//! offsets as an input-to-state bound around the loop's own rest point, saturation by a
+//! sector argument, refusal with the reason for what it cannot cover), and
+//! [`LoopCertifier::idealised`] fills each idealised certificate's
+//! `applies_to_configured_loop` and `violated`. Every certificate carries `assumes` and a
+//! `margin`: the largest factor on the uncertainty that still certifies.
+//!
 //! # Why the printed conditions certify nothing
 //!
 //! (16) and (17) carry `−¼(α − bγ − βEI*)` and `−(α − bγ − βEI*)` on their right-hand
