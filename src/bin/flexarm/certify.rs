@@ -5,7 +5,7 @@ use std::fmt::Write as _;
 use flexarm::model::Arm;
 use flexarm::report::CertifyReport;
 use flexarm::scenario::Prepared;
-use flexarm::stability::{Certificate, Certifier};
+use flexarm::stability::{Certificate, Certifier, LoopCertificate};
 
 use crate::{Failure, Loaded, bad, load, to_stdout};
 
@@ -20,20 +20,28 @@ pub(crate) fn certifier(loaded: &Loaded) -> Result<(Certifier, Prepared), Failur
 
 pub(crate) fn certify(spec: &str, json: bool) -> Result<(), Failure> {
     let loaded = load(spec)?;
-    let (certifier, _) = certifier(&loaded)?;
-    let checks = certifier.all().map_err(|e| bad(format!("{}: {e}", loaded.origin)))?;
+    let (certifier, prepared) = certifier(&loaded)?;
+    let failed = |e: flexarm::Error| bad(format!("{}: {e}", loaded.origin));
+    let loop_certifier = prepared.loop_certifier().map_err(failed)?;
+    let looped = loop_certifier.certify().map_err(failed)?;
+    let checks = loop_certifier.idealised().map_err(failed)?;
     if json {
-        let text = CertifyReport::new(&certifier, &checks).to_json();
+        let text = CertifyReport::new(&certifier, &checks).with_loop(&looped).to_json();
         return to_stdout(|out| writeln!(out, "{text}"));
     }
-    let text = report_text(&loaded.origin, &certifier, &checks);
+    let text = report_text(&loaded.origin, &certifier, &looped, &checks);
     to_stdout(|out| out.write_all(text.as_bytes()))
 }
 
 /// The text report: the gains and bound, then one paragraph per check. A certified check
 /// of an arm whose segments differ lists `P` of every distinct segment and, where the
 /// check reports it, the segment that limits the rate.
-fn report_text(origin: &str, certifier: &Certifier, [printed, corrected, tight]: &[Certificate; 3]) -> String {
+fn report_text(
+    origin: &str,
+    certifier: &Certifier,
+    looped: &LoopCertificate,
+    [printed, corrected, tight]: &[Certificate; 3],
+) -> String {
     let mut s = String::new();
     let bound = certifier.bound();
     let class = match bound.class() {
@@ -48,6 +56,7 @@ fn report_text(origin: &str, certifier: &Certifier, [printed, corrected, tight]:
         bound.eta1(),
         bound.eta2()
     );
+    loop_text(&mut s, looped);
     let _ = match printed.paper.filter(|_| printed.certified) {
         Some(p) => writeln!(
             s,
@@ -56,17 +65,22 @@ fn report_text(origin: &str, certifier: &Certifier, [printed, corrected, tight]:
         ),
         None => writeln!(s, "  printed (16)-(18): no (alpha, beta, gamma) satisfies them"),
     };
+    let _ = writeln!(s, "    {}", scope_line(printed, "margin"));
     let groups = distinct_segments(certifier.arm());
     for (name, c) in [("corrected", corrected), ("tight", tight)] {
+        let lower = name == "corrected" && c.margin.is_finite();
+        let scope = scope_line(c, if lower { "margin >=" } else { "margin" });
         if !c.is_guarantee() {
             let why = c.failure.as_ref().map_or_else(|| "no certificate".into(), |f| format!("{f:?}"));
             let _ = writeln!(s, "  {name}: not certified ({why})");
+            let _ = writeln!(s, "    {scope}");
             continue;
         }
         let ps = c.normalized_lyapunov();
         let _ = write!(s, "  {name}: certified, V(t) <= V(0) exp(-{:.6} t) ({:.6} /s on |x|)", c.rate, c.state_rate());
         if groups.len() == 1 {
             let _ = writeln!(s, ", P/lambda_max = {}", matrix(ps.first().copied().unwrap_or_default()));
+            let _ = writeln!(s, "    {scope}");
             continue;
         }
         match c.limiting_segment() {
@@ -80,8 +94,49 @@ fn report_text(origin: &str, certifier: &Certifier, [printed, corrected, tight]:
             let p = ps.get(group[0]).copied().unwrap_or_default();
             let _ = writeln!(s, "    {}: P/lambda_max = {}", names.join(", "), matrix(p));
         }
+        let _ = writeln!(s, "    {scope}");
     }
     s
+}
+
+/// A margin as printed: a number or "unbounded".
+fn margin_text(m: f64) -> String {
+    if m == f64::INFINITY { "unbounded".into() } else { format!("{m:.6}") }
+}
+
+/// The margin of an idealised check and whether it applies to the configured loop.
+fn scope_line(c: &Certificate, margin: &str) -> String {
+    let applies = if c.applies_to_configured_loop {
+        "applies to the configured loop".to_owned()
+    } else {
+        format!("does NOT apply to the configured loop (violated: {})", c.violated.join(", "))
+    };
+    format!("{margin} {}; idealised check, {applies}", margin_text(c.margin))
+}
+
+/// The loop certificate's lines: the verdict first, then the bound and its scope.
+fn loop_text(s: &mut String, c: &LoopCertificate) {
+    if !c.certified {
+        let _ = writeln!(s, "  loop (as configured): NOT certified: {}", c.reason.as_deref().unwrap_or("no certificate"));
+        let _ = writeln!(s, "    margin {}", margin_text(c.margin));
+        return;
+    }
+    let center: Vec<String> = c.center.iter().map(|r| format!("[{:.6}, {:.6}]", r[0], r[1])).collect();
+    let _ = writeln!(
+        s,
+        "  loop (as configured): certified, V(t) <= {} exp(-{:.6} t) V(0) + {:.6e} around center [{}]",
+        c.gain,
+        c.rate,
+        c.v_inf,
+        center.join(", ")
+    );
+    let region = c.region.map_or_else(|| "every initial state".to_owned(), |r| format!("V(0) <= {r:.6e}"));
+    let applies = if c.applies_to_configured_loop {
+        "applies to the configured loop".to_owned()
+    } else {
+        format!("violated: {}", c.violated.join(", "))
+    };
+    let _ = writeln!(s, "    {region}; margin {}; {applies}", margin_text(c.margin));
 }
 
 /// The segments of `arm` grouped by equal parameters, each group in order, groups in the
