@@ -210,6 +210,8 @@ fn certify(spec: &str, json: bool) -> Result<(), Failure> {
     let class = match bound.class() {
         flexarm::model::UncertaintyClass::Both => "both",
         flexarm::model::UncertaintyClass::Sum => "sum",
+        flexarm::model::UncertaintyClass::ComponentBoth => "component-both",
+        flexarm::model::UncertaintyClass::ComponentSum => "component-sum",
     };
     println!(
         "{}: k1 = {}, k2 = {}, uncertainty class {class}, eta1 = {}, eta2 = {}",

@@ -116,8 +116,10 @@ impl HModel for NoH {
 /// Per component `h = a·sin(l·κ) + μ·κ̇`: a restoring/destabilising elastic nonlinearity
 /// plus viscous friction, applied to every curvature component of every segment.
 ///
-/// Bound: `|sin x − sin y| ≤ |x − y|` gives `‖Δh‖ ≤ |a|·max l·‖e‖ + |μ|·‖ė‖`, class `Sum`
-/// (it is not of class `Both`: at `e = 0` the friction term is non-zero).
+/// Bound: per component `Δh_k = a(sin(lκ_k) − sin(lκ_d,k)) + μκ̇_k`, and
+/// `|sin x − sin y| ≤ |x − y|` gives `|Δh_k| ≤ |a|·max l·|e_k| + |μ|·|ė_k|`: class
+/// `ComponentSum`, the tightest it satisfies (not `ComponentBoth`: at `e = 0` the friction
+/// term is non-zero). It implies the stacked `Sum` with the same constants.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SineViscous {
     a: f64,
@@ -343,6 +345,9 @@ impl<A: HModel, B: HModel> HModel for HSum<A, B> {
 /// segments, let `u = D₁ φ(e)_π` and `v = D₂ ψ(ė)_π'`. Then
 /// - `Sum`: `Δh = η1 u + η2 v`, so `‖Δh‖ ≤ η1‖e‖ + η2‖ė‖`;
 /// - `Both`: `Δh = s·min(η1‖e‖, η2‖ė‖)·w/max(‖w‖, ε)` with `w = u + v`, `s ∈ [0.5, 1]`.
+/// - `ComponentSum`, `ComponentBoth`: the same per component, each `Δh_k` from its own
+///   `e_k`, `ė_k` (no permutation), with `|Δh_k|` at most `η1|e_k| + η2|ė_k|` or
+///   `s·min(η1|e_k|, η2|ė_k|)`.
 ///
 /// Each evaluation is `O(N)`.
 #[derive(Debug, Clone, PartialEq)]
@@ -397,6 +402,18 @@ impl RandomAdmissible {
         self.gain_e[k] * (w * (kappa[j] - self.target[j])).sin() / w
     }
 
+    /// `u` of component `k` from its own error (per-component classes).
+    fn own_u(&self, k: usize, kappa: &[f64]) -> f64 {
+        let w = self.freq_e[k];
+        self.gain_e[k] * (w * (kappa[k] - self.target[k])).sin() / w
+    }
+
+    /// `v` of component `k` from its own rate (per-component classes).
+    fn own_v(&self, k: usize, dkappa: &[f64]) -> f64 {
+        let w = self.freq_de[k];
+        self.gain_de[k] * (w * dkappa[k]).tanh() / w
+    }
+
     fn v(&self, k: usize, dkappa: &[f64]) -> f64 {
         let j = self.perm_de[k];
         let w = self.freq_de[k];
@@ -408,6 +425,19 @@ impl HModel for RandomAdmissible {
     fn accumulate(&self, _: &Arm, kappa: &[f64], dkappa: &[f64], h: &mut [f64]) {
         let (eta1, eta2) = (self.bound.eta1(), self.bound.eta2());
         match self.bound.class() {
+            UncertaintyClass::ComponentSum => {
+                // Each component from its own e_k, ė_k only (no coupling permutation).
+                for (k, hk) in h.iter_mut().enumerate() {
+                    *hk += eta1 * self.own_u(k, kappa) + eta2 * self.own_v(k, dkappa);
+                }
+            }
+            UncertaintyClass::ComponentBoth => {
+                for (k, hk) in h.iter_mut().enumerate() {
+                    let m = self.bound.component_max_magnitude(kappa[k] - self.target[k], dkappa[k]);
+                    let w = self.own_u(k, kappa) + self.own_v(k, dkappa);
+                    *hk += self.scale * m * w / w.abs().max(1e-12);
+                }
+            }
             UncertaintyClass::Sum => {
                 for (k, hk) in h.iter_mut().enumerate() {
                     *hk += eta1 * self.u(k, kappa) + eta2 * self.v(k, dkappa);

@@ -9,8 +9,9 @@ use crate::stability::Certificate;
 /// For a certificate with matrices `P_i`, the admissible `Δh` that maximises `V̇`:
 /// `w = m·v/‖v‖` with `v = (Bᵢᵀ P_i x_k)_k` stacked over all components (`B_i = (0,
 /// 2/(l_i I_p,i))`, `x_k = (e_k, ė_k)`), and the largest magnitude the class allows on the
-/// stacked norms: `m = min(η1‖e‖, η2‖ė‖)` (`Both`) or `m = η1‖e‖ + η2‖ė‖` (`Sum`). For
-/// the paper's `V` (eq. 19) `v ∝ βė + γe`, the direction of [theory §4](crate::theory#4-the-lyapunov-argument)'s counterexample.
+/// stacked norms: `m = min(η1‖e‖, η2‖ė‖)` (`Both`) or `m = η1‖e‖ + η2‖ė‖` (`Sum`). For a
+/// per-component class, per component: `w_k = m_k·sign(Bᵢᵀ P_i x_k)` with `m_k` the largest
+/// admissible `|Δh_k|` (the exact worst case for `V̇`). For the paper's `V` (eq. 19) `v ∝ βė + γe`, the direction of [theory §4](crate::theory#4-the-lyapunov-argument)'s counterexample.
 ///
 /// `h(κ_d, 0) = 0`, so `Δh = h` around the target it was built for, and it reports the
 /// certificate's bound. `O(N)` per evaluation, no allocation.
@@ -71,6 +72,19 @@ impl Adversary {
 
 impl HModel for Adversary {
     fn accumulate(&self, _: &Arm, kappa: &[f64], dkappa: &[f64], h: &mut [f64]) {
+        if self.bound.class().is_componentwise() {
+            // Per component the worst w_k has the largest admissible magnitude and the sign
+            // of B_iᵀP_i x_k: the whole budget of every component, each on its own.
+            for k in 0..h.len() {
+                let (e, de) = (kappa[k] - self.target[k], dkappa[k]);
+                let r = &self.row[k / 2];
+                let v = r[0] * e + r[1] * de;
+                if v != 0.0 {
+                    h[k] += self.bound.component_max_magnitude(e, de).copysign(v);
+                }
+            }
+            return;
+        }
         let (mut e2, mut de2, mut v2) = (0.0, 0.0, 0.0);
         for k in 0..h.len() {
             let (e, de) = (kappa[k] - self.target[k], dkappa[k]);

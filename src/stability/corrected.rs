@@ -63,9 +63,12 @@ struct Deltas {
 impl Certifier {
     fn cross_sum(&self, x: [f64; 3]) -> f64 {
         let [_, beta, gamma] = x;
-        match self.bound.class() {
-            UncertaintyClass::Both => 0.0,
-            UncertaintyClass::Sum => 2.0 / self.min_length() * (beta * self.bound.eta1() + gamma * self.bound.eta2()),
+        // A per-component class enters through the stacked class it implies.
+        match self.bound.stacked().class() {
+            UncertaintyClass::Both | UncertaintyClass::ComponentBoth => 0.0,
+            UncertaintyClass::Sum | UncertaintyClass::ComponentSum => {
+                2.0 / self.min_length() * (beta * self.bound.eta1() + gamma * self.bound.eta2())
+            }
         }
     }
 

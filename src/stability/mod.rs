@@ -69,17 +69,20 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 mod adversary;
+mod component;
 mod corrected;
 mod gain_map;
 pub mod hinf;
 pub mod lp;
 mod lyapunov;
 mod printed;
+pub mod sampled;
 mod tight;
 
 pub use adversary::Adversary;
 pub use gain_map::{GainMap, GainPoint};
 pub use lyapunov::EnvelopeCheck;
+pub use sampled::{PlantCoefficients, SampledCertificate, SampledVerdict, certify_sampled};
 
 use serde::{Deserialize, Serialize};
 

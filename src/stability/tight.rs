@@ -55,15 +55,18 @@ const SCALE_STEPS: usize = 60;
 /// homogeneous in `E`). Squaring the raw η's overflows for `η ≳ 1e154` (and `0·∞ = NaN`)
 /// and underflows for `η ≲ 1e-154`; the normalised form keeps every η finite and exact.
 #[derive(Debug, Clone, Copy)]
-struct Weights {
+pub(super) struct Weights {
     class: UncertaintyClass,
     e1: f64,
     e2: f64,
-    s: f64,
+    pub(super) s: f64,
 }
 
 impl Weights {
-    fn new(bound: &UncertaintyBound) -> Self {
+    /// The weights of `bound`'s stacked class (a per-component class through the stacked
+    /// class it implies, [`UncertaintyBound::stacked`]).
+    pub(super) fn new(bound: &UncertaintyBound) -> Self {
+        let bound = &bound.stacked();
         let s = bound.eta1().max(bound.eta2());
         if bound.is_zero() || !(s > 0.0) {
             return Weights { class: bound.class(), e1: 0.0, e2: 0.0, s: 0.0 };
@@ -72,26 +75,26 @@ impl Weights {
     }
 
     /// Range of `m` searched, or `None` when a single value is optimal.
-    fn range(&self) -> Option<(f64, f64)> {
+    pub(super) fn range(&self) -> Option<(f64, f64)> {
         match self.class {
             _ if self.e1 == 0.0 && self.e2 == 0.0 => None,
             UncertaintyClass::Both => Some((0.0, 1.0)),
             UncertaintyClass::Sum if self.e1 == 0.0 || self.e2 == 0.0 => None,
-            UncertaintyClass::Sum => Some((1e-9, 1.0 - 1e-9)),
+            _ => Some((1e-9, 1.0 - 1e-9)),
         }
     }
 
     /// The single optimal `m` when [`Weights::range`] is `None`.
-    fn fixed(&self) -> f64 {
+    pub(super) fn fixed(&self) -> f64 {
         if self.e1 == 0.0 { 0.0 } else { 1.0 }
     }
 
     /// Normalised `(q1, q2)` (true weights `s²·q`). Both: `θ = m`. Sum: `t = m = 1/(1+ρ)`,
     /// `q = (η1²/t, η2²/(1−t))`.
-    fn q(&self, m: f64) -> (f64, f64) {
+    pub(super) fn q(&self, m: f64) -> (f64, f64) {
         match self.class {
             UncertaintyClass::Both => (m * self.e1, (1.0 - m) * self.e2),
-            UncertaintyClass::Sum => {
+            _ => {
                 let q1 = if self.e1 == 0.0 { 0.0 } else { self.e1 / m };
                 let q2 = if self.e2 == 0.0 { 0.0 } else { self.e2 / (1.0 - m) };
                 (q1, q2)
@@ -99,14 +102,14 @@ impl Weights {
         }
     }
 
-    fn multiplier(&self, m: f64) -> Option<Multiplier> {
+    pub(super) fn multiplier(&self, m: f64) -> Option<Multiplier> {
         if self.e1 == 0.0 && self.e2 == 0.0 {
             return None;
         }
         Some(match self.class {
             UncertaintyClass::Both => Multiplier::Theta(m),
             UncertaintyClass::Sum if m <= 0.0 => Multiplier::Rho(f64::MAX),
-            UncertaintyClass::Sum => Multiplier::Rho((1.0 - m) / m),
+            _ => Multiplier::Rho((1.0 - m) / m),
         })
     }
 }
@@ -149,7 +152,7 @@ fn best_sigma(loops: &[SegmentLoop], w: &Weights, q: (f64, f64)) -> f64 {
 
 /// Maximises (`maximise = true`) or minimises a unimodal `f` on `[lo, hi]`: grid, then
 /// golden section around the best grid point. Returns `(argbest, best)`.
-fn search_1d(lo: f64, hi: f64, maximise: bool, f: impl Fn(f64) -> f64) -> (f64, f64) {
+pub(super) fn search_1d(lo: f64, hi: f64, maximise: bool, f: impl Fn(f64) -> f64) -> (f64, f64) {
     let better = |a: f64, b: f64| if maximise { a > b } else { a < b };
     let step = (hi - lo) / (GRID - 1) as f64;
     let mut best = (lo, f(lo));
@@ -170,13 +173,13 @@ fn search_1d(lo: f64, hi: f64, maximise: bool, f: impl Fn(f64) -> f64) -> (f64, 
     best
 }
 
-type Mat2 = [[f64; 2]; 2];
+pub(super) type Mat2 = [[f64; 2]; 2];
 
 /// The generalized eigenvalue `λmax(P^{-1/2} N P^{-1/2})` for symmetric `N`
 /// and `P ≻ 0` (Cholesky `P = LLᵀ`), or `None` when `P` is not safely positive definite
 /// (`λmin/λmax ≤ 1e-12`: too ill-conditioned for the rounding allowance below to hold).
 /// Also returns `cond(P)` and `λmin(P)`.
-fn relative_max_eigenvalue(n: &Mat2, p: &Mat2) -> Option<(f64, f64, f64)> {
+pub(super) fn relative_max_eigenvalue(n: &Mat2, p: &Mat2) -> Option<(f64, f64, f64)> {
     let l11 = p[0][0].sqrt();
     if !(l11 > 0.0 && l11.is_finite()) {
         return None;
@@ -286,7 +289,7 @@ fn search_scale(lo: f64, hi: f64, f: impl Fn(f64) -> f64) -> (f64, f64) {
 /// `L` with `LĀ + ĀᵀL = −I` (`Ā = A + σI`, Hurwitz): the Lyapunov candidate for `P̃`,
 /// exact for a zero bound and near-optimal for tiny ones, where the Riccati solve from the
 /// Hamiltonian is dominated by rounding (its off-diagonal blocks vanish).
-fn lyapunov_candidate(a0: f64, a1: f64, sigma: f64) -> Option<Mat2> {
+pub(super) fn lyapunov_candidate(a0: f64, a1: f64, sigma: f64) -> Option<Mat2> {
     // Ā = [[a, b], [c, d]], L = [[x, y], [y, z]]:
     // 2(a x + c y) = −1,  b x + (a + d) y + c z = 0,  2(b y + d z) = −1.
     let (a, b, c, d) = (sigma, 1.0, -a0, sigma - a1);
@@ -327,6 +330,9 @@ impl Certifier {
     /// largest relative eigenvalue `−2σ_i` found. The `Result` leaves room for a solver that
     /// can fail to converge ([`Error::NoConvergence`](crate::Error::NoConvergence)).
     pub fn tight(&self) -> Result<Certificate> {
+        if self.bound.class().is_componentwise() && !self.bound.is_zero() {
+            return self.tight_componentwise();
+        }
         let mut cert = self.blank(Method::Tight);
         if let Some(f) = self.nominal_failure() {
             cert.failure = Some(f);

@@ -274,7 +274,7 @@ fn tight_sigma_is_optimal_over_dense_multiplier_grid_by_independent_hamiltonian_
         let sigma = t.state_rate();
         let q = |m: f64| match bound.class() {
             UncertaintyClass::Both => (m, (1.0 - m) * 0.09),
-            UncertaintyClass::Sum => (1.0 / m, 0.09 / (1.0 - m)),
+            _ => (1.0 / m, 0.09 / (1.0 - m)),
         };
         let q_cert = match t.multiplier.unwrap() {
             Multiplier::Theta(th) => q(th),
@@ -284,7 +284,7 @@ fn tight_sigma_is_optimal_over_dense_multiplier_grid_by_independent_hamiltonian_
         for k in 0..=400 {
             let m = match bound.class() {
                 UncertaintyClass::Both => k as f64 / 400.0,
-                UncertaintyClass::Sum => (k as f64 + 0.5) / 401.0,
+                _ => (k as f64 + 0.5) / 401.0,
             };
             let (q1, q2) = q(m);
             assert!(peak(q1, q2, 1.005 * sigma) >= 1.0, "{bound:?}: m = {m} certifies 1.005 σ");
