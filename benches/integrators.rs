@@ -13,7 +13,8 @@
 //!   perturbed fig5-bench runs;
 //! - `certify/tight`: the tight certificate of the paper's 2-segment arm at `k1 = 20`,
 //!   `k2 = 8`, class `Both` (η1, η2) = (1, 0.3); plus `certify/tight_sum`,
-//!   `certify/corrected` and `certify/printed` for comparison.
+//!   `certify/corrected` and `certify/printed` for comparison; `certify/loop-sampled`: the
+//!   sampled-data certificate of the `platform` loop (3 segments, 2 ms zero-order hold).
 //!
 //! Run everything with `cargo bench --bench integrators`; one group with
 //! `cargo bench --bench integrators -- fig5` (a regex filter). The self dev-dependency
@@ -33,6 +34,7 @@ use flexarm::model::{Arm, Gravity, HModel, HSum, SineViscous};
 use flexarm::montecarlo::MonteCarlo;
 use flexarm::paper::Fig5Bench;
 use flexarm::stability::Certifier;
+use flexarm::stability::{PlantCoefficients, certify_sampled};
 
 const T_END: f64 = Fig5Bench::T_END;
 
@@ -145,6 +147,13 @@ fn certify(c: &mut Criterion) {
     g.bench_function("tight_sum", |b| b.iter(|| black_box(&sum).tight().expect("eigen-solver")));
     g.bench_function("corrected", |b| b.iter(|| black_box(&certifier).corrected()));
     g.bench_function("printed", |b| b.iter(|| black_box(&certifier).printed()));
+    let platform = flexarm::paper::PaperScenario::platform().expect("valid scenario");
+    let plant: Vec<PlantCoefficients> = platform.arm().segments().iter().map(PlantCoefficients::of).collect();
+    let (k1, k2) = platform.gains();
+    let zero = UncertaintyBound::zero();
+    g.bench_function("loop-sampled", |b| {
+        b.iter(|| certify_sampled(black_box(&plant), k1, k2, &zero, 0.0, 0.002).expect("valid inputs"))
+    });
     g.finish();
 }
 

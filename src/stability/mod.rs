@@ -21,6 +21,16 @@
 //! | [`Certifier::corrected_at`], [`Certifier::corrected`] | eq. (19) | re-derived from (27); sound, conservative |
 //! | [`Certifier::tight`] | any `P ≻ 0` | S-procedure + KYP, verified; essentially tight |
 //!
+//! For the per-component classes ([`UncertaintyClass::ComponentSum`](crate::model::UncertaintyClass::ComponentSum),
+//! [`UncertaintyClass::ComponentBoth`](crate::model::UncertaintyClass::ComponentBoth)) the
+//! tight check uses the exact per-component worst case (the `component` module); the printed
+//! and corrected checks use the stacked class they imply.
+//!
+//! A digital controller (zero-order hold, [`Sampled`](crate::control::Sampled)) is not the
+//! continuous loop these checks assume: [`certify_sampled`] is its sampled-data certificate
+//! ([`sampled`]: lifting over one period, a rigorous intersample bound, offsets as an ISS
+//! term), whose rate never exceeds `−2 ln ρ(Φ_T)/T`.
+//!
 //! All three return one [`Certificate`]. [`Certificate::envelope`] checks a simulated
 //! [`Trajectory`](crate::Trajectory) against it, and [`Adversary`] is the hardest admissible
 //! `h` for it. [`GainMap`] sweeps a `(K1, K2)` grid.

@@ -178,3 +178,21 @@ fn component_certificates_hold_under_the_worst_per_component_h_and_random_admiss
         })
         .unwrap();
 }
+
+#[test]
+fn scenario_files_accept_the_per_component_classes() {
+    use flexarm::scenario::{Format, Scenario};
+    for (name, class) in
+        [("component-both", UncertaintyClass::ComponentBoth), ("component-sum", UncertaintyClass::ComponentSum)]
+    {
+        let text = format!(
+            "segments = 2\nt_end = 1.0\n[target]\nkappa = [[-0.2, 0.1], [-0.2, 0.1]]\n[controller]\nlaw = \"pd-feedforward\"\n\
+             k1 = 20.0\nk2 = 8.0\n[uncertainty]\nclass = \"{name}\"\neta1 = 0.15\neta2 = 0.1\n"
+        );
+        let s = Scenario::parse(&text, Format::Toml).unwrap_or_else(|e| panic!("{e}"));
+        let b = s.prepare().unwrap().uncertainty;
+        assert_eq!((b.class(), b.eta1(), b.eta2()), (class, 0.15, 0.1));
+        // And back out under the same name.
+        assert!(s.to_toml().contains(&format!("class = \"{name}\"")), "{}", s.to_toml());
+    }
+}
