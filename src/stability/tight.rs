@@ -67,7 +67,10 @@ pub(crate) struct Weights {
 }
 
 impl Weights {
+    /// The weights of `bound`'s stacked class (a per-component class through the stacked
+    /// class it implies, [`UncertaintyBound::stacked`]).
     pub(crate) fn new(bound: &UncertaintyBound) -> Self {
+        let bound = &bound.stacked();
         let s = bound.eta1().max(bound.eta2());
         if bound.is_zero() || !(s > 0.0) {
             return Weights { class: bound.class(), e1: 0.0, e2: 0.0, s: 0.0 };
@@ -81,7 +84,7 @@ impl Weights {
             _ if self.e1 == 0.0 && self.e2 == 0.0 => None,
             UncertaintyClass::Both => Some((0.0, 1.0)),
             UncertaintyClass::Sum if self.e1 == 0.0 || self.e2 == 0.0 => None,
-            UncertaintyClass::Sum => Some((1e-9, 1.0 - 1e-9)),
+            _ => Some((1e-9, 1.0 - 1e-9)),
         }
     }
 
@@ -95,7 +98,7 @@ impl Weights {
     pub(crate) fn q(&self, m: f64) -> (f64, f64) {
         match self.class {
             UncertaintyClass::Both => (m * self.e1, (1.0 - m) * self.e2),
-            UncertaintyClass::Sum => {
+            _ => {
                 let q1 = if self.e1 == 0.0 { 0.0 } else { self.e1 / m };
                 let q2 = if self.e2 == 0.0 { 0.0 } else { self.e2 / (1.0 - m) };
                 (q1, q2)
@@ -120,7 +123,7 @@ impl Weights {
         Some(match self.class {
             UncertaintyClass::Both => Multiplier::Theta(m),
             UncertaintyClass::Sum if m <= 0.0 => Multiplier::Rho(f64::MAX),
-            UncertaintyClass::Sum => Multiplier::Rho((1.0 - m) / m),
+            _ => Multiplier::Rho((1.0 - m) / m),
         })
     }
 }
@@ -190,7 +193,7 @@ pub(crate) type Mat2 = [[f64; 2]; 2];
 /// and `P ≻ 0` (Cholesky `P = LLᵀ`), or `None` when `P` is not safely positive definite
 /// (`λmin/λmax ≤ 1e-12`: too ill-conditioned for the rounding allowance below to hold).
 /// Also returns `cond(P)` and `λmin(P)`.
-fn relative_max_eigenvalue(n: &Mat2, p: &Mat2) -> Option<(f64, f64, f64)> {
+pub(super) fn relative_max_eigenvalue(n: &Mat2, p: &Mat2) -> Option<(f64, f64, f64)> {
     let l11 = p[0][0].sqrt();
     if !(l11 > 0.0 && l11.is_finite()) {
         return None;
@@ -391,6 +394,9 @@ impl Certifier {
 
     /// [`Certifier::tight`] without the margin.
     fn tight_search(&self) -> Result<Certificate> {
+        if self.bound.class().is_componentwise() && !self.bound.is_zero() {
+            return self.tight_componentwise();
+        }
         let mut cert = self.blank(Method::Tight);
         if let Some(f) = self.nominal_failure() {
             cert.failure = Some(f);
