@@ -47,6 +47,8 @@ fn report_text(
     let class = match bound.class() {
         flexarm::model::UncertaintyClass::Both => "both",
         flexarm::model::UncertaintyClass::Sum => "sum",
+        flexarm::model::UncertaintyClass::ComponentBoth => "component-both",
+        flexarm::model::UncertaintyClass::ComponentSum => "component-sum",
     };
     let _ = writeln!(
         s,
@@ -117,7 +119,8 @@ fn scope_line(c: &Certificate, margin: &str) -> String {
 /// The loop certificate's lines: the verdict first, then the bound and its scope.
 fn loop_text(s: &mut String, c: &LoopCertificate) {
     if !c.certified {
-        let _ = writeln!(s, "  loop (as configured): NOT certified: {}", c.reason.as_deref().unwrap_or("no certificate"));
+        let _ =
+            writeln!(s, "  loop (as configured): NOT certified: {}", c.reason.as_deref().unwrap_or("no certificate"));
         let _ = writeln!(s, "    margin {}", margin_text(c.margin));
         return;
     }
