@@ -375,7 +375,7 @@ fn configured<'a>(d: &LawDescription<'a>) -> std::result::Result<Configured<'a>,
 struct LinearController<'a>(LinearLaw<'a>);
 
 impl Controller for LinearController<'_> {
-    fn torque(&self, _t: f64, kappa: &[f64], dkappa: &[f64], tau: &mut [f64]) {
+    fn torque(&self, _t: f64, kappa: &[f64], dkappa: &[f64], _state: &[f64], tau: &mut [f64]) {
         let l = &self.0;
         for k in 0..tau.len() {
             tau[k] = pd_torque(l.k1, l.k2, kappa[k], l.target[k], dkappa[k]) + l.feedforward.map_or(0.0, |f| f[k]);

@@ -129,7 +129,8 @@ fn per_component_rates_are_at_least_the_stacked_ones_and_their_ratios() {
 fn run_envelope(arm: &Arm, h: &dyn HModel, c: &Certificate, k: (f64, f64), start: ArmState) -> f64 {
     let target = vec![Vector2::new(-0.2, 0.1); arm.n_segments()];
     let mut law = PdFeedforward::linear(arm, k.0, k.1, &target).unwrap();
-    let run = Simulation::new(arm, h, &mut law).time_span(0.0, 1.5).initial_state(start).run().unwrap();
+    let run =
+        Simulation::new(arm, h, &mut law).time_span(0.0, 1.5).initial_state(start).run().unwrap().completed().unwrap();
     c.envelope(&run, &target).unwrap().worst_ratio
 }
 

@@ -332,7 +332,7 @@ fn torque_limited_fig5_certifies_a_sector_bound_its_saturated_runs_satisfy() {
 struct Mine;
 
 impl Controller for Mine {
-    fn torque(&self, _: f64, kappa: &[f64], _: &[f64], tau: &mut [f64]) {
+    fn torque(&self, _: f64, kappa: &[f64], _: &[f64], _: &[f64], tau: &mut [f64]) {
         for (t, k) in tau.iter_mut().zip(kappa) {
             *t = -k;
         }

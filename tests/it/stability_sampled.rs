@@ -182,6 +182,8 @@ fn worst_ratio(arm: &Arm, h: &dyn HModel, c: &SampledCertificate, start: &ArmSta
         .output_interval(c.period / 4.0)
         .initial_state(start.clone())
         .run()
+        .unwrap()
+        .completed()
         .unwrap();
     let v0 = v_of(c, run.state(0), &flat);
     (0..run.len())
