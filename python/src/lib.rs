@@ -306,13 +306,13 @@ fn certifier(loaded: &Loaded) -> PyResult<(Certifier, flexarm::scenario::Prepare
 #[pyfunction]
 fn certify<'py>(py: Python<'py>, scenario: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
     let loaded = load(scenario)?;
-    let (certifier, _) = certifier(&loaded)?;
-    let checks = interruptible(py, false, {
-        let certifier = certifier.clone();
-        move |_| certifier.all()
-    })?
-    .map_err(|e| loaded.failed(e))?;
-    let json = CertifyReport::new(&certifier, &checks).to_json();
+    let (certifier, prepared) = certifier(&loaded)?;
+    // The same calls as `flexarm certify --json`: the loop certificate, then the idealised
+    // checks with their applicability to the configured loop.
+    let loop_certifier = prepared.loop_certifier().map_err(|e| loaded.failed(e))?;
+    let looped = loop_certifier.certify().map_err(|e| loaded.failed(e))?;
+    let checks = loop_certifier.idealised().map_err(|e| loaded.failed(e))?;
+    let json = CertifyReport::new(&certifier, &checks).with_loop(&looped).to_json();
     py.import("json")?.call_method1("loads", (json,))
 }
 

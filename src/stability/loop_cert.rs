@@ -182,7 +182,12 @@ impl LoopUncertainty {
 
 /// `b` with both constants times `s` (finite, so valid).
 fn scaled(b: UncertaintyBound, s: f64) -> UncertaintyBound {
-    UncertaintyBound::new(b.class(), s * b.eta1(), s * b.eta2()).unwrap_or_else(|_| UncertaintyBound::zero())
+    // An overflowing product saturates at the largest finite bound, which no check certifies:
+    // it must never fall back to a smaller bound than the one asked for.
+    let big = |x: f64| if x.is_nan() { f64::MAX } else { x.min(f64::MAX) };
+    UncertaintyBound::new(b.class(), big(s * b.eta1()), big(s * b.eta2()))
+        .or_else(|_| UncertaintyBound::new(b.class(), f64::MAX, f64::MAX))
+        .unwrap_or(b)
 }
 
 /// `true` when every `Δh` of class `inner` is also of class `outer` (sufficient test).

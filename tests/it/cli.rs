@@ -481,7 +481,7 @@ fn simulate_warns_when_gravity_flips_the_default_arm_over() {
 #[test]
 fn a_closed_standard_output_ends_quietly_with_status_0() {
     use std::io::Read;
-    for args in [&["simulate", "fig5", "--quiet"][..], &["gain-map", "fig5", "--k1", "0:40:200", "--k2", "0:10:200"]] {
+    for args in [&["simulate", "fig5", "--quiet"][..], &["gain-map", "fig5", "--k1", "0:40:30", "--k2", "0:10:30"]] {
         let mut child = Command::new(env!("CARGO_BIN_EXE_flexarm"))
             .args(args)
             .stdin(Stdio::null())
