@@ -1,5 +1,5 @@
 //! The CSV formats shared by the command-line tool and the examples: the trajectory
-//! ([`write`]) and the backbone shape over time ([`write_backbone`]).
+//! ([`write`](fn@write)) and the backbone shape over time ([`write_backbone`]).
 //!
 //! Trajectory columns, in this order (a contract: tools parse them by name and position):
 //! `t`, then for each segment `i = 1..N`: `kappa_theta_i, kappa_q_i, dkappa_theta_i,
