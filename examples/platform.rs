@@ -12,7 +12,7 @@ mod common;
 
 use common::{AnyError, PALETTE, Run};
 use flexarm::paper::PaperScenario;
-use flexarm::platform::{PlatformConfig, PlatformSimulation, RateEstimator};
+use flexarm::platform::{PlatformConfig, RateEstimator, Rig};
 use flexarm::prelude::*;
 
 fn main() -> Result<(), AnyError> {
@@ -22,13 +22,14 @@ fn main() -> Result<(), AnyError> {
     let config = PlatformConfig { seed, ..PlatformConfig::default() };
 
     let ideal = sc.simulate(0.005)?;
-    let mut law = sc.controller()?;
-    let rig = PlatformSimulation::new(arm, &NoH, &mut law, config)?
+    let law = sc.controller()?;
+    let mut rig = Rig::new(arm, &law, config)?;
+    let run = Simulation::new(arm, &NoH, &mut rig)
         .time_span(0.0, sc.t_end())
         .output_interval(0.005)
         .initial_state(sc.initial().clone())
         .run()?;
-    let emulated = &rig.trajectory;
+    let emulated = &run.trajectory;
 
     let filter = match config.rate {
         RateEstimator::Exact => "exact rate".to_string(),
@@ -60,8 +61,8 @@ fn main() -> Result<(), AnyError> {
     }
     println!("Largest deviation of the emulated from the ideal curvature: {band:.4} 1/m");
     let saturated =
-        rig.samples.iter().filter(|s| s.command.iter().any(|c| Some(c.abs()) == config.torque_limit)).count();
-    println!("Samples with a saturated command: {saturated} of {}", rig.samples.len());
+        rig.samples().iter().filter(|s| s.command.iter().any(|c| Some(c.abs()) == config.torque_limit)).count();
+    println!("Samples with a saturated command: {saturated} of {}", rig.samples().len());
 
     let dir = common::output_dir(sc.name())?;
     let runs = [

@@ -112,7 +112,7 @@ pub mod prelude {
         UncertaintyBound, UncertaintyClass,
     };
     pub use crate::paper::{Fig5Bench, KappaQ, PaperScenario, StepMetrics};
-    pub use crate::platform::{PlatformConfig, PlatformSimulation, RateEstimator};
+    pub use crate::platform::{PlatformConfig, RateEstimator, Rig};
     pub use crate::sim::{Outcome, Simulation};
     pub use crate::stability::{Adversary, Certificate, Certifier, Method, PaperParameters};
     pub use crate::trajectory::Trajectory;

@@ -23,8 +23,25 @@
 //! Steps 1–3 and the motor lag are one stateful controller, [`Rig`]: its
 //! [`Controller::sample`] runs the sensors, the rate estimate, the law and the saturation,
 //! and the motor torques are its continuous states ([`Controller::state_dim`]), the closed
-//! loop's one extension point for extra states. [`PlatformSimulation`] only configures a
-//! [`Simulation`] with it, so the rig runs through the same time loop as every other run.
+//! loop's one extension point for extra states. A platform run is a [`Simulation`](crate::sim::Simulation) of a
+//! [`Rig`], so the rig runs through the same time loop as every other run:
+//!
+//! ```
+//! use flexarm::prelude::*;
+//! use flexarm::platform::{PlatformConfig, Rig};
+//! let arm = Arm::paper(1)?;
+//! let law = PdFeedforward::linear(&arm, 20.0, 8.0, &[Vector2::new(-1.2, 1.8)])?;
+//! let mut rig = Rig::new(&arm, &law, PlatformConfig::default())?;
+//! let run = Simulation::new(&arm, &NoH, &mut rig).time_span(0.0, 2.0).run()?;
+//! let k = run.trajectory.kappa(run.trajectory.len() - 1, 0);
+//! assert!((k - Vector2::new(-1.2, 1.8)).norm() < 0.01);
+//! // What the digital controller measured and commanded at each sample, t = 0, 2 ms, …, 1.998 s:
+//! assert_eq!(rig.samples().len(), 1000);
+//! # Ok::<(), flexarm::Error>(())
+//! ```
+//!
+//! The trajectory holds the true state, with the torque the motors actually apply (after
+//! the lag); the motors start at zero torque.
 //! The noise comes from a seeded ChaCha8 generator: a run is reproducible from its
 //! [`PlatformConfig::seed`].
 
@@ -33,11 +50,7 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::control::Controller;
 use crate::error::{Error, Result, require_non_negative, require_positive};
-use crate::integrate::{ExplicitRk, Integrator};
-use crate::model::{Arm, ArmState, HModel};
-use crate::observe::Observer;
-use crate::sim::{Outcome, Simulation};
-use crate::trajectory::Trajectory;
+use crate::model::Arm;
 
 /// How the controller gets `κ̇` (step 2 of the module docs).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -139,18 +152,6 @@ pub struct ControllerSample {
     pub rate_estimate: Vec<f64>,
     /// Commanded torque after saturation, held until the next sample (flat layout).
     pub command: Vec<f64>,
-}
-
-/// The result of a platform run.
-#[derive(Debug, Clone, PartialEq)]
-pub struct PlatformRun {
-    /// The true state at the output times, with the torque the motors actually apply
-    /// (after the lag).
-    pub trajectory: Trajectory,
-    /// One record per controller sample.
-    pub samples: Vec<ControllerSample>,
-    /// How the run ended; a diverged run keeps the samples recorded before it.
-    pub outcome: Outcome,
 }
 
 /// Sensors and rate estimator: the controller's view of the arm.
@@ -315,117 +316,6 @@ impl Controller for Rig<'_> {
     fn check(&self, arm: &Arm) -> Result<()> {
         arm.check_len("rig segments", self.lengths.len())?;
         self.law.check(arm)
-    }
-}
-
-/// A run of the emulated platform: arm, h-model, control law, rig configuration,
-/// integrator, time span, output sampling and observers: a [`Simulation`] of the law on a
-/// [`Rig`].
-///
-/// Defaults: Dormand–Prince at [`Tolerance::DEFAULT`](crate::integrate::Tolerance::DEFAULT); `t ∈ [0, 10]`; output every
-/// 0.01 s; the vertical arm at rest with zero motor torque.
-///
-/// ```
-/// use flexarm::prelude::*;
-/// use flexarm::platform::{PlatformConfig, PlatformSimulation};
-/// let arm = Arm::paper(1)?;
-/// let mut law = PdFeedforward::linear(&arm, 20.0, 8.0, &[Vector2::new(-1.2, 1.8)])?;
-/// let run = PlatformSimulation::new(&arm, &NoH, &mut law, PlatformConfig::default())?
-///     .time_span(0.0, 2.0)
-///     .run()?;
-/// let k = run.trajectory.kappa(run.trajectory.len() - 1, 0);
-/// assert!((k - Vector2::new(-1.2, 1.8)).norm() < 0.01);
-/// # Ok::<(), flexarm::Error>(())
-/// ```
-pub struct PlatformSimulation<'a> {
-    arm: &'a Arm,
-    h: &'a dyn HModel,
-    law: &'a mut dyn Controller,
-    config: PlatformConfig,
-    integrator: Box<dyn Integrator + 'a>,
-    t0: f64,
-    t_end: f64,
-    output_interval: f64,
-    initial: Option<ArmState>,
-    observers: Vec<&'a mut dyn Observer>,
-}
-
-impl<'a> PlatformSimulation<'a> {
-    /// The rig `config` running the continuous law `law` digitally on `arm` with
-    /// nonlinear term `h`.
-    ///
-    /// # Errors
-    /// As [`Rig::new`]; [`Error::DimensionMismatch`] if `h` does not fit `arm`.
-    pub fn new(arm: &'a Arm, h: &'a dyn HModel, law: &'a mut dyn Controller, config: PlatformConfig) -> Result<Self> {
-        Rig::new(arm, law, config)?;
-        h.check(arm)?;
-        Ok(PlatformSimulation {
-            arm,
-            h,
-            law,
-            config,
-            integrator: Box::new(ExplicitRk::default()),
-            t0: 0.0,
-            t_end: 10.0,
-            output_interval: 0.01,
-            initial: None,
-            observers: Vec::new(),
-        })
-    }
-
-    /// The integrator for the plant between samples.
-    pub fn integrator(mut self, integrator: impl Integrator + 'a) -> Self {
-        self.integrator = Box::new(integrator);
-        self
-    }
-
-    /// Integrate over `[t0, t_end]`.
-    pub fn time_span(mut self, t0: f64, t_end: f64) -> Self {
-        self.t0 = t0;
-        self.t_end = t_end;
-        self
-    }
-
-    /// Spacing of output samples.
-    pub fn output_interval(mut self, dt: f64) -> Self {
-        self.output_interval = dt;
-        self
-    }
-
-    /// Initial state (default: vertical, at rest); the motors start at zero torque.
-    pub fn initial_state(mut self, state: ArmState) -> Self {
-        self.initial = Some(state);
-        self
-    }
-
-    /// Streams every sample to `observer` as well; it may stop the run
-    /// ([`Observer::on_step`]).
-    pub fn observe(mut self, observer: &'a mut dyn Observer) -> Self {
-        self.observers.push(observer);
-        self
-    }
-
-    /// Runs the emulation.
-    ///
-    /// # Errors
-    /// As [`Simulation::run`]. A run that fails part-way is not an error: see
-    /// [`PlatformRun::outcome`].
-    pub fn run(self) -> Result<PlatformRun> {
-        let PlatformSimulation { arm, h, law, config, integrator, t0, t_end, output_interval, initial, observers } =
-            self;
-        let mut rig = Rig::new(arm, law, config)?;
-        let mut sim = Simulation::new(arm, h, &mut rig)
-            .boxed_integrator(integrator)
-            .time_span(t0, t_end)
-            .output_interval(output_interval);
-        if let Some(state) = initial {
-            sim = sim.initial_state(state);
-        }
-        for o in observers {
-            sim = sim.observe(o);
-        }
-        let run = sim.run()?;
-        Ok(PlatformRun { trajectory: run.trajectory, samples: rig.into_samples(), outcome: run.outcome })
     }
 }
 

@@ -289,15 +289,12 @@ fn pid_reaches_the_target_under_h_where_the_literal_pd_keeps_its_offset() {
 #[test]
 fn a_law_with_states_is_never_run_as_its_static_part() {
     use flexarm::control::{Pid, static_equilibrium};
-    use flexarm::platform::{PlatformConfig, PlatformSimulation};
+    use flexarm::platform::{PlatformConfig, Rig};
     let (arm, target) = fig5();
-    let mut pid = Pid::new(K1, K2, 30.0, &target).unwrap();
+    let pid = Pid::new(K1, K2, 30.0, &target).unwrap();
     // Where only the static torque could be evaluated, the law is refused.
     assert!(matches!(static_equilibrium(&arm, &NoH, &pid, &target), Err(Error::Unsupported(_))));
-    assert!(matches!(
-        PlatformSimulation::new(&arm, &NoH, &mut pid, PlatformConfig::default()),
-        Err(Error::Unsupported(_))
-    ));
+    assert!(matches!(Rig::new(&arm, &pid, PlatformConfig::default()), Err(Error::Unsupported(_))));
     // Where the loop runs, the states are part of it: (κ, κ̇, z) of length 4N + 2N.
     let sys = flexarm::ClosedLoop::new(&arm, &NoH, &pid).unwrap();
     assert_eq!(flexarm::integrate::OdeSystem::dim(&sys), 12);

@@ -3,20 +3,23 @@
 
 use flexarm::control::Sampled;
 use flexarm::paper::PaperScenario;
-use flexarm::platform::{PlatformConfig, PlatformRun, PlatformSimulation, RateEstimator};
+use flexarm::platform::{ControllerSample, PlatformConfig, RateEstimator, Rig};
 use flexarm::prelude::*;
+
+/// A platform run: the true trajectory and the controller's sample records.
+#[derive(Debug, PartialEq)]
+struct PlatformRun {
+    trajectory: Trajectory,
+    samples: Vec<ControllerSample>,
+}
 
 fn platform_run(config: PlatformConfig, t_end: f64) -> PlatformRun {
     let sc = PaperScenario::platform().unwrap();
-    let mut law = sc.controller().unwrap();
-    let run = PlatformSimulation::new(sc.arm(), &NoH, &mut law, config)
-        .unwrap()
-        .time_span(0.0, t_end)
-        .output_interval(0.01)
-        .run()
-        .unwrap();
+    let law = sc.controller().unwrap();
+    let mut rig = Rig::new(sc.arm(), &law, config).unwrap();
+    let run = Simulation::new(sc.arm(), &NoH, &mut rig).time_span(0.0, t_end).output_interval(0.01).run().unwrap();
     assert!(run.outcome.is_completed(), "{:?}", run.outcome);
-    run
+    PlatformRun { trajectory: run.trajectory, samples: rig.into_samples() }
 }
 
 /// Largest `|κ_a − κ_b|` over all samples and components (same output grid).
@@ -186,19 +189,16 @@ fn invalid_configurations_are_rejected_with_the_field_name() {
             "rate.time_constant",
         ),
     ] {
-        let mut law = sc.controller().unwrap();
-        match PlatformSimulation::new(sc.arm(), &NoH, &mut law, config) {
+        let law = sc.controller().unwrap();
+        match Rig::new(sc.arm(), &law, config) {
             Err(Error::InvalidParameter { field: f, .. }) => assert_eq!(f, field),
             Err(e) => panic!("{field}: unexpected error {e}"),
             Ok(_) => panic!("{field}: accepted"),
         }
     }
-    let mut law = sc.controller().unwrap();
+    let law = sc.controller().unwrap();
     let wrong_arm = Arm::paper(2).unwrap();
-    assert!(matches!(
-        PlatformSimulation::new(&wrong_arm, &NoH, &mut law, PlatformConfig::default()),
-        Err(Error::DimensionMismatch { .. })
-    ));
+    assert!(matches!(Rig::new(&wrong_arm, &law, PlatformConfig::default()), Err(Error::DimensionMismatch { .. })));
 }
 
 #[test]
@@ -214,14 +214,14 @@ fn an_output_time_a_few_ulps_past_a_sample_instant_is_that_instant_after_its_upd
         Box::new(SemiImplicitEuler::new(1e-3).unwrap()),
     ] {
         let name = integ.name().to_owned();
-        let mut law = sc.controller().unwrap();
-        let mut sim = PlatformSimulation::new(sc.arm(), &NoH, &mut law, PlatformConfig::ideal(0.3)).unwrap();
-        sim = sim.time_span(0.0, 0.9).output_interval(0.1);
-        let run = sim.integrator(integ).run().unwrap();
+        let law = sc.controller().unwrap();
+        let mut rig = Rig::new(sc.arm(), &law, PlatformConfig::ideal(0.3)).unwrap();
+        let sim = Simulation::new(sc.arm(), &NoH, &mut rig).time_span(0.0, 0.9).output_interval(0.1);
+        let run = sim.boxed_integrator(integ).run().unwrap();
         assert!(run.outcome.is_completed(), "{name}: {:?}", run.outcome);
         let traj = &run.trajectory;
         assert_eq!(traj.len(), 10, "{name}");
-        let (k, sample) = (3, &run.samples[1]);
+        let (k, sample) = (3, &rig.samples()[1]);
         assert!(traj.times()[k] > sample.t && traj.times()[k] - sample.t < 1e-15, "{name}");
         for i in 0..3 {
             assert_eq!([traj.dkappa(k, i).x, traj.dkappa(k, i).y], sample.rate_estimate[2 * i..2 * i + 2], "{name}");
