@@ -1,8 +1,8 @@
 //! One explicit Runge–Kutta engine, driven by a [`Tableau`], fixed-step or adaptive.
 
 use crate::error::{IntegrationError, Result};
-use crate::integrate::stepper::{Mode, Stages, StepState, Stepper};
-use crate::integrate::{Integrator, OdeSystem, Stats, StepControl, Tableau, Tolerance};
+use crate::integrate::stepper::{Mode, Stages, StepState, Stepper, forward_to_stepper};
+use crate::integrate::{Integrator, OdeSystem, StepControl, Tableau, Tolerance};
 
 /// Most stages a tableau with a continuous extension may have.
 const MAX_STAGES: usize = 16;
@@ -221,21 +221,7 @@ impl Integrator for ExplicitRk {
         }
     }
 
-    fn init(&mut self, sys: &mut dyn OdeSystem, t0: f64, y0: &[f64]) -> Result<(), IntegrationError> {
-        self.core.init(&mut self.rk, sys, t0, y0)
-    }
-
-    fn step(&mut self, sys: &mut dyn OdeSystem, t_stop: f64) -> Result<(), IntegrationError> {
-        self.core.step(&mut self.rk, sys, t_stop)
-    }
-
-    fn t(&self) -> f64 {
-        self.core.t()
-    }
-
-    fn y(&self) -> &[f64] {
-        self.core.y()
-    }
+    forward_to_stepper!(rk);
 
     fn interpolate(&self, t: f64, out: &mut [f64]) {
         let tableau = &self.rk.tableau;
@@ -287,10 +273,6 @@ impl Integrator for ExplicitRk {
         // fixed DOP853 steps of 1e-2 was off by 1e-4 against a step error of 1e-11.
         let tableau = &self.rk.tableau;
         tableau.dense.is_some() || (matches!(self.core.mode, Mode::Fixed { .. }) && tableau.order <= 4)
-    }
-
-    fn stats(&self) -> Stats {
-        self.core.stats()
     }
 }
 

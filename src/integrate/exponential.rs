@@ -2,8 +2,8 @@
 
 use crate::error::{FailureKind, IntegrationError, Result, require_positive};
 use crate::integrate::phi::{Phi, apply, phi, phi_half_and_full};
-use crate::integrate::stepper::{Mode, Stages, StepState, Stepper};
-use crate::integrate::{Block, Integrator, OdeSystem, Stats, StepControl, Tolerance};
+use crate::integrate::stepper::{Mode, Stages, StepState, Stepper, forward_to_stepper};
+use crate::integrate::{Block, Integrator, OdeSystem, StepControl, Tolerance};
 
 /// Which linear part [`Exponential`] treats exactly.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -308,21 +308,7 @@ impl Integrator for Exponential {
         }
     }
 
-    fn init(&mut self, sys: &mut dyn OdeSystem, t0: f64, y0: &[f64]) -> Result<(), IntegrationError> {
-        self.core.init(&mut self.exp, sys, t0, y0)
-    }
-
-    fn step(&mut self, sys: &mut dyn OdeSystem, t_stop: f64) -> Result<(), IntegrationError> {
-        self.core.step(&mut self.exp, sys, t_stop)
-    }
-
-    fn t(&self) -> f64 {
-        self.core.t()
-    }
-
-    fn y(&self) -> &[f64] {
-        self.core.y()
-    }
+    forward_to_stepper!(exp);
 
     /// The continuous extension at `θ = (t − t0)/h`:
     /// `y(θ) = φ0(θhL) y0 + h [θ φ1 g1 + θ² φ2 (−3g1 + 2g2 + 2g3 − g4) + 4θ³ φ3 (g1 − g2 − g3 + g4)]`
@@ -358,9 +344,5 @@ impl Integrator for Exponential {
             let w = lin(lin(apply(&p1, a1), theta, apply(&p2, c2)), theta * theta, apply(&p3, c3));
             set_pair(out, n, k, lin(apply(&e, pair(&d.y0, n, k)), th, w));
         }
-    }
-
-    fn stats(&self) -> Stats {
-        self.core.stats()
     }
 }

@@ -2,9 +2,9 @@
 
 use crate::error::{IntegrationError, Result, require_positive};
 use crate::integrate::linear::DenseLu;
-use crate::integrate::stepper::{Mode, Stages, StepState, Stepper};
+use crate::integrate::stepper::{Mode, Stages, StepState, Stepper, forward_to_stepper};
 use crate::integrate::tableau::SdirkTableau;
-use crate::integrate::{Integrator, OdeSystem, Stats, StepControl, Tolerance};
+use crate::integrate::{Integrator, OdeSystem, StepControl, Tolerance};
 
 /// Hairer & Wanner's SDIRK4 (*Solving ODEs II*, Table IV.6.5): five stages with the same
 /// diagonal `γ = 1/4`, order 4, embedded order 3, L-stable and stiffly accurate. For stiff
@@ -269,27 +269,9 @@ impl Integrator for Sdirk4 {
         }
     }
 
-    fn init(&mut self, sys: &mut dyn OdeSystem, t0: f64, y0: &[f64]) -> Result<(), IntegrationError> {
-        self.core.init(&mut self.newton, sys, t0, y0)
-    }
-
-    fn step(&mut self, sys: &mut dyn OdeSystem, t_stop: f64) -> Result<(), IntegrationError> {
-        self.core.step(&mut self.newton, sys, t_stop)
-    }
-
-    fn t(&self) -> f64 {
-        self.core.t()
-    }
-
-    fn y(&self) -> &[f64] {
-        self.core.y()
-    }
+    forward_to_stepper!(newton);
 
     fn interpolate(&self, t: f64, out: &mut [f64]) {
         self.core.state.dense.eval(t, out);
-    }
-
-    fn stats(&self) -> Stats {
-        self.core.stats()
     }
 }

@@ -172,3 +172,41 @@ impl Stepper {
         self.state.stats
     }
 }
+
+/// The [`Integrator`](crate::integrate::Integrator) methods every native integrator forwards
+/// to its [`Stepper`] (the field `core`) and its [`Stages`] (the field named by the
+/// argument): `init`, `step`, `t`, `y` and `stats`. Only `name` and `interpolate` differ
+/// between methods, so only they are written out.
+macro_rules! forward_to_stepper {
+    ($stages:ident) => {
+        fn init(
+            &mut self,
+            sys: &mut dyn $crate::integrate::OdeSystem,
+            t0: f64,
+            y0: &[f64],
+        ) -> Result<(), $crate::error::IntegrationError> {
+            self.core.init(&mut self.$stages, sys, t0, y0)
+        }
+
+        fn step(
+            &mut self,
+            sys: &mut dyn $crate::integrate::OdeSystem,
+            t_stop: f64,
+        ) -> Result<(), $crate::error::IntegrationError> {
+            self.core.step(&mut self.$stages, sys, t_stop)
+        }
+
+        fn t(&self) -> f64 {
+            self.core.t()
+        }
+
+        fn y(&self) -> &[f64] {
+            self.core.y()
+        }
+
+        fn stats(&self) -> $crate::integrate::Stats {
+            self.core.stats()
+        }
+    };
+}
+pub(crate) use forward_to_stepper;

@@ -1,8 +1,8 @@
 //! Semi-implicit (symplectic) Euler for second-order systems.
 
 use crate::error::{FailureKind, IntegrationError, Result, require_positive};
-use crate::integrate::stepper::{Mode, Stages, StepState, Stepper};
-use crate::integrate::{Integrator, OdeSystem, Stats, Tolerance};
+use crate::integrate::stepper::{Mode, Stages, StepState, Stepper, forward_to_stepper};
+use crate::integrate::{Integrator, OdeSystem, Tolerance};
 
 /// Semi-implicit Euler for `ẍ = a(t, x, ẋ)`: `v_{n+1} = v_n + h a(t_n, x_n, v_n)`,
 /// `x_{n+1} = x_n + h v_{n+1}`. First order, one evaluation per step, and symplectic for
@@ -64,27 +64,9 @@ impl Integrator for SemiImplicitEuler {
         "semi-implicit-euler"
     }
 
-    fn init(&mut self, sys: &mut dyn OdeSystem, t0: f64, y0: &[f64]) -> Result<(), IntegrationError> {
-        self.core.init(&mut self.stage, sys, t0, y0)
-    }
-
-    fn step(&mut self, sys: &mut dyn OdeSystem, t_stop: f64) -> Result<(), IntegrationError> {
-        self.core.step(&mut self.stage, sys, t_stop)
-    }
-
-    fn t(&self) -> f64 {
-        self.core.t()
-    }
-
-    fn y(&self) -> &[f64] {
-        self.core.y()
-    }
+    forward_to_stepper!(stage);
 
     fn interpolate(&self, t: f64, out: &mut [f64]) {
         self.core.state.dense.eval(t, out);
-    }
-
-    fn stats(&self) -> Stats {
-        self.core.stats()
     }
 }
