@@ -28,7 +28,7 @@ pub enum Error {
     /// A scalar input is outside its admissible range (non-finite, negative, zero, …).
     #[error("invalid `{field}` = {value}: {reason}")]
     InvalidParameter {
-        /// Name of the field, with the segment index where it applies (`segments[1].length`).
+        /// Name of the field, with the segment index where it applies (`segment[1].length`, 0-based, the name the scenario file uses for a per-segment override).
         field: String,
         /// The rejected value.
         value: f64,

@@ -3,8 +3,8 @@
 
 use flexarm::model::{SegmentParams, UncertaintyClass};
 use flexarm::scenario::{
-    ControllerSpec, Feedforward, HSpec, InitialSpec, IntegratorKind, IntegratorSpec, Law, Scenario, TargetSpec,
-    UncertaintySpec,
+    ControllerSpec, Feedforward, HSpec, InitialSpec, IntegratorKind, IntegratorSpec, Law, Scenario, SegmentSpec,
+    TargetSpec, UncertaintySpec,
 };
 use std::cell::Cell;
 
@@ -27,6 +27,9 @@ fn number() -> impl Strategy<Value = f64> {
         1 => any::<f64>(),
     ]
 }
+
+const UNCERTAINTY_CLASSES: [UncertaintyClass; 4] =
+    [UncertaintyClass::Both, UncertaintyClass::Sum, UncertaintyClass::ComponentBoth, UncertaintyClass::ComponentSum];
 
 fn pairs(n: usize) -> impl Strategy<Value = Vec<[f64; 2]>> {
     prop_oneof![
@@ -76,16 +79,40 @@ fn scenario() -> impl Strategy<Value = Scenario> {
                 integrator: IntegratorSpec { method: IntegratorKind::ALL[m], rtol, atol, dt },
             })
             .prop_flat_map(|s| {
-                (Just(s), prop::option::of((any::<bool>(), number(), number()))).prop_map(|(mut s, u)| {
-                    s.uncertainty = u.map(|(sum, eta1, eta2)| UncertaintySpec {
-                        class: Some(if sum { UncertaintyClass::Sum } else { UncertaintyClass::Both }),
-                        eta1: Some(eta1),
-                        eta2: Some(eta2),
-                        eta0: None,
-                        scale: None,
-                    });
-                    s
-                })
+                let n = s.segments.min(4);
+                (
+                    Just(s),
+                    prop::option::of((
+                        0usize..UNCERTAINTY_CLASSES.len(),
+                        number(),
+                        number(),
+                        prop::option::of(number()),
+                        prop::option::of(number()),
+                    )),
+                    // `[[segment]]` tables: up to one more than there are segments (refused),
+                    // each setting any of the five plant keys.
+                    prop::collection::vec(prop::array::uniform5(prop::option::of(number())), 0..=n + 1),
+                )
+                    .prop_map(|(mut s, u, tables)| {
+                        s.uncertainty = u.map(|(class, eta1, eta2, eta0, scale)| UncertaintySpec {
+                            class: Some(UNCERTAINTY_CLASSES[class]),
+                            eta1: Some(eta1),
+                            eta2: Some(eta2),
+                            eta0,
+                            scale,
+                        });
+                        s.segment = tables
+                            .into_iter()
+                            .map(|k| SegmentSpec {
+                                inertia: k[0],
+                                damping: k[1],
+                                elastic: k[2],
+                                stiffness: k[3],
+                                length: k[4],
+                            })
+                            .collect();
+                        s
+                    })
             })
     })
 }
