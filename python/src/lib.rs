@@ -20,7 +20,7 @@ use flexarm::kinematics::Backbone;
 use flexarm::model::Arm;
 use flexarm::observe::{Observer, Sample};
 use flexarm::report::CertifyReport;
-use flexarm::scenario::{Format, ParseError, Scenario, ScenarioError};
+use flexarm::scenario::{Format, ParseError, Scenario, ScenarioError, Source, SourceError};
 use flexarm::stability::{Certifier, GainMap, gain_grid};
 use numpy::ndarray::{Array1, Array2, Array3};
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3};
@@ -35,81 +35,54 @@ pyo3::create_exception!(
     "A run that failed part-way. `.t` is the time of failure, `.trajectory` the samples recorded before it."
 );
 
-/// A scenario and where it came from (for messages), with its text when read from one.
-struct Loaded {
-    scenario: Scenario,
-    origin: String,
-    text: Option<(String, Format)>,
+/// The CLI's one line for a scenario that cannot be read or is refused, as `ValueError`.
+fn value_error(e: SourceError) -> PyErr {
+    PyValueError::new_err(e.to_string())
 }
 
-impl Loaded {
-    /// `origin: key (line N): message`, the CLI's line for a validation error.
-    fn invalid(&self, e: &ScenarioError) -> PyErr {
-        let line = self.text.as_ref().and_then(|(text, format)| format.line_of(text, &e.key));
-        let line = line.map(|l| format!(" (line {l})"));
-        PyValueError::new_err(format!("{}: {}{}: {}", self.origin, e.key, line.unwrap_or_default(), e.message))
-    }
-
-    /// `origin: message` for an error that is not about one key.
-    fn failed(&self, e: impl std::fmt::Display) -> PyErr {
-        PyValueError::new_err(format!("{}: {e}", self.origin))
-    }
+/// `origin: key (line N): message`, the CLI's line for a validation error.
+fn invalid(source: &Source, e: &ScenarioError) -> PyErr {
+    value_error(source.refused(e))
 }
 
-fn parse(text: String, format: Format, origin: String) -> PyResult<Loaded> {
-    let scenario = Scenario::parse(&text, format).map_err(|e| PyValueError::new_err(format!("{origin}: {e}")))?;
-    Ok(Loaded { scenario, origin, text: Some((text, format)) })
+/// `origin: message` for an error that is not about one key.
+fn failed(source: &Source, e: impl std::fmt::Display) -> PyErr {
+    PyValueError::new_err(format!("{}: {e}", source.origin))
 }
 
 /// A dict, through its JSON text: errors name the key, but not a line of a text the
 /// caller never saw.
-fn parse_dict(dict: &Bound<'_, PyAny>) -> PyResult<Loaded> {
+fn parse_dict(dict: &Bound<'_, PyAny>) -> PyResult<Source> {
     let text: String = dict.py().import("json")?.call_method1("dumps", (dict,))?.extract()?;
     let origin = "<dict>";
-    let scenario = Scenario::parse(&text, Format::Json)
-        .map_err(|e| PyValueError::new_err(format!("{origin}: {}", ParseError { line: None, ..e })))?;
-    Ok(Loaded { scenario, origin: origin.to_owned(), text: None })
+    let scenario = Scenario::parse(&text, Format::Json).map_err(|error| {
+        value_error(SourceError::Parse { origin: origin.to_owned(), error: ParseError { line: None, ..error } })
+    })?;
+    Ok(Source::value(scenario, origin))
 }
 
-/// Reads `spec`: a dict, a built-in name, TOML/JSON text, or a path.
-fn load(spec: &Bound<'_, PyAny>) -> PyResult<Loaded> {
+/// Reads `spec`: a dict, a built-in name, TOML/JSON text, or a path, as the CLI reads a
+/// name or a file.
+fn load(spec: &Bound<'_, PyAny>) -> PyResult<Source> {
     if spec.is_instance_of::<PyDict>() {
         return parse_dict(spec);
     }
     if spec.is_instance_of::<PyString>() {
         let s: String = spec.extract()?;
-        let s = s.as_str();
-        if let Some(scenario) = Scenario::built_in(s) {
-            return Ok(Loaded { scenario, origin: format!("built-in `{s}`"), text: None });
-        }
         // A scenario text has a key (`=` in TOML, `{` in JSON); a name or a path has none.
-        if s.contains(['=', '{', '\n']) {
-            return parse(s.to_owned(), Format::detect(None, s), "<string>".to_owned());
+        if Scenario::built_in(&s).is_none() && s.contains(['=', '{', '\n']) {
+            let format = Format::detect(None, &s);
+            return Source::text(s, format, "<string>").map_err(value_error);
         }
-        let path = std::path::Path::new(s);
-        if !path.exists() && !s.contains(['.', '/', '\\']) {
-            return Err(PyValueError::new_err(format!(
-                "{s}: no such built-in scenario or file (built-ins: {})",
-                Scenario::BUILT_IN.join(", ")
-            )));
-        }
-        return read_file(path.to_owned());
+        return Source::built_in_or_file(&s).map_err(value_error);
     }
     if let Ok(path) = spec.extract::<PathBuf>() {
-        return read_file(path);
+        return Source::file(&path).map_err(value_error);
     }
     Err(PyTypeError::new_err(format!(
         "a scenario is a dict, a TOML/JSON string, a path or a built-in name, not {}",
         spec.get_type().name()?
     )))
-}
-
-fn read_file(path: PathBuf) -> PyResult<Loaded> {
-    let origin = path.display().to_string();
-    let text =
-        std::fs::read_to_string(&path).map_err(|e| PyValueError::new_err(format!("{origin}: cannot read: {e}")))?;
-    let format = Format::detect(Some(&path), &text);
-    parse(text, format, origin)
 }
 
 /// Runs `work` on a worker thread with the GIL released, waking every 20 ms to let Python
@@ -263,12 +236,12 @@ impl Trajectory {
 #[pyfunction]
 fn simulate(py: Python<'_>, scenario: &Bound<'_, PyAny>) -> PyResult<Trajectory> {
     let loaded = load(scenario)?;
-    let arm = loaded.scenario.prepare().map_err(|e| loaded.invalid(&e))?.arm;
+    let arm = loaded.scenario.prepare().map_err(|e| invalid(&loaded, &e))?.arm;
     // The prepared models are not `Send`: the worker prepares its own copy.
     let to_run = loaded.scenario.clone();
     let run =
         interruptible(py, true, move |stop| to_run.prepare().and_then(|p| p.run_observed(&mut [&mut StopWhen(stop)])))?
-            .map_err(|e| loaded.invalid(&e))?;
+            .map_err(|e| invalid(&loaded, &e))?;
     match run.outcome {
         Outcome::Completed => Trajectory::new(py, &arm, &run.trajectory),
         Outcome::Diverged(source) => {
@@ -293,11 +266,11 @@ fn simulate(py: Python<'_>, scenario: &Bound<'_, PyAny>) -> PyResult<Trajectory>
 }
 
 /// The certifier of a scenario: its arm, gains and uncertainty bound.
-fn certifier(loaded: &Loaded) -> PyResult<(Certifier, flexarm::scenario::Prepared)> {
-    let prepared = loaded.scenario.prepare().map_err(|e| loaded.invalid(&e))?;
+fn certifier(loaded: &Source) -> PyResult<(Certifier, flexarm::scenario::Prepared)> {
+    let prepared = loaded.scenario.prepare().map_err(|e| invalid(&loaded, &e))?;
     let c = &loaded.scenario.controller;
     let certifier =
-        Certifier::with_bound(&prepared.arm, c.k1, c.k2, prepared.uncertainty).map_err(|e| loaded.failed(e))?;
+        Certifier::with_bound(&prepared.arm, c.k1, c.k2, prepared.uncertainty).map_err(|e| failed(&loaded, e))?;
     Ok((certifier, prepared))
 }
 
@@ -309,9 +282,9 @@ fn certify<'py>(py: Python<'py>, scenario: &Bound<'py, PyAny>) -> PyResult<Bound
     let (certifier, prepared) = certifier(&loaded)?;
     // The same calls as `flexarm certify --json`: the loop certificate, then the idealised
     // checks with their applicability to the configured loop.
-    let loop_certifier = prepared.loop_certifier().map_err(|e| loaded.failed(e))?;
-    let looped = loop_certifier.certify().map_err(|e| loaded.failed(e))?;
-    let checks = loop_certifier.idealised().map_err(|e| loaded.failed(e))?;
+    let loop_certifier = prepared.loop_certifier().map_err(|e| failed(&loaded, e))?;
+    let looped = loop_certifier.certify().map_err(|e| failed(&loaded, e))?;
+    let checks = loop_certifier.idealised().map_err(|e| failed(&loaded, e))?;
     let json = CertifyReport::new(&certifier, &checks).with_loop(&looped).to_json();
     py.import("json")?.call_method1("loads", (json,))
 }
@@ -345,7 +318,7 @@ fn gain_map<'py>(
         let (k1, k2) = (k1.clone(), k2.clone());
         move |_| GainMap::compute(&arm, bound, &k1, &k2)
     })?
-    .map_err(|e| loaded.failed(e))?;
+    .map_err(|e| failed(&loaded, e))?;
     let out = PyDict::new(py);
     let plane = |v: Vec<f64>| Array2::from_shape_vec((rows, cols), v).map(|a| a.into_pyarray(py));
     let mask = |v: Vec<bool>| Array2::from_shape_vec((rows, cols), v).map(|a| a.into_pyarray(py));

@@ -60,6 +60,8 @@ mod builtin;
 mod files;
 mod rows;
 mod schema;
+#[cfg(feature = "scenario-files")]
+mod source;
 
 pub use build::{Prepared, ScenarioError};
 pub use builtin::PLATFORM_SAMPLE_PERIOD;
@@ -69,3 +71,5 @@ pub use schema::{
     ControllerSpec, Feedforward, HSpec, InitialSpec, IntegratorKind, IntegratorSpec, Law, MAX_FIXED_STEPS,
     MAX_SEGMENTS, Scenario, SegmentSpec, TargetSpec, UncertaintySpec,
 };
+#[cfg(feature = "scenario-files")]
+pub use source::{Source, SourceError};

@@ -14,7 +14,7 @@ use std::process::ExitCode;
 
 use clap::error::ErrorKind;
 use clap::{CommandFactory, Parser, Subcommand};
-use flexarm::scenario::{Format, Scenario};
+use flexarm::scenario::{Format, Scenario, Source, SourceError};
 
 use crate::gain_map::{GainGrid, parse_grid};
 
@@ -91,43 +91,23 @@ pub(crate) fn bad(message: impl Into<String>) -> Failure {
     Failure { status: 2, message: message.into() }
 }
 
-/// A scenario and where it came from (for messages), with its text when read from one.
-pub(crate) struct Loaded {
-    pub(crate) scenario: Scenario,
-    pub(crate) origin: String,
-    text: Option<(String, Format)>,
-}
+/// A scenario and where it came from, as every subcommand reads it.
+pub(crate) type Loaded = Source;
 
+/// A built-in name, a file, or `-` for a scenario text on stdin.
 pub(crate) fn load(spec: &str) -> Result<Loaded, Failure> {
-    if let Some(scenario) = Scenario::built_in(spec) {
-        return Ok(Loaded { scenario, origin: format!("built-in `{spec}`"), text: None });
+    if spec != "-" {
+        return Ok(Source::built_in_or_file(spec)?);
     }
-    let (origin, text, path) = if spec == "-" {
-        let mut text = String::new();
-        std::io::stdin().read_to_string(&mut text).map_err(|e| bad(format!("<stdin>: cannot read: {e}")))?;
-        ("<stdin>".to_owned(), text, None)
-    } else {
-        let path = Path::new(spec);
-        if !path.exists() && !spec.contains(['.', '/', '\\']) {
-            return Err(bad(format!(
-                "{spec}: no such built-in scenario or file (built-ins: {})",
-                Scenario::BUILT_IN.join(", ")
-            )));
-        }
-        let text = std::fs::read_to_string(path).map_err(|e| bad(format!("{spec}: cannot read: {e}")))?;
-        (spec.to_owned(), text, Some(path))
-    };
-    let format = Format::detect(path, &text);
-    let scenario = Scenario::parse(&text, format).map_err(|e| bad(format!("{origin}: {e}")))?;
-    Ok(Loaded { scenario, origin, text: Some((text, format)) })
+    let mut text = String::new();
+    std::io::stdin().read_to_string(&mut text).map_err(|e| bad(format!("<stdin>: cannot read: {e}")))?;
+    let format = Format::detect(None, &text);
+    Ok(Source::text(text, format, "<stdin>")?)
 }
 
-impl Loaded {
-    /// `origin: key (line N): message` for a validation error.
-    pub(crate) fn invalid(&self, key: &str, message: &str) -> Failure {
-        let line = self.text.as_ref().and_then(|(text, format)| format.line_of(text, key));
-        let line = line.map(|l| format!(" (line {l})"));
-        bad(format!("{}: {key}{}: {message}", self.origin, line.unwrap_or_default()))
+impl From<SourceError> for Failure {
+    fn from(e: SourceError) -> Failure {
+        bad(e.to_string())
     }
 }
 
