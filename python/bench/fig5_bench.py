@@ -5,8 +5,10 @@ model (an independent numpy right-hand side, RK45 at the scenario's rtol/atol an
     cargo bench --bench integrators -- 'fig5/scenario-fig5-bench'   # the Rust figure (optional)
     python python/bench/fig5_bench.py
 
-A benchmark, not a test: it prints timings and asserts nothing. Each figure is the
-minimum over repeats (the least disturbed run on a shared machine).
+A benchmark, not a test: it prints timings and asserts nothing. Each figure is given as
+the fastest and the median of the repeats; the Python/Rust ratios compare like with like
+(criterion's fastest sample per iteration with Python's fastest call, median with median),
+so run the two back to back on an otherwise idle machine.
 """
 
 import json
@@ -34,12 +36,15 @@ def best(f, repeats):
 
 
 def criterion_estimate():
-    root = HERE.parents[2]
-    est = root / "target" / "criterion" / "fig5" / "scenario-fig5-bench" / "new" / "estimates.json"
-    if not est.exists():
+    """The Rust run's (fastest sample, median) per iteration, in seconds, from criterion's
+    last run of `fig5/scenario-fig5-bench`; None when it has not been run."""
+    root = HERE.parents[2] / "target" / "criterion" / "fig5" / "scenario-fig5-bench" / "new"
+    if not (root / "estimates.json").exists():
         return None
-    e = json.loads(est.read_text())
-    return e["median"]["point_estimate"] * 1e-9
+    median = json.loads((root / "estimates.json").read_text())["median"]["point_estimate"] * 1e-9
+    sample = json.loads((root / "sample.json").read_text())
+    fastest = min(t / n for t, n in zip(sample["times"], sample["iters"])) * 1e-9
+    return fastest, median
 
 
 def main():
@@ -61,8 +66,10 @@ def main():
     print(f"flexarm.simulate(dict)             min {dict_min * 1e3:8.3f} ms")
     print(f"fixed cost (one-step scenario)     min {fixed_min * 1e3:8.3f} ms")
     if rust is not None:
-        print(f"Rust fig5/scenario-fig5-bench      median {rust * 1e3:8.3f} ms  (criterion)")
-        print(f"Python / Rust                      {py_min / rust:8.2f} x   (Python - Rust = {(py_min - rust) * 1e3:.3f} ms)")
+        rust_min, rust_med = rust
+        print(f"Rust fig5/scenario-fig5-bench      min {rust_min * 1e3:8.3f} ms   median {rust_med * 1e3:8.3f} ms  (criterion)")
+        print(f"Python / Rust, fastest             {py_min / rust_min:8.2f} x   (Python - Rust = {(py_min - rust_min) * 1e3:.3f} ms)")
+        print(f"Python / Rust, median              {py_med / rust_med:8.2f} x   (Python - Rust = {(py_med - rust_med) * 1e3:.3f} ms)")
     else:
         print("Rust figure: run `cargo bench --bench integrators -- 'fig5/scenario-fig5-bench'` first")
     print(f"scipy solve_ivp RK45 (same tol)    min {rk45_min * 1e3:8.3f} ms   ({rk45_min / py_min:6.1f} x flexarm from Python)")
