@@ -1,6 +1,7 @@
 //! The certificate of the loop exactly as configured: the law the controller describes
-//! (literal PD or PD with any feedforward), the configured h-model, per-component torque
-//! saturation, an offset bound `η0`, and the uncertainty bound scaled by `scale`.
+//! (literal PD or PD with any feedforward), the configured h-model, a zero-order hold or
+//! per-component torque saturation, an offset bound `η0`, and the uncertainty bound scaled
+//! by `scale`.
 //!
 //! # The claim
 //!
@@ -76,7 +77,7 @@
 //! Which one is returned: the certificate is a promise about the run the user makes. When
 //! the configured initial state is known, the best rate among the certificates whose region
 //! holds it (the global one always does; a local one can be much faster); else the widest
-//! region, with "initial state inside region" in `violated`. Without an initial state, the
+//! region, refused for that start (see [the configured start](#the-configured-start)). Without an initial state, the
 //! global certificate when one exists (a promise about every initial state), else the best
 //! rate on a grid of `α`.
 //!
@@ -86,32 +87,58 @@
 //! `P` certifies at its own scale, worst vertex, with a rounding allowance (as the tight
 //! check does), then `β`, `r`, `v_inf` and `region` from the same `P`.
 //!
+//! # Sampling: the sampled-data certificate
+//!
+//! A zero-order-hold PD loop ([`LawDescription::Sampled`] around a PD law) is certified by
+//! [`certify_sampled`]: the same split `w = w_c + d`
+//! (the class around `center` plus the constant part, `‖d‖ ≤ offset`) enters it as the class
+//! and the disturbance bound `d̄ = offset`, and it returns per segment one `P` for both
+//! components, `rate ≤ −2 ln ρ(Φ_T)/T` (it caps it there), `gain` (the intersample
+//! excursion), `v_inf` and no region; it verifies its own numbers against its returned
+//! `P` (see [`sampled`](crate::stability::sampled)). A loop with `ρ(Φ_T) ≥ 1` is refused as
+//! "sampled loop unstable at T = … s (ρ = …)". Sampling starts at `t = 0` (the simulation
+//! samples first at the start of the run). A loop that is sampled **and** saturated is
+//! refused: the sector argument needs the continuous law, the sampled-data certificate a
+//! linear hold, and neither bounds the other.
+//!
+//! # What every check assumes
+//!
+//! `assumes` lists: the PD law, **exact integration** (the bound is about the exact flow of
+//! the configured loop, which `simulate` approximates to its integrator's tolerance: a run
+//! obeys it up to that error, and a coarse fixed step can break it without the certificate
+//! being wrong), the plant's h within the bound, the offset bound `η0`, the stacked-norm
+//! reading of the class (per-component classes are handled exactly in the continuous loop
+//! and through the stacked class they imply in the sampled one), the hold or
+//! continuous-time control, the saturation or none, and for a local certificate the start
+//! inside `region`. `violated` lists what the configured loop breaks; it is empty whenever
+//! the certificate is about the configured loop.
+//!
+//! # The configured start
+//!
+//! The scenario's initial state is part of the configured run. A local (region) certificate
+//! whose region does not hold it is **not** a certificate of that run: `certified = false`
+//! with the reason (`V(0)` against `region`), `applies_to_configured_loop = false` and
+//! "initial state inside region" in `violated`; the numbers of the local certificate are
+//! kept for information.
+//!
 //! # Refusals
 //!
 //! `certified = false` with a one-line `reason` naming the effect: a law the certifier cannot
 //! see into ([`Controller::describe`] returns
-//! [`LawDescription::Unsupported`]: user types, stateful sensor or observer laws), no rest
-//! point near the target, a target that needs more torque than the limit, a nominal loop that
-//! is unstable, an uncertainty too large, no sector certificate, and, until the sampled-data
-//! certificate is wired in, a sampled loop.
-//!
-//! # Plugging in the sampled-data certificate
-//!
-//! A sampled loop (`LawDescription::Sampled`) is refused today. The sampled-data back end
-//! plugs in at [`LoopCertifier::certify`] where that refusal is made: it receives a
-//! `LoopProblem` (per-segment plant coefficients `I_p, b, EI*, c*, l` and gains as
-//! `SegmentLoop`s, the effective bound, the `offset`, the torque headroom if saturated) and
-//! the period `T`, and returns a `LoopBound` (per segment, per component `P`, `rate`,
-//! `gain`, `v_inf`, `region`) or a one-line refusal reason; the caller builds the
-//! [`LoopCertificate`] from it exactly as for the continuous loop. The back end must verify
-//! its own numbers against its returned `P`.
+//! [`LawDescription::Unsupported`]: user types, stateful sensor or observer laws such as the
+//! platform rig), no rest point near the target, a target that needs more torque than the
+//! limit, a nominal loop that is unstable (continuous or sampled), an uncertainty too large,
+//! no sector certificate, a sampled and saturated loop, and a configured start outside the
+//! region.
 //!
 //! # Margins
 //!
-//! `margin = sup{s ≥ 0 : the loop certifies with s·(η0, η1, η2)}`. Without saturation `η0`
-//! only moves `v_inf`, so the margin is the tight check's exact scale on `(η1, η2)`. With
-//! saturation `offset` moves the region, and the margin is the largest verified scale found
-//! by bisection (a lower bound). It is `+∞` ("unbounded") when the bound is zero and the
+//! `margin = sup{s ≥ 0 : the loop certifies with s·(η0, η1, η2)}`. For the continuous loop
+//! without saturation `η0` only moves `v_inf`, so the margin is the tight check's exact scale
+//! on `(η1, η2)`. With saturation `offset` moves the region, and for a sampled loop the
+//! search is not the tight one: there the margin is the largest verified scale found by
+//! bisection (a lower bound; `+∞` for a sampled loop without a class, whose verdict `η0`
+//! does not change). It is `+∞` ("unbounded") when the bound is zero and the
 //! loop certifies, `0` when the loop is refused for a reason no scaling cures.
 
 use std::borrow::Cow;
@@ -122,6 +149,7 @@ use crate::control::{Controller, LawDescription, LinearLaw, pd_torque, static_eq
 use crate::error::{Error, Result, require_finite, require_non_negative};
 use crate::model::{Arm, ArmState, HModel, UncertaintyBound, UncertaintyClass};
 use crate::stability::hinf::sym2_eigenvalues;
+use crate::stability::sampled::{PlantCoefficients, SampledVerdict, certify_sampled};
 use crate::stability::tight::{Mat2, Weights, certified_sigma, lyapunov_candidate, sigma_at_unit_multiplier};
 use crate::stability::{Assumption, Certificate, Certifier, Failure, SegmentLoop};
 
@@ -298,7 +326,7 @@ impl LoopCertificate {
 }
 
 /// What a loop-certificate back end gets: the configured loop reduced to per-segment
-/// coefficients (see the [module docs](self#plugging-in-the-sampled-data-certificate)).
+/// coefficients (see the [module docs](self)).
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) struct LoopProblem {
     /// The arm.
@@ -313,6 +341,8 @@ pub(crate) struct LoopProblem {
     pub offset: f64,
     /// Per component `L − |τ_c,k|` when saturated.
     pub headroom: Option<Vec<f64>>,
+    /// The zero-order-hold period, when sampled.
+    pub period: Option<f64>,
     /// The configured initial `(e, ė)` per component, relative to the center, if known.
     pub initial: Option<Vec<[f64; 2]>>,
 }
@@ -442,7 +472,11 @@ impl<'a> LoopCertifier<'a> {
     }
 
     fn base_assumes(&self, c: Option<&Configured<'_>>) -> Vec<String> {
-        let mut a = vec![Assumption::PD_LAW.to_owned(), Assumption::H_IN_BOUND.to_owned()];
+        let mut a = vec![
+            Assumption::PD_LAW.to_owned(),
+            Assumption::EXACT_INTEGRATION.to_owned(),
+            Assumption::H_IN_BOUND.to_owned(),
+        ];
         a.push(Assumption::OFFSET_BOUND.to_owned());
         a.push(Assumption::STACKED.to_owned());
         match c.and_then(|c| c.period) {
@@ -463,23 +497,19 @@ impl<'a> LoopCertifier<'a> {
     /// reason); the `Result` leaves room for solver failures.
     pub fn certify(&self) -> Result<LoopCertificate> {
         let (mut cert, problem) = self.certify_at(1.0, false)?;
-        cert.margin = match (&problem, cert.certified) {
-            (None, _) => 0.0,
-            (Some(p), _) if p.headroom.is_none() => self.margin_unsaturated(p),
-            (Some(_), _) => self.margin_by_bisection(cert.certified),
+        cert.margin = match &problem {
+            None => 0.0,
+            Some(p) if p.headroom.is_none() && p.period.is_none() => self.margin_unsaturated(p),
+            // Without a class and without saturation the offset moves only v_inf: the
+            // verdict does not depend on the scale.
+            Some(p) if p.headroom.is_none() && p.bound.is_zero() && cert.certified => f64::INFINITY,
+            Some(p) if p.headroom.is_none() && p.bound.is_zero() => 0.0,
+            Some(_) => self.margin_by_bisection(cert.certified),
         };
         if cert.certified {
-            if let (Some(region), Some(init)) = (cert.region, &self.initial) {
-                if cert.value(init.as_slice())? > region {
-                    cert.violated.push(Assumption::INITIAL_IN_REGION.to_owned());
-                }
-            }
             let (bound, _) = self.effective_bound();
             if !bound_covers(&bound, &self.h.bound(self.arm)) {
                 cert.violated.push(Assumption::H_IN_BOUND.to_owned());
-            }
-            if cert.region.is_some() {
-                cert.assumes.push(Assumption::INITIAL_IN_REGION.to_owned());
             }
             cert.applies_to_configured_loop = cert.violated.is_empty();
         }
@@ -553,10 +583,12 @@ impl<'a> LoopCertifier<'a> {
             })
         }));
         base.offset = eta0 + bound.eta1() * shift + model_shift + residual;
-        if let Some(t) = c.period {
+        if let (Some(t), Some(limit)) = (c.period, c.limit) {
+            // Neither argument covers both: the sector argument needs the continuous law and
+            // the sampled-data certificate a linear hold. Never certify it as either.
             let reason = format!(
-                "sampled loop (zero-order hold, T = {t} s): the sampled-data certificate is not yet covered; \
-                 the continuous-time certificate does not apply"
+                "sampled loop with torque saturation (T = {t} s, torque_limit {limit}): not covered; \
+                 neither the sampled-data nor the sector certificate applies"
             );
             return Ok((LoopCertificate::refused(reason, &base), None));
         }
@@ -571,13 +603,15 @@ impl<'a> LoopCertifier<'a> {
             bound,
             offset: base.offset,
             headroom,
+            period: c.period,
             initial,
         };
-        let found = match &problem.headroom {
-            None => continuous(&problem),
-            Some(_) => saturated(&problem, quick),
+        let found = match (problem.period, &problem.headroom) {
+            (Some(t), _) => sampled(&problem, t),
+            (None, None) => continuous(&problem),
+            (None, Some(_)) => saturated(&problem, quick),
         };
-        let cert = match found {
+        let mut cert = match found {
             Err(reason) => LoopCertificate::refused(reason, &base),
             Ok(b) => LoopCertificate {
                 certified: true,
@@ -597,6 +631,22 @@ impl<'a> LoopCertifier<'a> {
                 margin: f64::NAN,
             },
         };
+        if let (true, Some(region)) = (cert.certified, cert.region) {
+            cert.assumes.push(Assumption::INITIAL_IN_REGION.to_owned());
+            // The scenario's start is part of the configured run: a region that does not hold
+            // it certifies other runs, not this one.
+            if let Some(init) = &problem.initial {
+                let v0 = value_of(&cert.p, init);
+                if !(v0 <= region) {
+                    cert.certified = false;
+                    cert.reason = Some(format!(
+                        "the configured initial state lies outside the certified region (V(0) = {v0:.6e} > region {region:.6e})"
+                    ));
+                    cert.violated.push(Assumption::INITIAL_IN_REGION.to_owned());
+                    cert.applies_to_configured_loop = false;
+                }
+            }
+        }
         Ok((cert, Some(problem)))
     }
 
@@ -743,6 +793,21 @@ fn continuous(problem: &LoopProblem) -> std::result::Result<LoopBound, String> {
     finish(problem, &tight.lyapunov, &[1.0], m, &w).ok_or_else(|| "the tight P did not verify".to_owned())
 }
 
+/// The sampled loop (zero-order hold, no saturation): the sampled-data certificate of
+/// [`certify_sampled`] for the class around the center plus the offset as its disturbance
+/// bound `d̄` (the same split `w = w_c + d` as the continuous loop). It verifies its own
+/// numbers against its returned `P`; it is global.
+fn sampled(problem: &LoopProblem, period: f64) -> std::result::Result<LoopBound, String> {
+    let plant: Vec<PlantCoefficients> = problem.arm.segments().iter().map(PlantCoefficients::of).collect();
+    match certify_sampled(&plant, problem.k1, problem.k2, &problem.bound, problem.offset, period) {
+        Ok(SampledVerdict::Certified(c)) => {
+            Ok(LoopBound { p: c.p, rate: c.rate, gain: c.gain, v_inf: c.v_inf, region: None })
+        }
+        Ok(SampledVerdict::Refused { reason, .. }) => Err(reason),
+        Err(e) => Err(format!("sampled-data certificate at T = {period} s: {e}")),
+    }
+}
+
 /// One line for an uncertified idealised certificate.
 fn refusal_of(c: &Certificate) -> String {
     match &c.failure {
@@ -775,11 +840,14 @@ fn saturated(problem: &LoopProblem, any: bool) -> std::result::Result<LoopBound,
     if global.is_some() && (any || problem.initial.is_none()) {
         return global.ok_or_else(String::new);
     }
+    let holds_initial =
+        |b: &LoopBound| problem.initial.as_ref().is_none_or(|x| b.region.is_none_or(|r| value_of(&b.p, x) <= r));
     let mut found: Vec<LoopBound> = Vec::new();
     for &a in &ALPHAS {
         if let Some(b) = sector(problem, a) {
+            let done = any && holds_initial(&b);
             found.push(b);
-            if any {
+            if done {
                 break;
             }
         }

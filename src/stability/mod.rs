@@ -137,6 +137,11 @@ impl Assumption {
     pub const H_IN_BOUND: &'static str = "h within the stated bound";
     /// The value of h at the target is within `η0` of the model's.
     pub const OFFSET_BOUND: &'static str = "|h(kappa_d, 0) - h_model(kappa_d, 0)| <= eta0";
+    /// The bound is about the exact flow of the loop (eq. 2 with the law, the hold and the
+    /// saturation as configured), not about an integrator's approximation of it: a run
+    /// satisfies it up to the integrator's error. The idealised checks are statements about
+    /// the exact flow too.
+    pub const EXACT_INTEGRATION: &'static str = "exact integration";
     /// The configured initial state lies in the certificate's region.
     pub const INITIAL_IN_REGION: &'static str = "initial state inside region";
 

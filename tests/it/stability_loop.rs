@@ -107,10 +107,12 @@ fn worst_ratio(
     start: &ArmState,
     t_end: f64,
 ) -> f64 {
+    // A sampled loop is checked at every sample instant and three times between.
+    let dt = controller.sample_period().map_or(0.01, |t| t / 4.0);
     let run = Simulation::new(arm, h, controller)
         .integrator(ExplicitRk::dopri5(1e-10, 1e-13).unwrap())
         .time_span(0.0, t_end)
-        .output_interval(0.01)
+        .output_interval(dt)
         .initial_state(start.clone())
         .run()
         .and_then(|r| r.completed())
@@ -340,7 +342,7 @@ impl Controller for Mine {
 }
 
 #[test]
-fn laws_the_certifier_cannot_see_into_and_sampled_loops_are_refused_with_the_reason() {
+fn laws_the_certifier_cannot_see_into_and_sampled_saturated_loops_are_refused_with_the_reason() {
     let arm = Arm::paper(2).unwrap();
     assert!(matches!(Mine.describe(), LawDescription::Unsupported(_)));
     let cert = LoopCertifier::new(&arm, &NoH, &Mine, LoopUncertainty::model()).unwrap().certify().unwrap();
@@ -349,10 +351,87 @@ fn laws_the_certifier_cannot_see_into_and_sampled_loops_are_refused_with_the_rea
     let boxed: Box<dyn Controller> = Box::new(Saturated::new(Mine, 2.0).unwrap());
     let cert = LoopCertifier::new(&arm, &NoH, &*boxed, LoopUncertainty::model()).unwrap().certify().unwrap();
     assert!(!cert.certified && cert.reason.as_deref().unwrap().starts_with("law not certifiable"));
+    // The platform rig's stateful sensor, filter and motor chain, even around a PD law.
     let target = fig5_target();
-    let sampled = Sampled::new(PdFeedforward::linear(&arm, 20.0, 8.0, &target).unwrap(), 0.002).unwrap();
-    let cert = LoopCertifier::new(&arm, &NoH, &sampled, LoopUncertainty::model()).unwrap().certify().unwrap();
-    assert!(!cert.certified && cert.reason.as_deref().unwrap().starts_with("sampled loop"), "{:?}", cert.reason);
+    let pd = PdFeedforward::linear(&arm, 20.0, 8.0, &target).unwrap();
+    let rig = flexarm::platform::Rig::new(&arm, &pd, flexarm::platform::PlatformConfig::default()).unwrap();
+    let cert = LoopCertifier::new(&arm, &NoH, &rig, LoopUncertainty::model()).unwrap().certify().unwrap();
+    assert!(!cert.certified && cert.reason.as_deref().unwrap().starts_with("law not certifiable"), "{:?}", cert.reason);
+    // A sampled and saturated loop: neither argument covers both.
+    let both = Saturated::new(Sampled::new(pd.clone(), 0.002).unwrap(), 10.0).unwrap();
+    let cert = LoopCertifier::new(&arm, &NoH, &both, LoopUncertainty::model()).unwrap().certify().unwrap();
+    assert!(
+        !cert.certified && cert.reason.as_deref().unwrap().starts_with("sampled loop with torque saturation"),
+        "{:?}",
+        cert.reason
+    );
+    assert_eq!(cert.margin, 0.0);
+}
+
+/// `Φ_T` by RK4 of the held loop (independent of the certifier's matrix exponentials).
+use crate::stability_sampled::{independent_phi, spectral_radius};
+
+#[test]
+fn sampled_loops_certify_at_most_minus_two_ln_rho_over_t_and_their_runs_satisfy_the_bound() {
+    let arm = Arm::paper(2).unwrap();
+    let seg = arm.segments()[0];
+    let target = fig5_target();
+    let sine = SineViscous::new(-0.3, -0.1).unwrap();
+    for t in [0.002, 0.01, 0.03, 0.05] {
+        let limit = -2.0 * spectral_radius(&independent_phi(&seg, 20.0, 8.0, t)).ln() / t;
+        // Nominal: the exact feedforward on h = 0. With an offset and a class: fig5-bench's
+        // linear feedforward on SineViscous, around its offset rest point.
+        let exact = Sampled::new(PdFeedforward::new(&arm, 20.0, 8.0, &target, &NoH).unwrap(), t).unwrap();
+        let bench = Sampled::new(PdFeedforward::linear(&arm, 20.0, 8.0, &target).unwrap(), t).unwrap();
+        let nominal = LoopCertifier::new(&arm, &NoH, &exact, LoopUncertainty::model()).unwrap().certify().unwrap();
+        assert!(nominal.certified, "T = {t}: {:?}", nominal.reason);
+        assert!(nominal.rate <= limit * (1.0 + 1e-9) && nominal.rate >= limit * (1.0 - 1e-6), "T = {t}");
+        assert!(nominal.v_inf == 0.0 && nominal.region.is_none() && nominal.margin == f64::INFINITY);
+        assert!(nominal.applies_to_configured_loop && nominal.assumes.iter().any(|a| a.contains("zero-order hold")));
+        let w = assert_bound_holds(&nominal, &arm, &NoH, &exact, &target, &starts(2), 3.0);
+        eprintln!(
+            "T = {t}: limit {limit:.4}, nominal rate {:.4} (gain {:.4}), worst {w:.4}",
+            nominal.rate, nominal.gain
+        );
+        let cert = LoopCertifier::new(&arm, &sine, &bench, LoopUncertainty::model()).unwrap().certify().unwrap();
+        if !cert.certified {
+            // Sound, not tight, at long periods: a refusal must name the sampled loop.
+            assert!(cert.reason.as_deref().unwrap().starts_with("sampled loop"), "{:?}", cert.reason);
+            eprintln!("T = {t}: fig5-bench sampled refused: {:?}", cert.reason);
+            continue;
+        }
+        assert!(cert.rate <= limit * (1.0 + 1e-9) && cert.v_inf > 0.0 && cert.region.is_none(), "T = {t}");
+        let w = assert_bound_holds(&cert, &arm, &sine, &bench, &target, &starts(2), 3.0);
+        eprintln!(
+            "T = {t}: fig5-bench sampled rate {:.4} gain {:.4} v_inf {:.3e} margin {:.4}, worst {w:.4}",
+            cert.rate, cert.gain, cert.v_inf, cert.margin
+        );
+    }
+    // The platform built-in: 2 ms hold on the three-segment arm.
+    let prepared = flexarm::scenario::Scenario::built_in("platform").unwrap().prepare().unwrap();
+    let cert = prepared.loop_certifier().unwrap().certify().unwrap();
+    let last = prepared.arm.segments()[2];
+    let limit = -2.0 * spectral_radius(&independent_phi(&last, 20.0, 8.0, 0.002)).ln() / 0.002;
+    assert!(cert.certified && cert.applies_to_configured_loop, "{:?}", cert.reason);
+    assert!(cert.rate <= limit * (1.0 + 1e-9) && limit < 8.2237 && limit > 8.2236, "{} vs {limit}", cert.rate);
+}
+
+#[test]
+fn sampled_loops_are_refused_where_the_independent_rho_is_at_least_one() {
+    let arm = Arm::paper(2).unwrap();
+    let seg = arm.segments()[0];
+    let target = fig5_target();
+    for t in [0.063, 0.08] {
+        let rho = spectral_radius(&independent_phi(&seg, 20.0, 8.0, t));
+        assert!(rho >= 1.0, "T = {t}: independent ρ = {rho}");
+        let law = Sampled::new(PdFeedforward::linear(&arm, 20.0, 8.0, &target).unwrap(), t).unwrap();
+        let cert = LoopCertifier::new(&arm, &NoH, &law, LoopUncertainty::model()).unwrap().certify().unwrap();
+        assert!(!cert.certified && cert.margin == 0.0);
+        let reason = cert.reason.unwrap();
+        let head = format!("sampled loop unstable at T = {t} s (ρ = ");
+        let printed: f64 = reason.strip_prefix(&head).and_then(|r| r.strip_suffix(')')).unwrap().parse().unwrap();
+        assert!((printed - rho).abs() < 1e-3, "{reason} vs independent ρ = {rho}");
+    }
 }
 
 #[test]
@@ -547,4 +626,56 @@ fn uncertainty_eta0_and_scale_keys_scale_the_models_own_bound_and_incomplete_cla
         Scenario::parse(&small, Format::Toml).unwrap().prepare().unwrap().loop_certifier().unwrap().certify().unwrap();
     assert!(c.certified && !c.applies_to_configured_loop);
     assert_eq!(c.violated, vec![Assumption::H_IN_BOUND.to_owned()]);
+}
+
+#[test]
+fn a_configured_start_outside_the_region_is_not_certified_for_that_run() {
+    // EI* = 1/0.5 − 0.25·10 = −0.5 < 0: open-loop unstable, so no global sector certificate.
+    let seg =
+        Segment::new(SegmentParams { inertia_density: 0.05, damping: 0.1, elastic: 10.0, stiffness: 1.0, length: 0.5 })
+            .unwrap();
+    assert!(seg.effective_stiffness() < 0.0);
+    let arm = Arm::uniform(2, seg).unwrap();
+    let target = vec![Vector2::new(0.1, -0.05); 2];
+    let law = Saturated::new(PdFeedforward::new(&arm, 2.0, 0.5, &target, &NoH).unwrap(), 1.0).unwrap();
+    let near = ArmState::new(&target, &[Vector2::new(0.05, 0.0); 2]).unwrap();
+    let far = ArmState::new(&[Vector2::new(4.0, -4.0); 2], &[Vector2::new(40.0, -40.0); 2]).unwrap();
+    let certify = |start: &ArmState| {
+        LoopCertifier::new(&arm, &NoH, &law, LoopUncertainty::model())
+            .unwrap()
+            .initial_state(start.clone())
+            .unwrap()
+            .certify()
+            .unwrap()
+    };
+    let inside = certify(&near);
+    assert!(inside.certified && inside.applies_to_configured_loop, "{:?}", inside.reason);
+    let region = inside.region.expect("a local certificate");
+    assert!(inside.assumes.contains(&Assumption::INITIAL_IN_REGION.to_owned()));
+    assert_bound_holds(&inside, &arm, &NoH, &law, &target, &[near], 3.0);
+    let outside = certify(&far);
+    // V of the far start, computed here from the returned P.
+    assert!(outside.region.is_some_and(|r| v_of(&outside, far.as_slice()) > r), "{region} {outside:?}");
+    assert!(!outside.certified && !outside.applies_to_configured_loop);
+    assert!(outside.reason.as_deref().unwrap().contains("outside the certified region"), "{:?}", outside.reason);
+    assert_eq!(outside.violated, vec![Assumption::INITIAL_IN_REGION.to_owned()]);
+    // The saturated run from there indeed leaves: the refusal is not conservatism alone.
+    let run = Simulation::new(&arm, &NoH, &mut law.clone())
+        .time_span(0.0, 3.0)
+        .initial_state(far.clone())
+        .run()
+        .unwrap()
+        .completed()
+        .map(|r| r.final_state().unwrap().kappa(0).x.abs())
+        .unwrap_or(f64::INFINITY);
+    assert!(run > 10.0, "|kappa| after 3 s = {run}");
+}
+
+#[test]
+fn every_loop_certificate_says_it_is_about_the_exact_flow() {
+    let arm = Arm::paper(2).unwrap();
+    let pd = Pd::new(20.0, 8.0, &fig5_target()).unwrap();
+    let cert = LoopCertifier::new(&arm, &NoH, &pd, LoopUncertainty::model()).unwrap().certify().unwrap();
+    assert!(cert.certified && cert.assumes.contains(&Assumption::EXACT_INTEGRATION.to_owned()));
+    assert!(cert.violated.is_empty());
 }

@@ -12,7 +12,7 @@ fn plant(arm: &Arm) -> Vec<PlantCoefficients> {
 
 /// `Φ_T` of one default segment with PD gains `k`, by 20 000 classical RK4 steps of the
 /// held loop `ẋ = A x − B_u K x_k` from `x_k = e_1, e_2`.
-fn independent_phi(seg: &Segment, k1: f64, k2: f64, t: f64) -> [[f64; 2]; 2] {
+pub(crate) fn independent_phi(seg: &Segment, k1: f64, k2: f64, t: f64) -> [[f64; 2]; 2] {
     let (ip, b, ei, cs) = (seg.inertia_density(), seg.damping(), seg.effective_stiffness(), seg.input_gain());
     let mut phi = [[0.0; 2]; 2];
     for col in 0..2 {
@@ -37,7 +37,7 @@ fn independent_phi(seg: &Segment, k1: f64, k2: f64, t: f64) -> [[f64; 2]; 2] {
     phi
 }
 
-fn spectral_radius(m: &[[f64; 2]; 2]) -> f64 {
+pub(crate) fn spectral_radius(m: &[[f64; 2]; 2]) -> f64 {
     let tr = m[0][0] + m[1][1];
     let det = m[0][0] * m[1][1] - m[0][1] * m[1][0];
     let disc = 0.25 * tr * tr - det;

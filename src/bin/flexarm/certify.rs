@@ -128,7 +128,8 @@ fn loop_text(s: &mut String, c: &LoopCertificate) {
     let _ = writeln!(
         s,
         "  loop (as configured): certified, V(t) <= {} exp(-{:.6} t) V(0) + {:.6e} around center [{}]",
-        c.gain,
+        // Whole gains (1, 2 from the offset bound) stay short; a hold's factor gets 6 places.
+        if c.gain.fract() == 0.0 { format!("{}", c.gain) } else { format!("{:.6}", c.gain) },
         c.rate,
         c.v_inf,
         center.join(", ")
