@@ -34,7 +34,8 @@
 //! | [`scenario`] | Sections V–VI | [`Scenario`](scenario::Scenario) files (TOML/JSON) and the paper's runs built in |
 //! | [`stability`] | eqs. 16–34 | printed, corrected and tight Lyapunov certificates, adversarial h, gain map |
 //! | [`report`] | eqs. 16–34 | the three checks as one serialisable document ([`CertifyReport`](report::CertifyReport)) |
-//! | [`montecarlo`] | — | seeded Monte Carlo studies, serial or parallel (feature `parallel`) |
+//! | [`montecarlo`] | — | seeded Monte Carlo studies of a scenario, serial or parallel (feature `parallel`) |
+//! | [`study`] | — | work items, shards (`K/N`, array-job schedulers), manifests, bit-exact merge and resume |
 //!
 //! ## Where the crate departs from the printed paper
 //!
@@ -91,6 +92,7 @@ pub mod report;
 pub mod scenario;
 pub mod sim;
 pub mod stability;
+pub mod study;
 pub mod theory;
 pub mod trajectory;
 

@@ -1,164 +1,209 @@
-//! Monte Carlo uncertainty studies: many closed-loop runs with randomly perturbed plant
-//! parameters and gains, serial or (with the `parallel` feature) on all cores via rayon.
+//! Monte Carlo uncertainty studies: many closed-loop runs of one [`Scenario`] with randomly
+//! perturbed plant parameters and gains, each summarised as one [`Row`] of step-response
+//! figures, serial or (feature `parallel`) on all cores via rayon.
 //!
-//! Every run `i` draws its parameters from its own ChaCha8 stream (`seed`, stream `i`),
-//! so a study is reproducible and the serial and parallel drivers return identical
-//! results in the same order, whatever the thread count.
+//! Run `i` draws its parameters from a ChaCha8 stream seeded with
+//! [`item_seed`]`(seed, i)`, so a run depends on the master seed and its own index only:
+//! the serial, parallel and sharded drivers ([`crate::study`]) give the same rows, bit for
+//! bit, whatever the thread or shard count.
 //!
 //! ```
-//! use flexarm::montecarlo::MonteCarlo;
+//! use flexarm::montecarlo::{MonteCarlo, Summary};
 //! let study = MonteCarlo::fig5_bench(20, 7);
-//! let summary = study.run_serial()?;
-//! assert_eq!(summary.outcomes().len(), 20);
-//! assert_eq!(summary.failures(), 0);
-//! # Ok::<(), flexarm::Error>(())
+//! let rows = study.run_serial()?;
+//! assert_eq!(rows.len(), 20);
+//! assert_eq!(Summary::of(&rows).failures(), 0);
+//! # Ok::<(), flexarm::study::StudyError>(())
 //! ```
 
-use nalgebra::Vector2;
+use std::io::Write;
+
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
 
-use crate::control::PdFeedforward;
-use crate::error::{Error, IntegrationError, Result, require_positive};
-use crate::integrate::{ExplicitRk, Integrator, Stats, Tolerance};
-use crate::model::{Arm, Segment, SegmentParams, SineViscous};
-use crate::paper::{Fig5Bench, PAPER_K1, PAPER_K2};
-use crate::sim::ClosedLoop;
+use crate::error::Error;
+use crate::paper::{Fig5Bench, StepMetrics};
+use crate::model::SegmentParams;
+use crate::scenario::{Scenario, ScenarioError};
+use crate::sim::{Simulation, Trajectory};
+use crate::study::{Shard, StudyError, item_seed, run_items};
 
-/// A Monte Carlo study around a nominal closed loop: `N` segments of the nominal plant,
-/// PD with linear feedforward (gains `k1`, `k2`, one target per segment), the plant's
-/// nonlinear term a [`SineViscous`], from rest over `[0, t_end]`, adaptive Dormand–Prince.
+/// A Monte Carlo study around a nominal [`Scenario`].
 ///
-/// In run `i` every plant parameter of every segment (`I_p`, `b`, `c`, `EI`, `l`) and both
-/// gains are multiplied by independent factors uniform in `[1 − spread, 1 + spread]`. The
-/// feedforward `τ_d` is designed on the *nominal* arm, as a real controller would be, so a
+/// In run `i` each plant parameter (`I_p`, `b`, `c`, `EI`, `l`) and both gains are
+/// multiplied by independent factors uniform in `[1 − spread, 1 + spread]`, drawn in that
+/// order. One factor per parameter scales it in every segment (the `[plant]` table and any
+/// `[[segment]]` override alike), so the row's parameters are the perturbed `[plant]` table. The controller's
+/// feedforward `τ_d` is designed on the *nominal* plant, as a real controller would be, so a
 /// perturbed plant settles with a small residual offset: the study measures it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MonteCarlo {
-    nominal: SegmentParams,
-    target: Vec<Vector2<f64>>,
-    k1: f64,
-    k2: f64,
-    h: SineViscous,
+    scenario: Scenario,
     spread: f64,
     runs: usize,
     seed: u64,
-    tolerance: Tolerance,
-    t_end: f64,
 }
 
 /// The perturbed parameters of one run.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Draw {
-    /// Parameters of each segment, base first.
-    pub segments: Vec<SegmentParams>,
-    /// The proportional gain `k1`.
+    /// The run's seed, [`item_seed`]`(master seed, index)`.
+    pub seed: u64,
+    /// The perturbed `[plant]` table.
+    pub plant: SegmentParams,
+    /// The proportional gain `k1` (eq. 15).
     pub k1: f64,
-    /// The derivative gain `k2`.
+    /// The derivative gain `k2` (eq. 15).
     pub k2: f64,
 }
 
-/// The result of one run.
-#[derive(Debug, Clone, PartialEq)]
-pub struct RunOutcome {
-    /// Index of the run (its random stream).
+/// One run's CSV row: its draw and its step-response figures ([`StepMetrics`] of every
+/// component of every segment, the worst one), over the scenario's output samples.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Row {
+    /// The run's global index.
     pub index: usize,
-    /// `κ_i(t_end)` of each segment (the state reached, if the run failed).
-    pub final_kappa: Vec<Vector2<f64>>,
-    /// `‖κ(t_end) − κ_d‖` over the whole arm (Euclidean norm of the stacked vector).
+    /// What was drawn.
+    pub draw: Draw,
+    /// `max_i,c |κ_ic − κ_d,ic|` at the last sample (`t_end` unless the run diverged).
     pub final_error: f64,
-    /// The integrator's work counters.
-    pub stats: Stats,
-    /// Why the run stopped early, if it did.
-    pub failure: Option<IntegrationError>,
+    /// The latest settling time (2 % band); `None` if some component never settles.
+    pub settling_time: Option<f64>,
+    /// The largest overshoot, as a fraction of the step.
+    pub overshoot: f64,
+    /// The largest `|τ|` over the samples and components, N·m.
+    pub peak_torque: f64,
+    /// Whether the integration failed part-way (the figures cover the samples up to then).
+    pub diverged: bool,
+    /// Accepted integrator steps.
+    pub steps: u64,
 }
 
-/// All outcomes of a study, in run order.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Summary {
-    outcomes: Vec<RunOutcome>,
-}
+impl Row {
+    /// The CSV header, without the newline (a contract: tools read the columns by name).
+    pub const CSV_HEADER: &'static str = "index,seed,inertia,damping,elastic,stiffness,length,k1,k2,final_error,\
+                                          settling_time,overshoot,peak_torque,diverged,steps";
 
-impl Summary {
-    /// Every run's outcome, in run order.
-    pub fn outcomes(&self) -> &[RunOutcome] {
-        &self.outcomes
+    /// The row as one CSV line with its newline. Numbers are in Rust's shortest round-trip
+    /// form (read back, they give the same `f64` bits); an unsettled run has an empty
+    /// `settling_time`.
+    pub fn to_csv(&self) -> String {
+        let (d, p) = (&self.draw, &self.draw.plant);
+        let settling = self.settling_time.map_or(String::new(), |t| t.to_string());
+        format!(
+            "{},{},{},{},{},{},{},{},{},{},{settling},{},{},{},{}\n",
+            self.index,
+            d.seed,
+            p.inertia_density,
+            p.damping,
+            p.elastic,
+            p.stiffness,
+            p.length,
+            d.k1,
+            d.k2,
+            self.final_error,
+            self.overshoot,
+            self.peak_torque,
+            self.diverged,
+            self.steps
+        )
     }
 
-    /// Number of runs that stopped early.
-    pub fn failures(&self) -> usize {
-        self.outcomes.iter().filter(|o| o.failure.is_some()).count()
-    }
-
-    /// Largest final error over the runs that completed (`0` if none did).
-    pub fn max_final_error(&self) -> f64 {
-        self.completed().map(|o| o.final_error).fold(0.0, f64::max)
-    }
-
-    /// Mean final error over the runs that completed (`NaN` if none did).
-    pub fn mean_final_error(&self) -> f64 {
-        let (sum, count) = self.completed().fold((0.0, 0usize), |(s, c), o| (s + o.final_error, c + 1));
-        sum / count as f64
-    }
-
-    /// The work counters summed over all runs.
-    pub fn total_stats(&self) -> Stats {
-        let mut total = Stats::default();
-        for o in &self.outcomes {
-            total += o.stats;
+    /// Reads a line written by [`Row::to_csv`] (without its newline).
+    ///
+    /// # Errors
+    /// A message naming the column for a wrong field count or an unreadable value.
+    pub fn from_csv(line: &str) -> Result<Row, String> {
+        let fields: Vec<&str> = line.split(',').collect();
+        let names: Vec<&str> = Row::CSV_HEADER.split(',').collect();
+        if fields.len() != names.len() {
+            return Err(format!("expected {} fields, found {}", names.len(), fields.len()));
         }
-        total
+        let bad = |c: usize| format!("column `{}`: cannot read `{}`", names[c], fields[c]);
+        let real = |c: usize| fields[c].parse::<f64>().map_err(|_| bad(c));
+        let whole = |c: usize| fields[c].parse::<u64>().map_err(|_| bad(c));
+        Ok(Row {
+            index: whole(0)? as usize,
+            draw: Draw {
+                seed: whole(1)?,
+                plant: SegmentParams {
+                    inertia_density: real(2)?,
+                    damping: real(3)?,
+                    elastic: real(4)?,
+                    stiffness: real(5)?,
+                    length: real(6)?,
+                },
+                k1: real(7)?,
+                k2: real(8)?,
+            },
+            final_error: real(9)?,
+            settling_time: if fields[10].is_empty() { None } else { Some(real(10)?) },
+            overshoot: real(11)?,
+            peak_torque: real(12)?,
+            diverged: fields[13].parse::<bool>().map_err(|_| bad(13))?,
+            steps: whole(14)?,
+        })
     }
 
-    fn completed(&self) -> impl Iterator<Item = &RunOutcome> {
-        self.outcomes.iter().filter(|o| o.failure.is_none())
+    /// The figures of a (possibly partial) run towards `target`.
+    fn measure(
+        index: usize,
+        draw: Draw,
+        trajectory: &Trajectory,
+        target: &[nalgebra::Vector2<f64>],
+        diverged: bool,
+    ) -> Row {
+        let steps = trajectory.stats().accepted_steps;
+        let mut row = Row {
+            index,
+            draw,
+            final_error: f64::NAN,
+            settling_time: None,
+            overshoot: f64::NAN,
+            peak_torque: f64::NAN,
+            diverged,
+            steps,
+        };
+        let Ok(metrics) = StepMetrics::of_trajectory(trajectory, target) else { return row };
+        let all = metrics.iter().flatten();
+        row.final_error = all.clone().map(|m| m.final_error).fold(0.0, f64::max);
+        row.overshoot = all.clone().map(|m| m.overshoot).fold(0.0, f64::max);
+        row.settling_time = all.map(|m| m.settling_time).try_fold(0.0, |worst: f64, t| t.map(|t| worst.max(t)));
+        row.peak_torque =
+            (0..trajectory.len()).flat_map(|k| trajectory.torques(k).iter().map(|t| t.abs())).fold(0.0, f64::max);
+        row
     }
 }
 
 impl MonteCarlo {
     /// The benchmark study of the `montecarlo` criterion group: `runs` perturbations
-    /// (±20 %) of [`Fig5Bench`] with two segments, integrated at [`Fig5Bench::tolerance`].
+    /// (±20 %) of the built-in `fig5-bench` ([`Fig5Bench`] with two segments) at
+    /// [`Fig5Bench::tolerance`].
     pub fn fig5_bench(runs: usize, seed: u64) -> Self {
-        MonteCarlo {
-            nominal: SegmentParams::default(),
-            target: Fig5Bench::target(2),
-            k1: PAPER_K1,
-            k2: PAPER_K2,
-            h: Fig5Bench::h(),
-            spread: 0.2,
-            runs,
-            seed,
-            tolerance: Fig5Bench::tolerance(),
-            t_end: Fig5Bench::T_END,
-        }
+        // The built-in exists and is valid (tests/it/scenario.rs runs every built-in).
+        let mut scenario = Scenario::built_in("fig5-bench").expect("fig5-bench is built in");
+        let tolerance = Fig5Bench::tolerance();
+        scenario.integrator.rtol = tolerance.rtol();
+        scenario.integrator.atol = tolerance.atol();
+        MonteCarlo { scenario, spread: 0.2, runs, seed }
     }
 
-    /// A study around `nominal` segments, one per entry of `target`, with gains `k1`, `k2`
-    /// and plant nonlinearity `h`; other settings as in [`MonteCarlo::fig5_bench`].
+    /// A study of `runs` perturbations of `scenario` (±20 % by default, see
+    /// [`MonteCarlo::with_spread`]) with master seed `seed`.
     ///
     /// # Errors
-    /// [`Error::InvalidParameter`] for invalid nominal parameters, negative or non-finite
-    /// gains or a non-finite target; [`Error::NoSegments`] for an empty target.
-    pub fn new(
-        nominal: SegmentParams,
-        target: &[Vector2<f64>],
-        k1: f64,
-        k2: f64,
-        h: SineViscous,
-        runs: usize,
-        seed: u64,
-    ) -> Result<Self> {
-        let arm = Arm::uniform(target.len(), Segment::new(nominal)?)?;
-        // Validates gains and target.
-        PdFeedforward::linear(&arm, k1, k2, target)?;
-        Ok(MonteCarlo { nominal, target: target.to_vec(), k1, k2, h, ..Self::fig5_bench(runs, seed) })
+    /// [`ScenarioError`] for a scenario that does not validate.
+    pub fn new(scenario: Scenario, runs: usize, seed: u64) -> Result<Self, ScenarioError> {
+        scenario.prepare()?;
+        Ok(MonteCarlo { scenario, spread: 0.2, runs, seed })
     }
 
     /// The relative spread of every factor, in `[0, 1)`.
     ///
     /// # Errors
     /// [`Error::InvalidParameter`] outside `[0, 1)` (a factor must stay positive).
-    pub fn with_spread(mut self, spread: f64) -> Result<Self> {
+    pub fn with_spread(mut self, spread: f64) -> Result<Self, Error> {
         if !(0.0..1.0).contains(&spread) {
             return Err(Error::invalid("spread", spread, "must be in [0, 1)"));
         }
@@ -166,19 +211,9 @@ impl MonteCarlo {
         Ok(self)
     }
 
-    /// The integrator tolerances.
-    pub fn with_tolerance(mut self, tolerance: Tolerance) -> Self {
-        self.tolerance = tolerance;
-        self
-    }
-
-    /// The end time of every run.
-    ///
-    /// # Errors
-    /// [`Error::InvalidParameter`] unless `t_end` is finite and > 0.
-    pub fn with_t_end(mut self, t_end: f64) -> Result<Self> {
-        self.t_end = require_positive("t_end", t_end)?;
-        Ok(self)
+    /// The nominal scenario.
+    pub fn scenario(&self) -> &Scenario {
+        &self.scenario
     }
 
     /// Number of runs.
@@ -186,62 +221,81 @@ impl MonteCarlo {
         self.runs
     }
 
-    /// The parameters of run `i`, from random stream `i` of the study's seed.
-    pub fn draw(&self, i: usize) -> Draw {
-        let mut rng = ChaCha8Rng::seed_from_u64(self.seed);
-        rng.set_stream(i as u64);
-        let s = self.spread;
-        let mut factor = || if s == 0.0 { 1.0 } else { 1.0 + rng.random_range(-s..=s) };
-        let p = self.nominal;
-        let segments = (0..self.target.len())
-            .map(|_| SegmentParams {
-                inertia_density: p.inertia_density * factor(),
-                damping: p.damping * factor(),
-                elastic: p.elastic * factor(),
-                stiffness: p.stiffness * factor(),
-                length: p.length * factor(),
-            })
-            .collect();
-        Draw { segments, k1: self.k1 * factor(), k2: self.k2 * factor() }
+    /// The master seed.
+    pub fn seed(&self) -> u64 {
+        self.seed
     }
 
-    /// Run `i` alone.
+    /// The relative spread.
+    pub fn spread(&self) -> f64 {
+        self.spread
+    }
+
+    /// The parameters of run `i`, from the ChaCha8 stream seeded with
+    /// [`item_seed`]`(seed, i)`.
+    pub fn draw(&self, i: usize) -> Draw {
+        let (seed, f) = self.factors(i);
+        let c = &self.scenario.controller;
+        let plant = scaled(self.scenario.plant, [f[0], f[1], f[2], f[3], f[4]]);
+        Draw { seed, plant, k1: c.k1 * f[5], k2: c.k2 * f[6] }
+    }
+
+    /// Run `i`'s seed and its factors for `I_p`, `b`, `c`, `EI`, `l`, `k1`, `k2`.
+    fn factors(&self, i: usize) -> (u64, [f64; 7]) {
+        let seed = item_seed(self.seed, i as u64);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let s = self.spread;
+        (seed, std::array::from_fn(|_| if s == 0.0 { 1.0 } else { 1.0 + rng.random_range(-s..=s) }))
+    }
+
+    /// Run `i` alone. A run whose integration fails part-way is a row with
+    /// `diverged = true`, not an error.
     ///
     /// # Errors
-    /// Only for inputs that cannot occur in a validated study (kept typed rather than
-    /// panicking); an integration failure is reported in [`RunOutcome::failure`].
-    pub fn run_one(&self, i: usize) -> Result<RunOutcome> {
+    /// [`StudyError::Item`] if the drawn plant or gains do not validate (a factor in
+    /// `[1 − spread, 1 + spread]` keeps every valid parameter valid, so only in a study
+    /// whose scenario sits on a validation edge).
+    pub fn run_one(&self, i: usize) -> Result<Row, StudyError> {
+        let item = |message: String| StudyError::Item { index: i, message };
         let draw = self.draw(i);
-        let segments = draw.segments.iter().map(|&p| Segment::new(p)).collect::<Result<Vec<_>>>()?;
-        let plant = Arm::new(segments)?;
-        let nominal = Arm::uniform(self.target.len(), Segment::new(self.nominal)?)?;
-        let controller = PdFeedforward::linear(&nominal, draw.k1, draw.k2, &self.target)?;
-        let mut sys = ClosedLoop::new(&plant, &self.h, &controller)?;
-        let mut integrator = ExplicitRk::dopri5(self.tolerance.rtol(), self.tolerance.atol())?;
-        let mut failure = integrator.init(&mut sys, 0.0, &vec![0.0; plant.state_dim()]).err();
-        while failure.is_none() && integrator.t() < self.t_end {
-            failure = integrator.step(&mut sys, self.t_end).err();
+        let mut perturbed = self.scenario.clone();
+        perturbed.plant = draw.plant;
+        let (_, factors) = self.factors(i);
+        for seg in &mut perturbed.segment {
+            for (v, f) in [&mut seg.inertia, &mut seg.damping, &mut seg.elastic, &mut seg.stiffness, &mut seg.length]
+                .into_iter()
+                .zip(factors)
+            {
+                *v = v.map(|x| x * f);
+            }
         }
-        let y = integrator.y();
-        let n = self.target.len();
-        let mut final_kappa = Vec::with_capacity(n);
-        let mut err2 = 0.0;
-        for (i, goal) in self.target.iter().enumerate() {
-            let k =
-                Vector2::new(y.get(2 * i).copied().unwrap_or(f64::NAN), y.get(2 * i + 1).copied().unwrap_or(f64::NAN));
-            err2 += (k - goal).norm_squared();
-            final_kappa.push(k);
+        perturbed.controller.k1 = draw.k1;
+        perturbed.controller.k2 = draw.k2;
+        // The controller is designed on the nominal plant with the drawn gains.
+        let mut designed = self.scenario.clone();
+        designed.controller.k1 = draw.k1;
+        designed.controller.k2 = draw.k2;
+        let plant = perturbed.prepare().map_err(|e| item(e.to_string()))?;
+        let mut controller = designed.prepare().map_err(|e| item(e.to_string()))?.controller;
+        let result = Simulation::new(&plant.arm, &*plant.h, &mut *controller)
+            .boxed_integrator(plant.integrator)
+            .time_span(0.0, plant.t_end)
+            .output_interval(plant.output_dt)
+            .initial_state(plant.initial)
+            .run();
+        match result {
+            Ok(trajectory) => Ok(Row::measure(i, draw, &trajectory, &plant.target, false)),
+            Err(Error::Diverged { trajectory, .. }) => Ok(Row::measure(i, draw, &trajectory, &plant.target, true)),
+            Err(other) => Err(item(other.to_string())),
         }
-        Ok(RunOutcome { index: i, final_kappa, final_error: err2.sqrt(), stats: integrator.stats(), failure })
     }
 
     /// Every run, one after the other on the calling thread.
     ///
     /// # Errors
     /// As [`MonteCarlo::run_one`].
-    pub fn run_serial(&self) -> Result<Summary> {
-        let outcomes = (0..self.runs).map(|i| self.run_one(i)).collect::<Result<Vec<_>>>()?;
-        Ok(Summary { outcomes })
+    pub fn run_serial(&self) -> Result<Vec<Row>, StudyError> {
+        (0..self.runs).map(|i| self.run_one(i)).collect()
     }
 
     /// Every run, spread over rayon's global thread pool (feature `parallel`). The result
@@ -250,11 +304,186 @@ impl MonteCarlo {
     /// # Errors
     /// As [`MonteCarlo::run_one`].
     #[cfg(feature = "parallel")]
-    pub fn run_parallel(&self) -> Result<Summary> {
+    pub fn run_parallel(&self) -> Result<Vec<Row>, StudyError> {
         use rayon::prelude::*;
-        let outcomes = (0..self.runs).into_par_iter().map(|i| self.run_one(i)).collect::<Result<Vec<_>>>()?;
-        Ok(Summary { outcomes })
+        (0..self.runs).into_par_iter().map(|i| self.run_one(i)).collect()
     }
+
+    /// The runs of `shard` as CSV to `out` (header, then one row per run in global order),
+    /// on `threads` threads (rayon's global pool for `None`), calling `on_run` after each
+    /// run; returns their summary. The bytes do not depend on `threads`, and the shards
+    /// `0/N … N−1/N`, merged (`study::merge`), give the bytes of shard `0/1`.
+    ///
+    /// # Errors
+    /// As [`MonteCarlo::run_one`]; [`StudyError::Io`] (path `output`) if `out` fails.
+    pub fn write_csv(
+        &self,
+        shard: Shard,
+        threads: Option<usize>,
+        out: &mut dyn Write,
+        output: &str,
+        on_run: impl Fn() + Sync,
+    ) -> Result<Summary, StudyError> {
+        let io = |e: std::io::Error| StudyError::Io { path: output.to_owned(), message: format!("cannot write: {e}") };
+        writeln!(out, "{}", Row::CSV_HEADER).map_err(io)?;
+        let mut summary = Summary::default();
+        run_items(
+            shard,
+            self.runs,
+            threads,
+            |i| self.run_one(i),
+            on_run,
+            |row| {
+                summary.add(&row);
+                out.write_all(row.to_csv().as_bytes()).map_err(io)
+            },
+        )?;
+        out.flush().map_err(io)?;
+        Ok(summary)
+    }
+}
+
+/// `p` with each parameter (`I_p`, `b`, `c`, `EI`, `l`) times its factor.
+fn scaled(p: SegmentParams, f: [f64; 5]) -> SegmentParams {
+    SegmentParams {
+        inertia_density: p.inertia_density * f[0],
+        damping: p.damping * f[1],
+        elastic: p.elastic * f[2],
+        stiffness: p.stiffness * f[3],
+        length: p.length * f[4],
+    }
+}
+
+/// The figures a [`Summary`] gives quantiles of, in CSV column order.
+pub const SUMMARY_METRICS: [&str; 5] = ["final_error", "settling_time", "overshoot", "peak_torque", "steps"];
+
+/// The probabilities of the quantiles a [`Summary`] reports, with their names.
+pub const QUANTILES: [(&str, f64); 7] =
+    [("min", 0.0), ("p05", 0.05), ("p25", 0.25), ("median", 0.5), ("p75", 0.75), ("p95", 0.95), ("max", 1.0)];
+
+/// Quantiles of each figure over the runs that did not diverge (and, for
+/// `settling_time`, that settled), and the number of failures. Built row by row, so it is
+/// the same from a live study and from its merged CSV.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Summary {
+    runs: usize,
+    failures: usize,
+    values: [Vec<f64>; 5],
+}
+
+/// The quantiles of one figure.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct MetricSummary {
+    /// How many runs the quantiles are over.
+    pub count: usize,
+    /// `(name, value)` for each of [`QUANTILES`]; empty when `count` is 0.
+    pub quantiles: Vec<(String, f64)>,
+}
+
+impl Summary {
+    /// The summary of `rows`.
+    pub fn of<'a>(rows: impl IntoIterator<Item = &'a Row>) -> Summary {
+        let mut s = Summary::default();
+        for r in rows {
+            s.add(r);
+        }
+        s
+    }
+
+    /// Adds one run.
+    pub fn add(&mut self, row: &Row) {
+        self.runs += 1;
+        if row.diverged {
+            self.failures += 1;
+            return;
+        }
+        let figures =
+            [row.final_error, row.settling_time.unwrap_or(f64::NAN), row.overshoot, row.peak_torque, row.steps as f64];
+        for (v, x) in self.values.iter_mut().zip(figures) {
+            if x.is_finite() {
+                v.push(x);
+            }
+        }
+    }
+
+    /// Number of runs.
+    pub fn runs(&self) -> usize {
+        self.runs
+    }
+
+    /// Number of runs that diverged.
+    pub fn failures(&self) -> usize {
+        self.failures
+    }
+
+    /// The quantiles of `metric` (one of [`SUMMARY_METRICS`]) by linear interpolation
+    /// between order statistics (`x_(⌊h⌋) + (h − ⌊h⌋)(x_(⌊h⌋+1) − x_(⌊h⌋))`, `h = (n − 1)p`:
+    /// R's and NumPy's default); `None` for an unknown name.
+    pub fn metric(&self, metric: &str) -> Option<MetricSummary> {
+        let k = SUMMARY_METRICS.iter().position(|m| *m == metric)?;
+        let mut v = self.values[k].clone();
+        v.sort_by(f64::total_cmp);
+        let quantile = |p: f64| {
+            let h = (v.len() - 1) as f64 * p;
+            let lo = h.floor() as usize;
+            let hi = (lo + 1).min(v.len() - 1);
+            v[lo] + (h - lo as f64) * (v[hi] - v[lo])
+        };
+        let quantiles = if v.is_empty() {
+            Vec::new()
+        } else {
+            QUANTILES.iter().map(|(n, p)| (n.to_string(), quantile(*p))).collect()
+        };
+        Some(MetricSummary { count: v.len(), quantiles })
+    }
+
+    /// The summary as a JSON-ready value: `runs`, `failures`, and per metric `count` and
+    /// the quantiles by name.
+    pub fn report(&self) -> SummaryReport {
+        SummaryReport {
+            runs: self.runs,
+            failures: self.failures,
+            metrics: SUMMARY_METRICS
+                .iter()
+                .filter_map(|m| {
+                    let s = self.metric(m)?;
+                    let mut q: std::collections::BTreeMap<String, f64> = s.quantiles.into_iter().collect();
+                    q.insert("count".into(), s.count as f64);
+                    Some((m.to_string(), q))
+                })
+                .collect(),
+        }
+    }
+
+    /// The summary as text, one line per metric.
+    pub fn to_text(&self) -> String {
+        let mut s = format!("{} runs, {} diverged\n", self.runs, self.failures);
+        s.push_str(&format!("{:<14}{:>7}", "metric", "count"));
+        for (n, _) in QUANTILES {
+            s.push_str(&format!(" {n:>12}"));
+        }
+        s.push('\n');
+        for m in SUMMARY_METRICS {
+            let Some(q) = self.metric(m) else { continue };
+            s.push_str(&format!("{m:<14}{:>7}", q.count));
+            for (_, v) in &q.quantiles {
+                s.push_str(&format!(" {v:>12.6e}"));
+            }
+            s.push('\n');
+        }
+        s
+    }
+}
+
+/// [`Summary::report`]: what `--summary FILE` holds.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SummaryReport {
+    /// Number of runs.
+    pub runs: usize,
+    /// Runs that diverged.
+    pub failures: usize,
+    /// Per metric, `count` and the quantiles by name (`min`, `p05`, …, `max`).
+    pub metrics: std::collections::BTreeMap<String, std::collections::BTreeMap<String, f64>>,
 }
 
 #[cfg(test)]
@@ -266,19 +495,19 @@ mod tests {
         let study = MonteCarlo::fig5_bench(10, 42);
         assert_eq!(study.draw(3), study.draw(3));
         assert_ne!(study.draw(3), study.draw(4));
+        let nominal = SegmentParams::default();
         for i in 0..10 {
             let d = study.draw(i);
-            for p in &d.segments {
-                let q = SegmentParams::default();
-                for (v, n) in [
-                    (p.inertia_density, q.inertia_density),
-                    (p.damping, q.damping),
-                    (p.elastic, q.elastic),
-                    (p.stiffness, q.stiffness),
-                    (p.length, q.length),
-                ] {
-                    assert!((v / n - 1.0).abs() <= 0.2 + 1e-12);
-                }
+            assert_eq!(d.seed, item_seed(42, i as u64));
+            let p = d.plant;
+            for (v, n) in [
+                (p.inertia_density, nominal.inertia_density),
+                (p.damping, nominal.damping),
+                (p.elastic, nominal.elastic),
+                (p.stiffness, nominal.stiffness),
+                (p.length, nominal.length),
+            ] {
+                assert!((v / n - 1.0).abs() <= 0.2 + 1e-12);
             }
             assert!((d.k1 / 20.0 - 1.0).abs() <= 0.2 + 1e-12);
             assert!((d.k2 / 8.0 - 1.0).abs() <= 0.2 + 1e-12);
@@ -286,18 +515,62 @@ mod tests {
     }
 
     #[test]
-    fn zero_spread_reproduces_fig5_bench_reference() {
+    fn zero_spread_reproduces_the_fig5_bench_reference() {
         let study = MonteCarlo::fig5_bench(1, 0).with_spread(0.0).unwrap();
-        let out = study.run_one(0).unwrap();
-        assert!(out.failure.is_none());
-        // The fig5-bench reference final κ of segment 1 (theory §7.4), reached to 1e-6 at rtol 1e-6.
-        assert!((out.final_kappa[0] - Vector2::new(-0.208397863149, -0.121555060172)).norm() < 1e-6);
+        let row = study.run_one(0).unwrap();
+        assert!(!row.diverged);
+        // The reference final κ_1 of fig5-bench (theory §7.4), reached to 1e-6 at rtol 1e-6;
+        // both segments settle alike, so the max-norm error is the θ-component's.
+        let reference = (Fig5Bench::REFERENCE_FINAL_KAPPA[0] + std::f64::consts::PI / 14.0).abs();
+        assert!((row.final_error - reference).abs() < 1e-6, "{} vs {reference}", row.final_error);
+        assert!(row.settling_time.is_none(), "the offset is outside the 2 % band");
     }
 
-    #[cfg(feature = "parallel")]
     #[test]
-    fn parallel_equals_serial() {
-        let study = MonteCarlo::fig5_bench(16, 1);
-        assert_eq!(study.run_serial().unwrap(), study.run_parallel().unwrap());
+    fn csv_rows_read_back_bit_for_bit() {
+        let study = MonteCarlo::fig5_bench(3, 9);
+        for i in 0..3 {
+            let row = study.run_one(i).unwrap();
+            let line = row.to_csv();
+            assert_eq!(Row::from_csv(line.trim_end()).unwrap(), row);
+        }
+        assert!(Row::from_csv("1,2,3").unwrap_err().contains("expected 15 fields"));
+    }
+
+    #[test]
+    fn quantiles_interpolate_between_order_statistics() {
+        let mut s = Summary::default();
+        let base = MonteCarlo::fig5_bench(1, 0).draw(0);
+        for (i, x) in [4.0, 1.0, 3.0, 2.0, 5.0].into_iter().enumerate() {
+            s.add(&Row {
+                index: i,
+                draw: base,
+                final_error: x,
+                settling_time: (i != 0).then_some(x),
+                overshoot: 0.0,
+                peak_torque: 0.0,
+                diverged: false,
+                steps: 1,
+            });
+        }
+        s.add(&Row {
+            index: 5,
+            draw: base,
+            final_error: 100.0,
+            settling_time: None,
+            overshoot: 0.0,
+            peak_torque: 0.0,
+            diverged: true,
+            steps: 1,
+        });
+        assert_eq!((s.runs(), s.failures()), (6, 1));
+        let q = s.metric("final_error").unwrap();
+        assert_eq!(q.count, 5);
+        // Sorted 1..5: h = 4p, so p05 = 1.2, p25 = 2, median = 3, p95 = 4.8.
+        let get = |name: &str| q.quantiles.iter().find(|(n, _)| n == name).unwrap().1;
+        assert_eq!((get("min"), get("p25"), get("median"), get("p75"), get("max")), (1.0, 2.0, 3.0, 4.0, 5.0));
+        assert!((get("p05") - 1.2).abs() < 1e-15 && (get("p95") - 4.8).abs() < 1e-15);
+        // The unsettled run is left out of settling_time: 1, 2, 3, 5 minus the 4 of run 0.
+        assert_eq!(s.metric("settling_time").unwrap().count, 4);
     }
 }

@@ -1,10 +1,13 @@
 //! The `(K1, K2)` gain map: which check certifies where, and the best guaranteed rate.
 
+use std::io::Write;
+
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result, require_non_negative};
 use crate::model::{Arm, UncertaintyBound};
 use crate::stability::{Certifier, Failure, Method};
+use crate::study::{Shard, StudyError, run_items};
 
 /// One grid point of a [`GainMap`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -61,30 +64,49 @@ impl GainMap {
         let mut points = Vec::with_capacity(k1.len() * k2.len());
         for &a in k1 {
             for &b in k2 {
-                let c = Certifier::with_bound(arm, a, b, bound)?;
-                let [p, co, t] = c.all()?;
-                let corrected_rate = co.is_guarantee().then_some(co.rate);
-                let tight_rate = t.is_guarantee().then_some(t.rate);
-                let (best_rate, best_method) = match (corrected_rate, tight_rate) {
-                    (Some(x), Some(y)) if x > y => (x, Some(Method::Corrected)),
-                    (_, Some(y)) => (y, Some(Method::Tight)),
-                    (Some(x), None) => (x, Some(Method::Corrected)),
-                    (None, None) => (0.0, None),
-                };
-                points.push(GainPoint {
-                    k1: a,
-                    k2: b,
-                    printed: p.certified,
-                    printed_claimed_rate: p.rate,
-                    corrected_rate,
-                    tight_rate,
-                    best_rate,
-                    best_method,
-                    tight_failure: t.failure,
-                });
+                points.push(GainPoint::compute(arm, bound, a, b)?);
             }
         }
         Ok(GainMap { bound, k1: k1.to_vec(), k2: k2.to_vec(), points })
+    }
+
+    /// The points of `shard` of the grid `k1 × k2` (work item `i·k2.len() + j` is
+    /// `(k1[i], k2[j])`, row-major) as CSV to `out`: [`GainMap::CSV_HEADER`], then one
+    /// [`GainPoint::to_csv`] line per point in grid order, on `threads` threads (rayon's
+    /// global pool for `None`), calling `on_point` after each. The bytes do not depend on
+    /// `threads`; the shards `0/N … N−1/N`, merged (`study::merge`), give the
+    /// bytes of shard `0/1`, which are those of [`GainMap::to_csv`].
+    ///
+    /// # Errors
+    /// As [`GainMap::compute`] for a grid point, as [`StudyError::Item`] with its index;
+    /// [`StudyError::Io`] (path `output`) if `out` fails.
+    #[allow(clippy::too_many_arguments)]
+    pub fn write_csv(
+        arm: &Arm,
+        bound: UncertaintyBound,
+        k1: &[f64],
+        k2: &[f64],
+        shard: Shard,
+        threads: Option<usize>,
+        out: &mut dyn Write,
+        output: &str,
+        on_point: impl Fn() + Sync,
+    ) -> std::result::Result<(), StudyError> {
+        let io = |e: std::io::Error| StudyError::Io { path: output.to_owned(), message: format!("cannot write: {e}") };
+        out.write_all(Self::CSV_HEADER.as_bytes()).map_err(io)?;
+        let n2 = k2.len();
+        run_items(
+            shard,
+            k1.len() * n2,
+            threads,
+            |i| {
+                GainPoint::compute(arm, bound, k1[i / n2], k2[i % n2])
+                    .map_err(|e| StudyError::Item { index: i, message: e.to_string() })
+            },
+            on_point,
+            |p| out.write_all(p.to_csv().as_bytes()).map_err(io),
+        )?;
+        out.flush().map_err(io)
     }
 
     /// The point at `(k1[i], k2[j])`, if inside the grid.
@@ -92,31 +114,70 @@ impl GainMap {
         if i < self.k1.len() && j < self.k2.len() { self.points.get(i * self.k2.len() + j) } else { None }
     }
 
+    /// The CSV header line (with its newline) of [`GainMap::to_csv`].
+    pub const CSV_HEADER: &'static str =
+        "k1,k2,printed,printed_claimed_rate,corrected_rate,tight_rate,best_rate,best_method\n";
+
     /// CSV with a header: `k1,k2,printed,printed_claimed_rate,corrected_rate,tight_rate,best_rate,best_method`
-    /// (empty field for "not certified").
+    /// (empty field for "not certified"), one [`GainPoint::to_csv`] line per point.
     pub fn to_csv(&self) -> String {
-        let mut s =
-            String::from("k1,k2,printed,printed_claimed_rate,corrected_rate,tight_rate,best_rate,best_method\n");
-        let opt = |v: Option<f64>| v.map_or(String::new(), |x| format!("{x}"));
+        let mut s = String::from(Self::CSV_HEADER);
         for p in &self.points {
-            let m = match p.best_method {
-                Some(Method::Tight) => "tight",
-                Some(Method::Corrected) => "corrected",
-                Some(Method::Printed) => "printed",
-                None => "",
-            };
-            s.push_str(&format!(
-                "{},{},{},{},{},{},{},{}\n",
-                p.k1,
-                p.k2,
-                p.printed,
-                p.printed_claimed_rate,
-                opt(p.corrected_rate),
-                opt(p.tight_rate),
-                p.best_rate,
-                m
-            ));
+            s.push_str(&p.to_csv());
         }
         s
+    }
+}
+
+impl GainPoint {
+    /// All three checks at `(k1, k2)`.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] for a negative or non-finite gain;
+    /// [`Error::NoConvergence`] if an eigen-solve fails.
+    pub fn compute(arm: &Arm, bound: UncertaintyBound, k1: f64, k2: f64) -> Result<Self> {
+        let c = Certifier::with_bound(arm, k1, k2, bound)?;
+        let [p, co, t] = c.all()?;
+        let corrected_rate = co.is_guarantee().then_some(co.rate);
+        let tight_rate = t.is_guarantee().then_some(t.rate);
+        let (best_rate, best_method) = match (corrected_rate, tight_rate) {
+            (Some(x), Some(y)) if x > y => (x, Some(Method::Corrected)),
+            (_, Some(y)) => (y, Some(Method::Tight)),
+            (Some(x), None) => (x, Some(Method::Corrected)),
+            (None, None) => (0.0, None),
+        };
+        Ok(GainPoint {
+            k1,
+            k2,
+            printed: p.certified,
+            printed_claimed_rate: p.rate,
+            corrected_rate,
+            tight_rate,
+            best_rate,
+            best_method,
+            tight_failure: t.failure,
+        })
+    }
+
+    /// The point as one line of [`GainMap::to_csv`], with its newline.
+    pub fn to_csv(&self) -> String {
+        let opt = |v: Option<f64>| v.map_or(String::new(), |x| format!("{x}"));
+        let m = match self.best_method {
+            Some(Method::Tight) => "tight",
+            Some(Method::Corrected) => "corrected",
+            Some(Method::Printed) => "printed",
+            None => "",
+        };
+        format!(
+            "{},{},{},{},{},{},{},{}\n",
+            self.k1,
+            self.k2,
+            self.printed,
+            self.printed_claimed_rate,
+            opt(self.corrected_rate),
+            opt(self.tight_rate),
+            self.best_rate,
+            m
+        )
     }
 }

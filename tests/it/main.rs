@@ -19,3 +19,4 @@ mod stability_lyapunov;
 mod stability_printed;
 mod stability_properties;
 mod stability_tight;
+mod sweeps;

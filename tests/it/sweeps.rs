@@ -1,0 +1,256 @@
+//! Sharded studies: the same bits sharded or not, whatever the thread count; manifests,
+//! merge refusals and resume.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use flexarm::model::Arm;
+use flexarm::montecarlo::{MonteCarlo, Row, Summary};
+use flexarm::scenario::Scenario;
+use flexarm::stability::GainMap;
+use flexarm::study::{self, Manifest, Resume, Shard, StudyKind};
+
+/// The sharded layouts of the issue: 0/1, 0/3 + 1/3 + 2/3, 0/7 … 6/7.
+const LAYOUTS: [usize; 3] = [1, 3, 7];
+
+fn scratch_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("flexarm-sweeps-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// fig5-bench over 1 s, sampled every 0.1 s, at the bench tolerances: short enough for
+/// 10 000 runs several times over in a test.
+fn short_bench() -> Scenario {
+    let mut s = Scenario::built_in("fig5-bench").unwrap();
+    s.t_end = 1.0;
+    s.output_dt = 0.1;
+    s.integrator.rtol = 1e-6;
+    s.integrator.atol = 1e-9;
+    s
+}
+
+fn montecarlo_kind(study: &MonteCarlo) -> StudyKind {
+    StudyKind::Montecarlo { runs: study.runs(), seed: study.seed(), spread: study.spread() }
+}
+
+/// Runs `shard` of `study` into `dir/name` with its manifest, as the CLI does.
+fn montecarlo_shard(study: &MonteCarlo, shard: Shard, threads: Option<usize>, path: &Path) -> Summary {
+    let manifest = Manifest::new(montecarlo_kind(study), study.scenario(), shard, study.runs());
+    assert_eq!(study::resume(path, &manifest, false).unwrap(), Resume::Redo);
+    let mut file = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
+    let summary = study.write_csv(shard, threads, &mut file, "out", || {}).unwrap();
+    drop(file);
+    study::write_manifest(path, &manifest).unwrap();
+    summary
+}
+
+fn merged(files: &[PathBuf]) -> Result<(Vec<u8>, Summary), study::StudyError> {
+    let mut bytes = Vec::new();
+    let mut summary = Summary::default();
+    study::merge(files, &mut bytes, |line| {
+        summary.add(&Row::from_csv(line).unwrap());
+        Ok(())
+    })?;
+    Ok((bytes, summary))
+}
+
+#[test]
+fn montecarlo_10000_runs_merge_to_the_unsharded_bytes_for_1_3_and_7_shards() {
+    let started = Instant::now();
+    let dir = scratch_dir("mc");
+    let study = MonteCarlo::new(short_bench(), 10_000, 2024).unwrap();
+    // The unsharded run: shard 0/1 is the whole study.
+    let path = dir.join("unsharded.csv");
+    let summary = montecarlo_shard(&study, Shard::ALL, Some(2), &path);
+    let unsharded = std::fs::read(&path).unwrap();
+    assert_eq!(summary.runs(), 10_000);
+    assert_eq!(std::str::from_utf8(&unsharded).unwrap().lines().count(), 10_001);
+    for n in LAYOUTS {
+        let files: Vec<PathBuf> = (0..n)
+            .map(|k| {
+                if n == 1 {
+                    return path.clone();
+                }
+                let path = dir.join(format!("mc-{k}of{n}.csv"));
+                montecarlo_shard(&study, Shard::new(k, n).unwrap(), Some(2), &path);
+                path
+            })
+            .collect();
+        // Any order of the files on the command line.
+        let mut reversed = files.clone();
+        reversed.reverse();
+        let (bytes, merged_summary) = merged(&reversed).unwrap();
+        assert!(bytes == unsharded, "N = {n}: merged CSV differs from the unsharded one");
+        assert_eq!(merged_summary, summary, "N = {n}");
+    }
+    // The rows are the library's own runs, in index order.
+    let text = String::from_utf8(unsharded).unwrap();
+    let row = Row::from_csv(text.lines().nth(1234 + 1).unwrap()).unwrap();
+    assert_eq!(row, study.run_one(1234).unwrap());
+    eprintln!("montecarlo 10 000 runs, 1 + 3 + 7 shards: {:.1} s", started.elapsed().as_secs_f64());
+}
+
+#[test]
+fn the_thread_count_does_not_change_a_byte() {
+    let study = MonteCarlo::new(short_bench(), 2_000, 7).unwrap();
+    let bytes = |threads| {
+        let mut out = Vec::new();
+        study.write_csv(Shard::new(1, 3).unwrap(), threads, &mut out, "out", || {}).unwrap();
+        out
+    };
+    let one = bytes(Some(1));
+    assert!(one == bytes(Some(2)));
+    assert!(one == bytes(None));
+    let serial: String = study.run_serial().unwrap().iter().filter(|r| r.index % 3 == 1).map(Row::to_csv).collect();
+    assert_eq!(String::from_utf8(one).unwrap(), format!("{}\n{serial}", Row::CSV_HEADER));
+}
+
+#[test]
+fn gain_map_60_by_40_merges_to_the_unsharded_bytes() {
+    let started = Instant::now();
+    let dir = scratch_dir("gm");
+    let scenario = Scenario::built_in("fig5").unwrap();
+    let prepared = scenario.prepare().unwrap();
+    let (arm, bound): (&Arm, _) = (&prepared.arm, prepared.uncertainty);
+    let sharded = |k1: &[f64], k2: &[f64], shard: Shard| {
+        let mut out = Vec::new();
+        GainMap::write_csv(arm, bound, k1, k2, shard, Some(2), &mut out, "out", || {}).unwrap();
+        out
+    };
+    // The unsharded rows are those of the whole map computed the plain way.
+    let (k1, k2) = ([0.0, 5.0, 20.0], [0.0, 1.0, 8.0, 30.0]);
+    assert!(sharded(&k1, &k2, Shard::ALL) == GainMap::compute(arm, bound, &k1, &k2).unwrap().to_csv().into_bytes());
+
+    let k1: Vec<f64> = (0..60).map(|i| 1.0 + i as f64).collect();
+    let k2: Vec<f64> = (0..40).map(|j| 0.5 + 0.5 * j as f64).collect();
+    let kind = StudyKind::GainMap { k1: "1:60:60".into(), k2: "0.5:20:40".into() };
+    let mut unsharded = None;
+    for n in LAYOUTS {
+        let files: Vec<PathBuf> = (0..n)
+            .map(|k| {
+                let shard = Shard::new(k, n).unwrap();
+                let path = dir.join(format!("gm-{k}of{n}.csv"));
+                std::fs::write(&path, sharded(&k1, &k2, shard)).unwrap();
+                study::write_manifest(&path, &Manifest::new(kind.clone(), &scenario, shard, 60 * 40)).unwrap();
+                path
+            })
+            .collect();
+        let mut bytes = Vec::new();
+        study::merge(&files, &mut bytes, |_| Ok(())).unwrap();
+        match &unsharded {
+            None => {
+                assert!(bytes == std::fs::read(&files[0]).unwrap(), "0/1 merged is the file itself");
+                assert_eq!(bytes.iter().filter(|&&b| b == b'\n').count(), 1 + 60 * 40);
+                unsharded = Some(bytes);
+            }
+            Some(reference) => assert!(bytes == *reference, "N = {n}: merged gain map differs from the unsharded one"),
+        }
+    }
+    eprintln!("gain map 60 x 40, 1 + 3 + 7 shards: {:.1} s", started.elapsed().as_secs_f64());
+}
+
+/// Three complete shards of a small Monte Carlo study in `dir`.
+fn three_shards(dir: &Path, tag: &str, scenario: Scenario, seed: u64) -> Vec<PathBuf> {
+    let study = MonteCarlo::new(scenario, 30, seed).unwrap();
+    (0..3)
+        .map(|k| {
+            let path = dir.join(format!("{tag}-{k}.csv"));
+            montecarlo_shard(&study, Shard::new(k, 3).unwrap(), Some(1), &path);
+            path
+        })
+        .collect()
+}
+
+fn merge_error(files: &[PathBuf]) -> String {
+    merged(files).map(|_| ()).unwrap_err().to_string()
+}
+
+#[test]
+fn merging_other_studies_or_incomplete_shard_sets_is_refused() {
+    let dir = scratch_dir("refuse");
+    let a = three_shards(&dir, "a", short_bench(), 1);
+    assert!(merged(&a).is_ok());
+    let other_seed = three_shards(&dir, "seed", short_bench(), 2);
+    let msg = merge_error(&[a[0].clone(), other_seed[1].clone(), a[2].clone()]);
+    assert!(msg.contains("--seed 1 vs 2"), "{msg}");
+    let mut longer = short_bench();
+    longer.t_end = 1.5;
+    let other_scenario = three_shards(&dir, "longer", longer, 1);
+    let msg = merge_error(&[a[0].clone(), a[1].clone(), other_scenario[2].clone()]);
+    assert!(msg.contains("scenario (hash)"), "{msg}");
+    // A shard written by another version of flexarm.
+    let manifest = study::manifest_path(&a[1]);
+    let text = std::fs::read_to_string(&manifest).unwrap();
+    let version = format!("\"{}\"", env!("CARGO_PKG_VERSION"));
+    std::fs::write(&manifest, text.replace(&version, "\"0.0.1\"")).unwrap();
+    let msg = merge_error(&a);
+    assert!(msg.contains("flexarm version") && msg.contains("0.0.1"), "{msg}");
+    std::fs::write(&manifest, text).unwrap();
+
+    let msg = merge_error(&a[..2]);
+    assert!(msg.contains("shard 2/3 missing"), "{msg}");
+    let msg = merge_error(&[a[0].clone(), a[1].clone(), a[1].clone(), a[2].clone()]);
+    assert!(msg.contains("shard 1/3 is given twice"), "{msg}");
+    // A shard without its manifest is incomplete.
+    let lonely = dir.join("lonely.csv");
+    std::fs::copy(&a[2], &lonely).unwrap();
+    let msg = merge_error(&[a[0].clone(), a[1].clone(), lonely]);
+    assert!(msg.contains("no manifest") && msg.contains("incomplete"), "{msg}");
+    // Truncated: a whole row lost, and a row cut in the middle.
+    let csv = std::fs::read_to_string(&a[2]).unwrap();
+    let lines: Vec<&str> = csv.lines().collect();
+    std::fs::write(&a[2], lines[..lines.len() - 1].join("\n") + "\n").unwrap();
+    let msg = merge_error(&a);
+    assert!(msg.contains("has 9 rows") && msg.contains("holds 10"), "{msg}");
+    std::fs::write(&a[2], &csv[..csv.len() - 5]).unwrap();
+    let msg = merge_error(&a);
+    assert!(msg.contains("cut off"), "{msg}");
+}
+
+#[test]
+fn a_complete_shard_is_kept_and_a_partial_one_redone() {
+    let dir = scratch_dir("resume");
+    let study = MonteCarlo::new(short_bench(), 30, 5).unwrap();
+    let shard = Shard::new(1, 3).unwrap();
+    let path = dir.join("shard.csv");
+    montecarlo_shard(&study, shard, Some(1), &path);
+    let manifest = Manifest::new(montecarlo_kind(&study), study.scenario(), shard, 30);
+    assert_eq!(study::resume(&path, &manifest, false).unwrap(), Resume::Complete);
+    // Forced: redone, and the manifest is gone until the new rows are written.
+    assert_eq!(study::resume(&path, &manifest, true).unwrap(), Resume::Redo);
+    assert!(!study::manifest_path(&path).exists());
+    // A killed job: rows cut short, manifest never written.
+    let csv = std::fs::read_to_string(&path).unwrap();
+    std::fs::write(&path, &csv[..csv.len() / 2]).unwrap();
+    assert_eq!(study::resume(&path, &manifest, false).unwrap(), Resume::Redo);
+    // A manifest beside a file that was cut afterwards is not trusted either.
+    study::write_manifest(&path, &manifest).unwrap();
+    assert_eq!(study::resume(&path, &manifest, false).unwrap(), Resume::Redo);
+    // Another study's output at the same path is redone, not kept.
+    montecarlo_shard(&study, shard, Some(1), &path);
+    let other = Manifest::new(StudyKind::Montecarlo { runs: 30, seed: 6, spread: 0.2 }, study.scenario(), shard, 30);
+    assert_eq!(study::resume(&path, &other, false).unwrap(), Resume::Redo);
+}
+
+#[test]
+fn a_diverging_run_is_a_row_with_diverged_true() {
+    // An open-loop unstable plant (EI* = EI/l − lc/2 < 0, tiny inertia) without feedback.
+    let mut s = Scenario::built_in("fig5").unwrap();
+    s.plant.inertia = 1e-6;
+    s.plant.damping = 0.0;
+    s.plant.stiffness = 1e-3;
+    s.plant.length = 10.0;
+    s.controller.k1 = 0.0;
+    s.controller.k2 = 0.0;
+    s.t_end = 1.0;
+    let study = MonteCarlo::new(s, 4, 3).unwrap();
+    let rows = study.run_serial().unwrap();
+    assert!(rows.iter().all(|r| r.diverged), "{rows:?}");
+    let summary = Summary::of(&rows);
+    assert_eq!((summary.runs(), summary.failures()), (4, 4));
+    assert_eq!(summary.metric("final_error").unwrap().count, 0);
+    let line = rows[0].to_csv();
+    assert!(line.trim_end().ends_with(&format!(",true,{}", rows[0].steps)), "{line}");
+}
