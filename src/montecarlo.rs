@@ -23,8 +23,8 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 use crate::error::Error;
-use crate::paper::{Fig5Bench, StepMetrics};
 use crate::model::SegmentParams;
+use crate::paper::{Fig5Bench, StepMetrics};
 use crate::scenario::{Scenario, ScenarioError};
 use crate::sim::{Simulation, Trajectory};
 use crate::study::{Shard, StudyError, item_seed, run_items};

@@ -238,7 +238,7 @@ fn a_complete_shard_is_kept_and_a_partial_one_redone() {
 fn a_diverging_run_is_a_row_with_diverged_true() {
     // An open-loop unstable plant (EI* = EI/l − lc/2 < 0, tiny inertia) without feedback.
     let mut s = Scenario::built_in("fig5").unwrap();
-    s.plant.inertia = 1e-6;
+    s.plant.inertia_density = 1e-6;
     s.plant.damping = 0.0;
     s.plant.stiffness = 1e-3;
     s.plant.length = 10.0;
