@@ -10,7 +10,9 @@
 //!   segment-steps; `scaling/rk4-gravity/N`: the same plus coupled [`Gravity`], fixed-step
 //!   RK4 (`dt = 1e-2`, `t ∈ [0, 1]`, the same 100 steps for every `N`);
 //! - `montecarlo/dopri5/10000` (rayon) and `montecarlo/dopri5-serial/10000`: 10 000
-//!   perturbed fig5-bench runs;
+//!   perturbed fig5-bench runs with their step-response rows; `montecarlo/cli/10000`: the
+//!   same study through the code path of `flexarm montecarlo` (scenario, rows formatted as
+//!   CSV into memory, summary), without process start-up;
 //! - `certify/tight`: the tight certificate of the paper's 2-segment arm at `k1 = 20`,
 //!   `k2 = 8`, class `Both` (η1, η2) = (1, 0.3); plus `certify/tight_sum`,
 //!   `certify/corrected` and `certify/printed` for comparison.
@@ -33,6 +35,7 @@ use flexarm::model::{Arm, Gravity, HModel, HSum, SineViscous};
 use flexarm::montecarlo::MonteCarlo;
 use flexarm::paper::Fig5Bench;
 use flexarm::stability::Certifier;
+use flexarm::study::Shard;
 
 const T_END: f64 = Fig5Bench::T_END;
 
@@ -132,6 +135,16 @@ fn montecarlo(c: &mut Criterion) {
     let study = MonteCarlo::fig5_bench(10_000, 2024);
     g.bench_function("dopri5/10000", |b| b.iter(|| black_box(study.run_parallel().expect("valid study"))));
     g.bench_function("dopri5-serial/10000", |b| b.iter(|| black_box(study.run_serial().expect("valid study"))));
+    // What `flexarm montecarlo fig5-bench.toml --runs 10000 --seed 2024` runs, with the
+    // scenario at the tolerances above.
+    let cli = MonteCarlo::new(study.scenario().clone(), 10_000, 2024).expect("valid scenario");
+    g.bench_function("cli/10000", |b| {
+        b.iter(|| {
+            let mut csv = Vec::with_capacity(10_000 * 200);
+            let summary = cli.write_csv(Shard::ALL, None, &mut csv, "bench", || {}).expect("valid study");
+            black_box((csv, summary.to_text()))
+        })
+    });
     g.finish();
 }
 

@@ -1,7 +1,9 @@
 //! `flexarm`: run scenarios, check gains and write CSVs without writing Rust.
 //!
 //! Exit status: 0 on success, 2 for bad input (one line on stderr naming the file, the key
-//! and, for TOML, the line), 3 when a run diverges (the CSV up to that time is written).
+//! and, for TOML, the line; a bad `--shard`; shards that do not merge into one study), 3 when
+//! a `simulate` run diverges (the CSV up to that time is written). A diverging run inside
+//! `montecarlo` is a row with `diverged = true`.
 
 use std::io::{IsTerminal, Read, Write};
 use std::path::{Path, PathBuf};
@@ -9,9 +11,11 @@ use std::process::ExitCode;
 
 use clap::error::ErrorKind;
 use clap::{CommandFactory, Parser, Subcommand};
+use flexarm::montecarlo::{MonteCarlo, Row, Summary};
 use flexarm::report::CertifyReport;
 use flexarm::scenario::{Format, Scenario};
 use flexarm::stability::{Certifier, GainMap};
+use flexarm::study::{self, Manifest, Resume, Shard, StudyError, StudyKind};
 use flexarm::{Error, Outcome};
 
 #[derive(Parser)]
@@ -53,6 +57,43 @@ enum Command {
         /// Write here (.json for JSON, anything else CSV) instead of CSV on standard output.
         #[arg(long)]
         out: Option<PathBuf>,
+        #[command(flatten)]
+        sharding: Sharding,
+    },
+    /// Run a Monte Carlo study: the scenario with every plant parameter and both gains
+    /// perturbed, one CSV row per run, then a summary (quantiles, failures).
+    Montecarlo {
+        /// A built-in name, a .toml/.json file, or - for standard input.
+        scenario: String,
+        /// Number of runs (work items 0..RUNS).
+        #[arg(long)]
+        runs: usize,
+        /// Master seed: run i draws from a stream seeded by (SEED, i) alone.
+        #[arg(long)]
+        seed: u64,
+        /// Relative spread of every factor, in [0, 1).
+        #[arg(long, default_value_t = 0.2)]
+        spread: f64,
+        /// Write the CSV here instead of standard output.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Write the summary here as JSON instead of as text on standard error.
+        #[arg(long)]
+        summary: Option<PathBuf>,
+        #[command(flatten)]
+        sharding: Sharding,
+    },
+    /// Merge shard outputs into the bytes an unsharded run writes, after checking their
+    /// manifests; for Monte Carlo, then the summary.
+    Merge {
+        /// The merged CSV.
+        out: PathBuf,
+        /// Every shard's CSV (its manifest beside it), in any order.
+        #[arg(required = true)]
+        shard_files: Vec<PathBuf>,
+        /// Write the Monte Carlo summary here as JSON instead of as text on standard error.
+        #[arg(long)]
+        summary: Option<PathBuf>,
     },
     /// List the built-in scenarios.
     Scenarios,
@@ -61,6 +102,159 @@ enum Command {
         /// The built-in's name.
         name: String,
     },
+}
+
+/// How a study is split and run: the options `montecarlo` and `gain-map` share.
+#[derive(clap::Args)]
+struct Sharding {
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    threads: Option<std::num::NonZeroUsize>,
+    /// Run only the work items i with i mod N = K (K/N, 0 <= K < N), or take K and N from
+    /// the array job's variables (auto: Slurm, AWS Batch, Kubernetes). Needs --out; the
+    /// manifest is written beside it.
+    #[arg(long, allow_hyphen_values = true)]
+    shard: Option<String>,
+    /// Redo a shard whose output is already complete.
+    #[arg(long)]
+    force: bool,
+}
+
+impl Sharding {
+    /// The shard to run and where its manifest goes: `None` for an unsharded run.
+    fn resolve<'a>(&self, out: Option<&'a Path>) -> Result<Option<(Shard, &'a Path)>, Failure> {
+        let Some(spec) = &self.shard else {
+            if self.force {
+                return Err(bad("`--force` only applies with `--shard`"));
+            }
+            return Ok(None);
+        };
+        let shard = Shard::parse(spec, |name| std::env::var(name).ok()).map_err(study_failure)?;
+        let out = out.ok_or_else(|| bad("`--shard` needs `--out FILE`: the shard's manifest goes beside it"))?;
+        Ok(Some((shard, out)))
+    }
+
+    /// `Ok(true)` when the shard's output is complete and nothing is to be done.
+    fn already_done(&self, sharded: Option<(Shard, &Path)>, manifest: Option<&Manifest>) -> Result<bool, Failure> {
+        let (Some((shard, out)), Some(m)) = (sharded, manifest) else { return Ok(false) };
+        match study::resume(out, m, self.force).map_err(study_failure)? {
+            Resume::Complete => {
+                eprintln!(
+                    "flexarm: {}: shard {shard} is complete ({} rows, manifest beside it); --force redoes it",
+                    out.display(),
+                    m.rows
+                );
+                Ok(true)
+            }
+            Resume::Redo => Ok(false),
+        }
+    }
+}
+
+fn study_failure(e: StudyError) -> Failure {
+    bad(e.to_string())
+}
+
+/// A progress bar on standard error for `len` work items, if it is a terminal.
+fn progress_bar(len: usize) -> Option<indicatif::ProgressBar> {
+    std::io::stderr().is_terminal().then(|| {
+        let bar = indicatif::ProgressBar::new(len as u64);
+        if let Ok(style) = indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} {per_sec} eta {eta}") {
+            bar.set_style(style);
+        }
+        bar
+    })
+}
+
+/// The CSV sink of a study: `--out FILE` (created now, so an unwritable path fails before
+/// the work) or standard output.
+fn csv_sink(out: Option<&Path>) -> Result<(Box<dyn Write>, String), Failure> {
+    Ok(match out {
+        Some(path) => (Box::new(std::io::BufWriter::new(create(path)?)), path.display().to_string()),
+        None => (Box::new(std::io::BufWriter::new(std::io::stdout().lock())), "<stdout>".to_owned()),
+    })
+}
+
+/// The Monte Carlo summary: JSON to `--summary FILE`, or text on standard error.
+fn write_summary(summary: &Summary, file: Option<&Path>) -> Result<(), Failure> {
+    match file {
+        Some(path) => {
+            let text = serde_json::to_string_pretty(&summary.report()).unwrap_or_default() + "\n";
+            std::fs::write(path, text).map_err(|e| bad(format!("{}: cannot write: {e}", path.display())))
+        }
+        None => {
+            eprint!("{}", summary.to_text());
+            Ok(())
+        }
+    }
+}
+
+struct MonteCarloArgs {
+    scenario: String,
+    runs: usize,
+    seed: u64,
+    spread: f64,
+    out: Option<PathBuf>,
+    summary: Option<PathBuf>,
+    sharding: Sharding,
+}
+
+fn montecarlo(a: MonteCarloArgs) -> Result<(), Failure> {
+    let loaded = load(&a.scenario)?;
+    let study = MonteCarlo::new(loaded.scenario.clone(), a.runs, a.seed)
+        .map_err(|e| loaded.invalid(&e.key, &e.message))?
+        .with_spread(a.spread)
+        .map_err(|_| bad(format!("`--spread` = {}: must be in [0, 1) (a factor must stay positive)", a.spread)))?;
+    let sharded = a.sharding.resolve(a.out.as_deref())?;
+    let shard = sharded.map_or(Shard::ALL, |s| s.0);
+    let kind = StudyKind::Montecarlo { runs: a.runs, seed: a.seed, spread: a.spread };
+    let manifest = sharded.map(|(shard, _)| Manifest::new(kind, &loaded.scenario, shard, a.runs));
+    if a.sharding.already_done(sharded, manifest.as_ref())? {
+        return Ok(());
+    }
+    let (mut sink, name) = csv_sink(a.out.as_deref())?;
+    let bar = progress_bar(shard.len(a.runs));
+    let tick = || {
+        if let Some(b) = &bar {
+            b.inc(1);
+        }
+    };
+    let summary =
+        study.write_csv(shard, a.sharding.threads.map(usize::from), &mut sink, &name, tick).map_err(study_failure)?;
+    drop(sink);
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
+    if let (Some((_, out)), Some(m)) = (sharded, &manifest) {
+        study::write_manifest(out, m).map_err(study_failure)?;
+    }
+    write_summary(&summary, a.summary.as_deref())
+}
+
+fn merge(out: &Path, files: &[PathBuf], summary_file: Option<&Path>) -> Result<(), Failure> {
+    if let Some(f) = files.iter().find(|f| f.as_path() == out) {
+        return Err(bad(format!("{}: the merged output cannot be one of the shard files", f.display())));
+    }
+    // The first manifest says whether rows are Monte Carlo runs (to summarise); merge
+    // checks every manifest, this one included, before a byte is written.
+    let first = files.first().map(|f| Manifest::read_beside(f)).transpose().map_err(study_failure)?.flatten();
+    let is_montecarlo = first.is_some_and(|m| matches!(m.study, StudyKind::Montecarlo { .. }));
+    let mut summary = Summary::default();
+    let mut sink = std::io::BufWriter::new(create(out)?);
+    let merged = study::merge(files, &mut sink, |line| {
+        if is_montecarlo {
+            let row = Row::from_csv(line).map_err(|e| StudyError::Merge(format!("a row cannot be read: {e}")))?;
+            summary.add(&row);
+        }
+        Ok(())
+    });
+    drop(sink);
+    if let Err(e) = merged {
+        // Never leave a file that looks like a (smaller) merged study.
+        let _ = std::fs::remove_file(out);
+        return Err(study_failure(e));
+    }
+    if is_montecarlo { write_summary(&summary, summary_file) } else { Ok(()) }
 }
 
 /// Why the tool stops: the exit status and the one line for stderr.
@@ -151,9 +345,12 @@ fn simulate(spec: &str, out: Option<&Path>) -> Result<(), Failure> {
 /// Most values on one axis of a gain grid.
 const MAX_GRID_STEPS: usize = 10_000;
 
-/// Gain values parsed from `MIN:MAX:STEPS`.
+/// Gain values parsed from `MIN:MAX:STEPS`, with the text (recorded in shard manifests).
 #[derive(Debug, Clone)]
-struct GainGrid(Vec<f64>);
+struct GainGrid {
+    spec: String,
+    values: Vec<f64>,
+}
 
 /// `MIN:MAX:STEPS` → `STEPS` evenly spaced values from `MIN` to `MAX`.
 fn parse_grid(text: &str) -> Result<GainGrid, String> {
@@ -168,7 +365,7 @@ fn parse_grid(text: &str) -> Result<GainGrid, String> {
     if n == 0 || n > MAX_GRID_STEPS || (n == 1 && hi != lo) {
         return Err(format!("STEPS must be 1..={MAX_GRID_STEPS} (1 only when MIN = MAX), got {n}"));
     }
-    Ok(GainGrid((0..n).map(|i| grid_point(lo, hi, i, n)).collect()))
+    Ok(GainGrid { spec: text.to_owned(), values: (0..n).map(|i| grid_point(lo, hi, i, n)).collect() })
 }
 
 /// Value `i` of `n >= 1` evenly spaced values from `lo` to `hi` (finite, `0 <= lo <= hi`),
@@ -248,10 +445,18 @@ fn certify(spec: &str, json: bool) -> Result<(), Failure> {
     Ok(())
 }
 
-fn gain_map(spec: &str, k1: &[f64], k2: &[f64], out: Option<&Path>) -> Result<(), Failure> {
+fn gain_map(spec: &str, k1: &GainGrid, k2: &GainGrid, out: Option<&Path>, sharding: &Sharding) -> Result<(), Failure> {
     let loaded = load(spec)?;
     let (certifier, prepared) = certifier(&loaded)?;
     let bound = certifier.bound();
+    let as_json = out.is_some_and(|p| p.extension().is_some_and(|e| e == "json"));
+    if !as_json {
+        return gain_map_csv(&loaded, &prepared.arm, bound, k1, k2, out, sharding);
+    }
+    if sharding.shard.is_some() || sharding.force {
+        return Err(bad("`--shard` writes CSV rows to merge: use an --out that does not end in .json"));
+    }
+    let (k1, k2) = (&k1.values[..], &k2.values[..]);
     let progress = std::io::stderr().is_terminal();
     // `parse_grid` admits only finite gains >= 0, so an error here is about the scenario.
     let failed_at = |i: usize, e: Error| bad(format!("{}: at k1 = {}: {e}", loaded.origin, k1[i]));
@@ -269,8 +474,7 @@ fn gain_map(spec: &str, k1: &[f64], k2: &[f64], out: Option<&Path>) -> Result<()
         eprintln!();
     }
     let map = GainMap { bound, k1: k1.to_vec(), k2: k2.to_vec(), points };
-    let as_json = out.is_some_and(|p| p.extension().is_some_and(|e| e == "json"));
-    let text = if as_json { serde_json::to_string_pretty(&map).unwrap_or_default() } else { map.to_csv() };
+    let text = serde_json::to_string_pretty(&map).unwrap_or_default();
     match (out, sink.as_mut()) {
         (Some(path), Some(file)) => {
             file.write_all(text.as_bytes()).map_err(|e| bad(format!("{}: cannot write: {e}", path.display())))
@@ -282,6 +486,64 @@ fn gain_map(spec: &str, k1: &[f64], k2: &[f64], out: Option<&Path>) -> Result<()
     }
 }
 
+/// The gain map as CSV rows in global grid order (point `i·n2 + j` is `(k1[i], k2[j])`), on
+/// all cores, sharded on request.
+fn gain_map_csv(
+    loaded: &Loaded,
+    arm: &flexarm::model::Arm,
+    bound: flexarm::model::UncertaintyBound,
+    k1: &GainGrid,
+    k2: &GainGrid,
+    out: Option<&Path>,
+    sharding: &Sharding,
+) -> Result<(), Failure> {
+    let sharded = sharding.resolve(out)?;
+    let shard = sharded.map_or(Shard::ALL, |s| s.0);
+    let items = k1.values.len() * k2.values.len();
+    let kind = StudyKind::GainMap { k1: k1.spec.clone(), k2: k2.spec.clone() };
+    let manifest = sharded.map(|(shard, _)| Manifest::new(kind, &loaded.scenario, shard, items));
+    if sharding.already_done(sharded, manifest.as_ref())? {
+        return Ok(());
+    }
+    let (mut sink, name) = csv_sink(out)?;
+    let bar = progress_bar(shard.len(items));
+    let tick = || {
+        if let Some(b) = &bar {
+            b.inc(1);
+        }
+    };
+    let n2 = k2.values.len();
+    GainMap::write_csv(
+        arm,
+        bound,
+        &k1.values,
+        &k2.values,
+        shard,
+        sharding.threads.map(usize::from),
+        &mut sink,
+        &name,
+        tick,
+    )
+    .map_err(|e| match e {
+        // `parse_grid` admits only finite gains >= 0, so a point's error is about the scenario.
+        StudyError::Item { index, message } => bad(format!(
+            "{}: at k1 = {}, k2 = {}: {message}",
+            loaded.origin,
+            k1.values[index / n2],
+            k2.values[index % n2]
+        )),
+        other => study_failure(other),
+    })?;
+    drop(sink);
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
+    if let (Some((_, out)), Some(m)) = (sharded, &manifest) {
+        study::write_manifest(out, m).map_err(study_failure)?;
+    }
+    Ok(())
+}
+
 /// Creates (truncates) an `--out` file, so an unwritable path is reported before the work.
 fn create(path: &Path) -> Result<std::fs::File, Failure> {
     std::fs::File::create(path).map_err(|e| bad(format!("{}: cannot write: {e}", path.display())))
@@ -291,7 +553,13 @@ fn run(cli: Cli) -> Result<(), Failure> {
     match cli.command {
         Command::Simulate { scenario, out } => simulate(&scenario, out.as_deref()),
         Command::Certify { scenario, json } => certify(&scenario, json),
-        Command::GainMap { scenario, k1, k2, out } => gain_map(&scenario, &k1.0, &k2.0, out.as_deref()),
+        Command::GainMap { scenario, k1, k2, out, sharding } => {
+            gain_map(&scenario, &k1, &k2, out.as_deref(), &sharding)
+        }
+        Command::Montecarlo { scenario, runs, seed, spread, out, summary, sharding } => {
+            montecarlo(MonteCarloArgs { scenario, runs, seed, spread, out, summary, sharding })
+        }
+        Command::Merge { out, shard_files, summary } => merge(&out, &shard_files, summary.as_deref()),
         Command::Scenarios => {
             let mut stdout = std::io::stdout().lock();
             for name in Scenario::BUILT_IN {

@@ -254,3 +254,237 @@ fn a_diverging_run_is_a_row_with_diverged_true() {
     let line = rows[0].to_csv();
     assert!(line.trim_end().ends_with(&format!(",true,{}", rows[0].steps)), "{line}");
 }
+
+// ---- The same through the command-line tool.
+
+/// The scheduler variables `--shard auto` reads: removed from every child, so a test run
+/// inside an array job sees only what the test sets.
+const SCHEDULER_VARS: [&str; 10] = [
+    "SLURM_ARRAY_TASK_ID",
+    "SLURM_ARRAY_TASK_MIN",
+    "SLURM_ARRAY_TASK_MAX",
+    "SLURM_ARRAY_TASK_COUNT",
+    "SLURM_ARRAY_TASK_STEP",
+    "AWS_BATCH_JOB_ARRAY_INDEX",
+    "AWS_BATCH_JOB_ARRAY_SIZE",
+    "JOB_COMPLETION_INDEX",
+    "FLEXARM_SHARD_COUNT",
+    "FLEXARM_UNUSED",
+];
+
+fn flexarm_env(args: &[&str], env: &[(&str, &str)]) -> std::process::Output {
+    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_flexarm"));
+    cmd.args(args);
+    for v in SCHEDULER_VARS {
+        cmd.env_remove(v);
+    }
+    cmd.envs(env.iter().copied());
+    cmd.output().unwrap()
+}
+
+fn flexarm(args: &[&str]) -> std::process::Output {
+    flexarm_env(args, &[])
+}
+
+fn stderr(o: &std::process::Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn assert_bad_input(o: &std::process::Output, needles: &[&str]) {
+    let err = stderr(o);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert_eq!(err.lines().count(), 1, "one line: {err}");
+    for n in needles {
+        assert!(err.contains(n), "`{n}` not in: {err}");
+    }
+}
+
+fn p(path: &Path) -> &str {
+    path.to_str().unwrap()
+}
+
+/// The short fig5-bench as a scenario file in `dir`.
+fn short_bench_file(dir: &Path) -> PathBuf {
+    let path = dir.join("short.toml");
+    std::fs::write(&path, format!("# fig5-bench over 1 s\n{}", short_bench().to_toml())).unwrap();
+    path
+}
+
+#[test]
+fn cli_montecarlo_shards_merge_to_the_unsharded_bytes_and_summary() {
+    let dir = scratch_dir("cli-mc");
+    let scenario = short_bench_file(&dir);
+    let base = ["montecarlo", p(&scenario), "--runs", "500", "--seed", "11"];
+    let run = |extra: &[&str]| {
+        let o = flexarm(&[&base[..], extra].concat());
+        assert!(o.status.success(), "{}", stderr(&o));
+        o
+    };
+    let whole = dir.join("whole.csv");
+    let whole_json = dir.join("whole.json");
+    run(&["--out", p(&whole), "--summary", p(&whole_json), "--threads", "2"]);
+    let reference = std::fs::read(&whole).unwrap();
+    // Standard output and one thread: the same bytes; the text summary on stderr.
+    let o = run(&["--threads", "1"]);
+    assert!(o.stdout == reference);
+    assert!(stderr(&o).contains("500 runs, 0 diverged") && stderr(&o).contains("final_error"), "{}", stderr(&o));
+    // The rows are the library's.
+    let study = MonteCarlo::new(short_bench(), 500, 11).unwrap();
+    let mut library = Vec::new();
+    study.write_csv(Shard::ALL, Some(1), &mut library, "lib", || {}).unwrap();
+    assert!(library == reference);
+    for n in [3usize, 7] {
+        let files: Vec<PathBuf> = (0..n).map(|k| dir.join(format!("mc-{k}-{n}.csv"))).collect();
+        for (k, f) in files.iter().enumerate() {
+            run(&["--shard", &format!("{k}/{n}"), "--out", p(f), "--threads", "1"]);
+            assert!(study::manifest_path(f).exists());
+        }
+        let merged = dir.join(format!("merged-{n}.csv"));
+        let merged_json = dir.join(format!("merged-{n}.json"));
+        let mut args = vec!["merge", p(&merged)];
+        args.extend(files.iter().rev().map(|f| p(f)));
+        args.extend(["--summary", p(&merged_json)]);
+        let o = flexarm(&args);
+        assert!(o.status.success(), "{}", stderr(&o));
+        assert!(std::fs::read(&merged).unwrap() == reference, "N = {n}");
+        assert_eq!(std::fs::read_to_string(&merged_json).unwrap(), std::fs::read_to_string(&whole_json).unwrap());
+    }
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&whole_json).unwrap()).unwrap();
+    assert_eq!(summary["runs"], 500);
+    assert_eq!(summary["failures"], 0);
+    assert_eq!(summary["metrics"]["final_error"]["count"], 500.0);
+}
+
+#[test]
+fn cli_gain_map_shards_merge_to_the_unsharded_bytes() {
+    let dir = scratch_dir("cli-gm");
+    let grid = ["--k1", "0:40:6", "--k2", "0:12:4"];
+    let o = flexarm(&[&["gain-map", "fig5"][..], &grid].concat());
+    assert!(o.status.success(), "{}", stderr(&o));
+    let reference = o.stdout;
+    let files: Vec<PathBuf> = (0..5).map(|k| dir.join(format!("gm-{k}.csv"))).collect();
+    for (k, f) in files.iter().enumerate() {
+        let shard = format!("{k}/5");
+        let o = flexarm(
+            &[&["gain-map", "fig5"][..], &grid, &["--shard", &shard, "--out", p(f), "--threads", "2"]].concat(),
+        );
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    let merged = dir.join("merged.csv");
+    let mut args = vec!["merge", p(&merged)];
+    args.extend(files.iter().map(|f| p(f)));
+    let o = flexarm(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(std::fs::read(&merged).unwrap() == reference);
+    assert!(o.stderr.is_empty(), "no Monte Carlo summary for a gain map: {}", stderr(&o));
+}
+
+#[test]
+fn cli_bad_shards_and_threads_exit_2_with_a_message() {
+    let dir = scratch_dir("cli-bad");
+    let out = dir.join("x.csv");
+    let mc =
+        |extra: &[&str]| flexarm(&[&["montecarlo", "fig5-bench", "--runs", "3", "--seed", "1"][..], extra].concat());
+    for (spec, needle) in [
+        ("3/3", "K must be below N"),
+        ("-1/2", "K must be a whole number"),
+        ("1/0", "N must be at least 1"),
+        ("x", "expected K/N"),
+    ] {
+        assert_bad_input(&mc(&["--shard", spec, "--out", p(&out)]), &["--shard", spec, needle]);
+        let gm = flexarm(&["gain-map", "fig5", "--k1", "1:2:2", "--k2", "1:2:2", "--shard", spec, "--out", p(&out)]);
+        assert_bad_input(&gm, &["--shard", needle]);
+    }
+    assert_bad_input(&mc(&["--shard", "auto", "--out", p(&out)]), &["--shard auto", "no scheduler variables"]);
+    let o = flexarm_env(
+        &["montecarlo", "fig5-bench", "--runs", "3", "--seed", "1", "--shard", "auto", "--out", p(&out)],
+        &[("JOB_COMPLETION_INDEX", "1")],
+    );
+    assert_bad_input(&o, &["FLEXARM_SHARD_COUNT is not set"]);
+    let o = flexarm_env(
+        &["montecarlo", "fig5-bench", "--runs", "3", "--seed", "1", "--shard", "auto", "--out", p(&out)],
+        &[
+            ("SLURM_ARRAY_TASK_ID", "1"),
+            ("SLURM_ARRAY_TASK_COUNT", "2"),
+            ("AWS_BATCH_JOB_ARRAY_INDEX", "0"),
+            ("AWS_BATCH_JOB_ARRAY_SIZE", "2"),
+        ],
+    );
+    assert_bad_input(&o, &["disagree"]);
+    assert_bad_input(&mc(&["--shard", "0/2"]), &["--shard", "--out"]);
+    assert_bad_input(&mc(&["--threads", "0"]), &["--threads", "zero"]);
+    assert_bad_input(&mc(&["--spread", "1.5"]), &["--spread", "[0, 1)"]);
+    assert!(!out.exists(), "nothing written for bad input");
+}
+
+#[test]
+fn cli_shard_auto_reads_the_slurm_array_variables_and_resumes() {
+    let dir = scratch_dir("cli-auto");
+    let out = dir.join("task.csv");
+    let args = ["montecarlo", "fig5-bench", "--runs", "9", "--seed", "4", "--shard", "auto", "--out", p(&out)];
+    let env = [("SLURM_ARRAY_TASK_ID", "12"), ("SLURM_ARRAY_TASK_MIN", "10"), ("SLURM_ARRAY_TASK_COUNT", "3")];
+    let o = flexarm_env(&args, &env);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(study::manifest_path(&out)).unwrap()).unwrap();
+    assert_eq!(manifest["shard"], serde_json::json!({"index": 2, "count": 3}));
+    assert_eq!((manifest["items"].as_u64(), manifest["rows"].as_u64()), (Some(9), Some(3)));
+    let csv = std::fs::read_to_string(&out).unwrap();
+    let indices: Vec<&str> = csv.lines().skip(1).map(|l| l.split(',').next().unwrap()).collect();
+    assert_eq!(indices, ["2", "5", "8"]);
+    // Complete: a re-run leaves the file alone; --force redoes it.
+    let before = std::fs::metadata(&out).unwrap().modified().unwrap();
+    let o = flexarm_env(&args, &env);
+    assert!(o.status.success() && stderr(&o).contains("is complete"), "{}", stderr(&o));
+    assert_eq!(std::fs::metadata(&out).unwrap().modified().unwrap(), before);
+    // Killed part-way: no manifest, half a file; the re-run redoes it from scratch.
+    std::fs::remove_file(study::manifest_path(&out)).unwrap();
+    std::fs::write(&out, &csv[..csv.len() / 2]).unwrap();
+    let o = flexarm_env(&args, &env);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(std::fs::read_to_string(&out).unwrap(), csv);
+    let o = flexarm_env(&[&args[..], &["--force"]].concat(), &env);
+    assert!(o.status.success() && !stderr(&o).contains("is complete"), "{}", stderr(&o));
+    assert_eq!(std::fs::read_to_string(&out).unwrap(), csv);
+}
+
+#[test]
+fn cli_merge_refuses_other_studies_and_incomplete_sets_with_exit_2() {
+    let dir = scratch_dir("cli-merge");
+    let shard = |seed: &str, k: usize, tag: &str| {
+        let f = dir.join(format!("{tag}-{k}.csv"));
+        let o = flexarm(&[
+            "montecarlo",
+            "fig5-bench",
+            "--runs",
+            "6",
+            "--seed",
+            seed,
+            "--shard",
+            &format!("{k}/3"),
+            "--out",
+            p(&f),
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        f
+    };
+    let a: Vec<PathBuf> = (0..3).map(|k| shard("1", k, "a")).collect();
+    let b = shard("2", 1, "b");
+    let out = dir.join("merged.csv");
+    let merge = |files: &[&PathBuf]| {
+        let mut args = vec!["merge", p(&out)];
+        args.extend(files.iter().map(|f| p(f)));
+        flexarm(&args)
+    };
+    assert_bad_input(&merge(&[&a[0], &b, &a[2]]), &["different studies", "--seed 1 vs 2"]);
+    assert!(!out.exists(), "a refused merge leaves no output");
+    assert_bad_input(&merge(&[&a[0], &a[2]]), &["shard 1/3 missing"]);
+    assert_bad_input(&merge(&[&a[0], &a[1], &a[1], &a[2]]), &["given twice"]);
+    let csv = std::fs::read_to_string(&a[1]).unwrap();
+    std::fs::write(&a[1], &csv[..csv.len() - 3]).unwrap();
+    assert_bad_input(&merge(&[&a[0], &a[1], &a[2]]), &["cut off"]);
+    std::fs::write(&a[1], csv).unwrap();
+    let o = merge(&[&a[0], &a[1], &a[2]]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_bad_input(&flexarm(&["merge", p(&out)]), &["SHARD_FILES"]);
+}
