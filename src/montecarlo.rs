@@ -26,8 +26,9 @@ use crate::error::Error;
 use crate::model::SegmentParams;
 use crate::paper::{Fig5Bench, StepMetrics};
 use crate::scenario::{Scenario, ScenarioError};
-use crate::sim::{Simulation, Trajectory};
+use crate::sim::Simulation;
 use crate::study::{Shard, StudyError, item_seed, run_items};
+use crate::trajectory::Trajectory;
 
 /// A Monte Carlo study around a nominal [`Scenario`].
 ///
@@ -283,11 +284,9 @@ impl MonteCarlo {
             .output_interval(plant.output_dt)
             .initial_state(plant.initial)
             .run();
-        match result {
-            Ok(trajectory) => Ok(Row::measure(i, draw, &trajectory, &plant.target, false)),
-            Err(Error::Diverged { trajectory, .. }) => Ok(Row::measure(i, draw, &trajectory, &plant.target, true)),
-            Err(other) => Err(item(other.to_string())),
-        }
+        let run = result.map_err(|e| item(e.to_string()))?;
+        // No observer can interrupt this run: anything but completion is a divergence.
+        Ok(Row::measure(i, draw, &run.trajectory, &plant.target, !run.outcome.is_completed()))
     }
 
     /// Every run, one after the other on the calling thread.
