@@ -14,7 +14,10 @@
 //! - `fig5/exponential/rtol1e-6`, `fig5/exponential/rtol1e-10`, `scaling/exponential/N`:
 //!   the same for the exponential method;
 //! - `montecarlo/dopri5/10000` (rayon) and `montecarlo/dopri5-serial/10000`: 10 000
-//!   perturbed fig5-bench runs; `montecarlo/exponential/10000` with the exponential method;
+//!   perturbed fig5-bench runs with their step-response rows; `montecarlo/exponential/10000`
+//!   with the exponential method; `montecarlo/cli/10000`: the dopri5 study through the code
+//!   path of `flexarm montecarlo` (scenario, rows formatted as CSV into memory, summary),
+//!   without process start-up;
 //! - `certify/tight`: the tight certificate of the paper's 2-segment arm at `k1 = 20`,
 //!   `k2 = 8`, class `Both` (η1, η2) = (1, 0.3); plus `certify/tight_sum`,
 //!   `certify/corrected` and `certify/printed` for comparison; `certify/loop`: the loop
@@ -38,11 +41,12 @@ use flexarm::integrate::{ExplicitRk, Exponential, Integrator, OdeSolversDopri5, 
 use flexarm::kinematics::Backbone;
 use flexarm::model::UncertaintyBound;
 use flexarm::model::{Arm, Gravity, HModel, HSum, SineViscous};
-use flexarm::montecarlo::{MonteCarlo, StudyMethod};
+use flexarm::montecarlo::MonteCarlo;
 use flexarm::paper::Fig5Bench;
-use flexarm::scenario::Scenario;
+use flexarm::scenario::{IntegratorKind, Scenario};
 use flexarm::stability::Certifier;
 use flexarm::stability::{PlantCoefficients, certify_sampled};
+use flexarm::study::Shard;
 
 const T_END: f64 = Fig5Bench::T_END;
 
@@ -165,9 +169,21 @@ fn montecarlo(c: &mut Criterion) {
     g.sample_size(10);
     let study = MonteCarlo::fig5_bench(10_000, 2024);
     g.bench_function("dopri5/10000", |b| b.iter(|| black_box(study.run_parallel().expect("valid study"))));
-    let exponential = study.clone().with_method(StudyMethod::Exponential);
+    let mut exponential = study.scenario().clone();
+    exponential.integrator.method = IntegratorKind::Exponential;
+    let exponential = MonteCarlo::new(exponential, 10_000, 2024).expect("valid scenario");
     g.bench_function("exponential/10000", |b| b.iter(|| black_box(exponential.run_parallel().expect("valid study"))));
     g.bench_function("dopri5-serial/10000", |b| b.iter(|| black_box(study.run_serial().expect("valid study"))));
+    // What `flexarm montecarlo fig5-bench.toml --runs 10000 --seed 2024` runs, with the
+    // scenario at the tolerances above.
+    let cli = MonteCarlo::new(study.scenario().clone(), 10_000, 2024).expect("valid scenario");
+    g.bench_function("cli/10000", |b| {
+        b.iter(|| {
+            let mut csv = Vec::with_capacity(10_000 * 200);
+            let summary = cli.write_csv(Shard::ALL, None, &mut csv, "bench", || {}).expect("valid study");
+            black_box((csv, summary.to_text()))
+        })
+    });
     g.finish();
 }
 

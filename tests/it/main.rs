@@ -22,3 +22,4 @@ mod stability_printed;
 mod stability_properties;
 mod stability_sampled;
 mod stability_tight;
+mod sweeps;

@@ -1,17 +1,22 @@
-//! `gain-map`: the three checks over a grid of gains.
+//! `gain-map`: the three checks over a grid of gains, on all cores, sharded on request.
 
-use std::io::{IsTerminal, Write};
+use std::io::Write;
 use std::path::Path;
 
-use flexarm::Error;
+use flexarm::model::{Arm, UncertaintyBound};
 use flexarm::stability::{GainMap, gain_grid};
+use flexarm::study::{self, Manifest, Shard, StudyError, StudyKind};
 
 use crate::certify::certifier;
-use crate::{Failure, bad, create, load, to_stdout};
+use crate::sharding::{CsvSink, Progress, Sharding, study_failure};
+use crate::{Failure, bad, load};
 
-/// Gain values parsed from `MIN:MAX:STEPS`.
+/// Gain values parsed from `MIN:MAX:STEPS`, with the text (recorded in shard manifests).
 #[derive(Debug, Clone)]
-pub(crate) struct GainGrid(pub(crate) Vec<f64>);
+pub(crate) struct GainGrid {
+    spec: String,
+    values: Vec<f64>,
+}
 
 /// `MIN:MAX:STEPS` → `STEPS` evenly spaced values from `MIN` to `MAX` ([`gain_grid`]).
 pub(crate) fn parse_grid(text: &str) -> Result<GainGrid, String> {
@@ -20,36 +25,82 @@ pub(crate) fn parse_grid(text: &str) -> Result<GainGrid, String> {
     let num = |s: &str| s.trim().parse::<f64>().map_err(|_| format!("`{s}` is not a number"));
     let (lo, hi) = (num(lo)?, num(hi)?);
     let n: usize = n.trim().parse().map_err(|_| format!("STEPS `{n}` is not a whole number"))?;
-    gain_grid(lo, hi, n).map(GainGrid)
+    Ok(GainGrid { spec: text.to_owned(), values: gain_grid(lo, hi, n)? })
 }
 
-pub(crate) fn gain_map(spec: &str, k1: &[f64], k2: &[f64], out: Option<&Path>) -> Result<(), Failure> {
+pub(crate) fn gain_map(
+    spec: &str,
+    k1: &GainGrid,
+    k2: &GainGrid,
+    out: Option<&Path>,
+    sharding: &Sharding,
+) -> Result<(), Failure> {
     let loaded = load(spec)?;
-    let (certifier, prepared) = certifier(&loaded)?;
-    let bound = certifier.bound();
-    let progress = std::io::stderr().is_terminal();
-    // `parse_grid` admits only finite gains >= 0, so an error here is about the scenario.
-    let failed_at = |i: usize, e: Error| bad(format!("{}: at k1 = {}: {e}", loaded.origin, k1[i]));
-    let mut points = Vec::with_capacity(k1.len() * k2.len());
-    let mut sink = out.map(create).transpose()?;
-    for (i, &a) in k1.iter().enumerate() {
-        let row = GainMap::compute(&prepared.arm, bound, &[a], k2).map_err(|e| failed_at(i, e))?;
-        points.extend(row.points);
-        if progress {
-            let done = (i + 1) * 40 / k1.len();
-            eprint!("\r[{}{}] {}/{} rows", "#".repeat(done), " ".repeat(40 - done), i + 1, k1.len());
-        }
+    let as_json = out.is_some_and(|p| p.extension().is_some_and(|e| e == "json"));
+    if as_json && (sharding.shard.is_some() || sharding.force) {
+        return Err(bad("`--shard` writes CSV rows to merge: use an --out that does not end in .json"));
     }
-    if progress {
-        eprintln!();
+    let sharded = sharding.resolve(out)?;
+    let shard = sharded.map_or(Shard::ALL, |s| s.0);
+    let items = k1.values.len() * k2.values.len();
+    let kind = StudyKind::GainMap { k1: k1.spec.clone(), k2: k2.spec.clone() };
+    let manifest = sharded.map(|(shard, _)| Manifest::new(kind, &loaded.scenario, shard, items));
+    if sharding.already_done(sharded, manifest.as_ref())? {
+        return Ok(());
+    }
+    let (certifier, prepared) = certifier(&loaded)?;
+    let (arm, bound) = (&prepared.arm, certifier.bound());
+    let (k1, k2) = (&k1.values[..], &k2.values[..]);
+    let mut sink = CsvSink::open(out)?;
+    let (name, progress) = (sink.name(), Progress::new(shard.len(items)));
+    let written = if as_json {
+        json_map(arm, bound, k1, k2, &progress, &mut sink, &name)
+    } else {
+        GainMap::write_csv(arm, bound, k1, k2, shard, sharding.threads(), &mut sink, &name, || progress.tick())
+    };
+    progress.finish();
+    if sink.closed() {
+        // The reader has gone (`| head`): it wanted no more rows.
+        return Ok(());
+    }
+    written.map_err(|e| match e {
+        // `parse_grid` admits only finite gains >= 0, so a point's error is about the scenario.
+        StudyError::Item { index, message } => bad(format!(
+            "{}: at k1 = {}, k2 = {}: {message}",
+            loaded.origin,
+            k1[index / k2.len()],
+            k2[index % k2.len()]
+        )),
+        other => study_failure(other),
+    })?;
+    drop(sink);
+    if let (Some((_, out)), Some(m)) = (sharded, &manifest) {
+        study::write_manifest(out, m).map_err(study_failure)?;
+    }
+    Ok(())
+}
+
+/// The whole map as JSON (one document, so neither sharded nor streamed), a row of `k1` at
+/// a time.
+fn json_map(
+    arm: &Arm,
+    bound: UncertaintyBound,
+    k1: &[f64],
+    k2: &[f64],
+    progress: &Progress,
+    sink: &mut CsvSink,
+    name: &str,
+) -> Result<(), StudyError> {
+    let mut points = Vec::with_capacity(k1.len() * k2.len());
+    for (i, &a) in k1.iter().enumerate() {
+        let row = GainMap::compute(arm, bound, &[a], k2)
+            .map_err(|e| StudyError::Item { index: i * k2.len(), message: e.to_string() })?;
+        points.extend(row.points);
+        (0..k2.len()).for_each(|_| progress.tick());
     }
     let map = GainMap { bound, k1: k1.to_vec(), k2: k2.to_vec(), points };
-    let as_json = out.is_some_and(|p| p.extension().is_some_and(|e| e == "json"));
-    let text = if as_json { serde_json::to_string_pretty(&map).unwrap_or_default() } else { map.to_csv() };
-    match (out, sink.as_mut()) {
-        (Some(path), Some(file)) => {
-            file.write_all(text.as_bytes()).map_err(|e| bad(format!("{}: cannot write: {e}", path.display())))
-        }
-        _ => to_stdout(|out| out.write_all(text.as_bytes())),
-    }
+    let text = serde_json::to_string_pretty(&map).unwrap_or_default();
+    sink.write_all(text.as_bytes())
+        .and_then(|()| sink.flush())
+        .map_err(|e| StudyError::Io { path: name.to_owned(), message: format!("cannot write: {e}") })
 }

@@ -1,11 +1,16 @@
 //! `flexarm`: run scenarios, check gains and write CSVs without writing Rust.
 //!
 //! Exit status: 0 on success (also when standard output is closed early, as by `| head`),
-//! 2 for bad input (one line on stderr naming the file, the key and, for TOML, the line),
-//! 3 when a run diverges (the CSV up to that time is written).
+//! 2 for bad input (one line on stderr naming the file, the key and, for TOML, the line; a
+//! bad `--shard`; shards that do not merge into one study), 3 when a `simulate` run diverges
+//! (the CSV up to that time is written). A diverging run inside `montecarlo` is a row with
+//! `diverged = true`.
 
 mod certify;
 mod gain_map;
+mod merge;
+mod montecarlo;
+mod sharding;
 mod simulate;
 
 use std::io::{Read, Write};
@@ -17,6 +22,8 @@ use clap::{CommandFactory, Parser, Subcommand};
 use flexarm::scenario::{Format, Scenario, Source, SourceError};
 
 use crate::gain_map::{GainGrid, parse_grid};
+use crate::montecarlo::MonteCarloArgs;
+use crate::sharding::Sharding;
 
 #[derive(Parser)]
 #[command(name = "flexarm", version, about = "Simulate and certify continuum arms (Ivanescu et al.)")]
@@ -71,6 +78,43 @@ enum Command {
         /// Write here (.json for JSON, anything else CSV) instead of CSV on standard output.
         #[arg(long)]
         out: Option<PathBuf>,
+        #[command(flatten)]
+        sharding: Sharding,
+    },
+    /// Run a Monte Carlo study: the scenario with every plant parameter and both gains
+    /// perturbed, one CSV row per run, then a summary (quantiles, failures).
+    Montecarlo {
+        /// A built-in name, a .toml/.json file, or - for standard input.
+        scenario: String,
+        /// Number of runs (work items 0..RUNS).
+        #[arg(long)]
+        runs: usize,
+        /// Master seed: run i draws from a stream seeded by (SEED, i) alone.
+        #[arg(long)]
+        seed: u64,
+        /// Relative spread of every factor, in [0, 1).
+        #[arg(long, default_value_t = 0.2)]
+        spread: f64,
+        /// Write the CSV here instead of standard output.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Write the summary here as JSON instead of as text on standard error.
+        #[arg(long)]
+        summary: Option<PathBuf>,
+        #[command(flatten)]
+        sharding: Sharding,
+    },
+    /// Merge shard outputs into the bytes an unsharded run writes, after checking their
+    /// manifests; for Monte Carlo, then the summary.
+    Merge {
+        /// The merged CSV.
+        out: PathBuf,
+        /// Every shard's CSV (its manifest beside it), in any order.
+        #[arg(required = true)]
+        shard_files: Vec<PathBuf>,
+        /// Write the Monte Carlo summary here as JSON instead of as text on standard error.
+        #[arg(long)]
+        summary: Option<PathBuf>,
     },
     /// List the built-in scenarios, one line each.
     Scenarios,
@@ -133,7 +177,13 @@ fn run(cli: Cli) -> Result<(), Failure> {
             simulate::simulate(&scenario, &outputs)
         }
         Command::Certify { scenario, json } => certify::certify(&scenario, json),
-        Command::GainMap { scenario, k1, k2, out } => gain_map::gain_map(&scenario, &k1.0, &k2.0, out.as_deref()),
+        Command::GainMap { scenario, k1, k2, out, sharding } => {
+            gain_map::gain_map(&scenario, &k1, &k2, out.as_deref(), &sharding)
+        }
+        Command::Montecarlo { scenario, runs, seed, spread, out, summary, sharding } => {
+            montecarlo::montecarlo(MonteCarloArgs { scenario, runs, seed, spread, out, summary, sharding })
+        }
+        Command::Merge { out, shard_files, summary } => merge::merge(&out, &shard_files, summary.as_deref()),
         Command::Scenarios => to_stdout(|out| {
             for name in Scenario::BUILT_IN {
                 writeln!(out, "{name:<13} {}", Scenario::describe_built_in(name).unwrap_or_default())?;
