@@ -78,6 +78,8 @@ StateSaveLocation=/var/spool/slurmctld
 SlurmdSpoolDir=/var/spool/slurmd
 SlurmctldLogFile=/var/log/slurm/slurmctld.log
 SlurmdLogFile=/var/log/slurm/slurmd.log
+SlurmctldPidFile=$work/slurmctld.pid
+SlurmdPidFile=$work/slurmd.pid
 ReturnToService=2
 NodeName=$host CPUs=$cpus State=UNKNOWN
 PartitionName=smoke Nodes=$host Default=YES MaxTime=INFINITE State=UP
@@ -92,10 +94,21 @@ CONF
     for daemon in munged slurmctld slurmd; do
         pgrep -x "$daemon" >/dev/null && continue
         case $daemon in
-            munged) runuser -u munge -- munged || munged --force || return 1 ;;
-            *) "$daemon" || return 1 ;;
+            munged)
+                runuser -u munge -- munged || munged --force || return 1
+                started+=("$(pgrep -xn munged)")
+                ;;
+            *)
+                # The Slurm daemons fork into the background: their pid is in the pid file
+                # (a pgrep right after the start can see the parent that is about to exit).
+                "$daemon" || return 1
+                for _ in $(seq 50); do
+                    [[ -s $work/$daemon.pid ]] && break
+                    sleep 0.1
+                done
+                started+=("$(cat "$work/$daemon.pid")")
+                ;;
         esac
-        started+=("$(pgrep -xn "$daemon")")
     done
     for _ in $(seq 30); do
         sinfo -h -o %T 2>/dev/null | grep -qE 'idle|mixed|alloc' && return 0
