@@ -12,7 +12,12 @@
 //!   segment-steps; `scaling/rk4-gravity/N`: the same plus coupled [`Gravity`], fixed-step
 //!   RK4 (`dt = 1e-2`, `t ∈ [0, 1]`, the same 100 steps for every `N`);
 //! - `fig5/exponential/rtol1e-6`, `fig5/exponential/rtol1e-10`, `scaling/exponential/N`:
-//!   the same for the exponential method;
+//!   the same for the exponential method; `fig5/exponential/answer1e-6`: at the loosest
+//!   tolerance that still reaches the 1e-6 answer (rtol 1e-5, atol 1e-8);
+//! - `floor/dopri5-plain/rtol1e-6`, `floor/dopri5-plain/rtol1e-10`,
+//!   `floor/dopri5-plain/10000`: the floor for `fig5/dopri5/*` and `scaling/dopri5/10000`, a
+//!   plain hand-written Dormand–Prince on the same plant with the same controller
+//!   (`benches/floor.rs`); it must take the same steps, which the bench checks first;
 //! - `montecarlo/dopri5/10000` (rayon) and `montecarlo/dopri5-serial/10000`: 10 000
 //!   perturbed fig5-bench runs with their step-response rows; `montecarlo/exponential/10000`
 //!   with the exponential method; `montecarlo/cli/10000`: the dopri5 study through the code
@@ -28,6 +33,8 @@
 //! Run everything with `cargo bench --bench integrators`; one group with
 //! `cargo bench --bench integrators -- fig5` (a regex filter). The self dev-dependency
 //! enables the `parallel` feature here.
+
+mod floor;
 
 use std::hint::black_box;
 use std::time::Duration;
@@ -50,6 +57,11 @@ use flexarm::study::Shard;
 
 const T_END: f64 = Fig5Bench::T_END;
 
+/// The loosest tolerance (on a grid of 1 and 3 per decade, atol = rtol·1e-3) at which the
+/// exponential method still reaches the 1e-6 answer of fig5-bench: final κ₁ and the whole
+/// trajectory at 0.01 s outputs within 1e-6 (`tests/it/integrators.rs` checks it).
+const ANSWER_RTOL: f64 = 1e-5;
+
 /// Gravity strength of the coupled scaling case (upright arm, destabilising).
 const GRAVITY: f64 = 0.2;
 
@@ -71,13 +83,21 @@ fn run<I: Integrator + Clone>(proto: &I, arm: &Arm, h: &dyn HModel, ctrl: &dyn C
     (integ.y()[0], integ.stats())
 }
 
+/// One timed iteration, never inlined: `valgrind --tool=callgrind
+/// --toggle-collect='*measured*' <bench binary> --bench '<id>' --profile-time 1` counts the
+/// instructions of the timed runs only (not of the set-up), one call per run.
+#[inline(never)]
+fn measured<R>(f: impl FnOnce() -> R) -> R {
+    black_box(f())
+}
+
 fn bench_one<I: Integrator + Clone>(
     c: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
     id: &str,
     proto: I,
 ) {
     let (arm, ctrl, h) = plant(2);
-    c.bench_function(id, |b| b.iter(|| black_box(run(&proto, &arm, &h, &ctrl, T_END))));
+    c.bench_function(id, |b| b.iter(|| measured(|| run(&proto, &arm, &h, &ctrl, T_END))));
 }
 
 fn fig5(c: &mut Criterion) {
@@ -86,6 +106,7 @@ fn fig5(c: &mut Criterion) {
     bench_one(&mut g, "dopri5/rtol1e-10", ExplicitRk::dopri5(1e-10, 1e-12).unwrap());
     bench_one(&mut g, "exponential/rtol1e-6", Exponential::new(1e-6, 1e-9).unwrap());
     bench_one(&mut g, "exponential/rtol1e-10", Exponential::new(1e-10, 1e-12).unwrap());
+    bench_one(&mut g, "exponential/answer1e-6", Exponential::new(ANSWER_RTOL, ANSWER_RTOL * 1e-3).unwrap());
     bench_one(&mut g, "dop853/rtol1e-6", ExplicitRk::dop853(1e-6, 1e-9).unwrap());
     bench_one(&mut g, "dop853/rtol1e-10", ExplicitRk::dop853(1e-10, 1e-12).unwrap());
     bench_one(&mut g, "rk4/dt1e-3", ExplicitRk::rk4(1e-3).unwrap());
@@ -137,7 +158,7 @@ fn scale_fig5<I: Integrator + Clone>(
         g.throughput(Throughput::Elements((stats.accepted_steps + stats.rejected_steps) * n as u64));
         g.sample_size(if n >= 10_000 { 10 } else { 30 });
         g.bench_with_input(BenchmarkId::new(id, n), &n, |b, _| {
-            b.iter(|| black_box(run(&proto, &arm, &h, &ctrl, T_END)))
+            b.iter(|| measured(|| run(&proto, &arm, &h, &ctrl, T_END)))
         });
     }
 }
@@ -160,6 +181,52 @@ fn scaling(c: &mut Criterion) {
         g.bench_with_input(BenchmarkId::new("rk4-gravity", n), &n, |b, _| {
             b.iter(|| black_box(run(&proto, &arm, &h, &ctrl, 1.0)))
         });
+    }
+    g.finish();
+}
+
+/// fig5-bench with `n` segments as the floor kernel's plain numbers.
+fn floor_plant(n: usize) -> floor::Plant {
+    let (arm, ctrl, h) = plant(n);
+    let seg = arm.segments()[0];
+    let law = ctrl.linear_law().expect("PD with feedforward is a linear law");
+    floor::Plant {
+        inverse_inertia: 1.0 / seg.inertia_density(),
+        damping: seg.damping(),
+        effective_stiffness: seg.effective_stiffness(),
+        input_gain: seg.input_gain(),
+        two_over_length: 2.0 / seg.length(),
+        length: seg.length(),
+        k1: law.k1,
+        k2: law.k2,
+        a: h.a(),
+        mu: h.mu(),
+        target: law.target.to_vec(),
+        feedforward: law.feedforward.expect("fig5-bench has a feedforward").to_vec(),
+    }
+}
+
+fn floor_group(c: &mut Criterion) {
+    let mut g = c.benchmark_group("floor");
+    for (n, rtol, atol, id) in [
+        (2, 1e-6, 1e-9, "dopri5-plain/rtol1e-6"),
+        (2, 1e-10, 1e-12, "dopri5-plain/rtol1e-10"),
+        (10_000, 1e-6, 1e-9, "dopri5-plain/10000"),
+    ] {
+        let p = floor_plant(n);
+        // The floor is only a floor if it does flexarm's work: the same steps and, with the
+        // same arithmetic in the same order, the same final state to the bit.
+        let (arm, ctrl, h) = plant(n);
+        let (kappa, stats) = run(&ExplicitRk::dopri5(rtol, atol).unwrap(), &arm, &h, &ctrl, T_END);
+        let r = floor::dopri5(&p, rtol, atol, T_END);
+        assert_eq!((r.accepted, r.rejected), (stats.accepted_steps, stats.rejected_steps), "{id}: steps");
+        assert_eq!(r.evals, stats.rhs_evals, "{id}: evaluations");
+        assert_eq!(r.y[0].to_bits(), kappa.to_bits(), "{id}: {} vs {kappa}", r.y[0]);
+        if n >= 10_000 {
+            g.sample_size(10);
+            g.throughput(Throughput::Elements((r.accepted + r.rejected) * n as u64));
+        }
+        g.bench_function(id, |b| b.iter(|| measured(|| floor::dopri5(black_box(&p), rtol, atol, T_END).y[0])));
     }
     g.finish();
 }
@@ -213,6 +280,6 @@ fn certify(c: &mut Criterion) {
 criterion_group! {
     name = benches;
     config = Criterion::default().warm_up_time(Duration::from_secs(1)).measurement_time(Duration::from_secs(3));
-    targets = fig5, scaling, montecarlo, certify
+    targets = fig5, floor_group, scaling, montecarlo, certify
 }
 criterion_main!(benches);

@@ -1,7 +1,10 @@
 //! Work-precision diagram for fig5-bench, the way SciMLBenchmarks draws them:
-//! for every integrator (dopri5, dop853, the `ode_solvers` adapter, SDIRK4, RK4, fixed-step
-//! Dopri5, semi-implicit Euler) and a sweep of tolerances (or fixed steps), the error of the state at
-//! `t = 10` against a high-accuracy reference, against the wall-clock time of one run.
+//! for every integrator (dopri5, dop853, the exponential method, the `ode_solvers` adapter,
+//! SDIRK4, RK4, fixed-step Dopri5, semi-implicit Euler) and a sweep of tolerances (or fixed
+//! steps), the error of the state at `t = 10` against a high-accuracy reference, against the
+//! wall-clock time of one run. scipy's RK45, DOP853, LSODA and Radau join the plot (dashed)
+//! when `benches/compare_scipy.py` has written `benches/out/scipy_work_precision.csv`
+//! (its errors are against its own DOP853 reference at rtol 1e-13).
 //!
 //! The closed loop settles exponentially (slowest pole ≈ 3.6 /s), so by `t = 10` most of a
 //! method's transient error has decayed by `e^{-36}` and fixed-step methods all look exact.
@@ -27,7 +30,7 @@ use std::time::Instant;
 
 use flexarm::ClosedLoop;
 use flexarm::control::PdFeedforward;
-use flexarm::integrate::{ExplicitRk, Integrator, OdeSolversDopri5, Sdirk4, SemiImplicitEuler, Stats};
+use flexarm::integrate::{ExplicitRk, Exponential, Integrator, OdeSolversDopri5, Sdirk4, SemiImplicitEuler, Stats};
 use flexarm::model::{Arm, SineViscous};
 use flexarm::paper::Fig5Bench;
 use plotters::prelude::*;
@@ -38,6 +41,11 @@ const T_END: f64 = 10.0;
 /// Mid-transient checkpoint.
 const T_MID: f64 = 1.0;
 const OUT_DIR: &str = "out/work_precision";
+/// scipy's points, written by `benches/compare_scipy.py`.
+const SCIPY_CSV: &str = "benches/out/scipy_work_precision.csv";
+/// scipy's methods as `compare_scipy.py` names them, and their labels here.
+const SCIPY: [(&str, &str); 4] =
+    [("RK45", "scipy RK45"), ("DOP853", "scipy DOP853"), ("LSODA", "scipy LSODA"), ("Radau", "scipy Radau")];
 /// Final `κ` of segment 1: the loop's rest point (docs/theory.md §7.4).
 const PUBLISHED: [f64; 2] = Fig5Bench::REFERENCE_FINAL_KAPPA;
 
@@ -113,6 +121,13 @@ fn sweep() -> Vec<(&'static str, String, Maker)> {
             "dop853",
             format!("rtol{rtol:e}"),
             Box::new(move || Box::new(ExplicitRk::dop853(rtol, rtol * 1e-3).unwrap())),
+        ));
+    }
+    for rtol in tols(3, 12) {
+        v.push((
+            "exponential",
+            format!("rtol{rtol:e}"),
+            Box::new(move || Box::new(Exponential::new(rtol, rtol * 1e-3).unwrap())),
         ));
     }
     for rtol in tols(3, 12) {
@@ -199,9 +214,34 @@ fn main() -> Result<(), Box<dyn Error>> {
             p.integrator, p.setting, p.error, p.error_mid, p.time, s.rhs_evals, s.accepted_steps, s.rejected_steps
         )?;
     }
+    let scipy = read_scipy()?;
+    if scipy.is_empty() {
+        println!("no {SCIPY_CSV}: run benches/compare_scipy.py to add scipy's methods");
+    }
+    points.extend(scipy);
     plot(&points, &format!("{OUT_DIR}/work_precision"))?;
     println!("wrote {OUT_DIR}/work_precision.csv, .svg and .png");
     Ok(())
+}
+
+/// scipy's points from [`SCIPY_CSV`] (columns `method,rtol,error_t10,error_t1,time_s,nfev`);
+/// none if the file is absent.
+fn read_scipy() -> Result<Vec<Point>, Box<dyn Error>> {
+    let Ok(text) = fs::read_to_string(SCIPY_CSV) else { return Ok(Vec::new()) };
+    let mut points = Vec::new();
+    for line in text.lines().skip(1).filter(|l| !l.trim().is_empty()) {
+        let f: Vec<&str> = line.split(',').collect();
+        let [method, rtol, error, error_mid, time, nfev] = f[..] else {
+            return Err(format!("{SCIPY_CSV}: expected 6 columns in {line:?}").into());
+        };
+        let Some(&(_, integrator)) = SCIPY.iter().find(|(m, _)| *m == method) else {
+            return Err(format!("{SCIPY_CSV}: unknown method {method:?}").into());
+        };
+        let stats = Stats { rhs_evals: nfev.parse()?, ..Stats::default() };
+        let (error, error_mid, time) = (error.parse()?, error_mid.parse()?, time.parse()?);
+        points.push(Point { integrator, setting: format!("rtol{rtol}"), error, error_mid, time, stats });
+    }
+    Ok(points)
 }
 
 fn plot(points: &[Point], stem: &str) -> Result<(), Box<dyn Error>> {
@@ -250,8 +290,9 @@ where
         .x_label_formatter(&|v| format!("{v:.0e}"))
         .y_label_formatter(&|v| format!("{v:.0e}"))
         .draw()?;
-    let names = ["dopri5", "dop853", "adapter-dopri5", "implicit", "rk4", "dopri5-fixed", "semi-implicit-euler"];
-    let colours = [RED, RGBColor(255, 140, 0), BLUE, GREEN, MAGENTA, CYAN, BLACK];
+    let names =
+        ["dopri5", "dop853", "exponential", "adapter-dopri5", "implicit", "rk4", "dopri5-fixed", "semi-implicit-euler"];
+    let colours = [RED, RGBColor(255, 140, 0), RGBColor(128, 0, 128), BLUE, GREEN, MAGENTA, CYAN, BLACK];
     for (name, colour) in names.iter().zip(colours) {
         // In sweep order (loose to tight), so each line reads as one tolerance sweep.
         let series: Vec<(f64, f64)> =
@@ -260,6 +301,20 @@ where
             .draw_series(LineSeries::new(series, colour.stroke_width(2)))?
             .label(*name)
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+    }
+    // scipy: dashed, each method in the colour of its flexarm counterpart (LSODA and Radau
+    // in those of the implicit and the exponential method).
+    let scipy_colours = [RED, RGBColor(255, 140, 0), GREEN, RGBColor(128, 0, 128)];
+    for (&(_, name), colour) in SCIPY.iter().zip(scipy_colours) {
+        let series: Vec<(f64, f64)> =
+            points.iter().filter(|p| p.integrator == name).map(|p| (error(p), p.time)).collect();
+        if series.is_empty() {
+            continue;
+        }
+        chart
+            .draw_series(DashedLineSeries::new(series, 6, 4, colour.stroke_width(2)))?
+            .label(name)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(1)));
     }
     chart
         .configure_series_labels()

@@ -629,3 +629,21 @@ fn exponential_reaches_the_fig5_bench_reference_trajectory_to_1e_6_with_fewer_st
     assert!(worst < 1e-6, "trajectory off by {worst:e}");
     assert!(stats.accepted_steps + stats.rejected_steps < dp.accepted_steps + dp.rejected_steps);
 }
+
+/// The settings the benches and `benches/compare_scipy.py` count as reaching the 1e-6
+/// answer (`fig5/dopri5/rtol1e-6`, `fig5/exponential/rtol1e-6`,
+/// `fig5/exponential/answer1e-6` at rtol 1e-5) do reach it, and rtol 1e-5 is the loosest
+/// on the 1-and-3-per-decade grid for the exponential method (3e-5 misses).
+#[test]
+fn benchmarked_answer_settings_reach_the_fig5_bench_answer_and_1e_5_is_the_loosest_for_exponential() {
+    let [r0, r1] = Fig5Bench::REFERENCE_FINAL_KAPPA;
+    let reaches = |integ: Box<dyn Integrator>| {
+        let (worst, k, stats) = fig5_bench_against_reference(integ);
+        eprintln!("worst {worst:e}, final κ1 {k:?}, {stats:?}");
+        worst < 1e-6 && (k.x - r0).abs() < 1e-6 && (k.y - r1).abs() < 1e-6
+    };
+    assert!(reaches(Box::new(ExplicitRk::dopri5(1e-6, 1e-9).unwrap())));
+    assert!(reaches(Box::new(Exponential::new(1e-6, 1e-9).unwrap())));
+    assert!(reaches(Box::new(Exponential::new(1e-5, 1e-8).unwrap())));
+    assert!(!reaches(Box::new(Exponential::new(3e-5, 3e-8).unwrap())));
+}
