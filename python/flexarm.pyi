@@ -7,7 +7,7 @@ naming the key. Long computations release the GIL; Ctrl-C raises `KeyboardInterr
 """
 
 import os
-from typing import Any, Dict, List, Tuple, Union
+from typing import Any, Dict, List, Optional, Tuple, Union
 
 import numpy as np
 import numpy.typing as npt
@@ -65,6 +65,23 @@ def gain_map(scenario: Scenario, *, k1: Grid, k2: Grid) -> Dict[str, npt.NDArray
     Returns `k1` `(a,)`, `k2` `(b,)`, the certified masks `printed`, `corrected`, `tight`
     `(a, b)` (bool) and the rates `printed_claimed_rate`, `corrected_rate`, `tight_rate`
     (NaN where not certified) and `best_rate` (0 where nothing certifies), `(a, b)`.
+    """
+
+def montecarlo(
+    scenario: Scenario, *, runs: int, seed: int, spread: float = 0.2, threads: Optional[int] = None
+) -> Dict[str, Any]:
+    """Run `runs` perturbed copies of the scenario, as `flexarm montecarlo`: every plant
+    parameter and both gains scaled by factors drawn uniformly in `[1 - spread, 1 + spread]`,
+    run `i` seeded from `(seed, i)` only, on `threads` threads (all cores for `None`); the
+    rows do not depend on `threads`.
+
+    Returns one array `(runs,)` per CSV column of `flexarm montecarlo` (`index`, `seed`,
+    `inertia`, `damping`, `elastic`, `stiffness`, `length`, `k1`, `k2`, `final_error`,
+    `settling_time` (NaN where a run never settles), `overshoot`, `peak_torque`, `diverged`
+    (bool), `steps`) and `summary`, the document `--summary FILE` writes (`runs`,
+    `failures`, `metrics`: per metric its count and quantiles).
+
+    Raises `ValueError` for a bad scenario or option, naming it.
     """
 
 def scenario(spec: Scenario) -> Dict[str, Any]:

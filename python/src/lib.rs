@@ -18,10 +18,12 @@ use std::time::Duration;
 use flexarm::Outcome;
 use flexarm::kinematics::Backbone;
 use flexarm::model::Arm;
+use flexarm::montecarlo::{MonteCarlo, Row, Summary};
 use flexarm::observe::{Observer, Sample};
 use flexarm::report::CertifyReport;
 use flexarm::scenario::{Format, ParseError, Scenario, ScenarioError, Source, SourceError};
-use flexarm::stability::{Certifier, GainMap, gain_grid};
+use flexarm::stability::{Certifier, GainPoint, gain_grid};
+use flexarm::study::{self, Shard, StudyError};
 use numpy::ndarray::{Array1, Array2, Array3};
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3};
 use pyo3::exceptions::{PyKeyboardInterrupt, PyRuntimeError, PyTypeError, PyValueError};
@@ -314,16 +316,39 @@ fn gain_map<'py>(
     let (certifier, prepared) = certifier(&loaded)?;
     let (arm, bound) = (prepared.arm, certifier.bound());
     let (rows, cols) = (k1.len(), k2.len());
-    let map = interruptible(py, false, {
+    // Point by point through the study driver (on every core), so Ctrl-C ends it at the
+    // next point instead of leaving it to run on.
+    let points = interruptible(py, true, {
         let (k1, k2) = (k1.clone(), k2.clone());
-        move |_| GainMap::compute(&arm, bound, &k1, &k2)
+        move |stop| {
+            let mut points = Vec::with_capacity(rows * cols);
+            let point = |i: usize| {
+                if stop.load(Ordering::Relaxed) {
+                    return Err(StudyError::Item { index: i, message: "interrupted".into() });
+                }
+                GainPoint::compute(&arm, bound, k1[i / cols], k2[i % cols])
+                    .map_err(|e| StudyError::Item { index: i, message: e.to_string() })
+            };
+            study::run_items(
+                Shard::new(0, 1)?,
+                rows * cols,
+                None,
+                point,
+                || {},
+                |p| {
+                    points.push(p);
+                    Ok(())
+                },
+            )?;
+            Ok::<_, StudyError>(points)
+        }
     })?
     .map_err(|e| failed(&loaded, e))?;
     let out = PyDict::new(py);
     let plane = |v: Vec<f64>| Array2::from_shape_vec((rows, cols), v).map(|a| a.into_pyarray(py));
     let mask = |v: Vec<bool>| Array2::from_shape_vec((rows, cols), v).map(|a| a.into_pyarray(py));
     let shape_err = |e: numpy::ndarray::ShapeError| PyRuntimeError::new_err(e.to_string());
-    let p = &map.points;
+    let p = &points;
     let rate =
         |f: fn(&flexarm::stability::GainPoint) -> Option<f64>| p.iter().map(|q| f(q).unwrap_or(f64::NAN)).collect();
     out.set_item("k1", Array1::from(k1).into_pyarray(py))?;
@@ -339,6 +364,76 @@ fn gain_map<'py>(
     out.set_item("corrected_rate", plane(rate(|q| q.corrected_rate)).map_err(shape_err)?)?;
     out.set_item("tight_rate", plane(rate(|q| q.tight_rate)).map_err(shape_err)?)?;
     out.set_item("best_rate", plane(p.iter().map(|q| q.best_rate).collect()).map_err(shape_err)?)?;
+    Ok(out)
+}
+
+/// Runs `runs` perturbed copies of the scenario (as `flexarm montecarlo`): every plant
+/// parameter and both gains scaled by factors drawn uniformly in `[1 − spread, 1 + spread]`,
+/// run `i` seeded from `(seed, i)` only, on `threads` threads (all cores for `None`).
+///
+/// Returns a dict with one numpy array `(runs,)` per CSV column of `flexarm montecarlo`
+/// (`index`, `seed`, `inertia`, `damping`, `elastic`, `stiffness`, `length`, `k1`, `k2`,
+/// `final_error`, `settling_time` (NaN where a run never settles), `overshoot`,
+/// `peak_torque`, `diverged`, `steps`) and `summary`, the document of `--summary FILE`.
+#[pyfunction]
+#[pyo3(signature = (scenario, *, runs, seed, spread = 0.2, threads = None))]
+fn montecarlo<'py>(
+    py: Python<'py>,
+    scenario: &Bound<'py, PyAny>,
+    runs: usize,
+    seed: u64,
+    spread: f64,
+    threads: Option<usize>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let loaded = load(scenario)?;
+    let study = MonteCarlo::new(loaded.scenario.clone(), runs, seed)
+        .map_err(|e| invalid(&loaded, &e))?
+        .with_spread(spread)
+        .map_err(|_| {
+            PyValueError::new_err(format!("`spread` = {spread}: must be in [0, 1) (a factor must stay positive)"))
+        })?;
+    let rows = interruptible(py, true, move |stop| {
+        let mut rows = Vec::with_capacity(runs);
+        let run = |i: usize| {
+            if stop.load(Ordering::Relaxed) {
+                return Err(StudyError::Item { index: i, message: "interrupted".into() });
+            }
+            study.run_one(i)
+        };
+        study::run_items(
+            Shard::new(0, 1)?,
+            runs,
+            threads,
+            run,
+            || {},
+            |r| {
+                rows.push(r);
+                Ok(())
+            },
+        )?;
+        Ok::<_, StudyError>(rows)
+    })?
+    .map_err(|e| failed(&loaded, e))?;
+    let out = PyDict::new(py);
+    let column = |f: fn(&Row) -> f64| Array1::from_iter(rows.iter().map(f)).into_pyarray(py);
+    out.set_item("index", Array1::from_iter(rows.iter().map(|r| r.index as u64)).into_pyarray(py))?;
+    out.set_item("seed", Array1::from_iter(rows.iter().map(|r| r.draw.seed)).into_pyarray(py))?;
+    out.set_item("inertia", column(|r| r.draw.plant.inertia_density))?;
+    out.set_item("damping", column(|r| r.draw.plant.damping))?;
+    out.set_item("elastic", column(|r| r.draw.plant.elastic))?;
+    out.set_item("stiffness", column(|r| r.draw.plant.stiffness))?;
+    out.set_item("length", column(|r| r.draw.plant.length))?;
+    out.set_item("k1", column(|r| r.draw.k1))?;
+    out.set_item("k2", column(|r| r.draw.k2))?;
+    out.set_item("final_error", column(|r| r.final_error))?;
+    out.set_item("settling_time", column(|r| r.settling_time.unwrap_or(f64::NAN)))?;
+    out.set_item("overshoot", column(|r| r.overshoot))?;
+    out.set_item("peak_torque", column(|r| r.peak_torque))?;
+    out.set_item("diverged", Array1::from_iter(rows.iter().map(|r| r.diverged)).into_pyarray(py))?;
+    out.set_item("steps", Array1::from_iter(rows.iter().map(|r| r.steps)).into_pyarray(py))?;
+    let summary =
+        serde_json::to_string(&Summary::of(&rows).report()).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+    out.set_item("summary", py.import("json")?.call_method1("loads", (summary,))?)?;
     Ok(out)
 }
 
@@ -368,6 +463,7 @@ fn flexarm_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(simulate, m)?)?;
     m.add_function(wrap_pyfunction!(certify, m)?)?;
     m.add_function(wrap_pyfunction!(gain_map, m)?)?;
+    m.add_function(wrap_pyfunction!(montecarlo, m)?)?;
     m.add_function(wrap_pyfunction!(scenario, m)?)?;
     m.add_function(wrap_pyfunction!(scenarios, m)?)?;
     m.add_function(wrap_pyfunction!(to_toml, m)?)?;
