@@ -200,7 +200,8 @@ impl HModel for SineViscous {
 
     fn bound(&self, arm: &Arm) -> UncertaintyBound {
         let l_max = arm.segments().iter().map(|s| s.length()).fold(0.0, f64::max);
-        UncertaintyBound::sum(self.a.abs() * l_max, self.mu.abs()).unwrap_or_else(|_| UncertaintyBound::zero())
+        UncertaintyBound::component_sum(self.a.abs() * l_max, self.mu.abs())
+            .unwrap_or_else(|_| UncertaintyBound::zero())
     }
 
     fn componentwise(&self) -> Option<Componentwise> {

@@ -148,6 +148,7 @@ use serde::{Deserialize, Serialize};
 use crate::control::{Controller, LawDescription, LinearLaw, pd_torque, static_equilibrium};
 use crate::error::{Error, Result, require_finite, require_non_negative};
 use crate::model::{Arm, ArmState, HModel, UncertaintyBound, UncertaintyClass};
+use crate::stability::component::component_sigma;
 use crate::stability::hinf::sym2_eigenvalues;
 use crate::stability::sampled::{PlantCoefficients, SampledVerdict, certify_sampled};
 use crate::stability::tight::{Mat2, Weights, certified_sigma, lyapunov_candidate, sigma_at_unit_multiplier};
@@ -224,17 +225,26 @@ pub(crate) fn bound_covers(outer: &UncertaintyBound, inner: &UncertaintyBound) -
         return true;
     }
     let ge = |a: f64, b: f64| a >= b;
-    match (outer.class(), inner.class()) {
-        (o, i) if o == i => ge(outer.eta1(), inner.eta1()) && ge(outer.eta2(), inner.eta2()),
-        // min(a, b) ≤ a, ≤ b, ≤ (a + b)/2.
-        (UncertaintyClass::Sum, UncertaintyClass::Both) => {
-            let half = inner.as_sum();
-            (ge(outer.eta1(), half.eta1()) && ge(outer.eta2(), half.eta2()))
-                || ge(outer.eta1(), inner.eta1())
-                || ge(outer.eta2(), inner.eta2())
-        }
-        _ => false,
+    if outer.class() == inner.class() && ge(outer.eta1(), inner.eta1()) && ge(outer.eta2(), inner.eta2()) {
+        return true;
     }
+    // min(a, b) ≤ a, ≤ b, ≤ (a + b)/2: a `Both` class is inside the `Sum` class of its kind.
+    let sum_of_kind = match inner.class() {
+        UncertaintyClass::Both => Some(UncertaintyClass::Sum),
+        UncertaintyClass::ComponentBoth => Some(UncertaintyClass::ComponentSum),
+        _ => None,
+    };
+    if sum_of_kind == Some(outer.class()) {
+        let half = inner.as_sum();
+        if (ge(outer.eta1(), half.eta1()) && ge(outer.eta2(), half.eta2()))
+            || ge(outer.eta1(), inner.eta1())
+            || ge(outer.eta2(), inner.eta2())
+        {
+            return true;
+        }
+    }
+    // A per-component class is inside the stacked one with the same constants.
+    inner.class().is_componentwise() && bound_covers(outer, &inner.stacked())
 }
 
 /// The certificate of the configured loop (see the [module docs](self) for the claim).
@@ -1055,7 +1065,16 @@ fn finish(problem: &LoopProblem, ps: &[Mat2], lambdas: &[f64], m: f64, w: &Weigh
             })
             .collect();
         let b2 = problem.segments(1.0)[i].b2();
-        sigma = sigma.min(sigma_at_unit_multiplier(p, &verts, b2, w.s, q));
+        let segment_sigma = if problem.bound.class().is_componentwise() && !problem.bound.is_zero() {
+            // The exact per-component worst case: scale-free, and at least the stacked σ.
+            lambdas
+                .iter()
+                .map(|&l| component_sigma(p, &problem.segments(l)[i], &problem.bound))
+                .fold(f64::INFINITY, f64::min)
+        } else {
+            sigma_at_unit_multiplier(p, &verts, b2, w.s, q)
+        };
+        sigma = sigma.min(segment_sigma);
         beta = beta.max(b2 * b2 * p[1][1]);
         // K P⁻¹ Kᵀ with K = (k1, k2).
         let det = p[0][0] * p[1][1] - p[0][1] * p[0][1];

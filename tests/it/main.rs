@@ -11,6 +11,7 @@ mod integrators;
 mod kinematics;
 mod model;
 mod platform;
+mod review_attack;
 mod scenario;
 mod scenario_properties;
 mod simulation;

@@ -39,6 +39,8 @@ fn sine_viscous_obeys_its_component_sum_bound_per_component() {
     let arm = Arm::paper(3).unwrap();
     let model = SineViscous::new(-0.7, 0.4).unwrap();
     let b = UncertaintyBound::component_sum(0.7 * 0.5, 0.4).unwrap();
+    // The model reports exactly this, the tightest class it satisfies.
+    assert_eq!(model.bound(&arm), b);
     let target = [0.3, -0.2, 0.1, 0.0, -0.4, 0.2];
     let h_d = model.eval(&arm, &target, &[0.0; 6]);
     let mut rng = ChaCha8Rng::seed_from_u64(7);
@@ -123,6 +125,14 @@ fn per_component_rates_are_at_least_the_stacked_ones_and_their_ratios() {
             exact.rate / stacked
         );
         assert!(exact.rate >= stacked * (1.0 - 1e-9), "{bound:?}: {} < stacked {stacked}", exact.rate);
+        // Away from the margin the stacked rate is already the worst vertex's: no gain.
+        // Near it the per-component worst case is much faster (2.6 at 0.97 of the margin).
+        let ratio = exact.rate / stacked;
+        if bound == near {
+            assert!(ratio > 2.0, "near the stacked margin: ratio {ratio}");
+        } else {
+            assert!(ratio < 1.01, "{bound:?}: ratio {ratio}");
+        }
     }
 }
 

@@ -53,7 +53,8 @@ impl<H: HModel> HModel for Shifted<H> {
 
 /// The hardest admissible `Δh` for the certificate's `P` around its center: `w = m·v/‖v‖`,
 /// `v_k = B_iᵀ P_i z_k`, with the largest stacked magnitude the class allows for
-/// `(κ − κ_d, κ̇)`; zero at the target.
+/// `(κ − κ_d, κ̇)` (for a per-component class, `w_k = m_k·sign(v_k)` with each component's
+/// largest magnitude); zero at the target.
 struct Hardest {
     bound: UncertaintyBound,
     target: Vec<f64>,
@@ -85,6 +86,13 @@ impl HModel for Hardest {
             e2 += (kappa[k] - self.target[k]).powi(2);
             de2 += dkappa[k].powi(2);
             v2 += v[k] * v[k];
+        }
+        if self.bound.class().is_componentwise() {
+            // Per component: the largest |w_k| the class allows, along sign(B_iᵀ P_i z_k).
+            for k in 0..h.len() {
+                h[k] += self.bound.component_max_magnitude(kappa[k] - self.target[k], dkappa[k]) * v[k].signum();
+            }
+            return;
         }
         let m = self.bound.max_magnitude(e2.sqrt(), de2.sqrt());
         if v2 > 0.0 && m > 0.0 {
@@ -607,8 +615,8 @@ fn uncertainty_eta0_and_scale_keys_scale_the_models_own_bound_and_incomplete_cla
     let text = s.to_toml() + "\n[uncertainty]\neta0 = 0.02\nscale = 1.3\n";
     s = Scenario::parse(&text, Format::Toml).unwrap();
     let p = s.prepare().unwrap();
-    // SineViscous(-0.3, -0.1) on l = 0.5: Sum(0.15, 0.1), times 1.3.
-    assert_eq!(p.uncertainty.class(), UncertaintyClass::Sum);
+    // SineViscous(-0.3, -0.1) on l = 0.5: ComponentSum(0.15, 0.1), times 1.3.
+    assert_eq!(p.uncertainty.class(), UncertaintyClass::ComponentSum);
     assert!((p.uncertainty.eta1() - 0.195).abs() < 1e-15 && (p.uncertainty.eta2() - 0.13).abs() < 1e-15);
     let c = p.loop_certifier().unwrap().certify().unwrap();
     assert!((c.eta0 - 0.026).abs() < 1e-15);
@@ -626,6 +634,21 @@ fn uncertainty_eta0_and_scale_keys_scale_the_models_own_bound_and_incomplete_cla
         Scenario::parse(&small, Format::Toml).unwrap().prepare().unwrap().loop_certifier().unwrap().certify().unwrap();
     assert!(c.certified && !c.applies_to_configured_loop);
     assert_eq!(c.violated, vec![Assumption::H_IN_BOUND.to_owned()]);
+    // The stacked Sum with the same constants holds the per-component class; the stacked
+    // Both does not (it says nothing where e = 0 and the friction acts).
+    for (class, covered) in [("sum", true), ("both", false)] {
+        let text = Scenario::built_in("fig5-bench").unwrap().to_toml()
+            + &format!("\n[uncertainty]\nclass = \"{class}\"\neta1 = 0.15\neta2 = 0.1\n");
+        let c = Scenario::parse(&text, Format::Toml)
+            .unwrap()
+            .prepare()
+            .unwrap()
+            .loop_certifier()
+            .unwrap()
+            .certify()
+            .unwrap();
+        assert_eq!(c.violated.is_empty(), covered, "{class}: {:?}", c.violated);
+    }
 }
 
 #[test]
