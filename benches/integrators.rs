@@ -27,8 +27,8 @@
 //!   `k2 = 8`, class `Both` (η1, η2) = (1, 0.3); plus `certify/tight_sum`,
 //!   `certify/corrected` and `certify/printed` for comparison; `certify/loop`: the loop
 //!   certificate of the `fig5-bench` built-in as configured (linear feedforward, offset);
-//!   `certify/loop-sampled`: the sampled-data certificate of the `platform` loop (3 segments,
-//!   2 ms zero-order hold).
+//!   `certify/loop-sampled`: the loop certificate of the `platform` built-in as configured
+//!   (3 segments, 2 ms zero-order hold: the sampled-data certificate).
 //!
 //! Run everything with `cargo bench --bench integrators`; one group with
 //! `cargo bench --bench integrators -- fig5` (a regex filter). The self dev-dependency
@@ -52,7 +52,6 @@ use flexarm::montecarlo::MonteCarlo;
 use flexarm::paper::Fig5Bench;
 use flexarm::scenario::{IntegratorKind, Scenario};
 use flexarm::stability::Certifier;
-use flexarm::stability::{PlantCoefficients, certify_sampled};
 use flexarm::study::Shard;
 
 const T_END: f64 = Fig5Bench::T_END;
@@ -267,13 +266,9 @@ fn certify(c: &mut Criterion) {
     let bench = flexarm::scenario::Scenario::built_in("fig5-bench").expect("built in").prepare().expect("valid");
     let looped = bench.loop_certifier().expect("fits the arm");
     g.bench_function("loop", |b| b.iter(|| black_box(&looped).certify().expect("no solver failure")));
-    let platform = flexarm::paper::PaperScenario::platform().expect("valid scenario");
-    let plant: Vec<PlantCoefficients> = platform.arm().segments().iter().map(PlantCoefficients::of).collect();
-    let (k1, k2) = platform.gains();
-    let zero = UncertaintyBound::zero();
-    g.bench_function("loop-sampled", |b| {
-        b.iter(|| certify_sampled(black_box(&plant), k1, k2, &zero, 0.0, 0.002).expect("valid inputs"))
-    });
+    let platform = flexarm::scenario::Scenario::built_in("platform").expect("built in").prepare().expect("valid");
+    let sampled = platform.loop_certifier().expect("fits the arm");
+    g.bench_function("loop-sampled", |b| b.iter(|| black_box(&sampled).certify().expect("no solver failure")));
     g.finish();
 }
 

@@ -1,7 +1,8 @@
 //! The certificate of the loop exactly as configured: the law the controller describes
 //! (literal PD or PD with any feedforward), the configured h-model, a zero-order hold or
 //! per-component torque saturation, an offset bound `η0`, and the uncertainty bound scaled
-//! by `scale`.
+//! by `scale` ([theory §8](crate::theory#8-certificates-of-the-configured-loop) has the
+//! figures).
 //!
 //! # The claim
 //!

@@ -42,12 +42,17 @@
 //! saturation, a stacked-norm bound that the plant's h satisfies. A configured loop can
 //! break any of these (a `linear` feedforward on a plant with h, the literal PD law, a
 //! `torque_limit`, a `sample_period`), and then their verdict is not about the run the user
-//! makes. [`LoopCertifier`] certifies the loop exactly as configured (see [`loop_cert`]:
-//! offsets as an input-to-state bound around the loop's own rest point, saturation by a
-//! sector argument, refusal with the reason for what it cannot cover), and
+//! makes. [`LoopCertifier`] certifies the loop exactly as configured (see [`loop_cert`] and
+//! [theory §8](crate::theory#8-certificates-of-the-configured-loop): offsets as an
+//! input-to-state bound around the loop's own rest point, a zero-order hold by the
+//! sampled-data certificate, saturation by a sector argument, refusal with the reason for
+//! what it cannot cover — a law it cannot see into, a loop both sampled and saturated, a
+//! configured start outside a local region), and
 //! [`LoopCertifier::idealised`] fills each idealised certificate's
 //! `applies_to_configured_loop` and `violated`. Every certificate carries `assumes` and a
-//! `margin`: the largest factor on the uncertainty that still certifies.
+//! `margin`: the largest factor on the uncertainty that still certifies. Every certificate is
+//! about the exact flow of the loop ([`Assumption::EXACT_INTEGRATION`]): a simulated run obeys
+//! it up to its integrator's error.
 //!
 //! # Why the printed conditions certify nothing
 //!

@@ -481,6 +481,7 @@ struct Case {
     eta_scale: f64,
     eta0: f64,
     limit: Option<f64>,
+    period: Option<f64>,
     target: Vec<[f64; 2]>,
     start: Vec<[f64; 4]>,
 }
@@ -492,31 +493,41 @@ fn case() -> impl Strategy<Value = Case> {
         (2.0f64..40.0, 0.5f64..12.0, any::<bool>()),
         (-1.0f64..1.0, -0.3f64..0.3, 0.5f64..2.0, 0.0f64..0.3),
         prop::option::of(0.5f64..3.0),
+        // Zero-order-hold periods from 5 to 80 ms (log-uniform), in half of the cases.
+        prop::option::of((0.005f64.ln()..0.08f64.ln()).prop_map(f64::exp)),
         prop::collection::vec((-0.4f64..0.4, -0.4f64..0.4), 2),
         prop::collection::vec((-0.5f64..0.5, -0.5f64..0.5, -2.0f64..2.0, -2.0f64..2.0), 2),
     )
-        .prop_map(|((ip, b, c, ei, l), n, (k1, k2, literal), (a, mu, eta_scale, eta0), limit, t, s)| Case {
-            segment: SegmentParams { inertia_density: ip, damping: b, elastic: c, stiffness: ei, length: l },
-            n,
-            k1,
-            k2,
-            literal,
-            a,
-            mu,
-            eta_scale,
-            eta0,
-            limit,
-            target: t.into_iter().map(|(x, y)| [x, y]).take(n).collect(),
-            start: s.into_iter().map(|(a, b, c, d)| [a, b, c, d]).take(n).collect(),
+        .prop_map(|((ip, b, c, ei, l), n, (k1, k2, literal), (a, mu, eta_scale, eta0), limit, period, t, s)| {
+            Case {
+                segment: SegmentParams { inertia_density: ip, damping: b, elastic: c, stiffness: ei, length: l },
+                n,
+                k1,
+                k2,
+                literal,
+                a,
+                mu,
+                eta_scale,
+                eta0,
+                limit,
+                period,
+                target: t.into_iter().map(|(x, y)| [x, y]).take(n).collect(),
+                start: s.into_iter().map(|(a, b, c, d)| [a, b, c, d]).take(n).collect(),
+            }
         })
 }
 
-/// The configured law of a case: literal PD or linear feedforward, saturated if limited.
+/// The configured law of a case: literal PD or linear feedforward, sampled if it has a
+/// period, saturated if limited.
 fn law_of(c: &Case, arm: &Arm, target: &[Vector2<f64>]) -> Box<dyn Controller> {
     let law: Box<dyn Controller> = if c.literal {
         Box::new(Pd::new(c.k1, c.k2, target).unwrap())
     } else {
         Box::new(PdFeedforward::linear(arm, c.k1, c.k2, target).unwrap())
+    };
+    let law: Box<dyn Controller> = match c.period {
+        Some(t) => Box::new(Sampled::new(law, t).unwrap()),
+        None => law,
     };
     match c.limit {
         Some(limit) => Box::new(Saturated::new(law, limit).unwrap()),
@@ -527,7 +538,9 @@ fn law_of(c: &Case, arm: &Arm, target: &[Vector2<f64>]) -> Box<dyn Controller> {
 #[test]
 fn whenever_the_loop_certificate_certifies_the_simulated_configured_loop_satisfies_its_bound() {
     let certified = AtomicUsize::new(0);
+    let sampled = AtomicUsize::new(0);
     let worst = std::sync::Mutex::new(0.0f64);
+    let clock = std::time::Instant::now();
     runner(10)
         .run(&case(), |c| {
             let Ok(seg) = Segment::new(c.segment) else { return Ok(()) };
@@ -547,8 +560,15 @@ fn whenever_the_loop_certificate_certifies_the_simulated_configured_loop_satisfi
                 return Ok(());
             }
             certified.fetch_add(1, Ordering::Relaxed);
+            if c.period.is_some() {
+                sampled.fetch_add(1, Ordering::Relaxed);
+            }
             let mut hs = admissible(&cert, &arm, &h, &target);
-            hs.push(Box::new(h));
+            // The configured h is driven only when it lies inside the stated bound (a bound
+            // scaled below the model's own does not cover it, and says so in `violated`).
+            if !cert.violated.contains(&Assumption::H_IN_BOUND.to_owned()) {
+                hs.push(Box::new(h));
+            }
             for hh in &hs {
                 let r = worst_ratio(&arm, &**hh, &mut *law_of(&c, &arm, &target), &cert, &start, 3.0);
                 let mut w = worst.lock().unwrap();
@@ -561,12 +581,15 @@ fn whenever_the_loop_certificate_certifies_the_simulated_configured_loop_satisfi
         })
         .unwrap();
     eprintln!(
-        "loop certificate: {} certified of {} cases; worst V/bound {}",
+        "loop certificate: {} certified ({} sampled) of {} cases in {:.1} s; worst V/bound {}",
         certified.load(Ordering::Relaxed),
+        sampled.load(Ordering::Relaxed),
         cases(),
+        clock.elapsed().as_secs_f64(),
         worst.lock().unwrap()
     );
     assert!(certified.load(Ordering::Relaxed) > cases() as usize / 4);
+    assert!(sampled.load(Ordering::Relaxed) > cases() as usize / 20, "too few sampled loops certified");
 }
 
 #[test]
