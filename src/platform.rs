@@ -48,7 +48,9 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::control::Controller;
+use std::borrow::Cow;
+
+use crate::control::{Controller, LawDescription};
 use crate::error::{Error, Result, require_non_negative, require_positive};
 use crate::model::Arm;
 
@@ -311,6 +313,15 @@ impl Controller for Rig<'_> {
             rate_estimate: self.sensors.rate.clone(),
             command: self.command.clone(),
         });
+    }
+
+    /// Refused by the certificates: quantised, noisy sensors, the rate filter and the motor
+    /// lag are a stateful chain around the law, which no certificate here covers (a sampled
+    /// PD loop without them is certified: [`crate::control::Sampled`]).
+    fn describe(&self) -> LawDescription<'_> {
+        LawDescription::Unsupported(Cow::Borrowed(
+            "the emulated rig: its sensors, rate filter and motor lag are a stateful chain the certificates do not cover",
+        ))
     }
 
     fn check(&self, arm: &Arm) -> Result<()> {

@@ -1,9 +1,11 @@
 //! A PID boundary law: eq. (15) plus integral action, the integral carried as a continuous
 //! state of the closed loop.
 
+use std::borrow::Cow;
+
 use nalgebra::Vector2;
 
-use crate::control::{Controller, pd_torque};
+use crate::control::{Controller, LawDescription, pd_torque};
 use crate::error::{Result, require_non_negative};
 use crate::model::{Arm, flatten_finite};
 
@@ -59,6 +61,14 @@ impl Controller for Pid {
         for ((dz, k), kd) in dstate.iter_mut().zip(kappa).zip(&self.target) {
             *dz = k - kd;
         }
+    }
+
+    /// Refused by the certificates, which cover memoryless PD laws: the integral state
+    /// changes the closed loop's order and its rest point.
+    fn describe(&self) -> LawDescription<'_> {
+        LawDescription::Unsupported(Cow::Borrowed(
+            "a PID law: its integral is a controller state, which the certificates (memoryless PD) do not cover",
+        ))
     }
 
     fn check(&self, arm: &Arm) -> Result<()> {

@@ -302,3 +302,23 @@ fn a_law_with_states_is_never_run_as_its_static_part() {
     let sampled = Sampled::new(Pd::new(K1, K2, &target).unwrap(), 0.01).unwrap();
     assert!(matches!(flexarm::ClosedLoop::new(&arm, &NoH, &sampled), Err(Error::Unsupported(_))));
 }
+
+#[test]
+fn the_loop_certificate_refuses_a_pid_and_the_rig_naming_what_it_cannot_cover() {
+    use flexarm::control::{Pid, Sampled};
+    use flexarm::platform::{PlatformConfig, Rig};
+    use flexarm::stability::{LoopCertifier, LoopUncertainty};
+    let (arm, target) = fig5();
+    let pid = Pid::new(K1, K2, 30.0, &target).unwrap();
+    let sampled_pid = Sampled::new(pid.clone(), 0.002).unwrap();
+    let pd = Pd::new(K1, K2, &target).unwrap();
+    let rig = Rig::new(&arm, &pd, PlatformConfig::ideal(0.002)).unwrap();
+    for (law, names) in
+        [(&pid as &dyn Controller, "PID"), (&sampled_pid as &dyn Controller, "PID"), (&rig as &dyn Controller, "rig")]
+    {
+        let cert = LoopCertifier::new(&arm, &NoH, law, LoopUncertainty::model()).unwrap().certify().unwrap();
+        assert!(!cert.certified, "{names}");
+        let reason = cert.reason.unwrap_or_default();
+        assert!(reason.contains(names), "{names}: {reason}");
+    }
+}
