@@ -37,6 +37,7 @@
 //! | [`report`] | eqs. 16–34 | the three checks as one serialisable document ([`CertifyReport`](report::CertifyReport)) |
 //! | [`montecarlo`] | — | seeded Monte Carlo studies of a scenario, serial or parallel (feature `parallel`) |
 //! | [`study`] | — | work items, shards (`K/N`, array-job schedulers), manifests, bit-exact merge and resume |
+//! | [`identify`] | eq. 2 | coefficients, a simultaneous confidence box and an uncertainty bound from a measured run; chirp and PRBS excitation |
 //!
 //! ## Where the crate departs from the printed paper
 //!
@@ -82,6 +83,7 @@
 pub mod control;
 pub mod csv;
 pub mod error;
+pub mod identify;
 pub mod integrate;
 pub mod kinematics;
 pub mod model;

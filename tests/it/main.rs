@@ -7,6 +7,7 @@ mod control;
 mod errors;
 mod figures;
 mod golden;
+mod identify;
 mod integrators;
 mod kinematics;
 mod model;

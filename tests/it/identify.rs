@@ -1,0 +1,244 @@
+//! Identification from measured runs (`flexarm::identify`): exactness on noise-free data,
+//! the errors-in-variables bias against a differentiating estimator, the coverage of the
+//! simultaneous box on the emulated rig, and the data-quality refusals.
+
+use flexarm::identify::{self, Excitation, Excited, IdentifyError, Known, Options, Record};
+use flexarm::platform::{PlatformConfig, Rig};
+use flexarm::prelude::*;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// The true `(p1, p2, p3)` of a segment: `c*/I_p`, `b/I_p`, `EI*/I_p`.
+fn truth(segment: &Segment) -> [f64; 3] {
+    let ip = segment.inertia_density();
+    [segment.input_gain() / ip, segment.damping() / ip, segment.effective_stiffness() / ip]
+}
+
+fn chirp(seed: u64, sweep: f64) -> Excitation {
+    Excitation::Chirp { amplitude: 3.0, band: [0.2, 6.0], sweep, seed }
+}
+
+fn law(arm: &Arm) -> PdFeedforward {
+    let target = vec![Vector2::new(0.3, -0.2); arm.n_segments()];
+    PdFeedforward::linear(arm, 20.0, 2.0, &target).unwrap()
+}
+
+/// The exact model (h = 0), a continuous law plus a chirp, no sensor, lag or hold.
+fn exact_run(arm: &Arm, t_end: f64, dt: f64) -> Record {
+    let mut experiment = Excited::new(law(arm), chirp(7, t_end)).unwrap();
+    let run = Simulation::new(arm, &NoH, &mut experiment)
+        .integrator(ExplicitRk::dop853(1e-12, 1e-14).unwrap())
+        .time_span(0.0, t_end)
+        .output_interval(dt)
+        .run()
+        .unwrap()
+        .completed()
+        .unwrap();
+    Record::from_trajectory(&run)
+}
+
+/// One experiment on the emulated rig (noise, quantisation, ZOH, motor lag, saturation):
+/// what its logs hold.
+fn rig_run(arm: &Arm, config: PlatformConfig, excitation: Excitation, t_end: f64) -> Record {
+    let experiment = Excited::new(law(arm), excitation).unwrap();
+    let mut rig = Rig::new(arm, &experiment, config).unwrap();
+    let run = Simulation::new(arm, &NoH, &mut rig)
+        .time_span(0.0, t_end)
+        .output_interval(config.sample_period)
+        .run()
+        .unwrap()
+        .completed()
+        .unwrap();
+    Record::from_rig(&run, rig.samples()).unwrap()
+}
+
+/// A random plant around the default one.
+fn random_arm(rng: &mut ChaCha8Rng, n: usize) -> Arm {
+    let segments = (0..n)
+        .map(|_| {
+            Segment::new(SegmentParams {
+                inertia_density: rng.random_range(0.03..0.08),
+                damping: rng.random_range(0.2..0.8),
+                elastic: rng.random_range(0.5..1.2),
+                stiffness: rng.random_range(1.5..3.0),
+                length: rng.random_range(0.4..0.6),
+            })
+            .unwrap()
+        })
+        .collect();
+    Arm::new(segments).unwrap()
+}
+
+#[test]
+fn noise_free_exact_model_data_give_the_true_coefficients_to_1e6() {
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let arm = random_arm(&mut rng, 2);
+    let record = exact_run(&arm, 10.0, 1e-3);
+    let known: Vec<Known> =
+        arm.segments().iter().map(|s| Known { inertia: s.inertia_density(), length: s.length() }).collect();
+    let fit = identify::identify(&record, &Options { known, ..Options::default() }).unwrap();
+    for (i, s) in arm.segments().iter().enumerate() {
+        let e = fit.estimates[i];
+        for (got, want) in [e.p1, e.p2, e.p3].into_iter().zip(truth(s)) {
+            assert!((got - want).abs() <= 1e-6 * want.abs(), "segment {i}: {got} vs {want}");
+        }
+        let p = e.physical.unwrap();
+        for (got, want) in [(p.damping, s.damping()), (p.stiffness, s.stiffness()), (p.elastic, s.elastic())] {
+            assert!((got - want).abs() <= 1e-6 * want.abs(), "segment {i}: {got} vs {want}");
+        }
+    }
+}
+
+/// Plain least squares on `κ̈ = p1 τ − p2 κ̇ − p3 κ` with `κ̈` from central differences of
+/// the measured curvature and `κ̇` the rig's rate estimate: the errors-in-variables
+/// baseline the modulating-function estimator is compared with.
+fn differentiating_estimate(record: &Record) -> [f64; 3] {
+    let (kappa, dkappa, tau) = (|j| record.column(0, j), |j| record.column(1, j), |j| record.column(2, j));
+    let t = record.times();
+    let (mut xtx, mut xty) = (nalgebra::Matrix3::<f64>::zeros(), nalgebra::Vector3::<f64>::zeros());
+    for j in 0..2 {
+        for k in 1..t.len() - 1 {
+            let h = t[k + 1] - t[k];
+            let acc = (kappa(j)[k + 1] - 2.0 * kappa(j)[k] + kappa(j)[k - 1]) / (h * h);
+            let x = nalgebra::Vector3::new(tau(j)[k], -dkappa(j)[k], -kappa(j)[k]);
+            xtx += x * x.transpose();
+            xty += x * acc;
+        }
+    }
+    let p = xtx.try_inverse().unwrap() * xty;
+    [p[0], p[1], p[2]]
+}
+
+#[test]
+fn errors_in_variables_bias_shrinks_from_differentiating_to_modulating_estimates() {
+    let arm = Arm::paper(1).unwrap();
+    let want = truth(&arm.segments()[0]);
+    let record = rig_run(&arm, PlatformConfig { seed: 11, ..PlatformConfig::default() }, chirp(5, 20.0), 20.0);
+    let naive = differentiating_estimate(&record);
+    let fit = identify::identify(&record, &Options::default()).unwrap();
+    let ours = [fit.estimates[0].p1, fit.estimates[0].p2, fit.estimates[0].p3];
+    let relative = |p: [f64; 3]| -> f64 { (0..3).map(|c| ((p[c] - want[c]) / want[c]).abs()).fold(0.0, f64::max) };
+    eprintln!(
+        "true {want:?}\ndifferentiating {naive:?} (worst relative error {:.3})\nmodulating {ours:?} ({:.4})",
+        relative(naive),
+        relative(ours)
+    );
+    assert!(relative(naive) > 0.2, "the differentiating estimator should be visibly biased: {}", relative(naive));
+    assert!(relative(ours) < 0.05 && relative(ours) < relative(naive) / 10.0, "{}", relative(ours));
+}
+
+/// The coverage study: random true plants on the emulated rig with a chirp; returns, per
+/// experiment, whether the simultaneous box holds every true coefficient, and per
+/// coefficient (p1, p2, p3 of every segment) how often it is covered.
+fn coverage(experiments: usize, t_end: f64, seed: u64) -> (usize, [usize; 3], Vec<f64>) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let (mut all, mut each, mut widths) = (0, [0; 3], Vec::new());
+    for e in 0..experiments {
+        let arm = random_arm(&mut rng, 1);
+        let config = PlatformConfig { seed: seed ^ (e as u64 + 1), ..PlatformConfig::default() };
+        let record = rig_run(&arm, config, chirp(e as u64, t_end.min(10.0)), t_end);
+        let fit = identify::identify(&record, &Options::default()).unwrap();
+        let want = truth(&arm.segments()[0]);
+        let b = fit.bounds[0];
+        let inside: Vec<bool> = [b.p1, b.p2, b.p3].iter().zip(want).map(|(r, w)| r[0] <= w && w <= r[1]).collect();
+        for c in 0..3 {
+            each[c] += inside[c] as usize;
+        }
+        all += inside.iter().all(|&x| x) as usize;
+        widths.push((b.p3[1] - b.p3[0]) / want[2]);
+    }
+    (all, each, widths)
+}
+
+fn experiments() -> usize {
+    std::env::var("FLEXARM_IDENTIFY_EXPERIMENTS").ok().and_then(|v| v.parse().ok()).unwrap_or(200)
+}
+
+#[test]
+fn simultaneous_box_at_095_covers_all_true_coefficients_in_at_least_93_percent() {
+    let n = experiments();
+    let (all, each, _) = coverage(n, 10.0, 2026);
+    eprintln!(
+        "coverage over {n} experiments: all {all} ({:.1}%), p1 {} p2 {} p3 {}",
+        100.0 * all as f64 / n as f64,
+        each[0],
+        each[1],
+        each[2]
+    );
+    assert!(all as f64 >= 0.93 * n as f64, "{all} of {n}");
+}
+
+#[test]
+fn box_width_shrinks_as_one_over_sqrt_duration_without_centre_drift() {
+    let durations = [5.0, 10.0, 20.0, 40.0];
+    let mut mean_widths = Vec::new();
+    for &t_end in &durations {
+        let (_, _, widths) = coverage(8, t_end, 99);
+        mean_widths.push(widths.iter().sum::<f64>() / widths.len() as f64);
+    }
+    let (lx, ly): (Vec<f64>, Vec<f64>) = durations.iter().zip(&mean_widths).map(|(t, w)| (t.ln(), w.ln())).unzip();
+    let (mx, my) = (lx.iter().sum::<f64>() / 4.0, ly.iter().sum::<f64>() / 4.0);
+    let slope = lx.iter().zip(&ly).map(|(x, y)| (x - mx) * (y - my)).sum::<f64>()
+        / lx.iter().map(|x| (x - mx) * (x - mx)).sum::<f64>();
+    eprintln!("relative p3 box widths {mean_widths:?} over durations {durations:?}: log-log slope {slope:.3}");
+    assert!((-0.7..=-0.35).contains(&slope), "slope {slope}");
+}
+
+/// A one-segment record of `n` samples every 2 ms with the given torque.
+/// Columns per component.
+type Columns = Vec<Vec<f64>>;
+
+fn synthetic(n: usize, tau: impl Fn(f64) -> f64) -> (Vec<f64>, Columns, Columns, Columns) {
+    let t: Vec<f64> = (0..n).map(|k| k as f64 * 2e-3).collect();
+    let kappa = vec![t.iter().map(|t| (3.0 * t).sin()).collect(), t.iter().map(|t| (2.0 * t).cos()).collect()];
+    let dkappa =
+        vec![t.iter().map(|t| 3.0 * (3.0 * t).cos()).collect(), t.iter().map(|t| -2.0 * (2.0 * t).sin()).collect()];
+    let torque = vec![t.iter().map(|&t| tau(t)).collect(), t.iter().map(|&t| tau(t + 1.0)).collect()];
+    (t, kappa, dkappa, torque)
+}
+
+#[test]
+fn constant_torque_is_refused_naming_the_column_and_the_remedy() {
+    let (t, k, d, tau) = synthetic(5000, |_| 1.5);
+    let err = identify::identify(&Record::new(t, k, d, tau).unwrap(), &Options::default()).unwrap_err();
+    assert!(matches!(&err, IdentifyError::ConstantTorque { column, .. } if column == "tau_theta_1"), "{err}");
+    assert!(err.to_string().contains("[excitation]"), "{err}");
+}
+
+#[test]
+fn too_short_runs_are_refused_with_the_duration_to_record() {
+    let (t, k, d, tau) = synthetic(400, |t| t.sin());
+    let err = identify::identify(&Record::new(t, k, d, tau).unwrap(), &Options::default()).unwrap_err();
+    assert!(matches!(err, IdentifyError::TooShort(ref m) if m.contains("record at least")), "{err}");
+}
+
+#[test]
+fn plain_feedback_without_excitation_is_refused_as_ill_conditioned() {
+    let arm = Arm::paper(1).unwrap();
+    let target = [Vector2::new(0.0, 0.0)];
+    let pd = PdFeedforward::linear(&arm, 20.0, 2.0, &target).unwrap();
+    let initial = ArmState::from_kappa(&[Vector2::new(0.3, -0.2)]).unwrap();
+    let mut pd = pd;
+    let run = Simulation::new(&arm, &NoH, &mut pd)
+        .time_span(0.0, 10.0)
+        .output_interval(2e-3)
+        .initial_state(initial)
+        .run()
+        .unwrap()
+        .completed()
+        .unwrap();
+    let err = identify::identify(&Record::from_trajectory(&run), &Options::default()).unwrap_err();
+    assert!(matches!(err, IdentifyError::IllConditioned { segment: 0, .. }), "{err}");
+}
+
+#[test]
+fn non_finite_values_and_non_monotone_time_are_refused_naming_column_and_row() {
+    let (t, mut k, d, tau) = synthetic(100, |t| t.sin());
+    k[1][42] = f64::NAN;
+    let err = Record::new(t.clone(), k, d.clone(), tau.clone()).unwrap_err();
+    assert!(matches!(&err, IdentifyError::NotFinite { column, row: 42, .. } if column == "kappa_q_1"), "{err}");
+    let (mut t2, k2, _, _) = synthetic(100, |t| t.sin());
+    t2[17] = t2[16];
+    let err = Record::new(t2, k2, d, tau).unwrap_err();
+    assert!(matches!(err, IdentifyError::NonMonotoneTime { row: 17, .. }), "{err}");
+}
