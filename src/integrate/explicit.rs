@@ -276,30 +276,99 @@ impl Integrator for ExplicitRk {
     }
 }
 
+/// The instruction set of the stage kernels, detected at run time: AVX2 (x86-64-v3) where
+/// the CPU has it, the baseline (SSE2) otherwise. The kernels are the same Rust code
+/// compiled for both; the wider vectors evaluate the same operations in the same order
+/// (Rust never contracts `a·b + c` into an FMA), so every path gives the same bits
+/// (`stage_kernels_give_the_same_bits_on_every_instruction_set`).
+#[inline(always)]
+fn simd() -> pulp::Arch {
+    pulp::Arch::new()
+}
+
+/// The arguments of [`combine_k`], to run it under [`simd`]'s instruction set: pulp compiles
+/// an inlined `with_simd` inside a function with those target features (a closure would
+/// stay a separate function compiled for the baseline).
+struct Combine<'a, const K: usize> {
+    out: &'a mut [f64],
+    y: &'a [f64],
+    h: f64,
+    coef: &'a [f64],
+    first: &'a [f64],
+    rest: &'a [Vec<f64>],
+}
+
+impl<const K: usize> pulp::WithSimd for Combine<'_, K> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _: S) {
+        combine_k::<K>(self.out, self.y, self.h, self.coef, self.first, self.rest)
+    }
+}
+
+/// The arguments of [`combine_with_error_k`], as [`Combine`].
+struct CombineWithError<'a, const K: usize> {
+    y_new: &'a mut [f64],
+    err: &'a mut [f64],
+    y: &'a [f64],
+    h: f64,
+    b: &'a [f64],
+    e: &'a [f64],
+    first: &'a [f64],
+    rest: &'a [Vec<f64>],
+}
+
+impl<const K: usize> pulp::WithSimd for CombineWithError<'_, K> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _: S) {
+        combine_with_error_k::<K>(self.y_new, self.err, self.y, self.h, self.b, self.e, self.first, self.rest)
+    }
+}
+
+/// The arguments of [`scaled_sum_k`], as [`Combine`].
+struct ScaledSum<'a, const K: usize> {
+    out: &'a mut [f64],
+    h: f64,
+    coef: &'a [f64],
+    first: &'a [f64],
+    rest: &'a [Vec<f64>],
+}
+
+impl<const K: usize> pulp::WithSimd for ScaledSum<'_, K> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _: S) {
+        scaled_sum_k::<K>(self.out, self.h, self.coef, self.first, self.rest)
+    }
+}
+
 /// `out = y + h·Σ_j coef_j k_j` with `k_0 = first` and `k_j = rest[j − 1]`, summed in the
 /// order `j = 0, 1, …` exactly as the plain loop would, so results are bit-for-bit those of
 /// the textbook formula.
 ///
 /// Hot path of every explicit step (one call per stage). The stage count (up to 13, enough
 /// for DOP853) is dispatched to a const-generic kernel so the sum over `j` is unrolled, every slice is cut to `out.len()`
-/// once (no bounds checks inside the loop) and the loop over components vectorises;
+/// once (no bounds checks inside the loop) and the loop over components vectorises, as
+/// wide as [`simd`] allows;
 /// with the other changes this more than halves the instruction count of a fig5-bench
 /// step against the generic `stages[j][m]` loop.
 fn combine(out: &mut [f64], y: &[f64], h: f64, coef: &[f64], first: &[f64], rest: &[Vec<f64>]) {
+    let simd = simd();
     match coef.len() {
-        1 => combine_k::<1>(out, y, h, coef, first, rest),
-        2 => combine_k::<2>(out, y, h, coef, first, rest),
-        3 => combine_k::<3>(out, y, h, coef, first, rest),
-        4 => combine_k::<4>(out, y, h, coef, first, rest),
-        5 => combine_k::<5>(out, y, h, coef, first, rest),
-        6 => combine_k::<6>(out, y, h, coef, first, rest),
-        7 => combine_k::<7>(out, y, h, coef, first, rest),
-        8 => combine_k::<8>(out, y, h, coef, first, rest),
-        9 => combine_k::<9>(out, y, h, coef, first, rest),
-        10 => combine_k::<10>(out, y, h, coef, first, rest),
-        11 => combine_k::<11>(out, y, h, coef, first, rest),
-        12 => combine_k::<12>(out, y, h, coef, first, rest),
-        13 => combine_k::<13>(out, y, h, coef, first, rest),
+        1 => simd.dispatch(Combine::<1> { out, y, h, coef, first, rest }),
+        2 => simd.dispatch(Combine::<2> { out, y, h, coef, first, rest }),
+        3 => simd.dispatch(Combine::<3> { out, y, h, coef, first, rest }),
+        4 => simd.dispatch(Combine::<4> { out, y, h, coef, first, rest }),
+        5 => simd.dispatch(Combine::<5> { out, y, h, coef, first, rest }),
+        6 => simd.dispatch(Combine::<6> { out, y, h, coef, first, rest }),
+        7 => simd.dispatch(Combine::<7> { out, y, h, coef, first, rest }),
+        8 => simd.dispatch(Combine::<8> { out, y, h, coef, first, rest }),
+        9 => simd.dispatch(Combine::<9> { out, y, h, coef, first, rest }),
+        10 => simd.dispatch(Combine::<10> { out, y, h, coef, first, rest }),
+        11 => simd.dispatch(Combine::<11> { out, y, h, coef, first, rest }),
+        12 => simd.dispatch(Combine::<12> { out, y, h, coef, first, rest }),
+        13 => simd.dispatch(Combine::<13> { out, y, h, coef, first, rest }),
         _ => {
             // Tableaus with more stages than the kernels cover: the generic loop.
             for m in 0..out.len() {
@@ -312,9 +381,10 @@ fn combine(out: &mut [f64], y: &[f64], h: f64, coef: &[f64], first: &[f64], rest
 /// `out = h·Σ_j coef_j k_j` (a second error estimate, DOP853's `err3`), through the same
 /// unrolled kernels as [`combine`].
 fn scaled_sum(out: &mut [f64], h: f64, coef: &[f64], first: &[f64], rest: &[Vec<f64>]) {
+    let simd = simd();
     match coef.len() {
-        12 => scaled_sum_k::<12>(out, h, coef, first, rest),
-        13 => scaled_sum_k::<13>(out, h, coef, first, rest),
+        12 => simd.dispatch(ScaledSum::<12> { out, h, coef, first, rest }),
+        13 => simd.dispatch(ScaledSum::<13> { out, h, coef, first, rest }),
         _ => {
             for m in 0..out.len() {
                 out[m] = h * dot(coef, first, rest, m);
@@ -375,17 +445,18 @@ fn combine_with_error(
     first: &[f64],
     rest: &[Vec<f64>],
 ) {
+    let simd = simd();
     match b.len().max(e.len()) {
-        4 => combine_with_error_k::<4>(y_new, err, y, h, b, e, first, rest),
-        5 => combine_with_error_k::<5>(y_new, err, y, h, b, e, first, rest),
-        6 => combine_with_error_k::<6>(y_new, err, y, h, b, e, first, rest),
-        7 => combine_with_error_k::<7>(y_new, err, y, h, b, e, first, rest),
-        8 => combine_with_error_k::<8>(y_new, err, y, h, b, e, first, rest),
-        9 => combine_with_error_k::<9>(y_new, err, y, h, b, e, first, rest),
-        10 => combine_with_error_k::<10>(y_new, err, y, h, b, e, first, rest),
-        11 => combine_with_error_k::<11>(y_new, err, y, h, b, e, first, rest),
-        12 => combine_with_error_k::<12>(y_new, err, y, h, b, e, first, rest),
-        13 => combine_with_error_k::<13>(y_new, err, y, h, b, e, first, rest),
+        4 => simd.dispatch(CombineWithError::<4> { y_new, err, y, h, b, e, first, rest }),
+        5 => simd.dispatch(CombineWithError::<5> { y_new, err, y, h, b, e, first, rest }),
+        6 => simd.dispatch(CombineWithError::<6> { y_new, err, y, h, b, e, first, rest }),
+        7 => simd.dispatch(CombineWithError::<7> { y_new, err, y, h, b, e, first, rest }),
+        8 => simd.dispatch(CombineWithError::<8> { y_new, err, y, h, b, e, first, rest }),
+        9 => simd.dispatch(CombineWithError::<9> { y_new, err, y, h, b, e, first, rest }),
+        10 => simd.dispatch(CombineWithError::<10> { y_new, err, y, h, b, e, first, rest }),
+        11 => simd.dispatch(CombineWithError::<11> { y_new, err, y, h, b, e, first, rest }),
+        12 => simd.dispatch(CombineWithError::<12> { y_new, err, y, h, b, e, first, rest }),
+        13 => simd.dispatch(CombineWithError::<13> { y_new, err, y, h, b, e, first, rest }),
         _ => {
             for m in 0..y_new.len() {
                 y_new[m] = y[m] + h * dot(b, first, rest, m);
@@ -419,5 +490,51 @@ fn combine_with_error_k<const K: usize>(
         }
         y_new[m] = y[m] + h * acc;
         err[m] = h * er;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// Values over many binades and both signs, so that any change in the order or the
+    /// rounding of the operations shows in the bits.
+    fn random_vec(rng: &mut impl Rng, n: usize) -> Vec<f64> {
+        (0..n).map(|_| rng.random_range(-1.0..1.0) * 2f64.powi(rng.random_range(-20..20))).collect()
+    }
+
+    #[test]
+    fn stage_kernels_give_the_same_bits_on_every_instruction_set() {
+        // Against the plain scalar loops (`dot`, the order of the textbook formula),
+        // compiled for the baseline target: the dispatched kernels (AVX2 on a CPU that has
+        // it) must agree to the bit for every stage count and for lengths that leave
+        // every possible remainder after the vector width.
+        eprintln!("stage kernels dispatched to {:?}", simd());
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(12);
+        for stages in 1..=13 {
+            for n in (0..40).chain([97, 1000]) {
+                let y = random_vec(&mut rng, n);
+                let first = random_vec(&mut rng, n);
+                let rest: Vec<Vec<f64>> = (1..stages).map(|_| random_vec(&mut rng, n)).collect();
+                let (b, e) = (random_vec(&mut rng, stages), random_vec(&mut rng, stages));
+                let h = rng.random_range(1e-3..1.0);
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                let plain = |c: &[f64]| (0..n).map(|m| y[m] + h * dot(c, &first, &rest, m)).collect::<Vec<_>>();
+                let plain_sum = |c: &[f64]| (0..n).map(|m| h * dot(c, &first, &rest, m)).collect::<Vec<_>>();
+
+                let mut out = vec![0.0; n];
+                combine(&mut out, &y, h, &b, &first, &rest);
+                assert_eq!(bits(&out), bits(&plain(&b)), "combine, {stages} stages, n = {n}");
+
+                let (mut y_new, mut err) = (vec![0.0; n], vec![0.0; n]);
+                combine_with_error(&mut y_new, &mut err, &y, h, &b, &e, &first, &rest);
+                assert_eq!(bits(&y_new), bits(&plain(&b)), "combine_with_error y, {stages} stages, n = {n}");
+                assert_eq!(bits(&err), bits(&plain_sum(&e)), "combine_with_error err, {stages} stages, n = {n}");
+
+                scaled_sum(&mut out, h, &e, &first, &rest);
+                assert_eq!(bits(&out), bits(&plain_sum(&e)), "scaled_sum, {stages} stages, n = {n}");
+            }
+        }
     }
 }
