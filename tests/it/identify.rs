@@ -242,3 +242,129 @@ fn non_finite_values_and_non_monotone_time_are_refused_naming_column_and_row() {
     let err = Record::new(t2, k2, d, tau).unwrap_err();
     assert!(matches!(err, IdentifyError::NonMonotoneTime { row: 17, .. }), "{err}");
 }
+
+/// The CSV of an excited exact-model run of `arm`, as `simulate` writes it.
+fn run_csv(arm: &Arm, t_end: f64) -> String {
+    let mut experiment = Excited::new(law(arm), chirp(7, t_end)).unwrap();
+    let run = Simulation::new(arm, &NoH, &mut experiment)
+        .integrator(ExplicitRk::dop853(1e-12, 1e-14).unwrap())
+        .time_span(0.0, t_end)
+        .output_interval(2e-3)
+        .run()
+        .unwrap()
+        .completed()
+        .unwrap();
+    let mut out = Vec::new();
+    flexarm::csv::write(arm, &run, &mut out).unwrap();
+    String::from_utf8(out).unwrap()
+}
+
+fn scratch(name: &str, contents: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("flexarm-identify-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join(name);
+    std::fs::write(&path, contents).unwrap();
+    path
+}
+
+fn cli(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_flexarm")).args(args).output().unwrap()
+}
+
+fn assert_refused(args: &[&str], needles: &[&str]) {
+    let o = cli(args);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+    for n in needles {
+        assert!(err.contains(n), "`{n}` not in: {err}");
+    }
+}
+
+#[test]
+fn cli_identify_json_recovers_the_true_plant_and_out_writes_it_as_the_plant() {
+    let arm = Arm::paper(1).unwrap();
+    let path = scratch("exact.csv", &run_csv(&arm, 10.0));
+    let out = path.with_file_name("identified.toml");
+    let o = cli(&[
+        "identify",
+        path.to_str().unwrap(),
+        "--segments",
+        "1",
+        "--length",
+        "0.5",
+        "--inertia",
+        "0.05",
+        "--json",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    for key in ["estimates", "box", "confidence", "condition_number", "effective_sample_count", "eta"] {
+        assert!(v.get(key).is_some(), "no {key}");
+    }
+    let s = arm.segments()[0];
+    for (key, want) in [("damping", s.damping()), ("stiffness", s.stiffness()), ("elastic", s.elastic())] {
+        let got = v["estimates"][0][key].as_f64().unwrap();
+        assert!((got - want).abs() < 1e-5 * want, "{key}: {got} vs {want}");
+        let r = &v["box"][0][key];
+        assert!(r[0].as_f64().unwrap() <= got && got <= r[1].as_f64().unwrap(), "{key}: {r}");
+    }
+    let scenario = std::fs::read_to_string(&out).unwrap();
+    let plant = scenario.split("\n[plant]\n").nth(1).unwrap();
+    let stiffness: f64 = plant.lines().find_map(|l| l.strip_prefix("stiffness = ")).unwrap().trim().parse().unwrap();
+    assert!((stiffness - 2.0).abs() < 1e-5, "{scenario}");
+    assert!(scenario.contains("segments = 1\n") && scenario.contains("[uncertainty]"), "{scenario}");
+    assert!(scenario.contains("class = \"component-sum\""), "{scenario}");
+}
+
+#[test]
+fn cli_identify_refuses_bad_runs_naming_the_column_or_line() {
+    let arm = Arm::paper(1).unwrap();
+    let csv = run_csv(&arm, 4.0);
+    let header = csv.lines().next().unwrap().to_owned();
+    // No τ columns.
+    let no_tau: String = csv
+        .lines()
+        .map(|l| {
+            l.split(',').enumerate().filter(|(i, _)| !(5..=6).contains(i)).map(|(_, c)| c).collect::<Vec<_>>().join(",")
+                + "\n"
+        })
+        .collect();
+    let p = scratch("no-tau.csv", &no_tau);
+    assert_refused(&["identify", p.to_str().unwrap(), "--segments", "1"], &["no column tau_theta_1"]);
+    // A NaN row.
+    let mut lines: Vec<String> = csv.lines().map(str::to_owned).collect();
+    let mut cells: Vec<String> = lines[10].split(',').map(str::to_owned).collect();
+    cells[2] = "NaN".into();
+    lines[10] = cells.join(",");
+    let p = scratch("nan.csv", &(lines.join("\n") + "\n"));
+    assert_refused(
+        &["identify", p.to_str().unwrap(), "--segments", "1"],
+        &["line 11", "column kappa_q_1", "not finite"],
+    );
+    // Non-monotone t.
+    let mut lines: Vec<String> = csv.lines().map(str::to_owned).collect();
+    lines.swap(20, 21);
+    let p = scratch("order.csv", &(lines.join("\n") + "\n"));
+    assert_refused(&["identify", p.to_str().unwrap(), "--segments", "1"], &["line 22", "column t"]);
+    // Too short.
+    let short: String = csv.lines().take(200).map(|l| l.to_owned() + "\n").collect();
+    let p = scratch("short.csv", &short);
+    assert_refused(&["identify", p.to_str().unwrap(), "--segments", "1"], &["record at least"]);
+    // Constant excitation.
+    let constant: String = std::iter::once(header.clone() + "\n")
+        .chain(csv.lines().skip(1).map(|l| {
+            let mut c: Vec<&str> = l.split(',').collect();
+            c[5] = "1.5";
+            c[6] = "-0.5";
+            c.join(",") + "\n"
+        }))
+        .collect();
+    let p = scratch("constant.csv", &constant);
+    assert_refused(
+        &["identify", p.to_str().unwrap(), "--segments", "1"],
+        &["column tau_theta_1", "constant", "[excitation]"],
+    );
+}

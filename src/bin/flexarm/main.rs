@@ -8,6 +8,7 @@
 
 mod certify;
 mod gain_map;
+mod identify;
 mod merge;
 mod montecarlo;
 mod sharding;
@@ -116,6 +117,33 @@ enum Command {
         #[arg(long)]
         summary: Option<PathBuf>,
     },
+    /// Fit the per-segment coefficients of eq. (2) to a logged run, with a simultaneous
+    /// confidence box and the residual's uncertainty bound.
+    Identify {
+        /// The run's CSV (t, then kappa_*, dkappa_*, tau_* per segment; other columns ignored).
+        run: PathBuf,
+        /// Number of segments in the run.
+        #[arg(long)]
+        segments: usize,
+        /// Segment length l in m: one value for all segments, or comma-separated per segment.
+        #[arg(long)]
+        length: Option<String>,
+        /// Inertia density I_p: one value, or comma-separated per segment.
+        #[arg(long)]
+        inertia: Option<String>,
+        /// Confidence level of the simultaneous box.
+        #[arg(long, default_value_t = 0.95)]
+        confidence: f64,
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
+        /// Write a scenario with [plant] = the estimates and [uncertainty] = the box and eta.
+        #[arg(long, value_name = "SCENARIO")]
+        out: Option<PathBuf>,
+        /// The scenario whose other tables --out keeps (default: built-in fig5 with N segments).
+        #[arg(long, value_name = "SCENARIO")]
+        template: Option<String>,
+    },
     /// List the built-in scenarios, one line each.
     Scenarios,
     /// Print a built-in scenario as TOML: a template to edit.
@@ -184,6 +212,19 @@ fn run(cli: Cli) -> Result<(), Failure> {
             montecarlo::montecarlo(MonteCarloArgs { scenario, runs, seed, spread, out, summary, sharding })
         }
         Command::Merge { out, shard_files, summary } => merge::merge(&out, &shard_files, summary.as_deref()),
+        Command::Identify { run, segments, length, inertia, confidence, json, out, template } => {
+            let request = identify::Request {
+                run,
+                segments,
+                length: identify::parse_list("--length", length.as_deref())?,
+                inertia: identify::parse_list("--inertia", inertia.as_deref())?,
+                confidence,
+                json,
+                out,
+                template,
+            };
+            identify::identify(&request)
+        }
         Command::Scenarios => to_stdout(|out| {
             for name in Scenario::BUILT_IN {
                 writeln!(out, "{name:<13} {}", Scenario::describe_built_in(name).unwrap_or_default())?;
