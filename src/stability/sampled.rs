@@ -241,6 +241,16 @@ pub fn certify_sampled(
     if rho >= 1.0 {
         return refuse(format!("sampled loop unstable at T = {period} s (ρ = {rho:.3})"));
     }
+    // An unstable open loop held for long (λT large) makes `Φ_T` the difference of two huge
+    // terms: its rounding error, about ε‖e^{FT}‖, is no longer small against 1 − ρ, and the
+    // two exponentials above share it, so their agreement proves nothing. Refuse rather
+    // than certify numbers that rounding decides.
+    let growth = holds.iter().map(|h| h.growth).fold(0.0, f64::max);
+    if growth > MAX_GROWTH || ROUNDING * growth > 1e-3 * (1.0 - rho) {
+        return refuse(format!(
+            "sampled loop at T = {period} s: the one-period map is too ill-conditioned to certify (‖e^(FT)‖ = {growth:.1e}; a shorter period or a stabler open loop)"
+        ));
+    }
     let w = Weights::new(bound);
     let class_free = w.range().is_none() && {
         let q = w.q(w.fixed());
@@ -265,6 +275,14 @@ pub fn certify_sampled(
     Ok(SampledVerdict::Certified(cert))
 }
 
+/// The largest `‖e^{FT}‖_F` certified, so that the rounding error of `Φ_T` stays below
+/// `ROUNDING·MAX_GROWTH = 10⁻⁶` however the exponential is computed.
+const MAX_GROWTH: f64 = 1e8;
+
+/// A generous relative rounding error of the 4×4 exponential (about 50 ulps); `Φ_T` is
+/// certified only where `ROUNDING·‖e^{FT}‖` is below a thousandth of `1 − ρ`.
+const ROUNDING: f64 = 1e-14;
+
 /// One distinct segment's hold: `A`, `F`, `Φ_T`, and the inputs.
 #[derive(Debug, Clone)]
 struct Hold {
@@ -276,6 +294,8 @@ struct Hold {
     period: f64,
     /// `Φ_T` from one exponential, and again from 8 steps of `e^{FT/8}`.
     phi: [Matrix2<f64>; 2],
+    /// `‖e^{FT}‖_F`: how much rounding `Φ_T = [I 0] e^{FT} [I; I]` can lose to cancellation.
+    growth: f64,
 }
 
 /// `[I 0] E [I; I]` for a 4×4 `E`: the held-input map of one period.
@@ -306,13 +326,23 @@ impl Hold {
         f.fixed_view_mut::<2, 2>(0, 0).copy_from(&a);
         f[(1, 2)] = -bu * k1;
         f[(1, 3)] = -bu * k2;
-        let whole = one_period(&(f * period).exp());
+        let exp_ft = (f * period).exp();
+        let whole = one_period(&exp_ft);
         let eighth = (f * (period / 8.0)).exp();
         let mut e = Matrix4::identity();
         for _ in 0..8 {
             e = eighth * e;
         }
-        Hold { a, f, bu, bw: 2.0 / (c.length * ip), k: Vector2::new(k1, k2), period, phi: [whole, one_period(&e)] }
+        Hold {
+            a,
+            f,
+            bu,
+            bw: 2.0 / (c.length * ip),
+            k: Vector2::new(k1, k2),
+            period,
+            phi: [whole, one_period(&e)],
+            growth: exp_ft.norm(),
+        }
     }
 
     fn spectral_radius(&self) -> f64 {

@@ -261,3 +261,49 @@ fn offset_runs_stay_under_the_bound_with_v_inf() {
         assert!(worst_ratio(&arm, &h, &c, &ArmState::at_rest(2), 4.0) <= 1.0 + 1e-6);
     }
 }
+
+/// An unstable open loop (`EI* = −49`, `I_p = 0.01`: λ = 70 /s) held for up to 0.5 s, with
+/// gains placing the exact sampled poles at 0.3 and 0.5 (rounded to `f64`). `Φ_T` is then
+/// the difference of terms of size `e^{λT}` ≈ 10¹⁵: the spectral radii computed with
+/// 80-digit arithmetic (mpmath, for these very `f64` gains) are the reference. A
+/// certificate must be computed from a `Φ_T` that rounding has not decided: either its `ρ`
+/// agrees with the exact one and its rate stays below `−2 ln ρ/T`, or it is refused.
+#[test]
+fn an_ill_conditioned_one_period_map_is_refused_not_certified_by_rounding() {
+    let plant = [PlantCoefficients {
+        inertia_density: 0.01,
+        damping: 0.0,
+        effective_stiffness: -49.0,
+        input_gain: 1.0,
+        length: 1.0,
+    }];
+    // (T, k1, k2, exact ρ) from the independent 80-digit computation.
+    let cases: [(f64, f64, f64, f64); 7] = [
+        (0.07142857142857142, 49.11712888989529, 0.7002994016394489, 0.5000000000000464),
+        (0.14285714285714285, 49.00077867949781, 0.70000159188316, 0.49999999999529937),
+        (0.21428571428571427, 49.00000524622801, 0.7000000107067123, 0.5000000000479925),
+        (0.2857142857142857, 49.00000003534878, 0.7000000000721404, 0.5000000294223738),
+        (0.35714285714285715, 49.00000000023818, 0.7000000000004861, 0.49999029335192735),
+        (0.42857142857142855, 49.000000000001606, 0.7000000000000033, 0.4993973016729321),
+        (0.5, 49.000000000000014, 0.7000000000000001, 0.3930924802683209),
+    ];
+    let mut refused = 0;
+    for (t, k1, k2, rho_exact) in cases {
+        match certify_sampled(&plant, k1, k2, &UncertaintyBound::zero(), 0.0, t).unwrap() {
+            SampledVerdict::Certified(c) => {
+                assert!(
+                    (c.spectral_radius - rho_exact).abs() < 1e-6,
+                    "T = {t}: ρ {} vs exact {rho_exact}",
+                    c.spectral_radius
+                );
+                assert!(c.rate <= -2.0 * rho_exact.ln() / t * (1.0 + 1e-9), "T = {t}: rate {}", c.rate);
+            }
+            SampledVerdict::Refused { reason, .. } => {
+                assert!(reason.contains("ill-conditioned") || reason.contains("uncertainty"), "T = {t}: {reason}");
+                refused += 1;
+            }
+        }
+    }
+    // The longest holds (e^{70·0.5} ≈ 1.6·10¹⁵) cannot be computed in f64 at all.
+    assert!(refused >= 2, "{refused}");
+}
