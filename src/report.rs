@@ -12,7 +12,7 @@
 use serde::Serialize;
 
 use crate::model::UncertaintyBound;
-use crate::stability::{Certificate, Certifier, Failure, LoopCertificate};
+use crate::stability::{Certificate, Certifier, Failure, LoopCertificate, RobustCertificate};
 
 type Mat2 = [[f64; 2]; 2];
 
@@ -95,6 +95,10 @@ pub struct CertifyReport {
     /// The certificate of the loop as configured, when the report is of a configured loop.
     #[serde(rename = "loop", skip_serializing_if = "Option::is_none")]
     pub loop_certificate: Option<LoopReport>,
+    /// The certificate of the loop over the scenario's parameter box, when it has one
+    /// ([`RobustCertificate`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub robust: Option<RobustCertificate>,
     /// The paper's printed conditions (16)–(18).
     pub printed: PrintedReport,
     /// The corrected conditions ([theory §4](crate::theory#4-the-lyapunov-argument)).
@@ -184,6 +188,7 @@ impl CertifyReport {
             corrected: GuaranteeReport::of(corrected, false),
             tight: GuaranteeReport::of(tight, true),
             loop_certificate: None,
+            robust: None,
             k1: certifier.k1(),
             k2: certifier.k2(),
             bound: certifier.bound(),
@@ -193,6 +198,12 @@ impl CertifyReport {
     /// The same report with the loop certificate `c` (see [`LoopCertificate`]).
     pub fn with_loop(mut self, c: &LoopCertificate) -> Self {
         self.loop_certificate = Some(LoopReport::of(c));
+        self
+    }
+
+    /// The same report with the robust certificate `c` over a parameter box.
+    pub fn with_robust(mut self, c: &RobustCertificate) -> Self {
+        self.robust = Some(c.clone());
         self
     }
 

@@ -7,10 +7,10 @@ use super::schema::{Feedforward, HSpec, IntegratorKind, Law, MAX_FIXED_STEPS, MA
 use crate::control::{Controller, Pd, PdFeedforward, Sampled, Saturated};
 use crate::error::Error;
 use crate::integrate::{ExplicitRk, Exponential, Integrator, OdeSolversDopri5, Sdirk4, SemiImplicitEuler};
-use crate::model::{Arm, ArmState, Gravity, HModel, NoH, Segment, SineViscous, UncertaintyBound};
+use crate::model::{Arm, ArmState, Gravity, HModel, NoH, ParameterBox, Segment, SineViscous, UncertaintyBound};
 use crate::observe::Observer;
 use crate::sim::{MAX_SAMPLES, Run, Simulation};
-use crate::stability::{LoopCertifier, LoopUncertainty};
+use crate::stability::{LoopCertifier, LoopUncertainty, RobustCertifier};
 
 /// A scenario input that is out of range: `key` is the file's key path
 /// (`plant.inertia`, `segment[1].length`, `target.kappa[1][0]`; indices 0-based),
@@ -81,6 +81,8 @@ pub struct Prepared {
     pub uncertainty: UncertaintyBound,
     /// `[uncertainty]` as the loop certificate reads it (explicit bound, `eta0`, `scale`).
     pub loop_uncertainty: LoopUncertainty,
+    /// The intervals of `[uncertainty]` on the plant parameters, when any is given.
+    pub parameter_box: Option<ParameterBox>,
     /// End time.
     pub t_end: f64,
     /// Output spacing.
@@ -106,6 +108,16 @@ impl Prepared {
     pub fn loop_certifier(&self) -> Result<LoopCertifier<'_>, Error> {
         LoopCertifier::new(&self.arm, &*self.h, &*self.controller, self.loop_uncertainty)?
             .initial_state(self.initial.clone())
+    }
+
+    /// The certifier of the loop as prepared over its parameter box (an exact box, one
+    /// cell, when the scenario gives no intervals) ([`RobustCertifier`]).
+    ///
+    /// # Errors
+    /// As [`RobustCertifier::new`].
+    pub fn robust_certifier(&self) -> Result<RobustCertifier<'_>, Error> {
+        let plants = self.parameter_box.unwrap_or_default();
+        RobustCertifier::new(&self.arm, &*self.h, &*self.controller, self.loop_uncertainty, plants)
     }
 
     /// Runs the prepared scenario.
@@ -226,6 +238,9 @@ impl Scenario {
         let loop_uncertainty = LoopUncertainty::new(explicit, u.eta0.unwrap_or(0.0), u.scale.unwrap_or(1.0))
             .map_err(|e| ScenarioError::in_table("uncertainty", e))?;
         let uncertainty = loop_uncertainty.effective(h.bound(&arm)).0;
+        let parameter_box = ParameterBox::new(u.inertia, u.damping, u.elastic, u.stiffness, u.length)
+            .and_then(|b| b.check_nominal(&arm).map(|()| b))
+            .map_err(|e| ScenarioError::in_table("uncertainty", e))?;
         if let Some(period) = self.controller.sample_period.filter(|p| *p > 0.0) {
             check_samples("controller.sample_period", self.t_end, period)?;
         }
@@ -239,6 +254,7 @@ impl Scenario {
             target,
             uncertainty,
             loop_uncertainty,
+            parameter_box: (!parameter_box.is_exact()).then_some(parameter_box),
             t_end: self.t_end,
             output_dt: self.output_dt,
         })

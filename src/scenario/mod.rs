@@ -56,6 +56,7 @@
 
 mod build;
 mod builtin;
+mod design;
 #[cfg(feature = "scenario-files")]
 mod files;
 mod rows;

@@ -192,7 +192,10 @@ pub enum HSpec {
 /// [`LoopUncertainty`](crate::stability::LoopUncertainty)). `class`, `eta1` and `eta2` go
 /// together; without them the h-model's own bound is used. `eta0` bounds
 /// `‖h(κ_d, 0) − h_model(κ_d, 0)‖` (default 0); `scale` multiplies the effective `η0, η1, η2`
-/// (default 1).
+/// (default 1). `inertia`, `damping`, `elastic`, `stiffness` and `length` are intervals
+/// `[lo, hi]` on the plant parameters of every segment, each segment varying independently
+/// within them ([`ParameterBox`](crate::model::ParameterBox)); `[plant]` and `[[segment]]`
+/// keep the nominal values, which must lie inside.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct UncertaintySpec {
@@ -211,6 +214,21 @@ pub struct UncertaintySpec {
     /// The factor on the effective `η0, η1, η2`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub scale: Option<f64>,
+    /// `[lo, hi]` on `I_p` of every segment ([`ParameterBox`](crate::model::ParameterBox)).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub inertia: Option<[f64; 2]>,
+    /// `[lo, hi]` on `b`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub damping: Option<[f64; 2]>,
+    /// `[lo, hi]` on `c`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub elastic: Option<[f64; 2]>,
+    /// `[lo, hi]` on `EI`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stiffness: Option<[f64; 2]>,
+    /// `[lo, hi]` on `l`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub length: Option<[f64; 2]>,
 }
 
 /// `integrator.method`: every shipped integrator, by its

@@ -391,13 +391,13 @@ struct Base {
 
 /// The law as configured: the PD part and its wrappers.
 #[derive(Debug, Clone, Copy)]
-struct Configured<'a> {
-    law: LinearLaw<'a>,
-    limit: Option<f64>,
-    period: Option<f64>,
+pub(crate) struct Configured<'a> {
+    pub(crate) law: LinearLaw<'a>,
+    pub(crate) limit: Option<f64>,
+    pub(crate) period: Option<f64>,
 }
 
-fn configured<'a>(d: &LawDescription<'a>) -> std::result::Result<Configured<'a>, Cow<'a, str>> {
+pub(crate) fn configured<'a>(d: &LawDescription<'a>) -> std::result::Result<Configured<'a>, Cow<'a, str>> {
     match d {
         LawDescription::Linear(law) => Ok(Configured { law: *law, limit: None, period: None }),
         LawDescription::Saturated { inner, limit } => {
@@ -972,7 +972,7 @@ fn sector(problem: &LoopProblem, alpha: f64) -> Option<LoopBound> {
 
 /// Nelder–Mead on the shape of `P = LLᵀ`, `L = [[1, 0], [x, e^y]]`, from the best of
 /// `cands`; returns the best score and `P`.
-fn optimise_shape(cands: &[Mat2], score: impl Fn(&Mat2) -> f64) -> (f64, Mat2) {
+pub(crate) fn optimise_shape(cands: &[Mat2], score: impl Fn(&Mat2) -> f64) -> (f64, Mat2) {
     let shape = |v: [f64; 2]| -> Mat2 {
         let z = v[1].exp();
         [[1.0, v[0]], [v[0], v[0] * v[0] + z * z]]

@@ -100,12 +100,14 @@
 mod adversary;
 mod component;
 mod corrected;
+pub mod design;
 mod gain_map;
 pub mod hinf;
 pub mod loop_cert;
 pub mod lp;
 mod lyapunov;
 mod printed;
+pub mod robust;
 pub mod sampled;
 mod tight;
 
@@ -113,6 +115,7 @@ pub use adversary::Adversary;
 pub use gain_map::{GainMap, GainPoint, MAX_GRID_STEPS, gain_grid};
 pub use loop_cert::{LoopCertificate, LoopCertifier, LoopUncertainty};
 pub use lyapunov::EnvelopeCheck;
+pub use robust::{PlantPoint, RobustCell, RobustCertificate, RobustCertifier};
 pub use sampled::{PlantCoefficients, SampledCertificate, SampledVerdict, certify_sampled};
 
 use serde::{Deserialize, Serialize};

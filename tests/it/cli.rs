@@ -7,7 +7,7 @@ use std::process::{Command, Output, Stdio};
 
 use flexarm::scenario::{Format, Scenario};
 
-fn flexarm(args: &[&str], stdin: Option<&str>) -> Output {
+pub(crate) fn flexarm(args: &[&str], stdin: Option<&str>) -> Output {
     let mut child = Command::new(env!("CARGO_BIN_EXE_flexarm"))
         .args(args)
         .stdin(if stdin.is_some() { Stdio::piped() } else { Stdio::null() })
@@ -21,7 +21,7 @@ fn flexarm(args: &[&str], stdin: Option<&str>) -> Output {
     child.wait_with_output().unwrap()
 }
 
-fn scratch(name: &str, contents: &str) -> PathBuf {
+pub(crate) fn scratch(name: &str, contents: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("flexarm-cli-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join(name);
@@ -29,12 +29,12 @@ fn scratch(name: &str, contents: &str) -> PathBuf {
     path
 }
 
-fn stderr(o: &Output) -> String {
+pub(crate) fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
 /// Asserts exit status 2 and a single stderr line containing every `needle`.
-fn assert_bad_input(o: &Output, needles: &[&str]) {
+pub(crate) fn assert_bad_input(o: &Output, needles: &[&str]) {
     let err = stderr(o);
     assert_eq!(o.status.code(), Some(2), "stderr: {err}");
     assert_eq!(err.lines().count(), 1, "one line expected: {err}");

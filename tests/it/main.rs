@@ -2,6 +2,7 @@
 //! installs a counting global allocator).
 
 mod cli;
+mod cli_robust;
 mod common;
 mod control;
 mod errors;
@@ -22,6 +23,7 @@ mod stability_loop;
 mod stability_lyapunov;
 mod stability_printed;
 mod stability_properties;
+mod stability_robust;
 mod stability_sampled;
 mod stability_tight;
 mod sweeps;

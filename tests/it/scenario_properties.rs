@@ -100,6 +100,7 @@ fn scenario() -> impl Strategy<Value = Scenario> {
                             eta2: Some(eta2),
                             eta0,
                             scale,
+                            ..UncertaintySpec::default()
                         });
                         s.segment = tables
                             .into_iter()

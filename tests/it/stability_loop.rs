@@ -19,7 +19,7 @@ use proptest::test_runner::{Config, RngAlgorithm, TestCaseError, TestRng, TestRu
 const TOL: f64 = 1e-6;
 
 /// `V` at a flat state, from the certificate's `center` and `p`.
-fn v_of(cert: &LoopCertificate, y: &[f64]) -> f64 {
+pub(crate) fn v_of(cert: &LoopCertificate, y: &[f64]) -> f64 {
     let n2 = y.len() / 2;
     let mut v = 0.0;
     for k in 0..n2 {
@@ -34,7 +34,7 @@ fn v_of(cert: &LoopCertificate, y: &[f64]) -> f64 {
 /// The configured h plus a constant `d0` at the target, plus `inner` (zero at the target):
 /// `h(κ, κ̇) = h_m(κ_d, 0) + d0 + inner(κ, κ̇)`, admissible for the bound `inner` obeys
 /// around `κ_d` and `η0 ≥ ‖d0‖`.
-struct Shifted<H> {
+pub(crate) struct Shifted<H> {
     at_target: Vec<f64>,
     inner: H,
 }
@@ -55,7 +55,7 @@ impl<H: HModel> HModel for Shifted<H> {
 /// `v_k = B_iᵀ P_i z_k`, with the largest stacked magnitude the class allows for
 /// `(κ − κ_d, κ̇)` (for a per-component class, `w_k = m_k·sign(v_k)` with each component's
 /// largest magnitude); zero at the target.
-struct Hardest {
+pub(crate) struct Hardest {
     bound: UncertaintyBound,
     target: Vec<f64>,
     center: Vec<f64>,
@@ -63,7 +63,7 @@ struct Hardest {
 }
 
 impl Hardest {
-    fn new(cert: &LoopCertificate, arm: &Arm, target: &[f64]) -> Self {
+    pub(crate) fn new(cert: &LoopCertificate, arm: &Arm, target: &[f64]) -> Self {
         let row = (0..2 * arm.n_segments())
             .map(|k| {
                 let s = arm.segments()[k / 2];
@@ -107,7 +107,7 @@ impl HModel for Hardest {
 }
 
 /// Worst `V(t)/(gain e^(−rate t) V(0) + v_inf)` over a run of `t_end` s.
-fn worst_ratio(
+pub(crate) fn worst_ratio(
     arm: &Arm,
     h: &dyn HModel,
     controller: &mut dyn Controller,
@@ -142,7 +142,7 @@ fn flat(v: &[Vector2<f64>]) -> Vec<f64> {
 
 /// Every admissible h the tests drive the loop with: the configured one, the hardest for
 /// `P` with `d0` along `±` a fixed direction, and two random ones.
-fn admissible(
+pub(crate) fn admissible(
     cert: &LoopCertificate,
     arm: &Arm,
     h_model: &dyn HModel,
@@ -460,11 +460,11 @@ fn margins_are_unbounded_for_a_zero_bound_and_exact_for_the_tight_check() {
     assert_eq!(json["margin"], "unbounded");
 }
 
-fn cases() -> u32 {
+pub(crate) fn cases() -> u32 {
     std::env::var("FLEXARM_PROPTEST_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(256)
 }
 
-fn runner(seed: u8) -> TestRunner {
+pub(crate) fn runner(seed: u8) -> TestRunner {
     let config = Config { cases: cases(), failure_persistence: None, max_shrink_iters: 20, ..Config::default() };
     TestRunner::new_with_rng(config, TestRng::from_seed(RngAlgorithm::ChaCha, &[seed; 32]))
 }

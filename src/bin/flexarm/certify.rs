@@ -5,7 +5,7 @@ use std::fmt::Write as _;
 use flexarm::model::Arm;
 use flexarm::report::CertifyReport;
 use flexarm::scenario::Prepared;
-use flexarm::stability::{Certificate, Certifier, LoopCertificate};
+use flexarm::stability::{Certificate, Certifier, LoopCertificate, RobustCertificate};
 
 use crate::{Failure, Loaded, bad, load, to_stdout};
 
@@ -25,12 +25,50 @@ pub(crate) fn certify(spec: &str, json: bool) -> Result<(), Failure> {
     let loop_certifier = prepared.loop_certifier().map_err(failed)?;
     let looped = loop_certifier.certify().map_err(failed)?;
     let checks = loop_certifier.idealised().map_err(failed)?;
+    let robust = robust_certificate(&prepared).map_err(failed)?;
     if json {
-        let text = CertifyReport::new(&certifier, &checks).with_loop(&looped).to_json();
-        return to_stdout(|out| writeln!(out, "{text}"));
+        let mut report = CertifyReport::new(&certifier, &checks).with_loop(&looped);
+        if let Some(r) = &robust {
+            report = report.with_robust(r);
+        }
+        return to_stdout(|out| writeln!(out, "{}", report.to_json()));
     }
-    let text = report_text(&loaded.origin, &certifier, &looped, &checks);
+    let mut text = report_text(&loaded.origin, &certifier, &looped, &checks);
+    if let Some(r) = &robust {
+        robust_text(&mut text, r);
+    }
     to_stdout(|out| out.write_all(text.as_bytes()))
+}
+
+/// The robust certificate over the scenario's parameter box, when it has one.
+pub(crate) fn robust_certificate(prepared: &Prepared) -> Result<Option<RobustCertificate>, flexarm::Error> {
+    if prepared.parameter_box.is_none() {
+        return Ok(None);
+    }
+    prepared.robust_certifier()?.certify().map(Some)
+}
+
+/// The robust certificate's lines: the verdict, the rate and the worst plant.
+pub(crate) fn robust_text(s: &mut String, r: &RobustCertificate) {
+    let worst = r.worst_plant.map_or_else(String::new, |w| {
+        format!(
+            "; worst plant inertia = {}, damping = {}, elastic = {}, stiffness = {}, length = {}",
+            w.inertia, w.damping, w.elastic, w.stiffness, w.length
+        )
+    });
+    if r.certified {
+        let _ = writeln!(
+            s,
+            "  robust (every plant in the parameter box): certified, V(t) <= {} exp(-{:.6} t) V(0) + {:.6e} over {} cells{worst}",
+            r.gain,
+            r.rate,
+            r.v_inf,
+            r.cells.len()
+        );
+    } else {
+        let why = r.reason.as_deref().unwrap_or("no certificate");
+        let _ = writeln!(s, "  robust (every plant in the parameter box): NOT certified: {why}{worst}");
+    }
 }
 
 /// The text report: the gains and bound, then one paragraph per check. A certified check

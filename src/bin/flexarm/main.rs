@@ -7,6 +7,7 @@
 //! `diverged = true`.
 
 mod certify;
+mod design;
 mod gain_map;
 mod identify;
 mod merge;
@@ -65,6 +66,30 @@ enum Command {
         /// Print JSON instead of text.
         #[arg(long)]
         json: bool,
+    },
+    /// Find the smallest k1 (within 2 %) and, at it, the k2 of largest rate that certify a
+    /// V-rate over the scenario's parameter box (the [uncertainty] intervals).
+    Design {
+        /// A built-in name, a .toml/.json file, or - for standard input.
+        scenario: String,
+        /// The V-rate to certify, 1/s.
+        #[arg(long)]
+        rate: f64,
+        /// Largest k1 allowed.
+        #[arg(long, default_value_t = 200.0)]
+        k1_max: f64,
+        /// Largest k2 allowed.
+        #[arg(long, default_value_t = 100.0)]
+        k2_max: f64,
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
+        /// Write the scenario with the designed gains here (.json for JSON, else TOML).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// One (k1, k2) per component (not supported yet: refused).
+        #[arg(long)]
+        per_component: bool,
     },
     /// Run the three checks over a grid of gains.
     GainMap {
@@ -205,6 +230,10 @@ fn run(cli: Cli) -> Result<(), Failure> {
             simulate::simulate(&scenario, &outputs)
         }
         Command::Certify { scenario, json } => certify::certify(&scenario, json),
+        Command::Design { scenario, rate, k1_max, k2_max, json, out, per_component } => {
+            let request = design::Request { rate, k1_max, k2_max, json, out: out.as_deref(), per_component };
+            design::design(&scenario, &request)
+        }
         Command::GainMap { scenario, k1, k2, out, sharding } => {
             gain_map::gain_map(&scenario, &k1, &k2, out.as_deref(), &sharding)
         }

@@ -1,0 +1,81 @@
+//! `design`: the smallest `k1` (within 2 %) and the best `k2` that certify a V-rate over
+//! the scenario's parameter box; `--out` writes the scenario back with them.
+
+use std::fmt::Write as _;
+use std::io::Write as _;
+use std::path::Path;
+
+use flexarm::scenario::Format;
+use serde::Serialize;
+
+use crate::certify::robust_text;
+use crate::{Failure, bad, create, load, to_stdout};
+
+/// The `design --json` document.
+#[derive(Serialize)]
+struct DesignReport<'a> {
+    /// `[θ, q]` per segment.
+    k1: Vec<[f64; 2]>,
+    k2: Vec<[f64; 2]>,
+    rate: f64,
+    certificate: &'a flexarm::stability::RobustCertificate,
+}
+
+/// The limits and outputs of one `design` call.
+pub(crate) struct Request<'a> {
+    pub(crate) rate: f64,
+    pub(crate) k1_max: f64,
+    pub(crate) k2_max: f64,
+    pub(crate) json: bool,
+    pub(crate) out: Option<&'a Path>,
+    pub(crate) per_component: bool,
+}
+
+pub(crate) fn design(spec: &str, r: &Request<'_>) -> Result<(), Failure> {
+    let loaded = load(spec)?;
+    if r.per_component {
+        return Err(bad(format!("{}: --per-component: per-component gains are not supported yet", loaded.origin)));
+    }
+    for (flag, v) in [("--rate", r.rate), ("--k1-max", r.k1_max), ("--k2-max", r.k2_max)] {
+        if !(v.is_finite() && v > 0.0) {
+            return Err(bad(format!("{}: {flag}: must be finite and > 0 (got {v})", loaded.origin)));
+        }
+    }
+    let file = r.out.map(create).transpose()?;
+    let found = loaded.scenario.design(r.rate, r.k1_max, r.k2_max).map_err(|e| loaded.invalid(&e.key, &e.message))?;
+    let d = match found {
+        Ok(d) => d,
+        Err(refusal) => {
+            return Err(bad(format!(
+                "{}: no gains with k1 <= {} and k2 <= {} certify rate {}; the largest certifiable rate is {:.6} (k1 = {}, k2 = {:.6})",
+                loaded.origin,
+                r.k1_max,
+                r.k2_max,
+                r.rate,
+                refusal.best_rate,
+                refusal.best_gains.0,
+                refusal.best_gains.1
+            )));
+        }
+    };
+    if let (Some(mut file), Some(path)) = (file, r.out) {
+        let designed = loaded.scenario.with_gains(d.k1, d.k2);
+        let text = match Format::detect(Some(path), "") {
+            Format::Json => designed.to_json(),
+            _ => designed.to_toml(),
+        };
+        file.write_all(text.as_bytes()).map_err(|e| bad(format!("{}: cannot write: {e}", path.display())))?;
+    }
+    let n = loaded.scenario.segments;
+    if r.json {
+        let report =
+            DesignReport { k1: vec![[d.k1; 2]; n], k2: vec![[d.k2; 2]; n], rate: d.rate, certificate: &d.certificate };
+        let text = serde_json::to_value(&report).and_then(|v| serde_json::to_string_pretty(&v)).unwrap_or_default();
+        return to_stdout(|out| writeln!(out, "{text}"));
+    }
+    let mut s = String::new();
+    let _ =
+        writeln!(s, "{}: k1 = {:.6}, k2 = {:.6} certify rate {:.6} >= {}", loaded.origin, d.k1, d.k2, d.rate, r.rate);
+    robust_text(&mut s, &d.certificate);
+    to_stdout(|out| out.write_all(s.as_bytes()))
+}

@@ -1,0 +1,47 @@
+//! Gain design for a scenario: [`design_gains`] with the scenario's loop, h-model,
+//! uncertainty and parameter box, the gains substituted into `[controller]`.
+
+use super::{Scenario, ScenarioError};
+use crate::stability::RobustCertificate;
+use crate::stability::design::{Design, Refusal, design_gains};
+
+impl Scenario {
+    /// The same scenario with gains `k1`, `k2`.
+    pub fn with_gains(&self, k1: f64, k2: f64) -> Scenario {
+        let mut s = self.clone();
+        s.controller.k1 = k1;
+        s.controller.k2 = k2;
+        s
+    }
+
+    /// The robust certificate of the scenario's loop over its parameter box (a single
+    /// cell, the point certificate's, when it has no intervals).
+    ///
+    /// # Errors
+    /// [`ScenarioError`] for an invalid scenario, or naming `controller` when the
+    /// certifier fails.
+    pub fn robust_certificate(&self) -> Result<RobustCertificate, ScenarioError> {
+        let prepared = self.prepare()?;
+        let fail = |e: crate::Error| ScenarioError { key: "controller".into(), message: e.to_string() };
+        prepared.robust_certifier().and_then(|c| c.certify()).map_err(fail)
+    }
+
+    /// Gains that certify a V-rate of at least `rate` over the parameter box, with
+    /// `k1 ≤ k1_max`, `k2 ≤ k2_max` (see [`design_gains`]); `Ok(Err(refusal))` with the
+    /// largest certifiable rate when none do.
+    ///
+    /// # Errors
+    /// [`ScenarioError`] naming the key for an invalid scenario or limit.
+    pub fn design(&self, rate: f64, k1_max: f64, k2_max: f64) -> Result<Result<Design, Refusal>, ScenarioError> {
+        self.prepare()?;
+        let certify = |k1: f64, k2: f64| {
+            self.with_gains(k1, k2).robust_certificate().map_err(|e| crate::Error::Unsupported(e.to_string()))
+        };
+        design_gains(rate, k1_max, k2_max, certify).map_err(|e| match e {
+            crate::Error::InvalidParameter { field, value, reason } => {
+                ScenarioError { key: field, message: format!("{reason} (got {value})") }
+            }
+            other => ScenarioError { key: "controller".into(), message: other.to_string() },
+        })
+    }
+}

@@ -1,0 +1,654 @@
+//! The loop certificate over a box of plant parameters ([`ParameterBox`]): one claim for
+//! every plant whose segments' `I_p, b, c, EI, l` lie anywhere in their intervals, each
+//! segment independently ([theory §12](crate::theory#12-uncertain-plant-parameters)).
+//!
+//! # The claim
+//!
+//! For the continuous, unsaturated loop as configured (the PD law with its feedforward `τ_d`
+//! computed on the **nominal** arm), every plant of the box, every admissible `h` (as in the
+//! [loop certificate](super::loop_cert): relative to the configured h-model `h_m` on the
+//! nominal arm, with the effective `(η0, η1, η2)`) and every initial state: for each cell
+//! `C` of the returned partition of the box and every plant whose segments all lie in `C`,
+//!
+//! ```text
+//! V_C(t) ≤ gain · e^(−rate_C·t) · V_C(0) + v_inf_C,   V_C = Σ_i Σ_c z_icᵀ P_C,i z_ic,   z_ic = (κ_ic − center_ic, κ̇_ic),
+//! ```
+//!
+//! and for every plant of the box (segments in different cells included), with `V` built
+//! from the `P` of the cell each segment's parameters lie in,
+//! `V(t) ≤ gain · e^(−rate·t) · V(0) + v_inf`, `rate = min_C rate_C`. Every equilibrium of
+//! every such plant satisfies `V ≤ v_inf` (a trajectory resting there obeys the bound as
+//! `t → ∞`), so `center` and `v_inf` cover the equilibria that the nominal `τ_d` moves.
+//!
+//! # Why vertices suffice
+//!
+//! Per component, with `e = κ − center`, the plant of segment `i` gives
+//! `ẋ = A x + B (w_c + d)`, `A = [[0, 1], [−a0, −a1]]`, `B = (0, b2)`,
+//!
+//! ```text
+//! a0 = (EI* + c*k1)/I_p,   a1 = (b + c*k2)/I_p,   b2 = (2/l)/I_p,
+//! ```
+//!
+//! the coefficients of eq. (12) under the PD law (15). For a fixed `P`, σ and multiplier the
+//! S-procedure matrix `M = [[P(A + σI) + (A + σI)ᵀP + Q, PB], [BᵀP, −1]]` is **affine in
+//! `(a0, a1, b2)`** (see the `tight` module), so `M ⪯ 0` at the vertices of a polytope
+//! implies `M ⪯ 0` on all of it. The polytope used encloses the image of the cell:
+//! `EI* = EI/l − lc/2` and `c* = lc/EI` are monotone in each of `EI, c, l`, so their
+//! ranges over the cell are exact at its corners, as are those of `b` and `2/l`; the map
+//! `(EI*, c*, b, 2/l) ↦ (EI* + k1c*, b + k2c*, 2/l)` is linear, so the image of the box of
+//! those ranges is the hull of its corners' images; and multiplying a point of that hull by
+//! `1/I_p ∈ [1/I_p,hi, 1/I_p,lo]` stays in the hull of the products at the two ends. The
+//! vertices are therefore `(EI* + k1c*, b + k2c*, 2/l)/I_p` over the corners of the ranges
+//! (at most 32). Each vertex is checked with the tight check's verification at `P`'s own
+//! scale (a rounding allowance included), and the cell's σ is the worst vertex's.
+//!
+//! The class constraints are sums over components with one multiplier, so every cell uses
+//! the same multiplier (the one of the tight certificate of the worst plant found): then the
+//! matrices of different cells can be mixed between segments.
+//!
+//! # Equilibria and offsets
+//!
+//! `center` `c` is the rest point of the nominal configured loop. Around it the true plant
+//! of segment `i` sees the constant disturbance of the loop certificate plus the residual
+//! of eq. (2) at rest for **that** plant: `d = (l/2)F(c)`, per component
+//!
+//! ```text
+//! d_k = g1 τ_c,k + h_m,k(c, 0) − g2 c_k,    g1 = l²c/(2EI) = (l/2)c*,    g2 = EI/2 − l²c/4 = (l/2)EI*,
+//! ```
+//!
+//! `τ_c` the law's torque at rest at `c`. `g1` and `g2` are monotone in `EI, c, l`, so their
+//! ranges over a cell are exact at its corners, and `d_k` is affine in `(g1, g2)`: its
+//! largest `|d_k|` over the cell is at a corner of that rectangle. So
+//! `offset_C = η0 + η1‖c − κ_d‖ + ‖h_m(c, 0) − h_m(κ_d, 0)‖ + (Σ_k max_C d_k²)^½`, and the
+//! input-to-state step of the loop certificate gives, with `β_C = max b2²·P_22` over the
+//! vertices, `r = √β_C·offset_C/σ_C`, `rate = 2σ_C`, `gain = 2`, `v_inf = 2r²` (`gain = 1`,
+//! `v_inf = 0` when `offset_C = 0`). The box-wide `v_inf` uses the whole box's offset, the
+//! largest `β` and the smallest σ.
+//!
+//! # Branch and bound
+//!
+//! The box's corners and centre are checked first: a plant whose own (tight) check fails
+//! refuses the box and is reported as `worst_plant`. Each cell gets a `P` per segment (the
+//! tight certificate of the cell's centre plant, rescaled, else a shape search), verified at
+//! the cell's vertices. A cell that does not verify is split along its relatively widest
+//! interval after its centre plant is checked. Once every cell verifies, the cell of lowest
+//! rate is split while that rate is below `(1 − tolerance)` times the lowest per-plant rate
+//! seen (an upper bound on the robust rate). The cell budget ends the search: with a cell
+//! still unverified the verdict is "undecided after N cells" (`certified = false`).
+//!
+//! # What is refused
+//!
+//! Sampled (zero-order hold) and saturated loops: `e^{AT}` and the sector region are not
+//! affine in the plant coefficients, so the vertex argument does not carry over; they are
+//! refused with that reason, never passed.
+
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+
+use crate::control::{Controller, pd_torque};
+use crate::error::{Error, Result};
+use crate::model::{Arm, HModel, PARAMETER_NAMES, ParameterBox, Segment, SegmentBox, SegmentParams, params_from_array};
+use crate::stability::hinf::sym2_eigenvalues;
+use crate::stability::loop_cert::{configured, optimise_shape};
+use crate::stability::tight::{Mat2, Weights, lyapunov_candidate, sigma_at_unit_multiplier};
+use crate::stability::{Assumption, Certifier, LoopCertifier, LoopUncertainty, golden_section};
+
+/// The default relative tolerance of the branch and bound on the rate.
+pub const ROBUST_TOLERANCE: f64 = 0.02;
+
+/// The default cell budget of the branch and bound.
+pub const MAX_CELLS: usize = 256;
+
+/// One plant: the five parameters of a segment, by their scenario keys.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PlantPoint {
+    /// `I_p`.
+    pub inertia: f64,
+    /// `b`.
+    pub damping: f64,
+    /// `c`.
+    pub elastic: f64,
+    /// `EI`.
+    pub stiffness: f64,
+    /// `l`.
+    pub length: f64,
+}
+
+impl From<SegmentParams> for PlantPoint {
+    fn from(p: SegmentParams) -> Self {
+        PlantPoint {
+            inertia: p.inertia_density,
+            damping: p.damping,
+            elastic: p.elastic,
+            stiffness: p.stiffness,
+            length: p.length,
+        }
+    }
+}
+
+/// One cell of the partition and its certificate (see the [module docs](self)).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RobustCell {
+    /// `[lo, hi]` of every uncertain parameter, by its scenario key.
+    #[serde(rename = "box")]
+    pub cell: BTreeMap<String, [f64; 2]>,
+    /// The rest point `[κ_θ, κ_q]` per segment the error is measured from.
+    pub center: Vec<[f64; 2]>,
+    /// Per segment `[P_θ, P_q]` (unnormalised, multiplier 1).
+    pub p: Vec<[Mat2; 2]>,
+    /// The V-rate for every plant of the cell.
+    pub rate: f64,
+    /// The gain on `V(0)`.
+    pub gain: f64,
+    /// The floor.
+    pub v_inf: f64,
+    /// Always `None` here: every initial state.
+    pub region: Option<f64>,
+}
+
+/// The robust certificate of a loop over a parameter box (see the [module docs](self)).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RobustCertificate {
+    /// `true` when every cell is certified.
+    pub certified: bool,
+    /// Why not, when not certified.
+    pub reason: Option<String>,
+    /// `min` over the cells of their rates (0 when not certified).
+    pub rate: f64,
+    /// The gain on `V(0)` for every plant of the box.
+    pub gain: f64,
+    /// The floor for every plant of the box, with `V` from the cells its segments lie in.
+    pub v_inf: f64,
+    /// The partition and its certificates (empty when not certified).
+    pub cells: Vec<RobustCell>,
+    /// The plant of lowest per-plant rate found, or the uncertifiable plant when refused
+    /// for one (`None` when none was checked).
+    pub worst_plant: Option<PlantPoint>,
+    /// Cells examined by the branch and bound.
+    pub cells_examined: usize,
+    /// What the certificate assumes.
+    pub assumes: Vec<String>,
+}
+
+/// The certifier of a configured loop over a parameter box.
+///
+/// ```
+/// use flexarm::prelude::*;
+/// use flexarm::model::ParameterBox;
+/// use flexarm::stability::{LoopUncertainty, RobustCertifier};
+///
+/// let arm = Arm::paper(2)?;
+/// let target = [Vector2::new(-PI / 14.0, -PI / 24.0); 2];
+/// let h = SineViscous::new(-0.3, -0.1)?;
+/// let pd = PdFeedforward::new(&arm, 20.0, 8.0, &target, &h)?;
+/// let plants = ParameterBox::new(Some([0.04, 0.07]), None, Some([0.64, 0.96]), Some([1.6, 2.4]), None)?;
+/// let cert = RobustCertifier::new(&arm, &h, &pd, LoopUncertainty::model(), plants)?.certify()?;
+/// assert!(cert.certified && cert.rate > 0.0);
+/// # Ok::<(), flexarm::Error>(())
+/// ```
+pub struct RobustCertifier<'a> {
+    nominal: LoopCertifier<'a>,
+    arm: &'a Arm,
+    h: &'a dyn HModel,
+    controller: &'a dyn Controller,
+    plants: ParameterBox,
+    max_cells: usize,
+    tolerance: f64,
+}
+
+/// What every cell shares: the law, the bound, the center and the per-segment boxes.
+struct Setup {
+    k1: f64,
+    k2: f64,
+    bound: crate::model::UncertaintyBound,
+    weights: Weights,
+    center: Vec<f64>,
+    /// `τ_c` and `h_m(c, 0)` per component.
+    tau_c: Vec<f64>,
+    h_c: Vec<f64>,
+    /// `η0 + η1‖c − κ_d‖ + ‖h_m(c, 0) − h_m(κ_d, 0)‖`.
+    fixed_offset: f64,
+    /// Per segment, its box (its own nominal where a parameter is exact).
+    boxes: Vec<SegmentBox>,
+    /// First segment of each group of segments with equal boxes, and the group of each segment.
+    distinct: Vec<usize>,
+    group: Vec<usize>,
+    /// The uncertain parameters (indices into [`PARAMETER_NAMES`]).
+    uncertain: Vec<usize>,
+}
+
+/// A cell's verified certificate.
+struct CellCert {
+    /// Per distinct segment `P` (unit multiplier).
+    p: Vec<Mat2>,
+    sigma: f64,
+    beta: f64,
+    offset: f64,
+}
+
+impl<'a> RobustCertifier<'a> {
+    /// The loop `controller` closes on the nominal `arm` with h-model `h`, and the box of
+    /// plants `plants` around it.
+    ///
+    /// # Errors
+    /// As [`LoopCertifier::new`]; [`Error::InvalidParameter`] naming the parameter when a
+    /// nominal value lies outside its interval.
+    pub fn new(
+        arm: &'a Arm,
+        h: &'a dyn HModel,
+        controller: &'a dyn Controller,
+        uncertainty: LoopUncertainty,
+        plants: ParameterBox,
+    ) -> Result<Self> {
+        let nominal = LoopCertifier::new(arm, h, controller, uncertainty)?;
+        plants.check_nominal(arm)?;
+        Ok(RobustCertifier { nominal, arm, h, controller, plants, max_cells: MAX_CELLS, tolerance: ROBUST_TOLERANCE })
+    }
+
+    /// The cell budget (default [`MAX_CELLS`]).
+    pub fn max_cells(mut self, cells: usize) -> Self {
+        self.max_cells = cells.max(1);
+        self
+    }
+
+    /// The relative tolerance of the rate (default [`ROBUST_TOLERANCE`]).
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] unless `0 < tolerance < 1`.
+    pub fn tolerance(mut self, tolerance: f64) -> Result<Self> {
+        if !(tolerance > 0.0 && tolerance < 1.0) {
+            return Err(Error::invalid("tolerance", tolerance, "must be in (0, 1)"));
+        }
+        self.tolerance = tolerance;
+        Ok(self)
+    }
+
+    fn refused(&self, reason: String, worst: Option<PlantPoint>, examined: usize) -> RobustCertificate {
+        RobustCertificate {
+            certified: false,
+            reason: Some(reason),
+            rate: 0.0,
+            gain: 1.0,
+            v_inf: 0.0,
+            cells: Vec::new(),
+            worst_plant: worst,
+            cells_examined: examined,
+            assumes: self.assumes(),
+        }
+    }
+
+    fn assumes(&self) -> Vec<String> {
+        let mut a: Vec<String> = [
+            Assumption::PD_LAW,
+            Assumption::H_IN_BOUND,
+            Assumption::OFFSET_BOUND,
+            Assumption::STACKED,
+            Assumption::CONTINUOUS,
+            Assumption::NO_SATURATION,
+        ]
+        .iter()
+        .map(|s| (*s).to_owned())
+        .collect();
+        a.push(PLANT_IN_BOX.to_owned());
+        a
+    }
+
+    /// The robust certificate (see the [module docs](self)).
+    ///
+    /// # Errors
+    /// As [`LoopCertifier::certify`].
+    pub fn certify(&self) -> Result<RobustCertificate> {
+        let description = self.controller.describe();
+        let c = match configured(&description) {
+            Ok(c) => c,
+            Err(reason) => return Ok(self.refused(format!("law not certifiable: {reason}"), None, 0)),
+        };
+        if let Some(t) = c.period {
+            let reason = format!(
+                "sampled loop (zero-order hold, T = {t} s): the robust certificate covers the continuous loop only \
+                 (e^(AT) is not affine in the plant coefficients)"
+            );
+            return Ok(self.refused(reason, None, 0));
+        }
+        if c.limit.is_some() {
+            let reason = "torque saturation: the robust certificate covers the unsaturated loop only \
+                          (the sector region is not affine in the plant coefficients)"
+                .to_owned();
+            return Ok(self.refused(reason, None, 0));
+        }
+        let nominal = self.nominal.certify()?;
+        if nominal.center.len() != self.arm.n_segments() {
+            let why = nominal.reason.unwrap_or_else(|| "no rest point".into());
+            let worst = self.arm.segments().first().map(|s| PlantPoint::from(s.params()));
+            return Ok(self.refused(format!("nominal plant: {why}"), worst, 0));
+        }
+        let setup = self.setup(&c.law, &nominal.center);
+        Ok(self.branch_and_bound(&setup))
+    }
+
+    fn setup(&self, law: &crate::control::LinearLaw<'_>, center: &[[f64; 2]]) -> Setup {
+        let (bound, eta0) = self.nominal.effective_bound();
+        let center: Vec<f64> = center.iter().flatten().copied().collect();
+        let n2 = center.len();
+        let zeros = vec![0.0; n2];
+        let tau_c: Vec<f64> = (0..n2)
+            .map(|k| pd_torque(law.k1, law.k2, center[k], law.target[k], 0.0) + law.feedforward.map_or(0.0, |f| f[k]))
+            .collect();
+        let h_c = self.h.eval(self.arm, &center, &zeros);
+        let h_d = self.h.eval(self.arm, law.target, &zeros);
+        let shift = norm((0..n2).map(|k| center[k] - law.target[k]));
+        let model_shift = norm((0..n2).map(|k| h_c[k] - h_d[k]));
+        let boxes: Vec<SegmentBox> = self.arm.segments().iter().map(|s| self.plants.segment_box(s.params())).collect();
+        let distinct: Vec<usize> = (0..boxes.len()).filter(|&i| !boxes[..i].contains(&boxes[i])).collect();
+        let group = boxes.iter().map(|b| distinct.iter().position(|&j| boxes[j] == *b).unwrap_or(0)).collect();
+        let uncertain = (0..5).filter(|&k| self.plants.intervals()[k].is_some_and(|[lo, hi]| hi > lo)).collect();
+        Setup {
+            k1: law.k1,
+            k2: law.k2,
+            bound,
+            weights: Weights::new(&bound),
+            center,
+            tau_c,
+            h_c,
+            fixed_offset: eta0 + bound.eta1() * shift + model_shift,
+            boxes,
+            distinct,
+            group,
+            uncertain,
+        }
+    }
+
+    fn branch_and_bound(&self, s: &Setup) -> RobustCertificate {
+        let root: SegmentBox = std::array::from_fn(|k| self.plants.intervals()[k].unwrap_or([0.0; 2]));
+        // Per-plant checks: the corners and the centre of the box.
+        let mut probe = Probe { worst: None, upper: f64::INFINITY };
+        let mut points = vec![midpoint(&root)];
+        for mask in 0..(1usize << s.uncertain.len()) {
+            let mut x = midpoint(&root);
+            for (j, &k) in s.uncertain.iter().enumerate() {
+                x[k] = root[k][(mask >> j) & 1];
+            }
+            points.push(x);
+        }
+        for x in &points {
+            if let Err(r) = probe.check(s, x) {
+                return self.refused(r, probe.worst.map(|w| w.1), 0);
+            }
+        }
+        let m = probe.worst.as_ref().map_or(s.weights.fixed(), |w| w.2);
+        let mut done: Vec<(SegmentBox, CellCert)> = Vec::new();
+        let mut todo = vec![root];
+        let mut examined = 0;
+        loop {
+            while let Some(cell) = todo.pop() {
+                examined += 1;
+                let mid = midpoint(&cell);
+                let start = match probe.check(s, &mid) {
+                    Err(r) => return self.refused(r, probe.worst.map(|w| w.1), examined),
+                    Ok(p) => p,
+                };
+                match certify_cell(s, &cell, m, &start.0, start.1, self.tolerance) {
+                    Some(c) => done.push((cell, c)),
+                    None => {
+                        if examined + todo.len() + 2 > self.max_cells {
+                            let reason = format!("undecided after {examined} cells");
+                            return self.refused(reason, probe.worst.map(|w| w.1), examined);
+                        }
+                        todo.extend(split(s, &cell));
+                    }
+                }
+            }
+            let Some(i) = (0..done.len()).min_by(|&a, &b| done[a].1.sigma.total_cmp(&done[b].1.sigma)) else { break };
+            let lower = 2.0 * done[i].1.sigma;
+            if lower >= (1.0 - self.tolerance) * probe.upper || examined + 2 > self.max_cells || s.uncertain.is_empty()
+            {
+                break;
+            }
+            let (cell, _) = done.swap_remove(i);
+            todo.extend(split(s, &cell));
+        }
+        let sigma = done.iter().map(|c| c.1.sigma).fold(f64::INFINITY, f64::min);
+        let beta = done.iter().map(|c| c.1.beta).fold(0.0, f64::max);
+        let whole = offset_over(s, &root);
+        let (gain, v_inf) = floor(beta, whole, sigma);
+        let cells = done
+            .iter()
+            .map(|(cell, c)| {
+                let (gain, v_inf) = floor(c.beta, c.offset, c.sigma);
+                RobustCell {
+                    cell: s.uncertain.iter().map(|&k| (PARAMETER_NAMES[k].to_owned(), cell[k])).collect(),
+                    center: s.center.chunks_exact(2).map(|r| [r[0], r[1]]).collect(),
+                    p: s.group.iter().map(|&g| [c.p[g], c.p[g]]).collect(),
+                    rate: 2.0 * c.sigma,
+                    gain,
+                    v_inf,
+                    region: None,
+                }
+            })
+            .collect();
+        RobustCertificate {
+            certified: true,
+            reason: None,
+            rate: 2.0 * sigma,
+            gain,
+            v_inf,
+            cells,
+            worst_plant: probe.worst.map(|w| w.1),
+            cells_examined: examined,
+            assumes: self.assumes(),
+        }
+    }
+}
+
+/// The assumption on the plant the robust certificate adds.
+pub const PLANT_IN_BOX: &str = "every segment's parameters constant and inside the parameter box";
+
+/// `gain` and `v_inf` from `β`, the offset and σ (the loop certificate's input-to-state step).
+fn floor(beta: f64, offset: f64, sigma: f64) -> (f64, f64) {
+    if offset == 0.0 {
+        return (1.0, 0.0);
+    }
+    let r = beta.sqrt() * offset / sigma;
+    (2.0, 2.0 * r * r)
+}
+
+fn norm(v: impl Iterator<Item = f64>) -> f64 {
+    v.map(|x| x * x).sum::<f64>().sqrt()
+}
+
+fn midpoint(cell: &SegmentBox) -> [f64; 5] {
+    cell.map(|[lo, hi]| 0.5 * (lo + hi))
+}
+
+/// Segment `i`'s parameters at the uncertain values of `x`.
+fn segment_at(s: &Setup, i: usize, x: &[f64; 5]) -> SegmentParams {
+    let nominal = s.boxes[i].map(|iv| iv[0]);
+    let mut v = nominal;
+    for &k in &s.uncertain {
+        v[k] = x[k];
+    }
+    params_from_array(v)
+}
+
+/// Segment `i`'s box restricted to the uncertain intervals of `cell`.
+fn segment_cell(s: &Setup, i: usize, cell: &SegmentBox) -> SegmentBox {
+    let mut b = s.boxes[i];
+    for &k in &s.uncertain {
+        b[k] = cell[k];
+    }
+    b
+}
+
+/// The per-plant checks made so far: the lowest rate (an upper bound on the robust rate)
+/// and the plant that has it.
+struct Probe {
+    /// `(rate, plant, multiplier parameter)` of the worst plant.
+    worst: Option<(f64, PlantPoint, f64)>,
+    upper: f64,
+}
+
+impl Probe {
+    /// The tight certificate of the plant at `x` (every segment at `x` in its uncertain
+    /// parameters): its per-distinct-segment `P`, or the refusal naming the plant.
+    fn check(&mut self, s: &Setup, x: &[f64; 5]) -> std::result::Result<(Vec<Mat2>, f64), String> {
+        let params: Vec<SegmentParams> = (0..s.boxes.len()).map(|i| segment_at(s, i, x)).collect();
+        let segments: Result<Vec<Segment>> = params.iter().map(|p| Segment::new(*p)).collect();
+        let cert = segments
+            .and_then(Arm::new)
+            .and_then(|arm| Certifier::with_bound(&arm, s.k1, s.k2, s.bound))
+            .and_then(|c| c.tight());
+        let cert = match cert {
+            Ok(c) => c,
+            Err(e) => {
+                self.worst = Some((0.0, params[0].into(), s.weights.fixed()));
+                return Err(format!("a plant in the box is invalid: {e}"));
+            }
+        };
+        let limiting = cert.limiting_segment().unwrap_or(0);
+        if !cert.certified {
+            self.worst = Some((0.0, params[limiting].into(), s.weights.fixed()));
+            let why = cert.failure.map_or_else(|| "no certificate".to_owned(), |f| format!("{f:?}"));
+            return Err(format!("a plant in the box is not certifiable ({why}); see worst_plant"));
+        }
+        if cert.rate < self.upper {
+            self.upper = cert.rate;
+            self.worst = Some((cert.rate, params[limiting].into(), s.weights.parameter(cert.multiplier)));
+        }
+        Ok((s.distinct.iter().map(|&i| cert.lyapunov[i]).collect(), 0.5 * cert.rate))
+    }
+}
+
+/// The polytope vertices `(a0, a1, b2)` enclosing the coefficients of a segment whose
+/// parameters lie in `b` (see the [module docs](self#why-vertices-suffice)), grouped by `b2`.
+fn vertices(b: &SegmentBox, k1: f64, k2: f64) -> Vec<(f64, Vec<(f64, f64)>)> {
+    let [ip, damping, c, ei, l] = *b;
+    let ei_star = [ei[0] / l[1] - 0.5 * l[1] * c[1], ei[1] / l[0] - 0.5 * l[0] * c[0]];
+    let c_star = [l[0] * c[0] / ei[1], l[1] * c[1] / ei[0]];
+    let g = [2.0 / l[1], 2.0 / l[0]];
+    let mut groups: Vec<(f64, Vec<(f64, f64)>)> = Vec::new();
+    for &inv in &dedup([1.0 / ip[1], 1.0 / ip[0]]) {
+        for &gv in &dedup(g) {
+            let b2 = gv * inv;
+            let mut verts = Vec::new();
+            for &e in &dedup(ei_star) {
+                for &cs in &dedup(c_star) {
+                    for &bv in &dedup(damping) {
+                        let v = ((e + k1 * cs) * inv, (bv + k2 * cs) * inv);
+                        if !verts.contains(&v) {
+                            verts.push(v);
+                        }
+                    }
+                }
+            }
+            groups.push((b2, verts));
+        }
+    }
+    groups
+}
+
+fn dedup(v: [f64; 2]) -> Vec<f64> {
+    if v[0] == v[1] { vec![v[0]] } else { v.to_vec() }
+}
+
+/// The σ that `p` (at its own scale, unit multiplier) certifies at every vertex.
+fn sigma_at(p: &Mat2, groups: &[(f64, Vec<(f64, f64)>)], w: &Weights, q: (f64, f64)) -> f64 {
+    groups.iter().map(|(b2, v)| sigma_at_unit_multiplier(p, v, *b2, w.s, q)).fold(f64::INFINITY, f64::min)
+}
+
+/// The best multiple of the shape `p` for the vertices: `(σ, t·p)`.
+fn best_scale(p: &Mat2, groups: &[(f64, Vec<(f64, f64)>)], w: &Weights, q: (f64, f64)) -> (f64, Mat2) {
+    let (_, top) = sym2_eigenvalues(p);
+    if !(top > 0.0 && top.is_finite()) {
+        return (f64::NEG_INFINITY, *p);
+    }
+    let shape = p.map(|r| r.map(|v| v / top));
+    if w.s == 0.0 || q.0.max(q.1) == 0.0 {
+        return (sigma_at(&shape, groups, w, q), shape);
+    }
+    let b2 = groups.iter().map(|g| g.0).fold(0.0, f64::max);
+    let pbb = (shape[0][1] * b2).powi(2) + (shape[1][1] * b2).powi(2);
+    let t0 = w.s * (q.0.max(q.1) / pbb).sqrt();
+    if !(t0 > 0.0 && t0.is_finite()) {
+        return (f64::NEG_INFINITY, shape);
+    }
+    let at = |x: f64| shape.map(|r| r.map(|v| v * x.exp()));
+    let f = |x: f64| sigma_at(&at(x), groups, w, q);
+    let [(x1, f1), (x2, f2)] = golden_section(t0.ln() - 20.0, t0.ln() + 20.0, 48, |a, b| a > b, f);
+    if f1 > f2 { (f1, at(x1)) } else { (f2, at(x2)) }
+}
+
+/// A verified certificate of `cell` with multiplier parameter `m`, starting from the
+/// centre plant's matrices `start` and its tight σ `centre` (`None` when no `P` verifies a
+/// positive rate).
+fn certify_cell(s: &Setup, cell: &SegmentBox, m: f64, start: &[Mat2], centre: f64, tolerance: f64) -> Option<CellCert> {
+    let w = &s.weights;
+    let q = w.q(m);
+    let mut ps = Vec::with_capacity(s.distinct.len());
+    let mut sigma = f64::INFINITY;
+    let mut beta = 0.0f64;
+    for (g, &i) in s.distinct.iter().enumerate() {
+        let groups = vertices(&segment_cell(s, i, cell), s.k1, s.k2);
+        let (mut best, mut p) = best_scale(&start[g], &groups, w, q);
+        // The centre plant's own rate bounds what any P can do here; search the shape only
+        // when its matrix falls short of it.
+        if !(best >= (1.0 - 0.5 * tolerance) * centre) {
+            let mut cands = vec![start[g]];
+            for (_, v) in &groups {
+                for &(a0, a1) in v {
+                    cands.extend(lyapunov_candidate(a0, a1, 0.0));
+                }
+            }
+            let (_, shape) = optimise_shape(&cands, |p| best_scale(p, &groups, w, q).0);
+            let (found, scaled) = best_scale(&shape, &groups, w, q);
+            if found > best {
+                (best, p) = (found, scaled);
+            }
+        }
+        // The verification: the returned P at its own scale, every vertex.
+        let verified = sigma_at(&p, &groups, w, q);
+        if !(verified > 0.0 && best.is_finite()) {
+            return None;
+        }
+        sigma = sigma.min(verified);
+        let b2max = groups.iter().map(|g| g.0).fold(0.0, f64::max);
+        beta = beta.max(b2max * b2max * p[1][1]);
+        ps.push(p);
+    }
+    Some(CellCert { p: ps, sigma, beta, offset: offset_over(s, cell) })
+}
+
+/// `offset_C` over every plant whose segments lie in `cell` (see the
+/// [module docs](self#equilibria-and-offsets)).
+fn offset_over(s: &Setup, cell: &SegmentBox) -> f64 {
+    let mut sum = 0.0;
+    for i in 0..s.boxes.len() {
+        let [_, _, c, ei, l] = segment_cell(s, i, cell);
+        let g1 = [l[0] * l[0] * c[0] / (2.0 * ei[1]), l[1] * l[1] * c[1] / (2.0 * ei[0])];
+        let g2 = [ei[0] / 2.0 - l[1] * l[1] * c[1] / 4.0, ei[1] / 2.0 - l[0] * l[0] * c[0] / 4.0];
+        for k in 2 * i..2 * i + 2 {
+            let mut worst = 0.0f64;
+            for a in g1 {
+                for b in g2 {
+                    worst = worst.max((a * s.tau_c[k] + s.h_c[k] - b * s.center[k]).abs());
+                }
+            }
+            sum += worst * worst;
+        }
+    }
+    s.fixed_offset + sum.sqrt()
+}
+
+/// `cell` halved along its relatively widest uncertain interval.
+fn split(s: &Setup, cell: &SegmentBox) -> [SegmentBox; 2] {
+    let rel = |k: usize| {
+        let [lo, hi] = cell[k];
+        (hi - lo) / (0.5 * (lo.abs() + hi.abs())).max(f64::MIN_POSITIVE)
+    };
+    let k = s.uncertain.iter().copied().max_by(|&a, &b| rel(a).total_cmp(&rel(b))).unwrap_or(0);
+    let mid = 0.5 * (cell[k][0] + cell[k][1]);
+    let (mut a, mut b) = (*cell, *cell);
+    a[k][1] = mid;
+    b[k][0] = mid;
+    [a, b]
+}

@@ -1,0 +1,382 @@
+//! The robust certificate over a parameter box, against independent references: the point
+//! certificate, a dense grid of per-plant tight rates, simulations of plants drawn in the
+//! box (corners included) under the hardest admissible h for the cell's `P` and random
+//! admissible h, and closed-form rest points.
+//!
+//! The soundness property runs `FLEXARM_PROPTEST_CASES` cases (default 256).
+
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use flexarm::model::{PARAMETER_NAMES, ParameterBox, params_array, params_from_array};
+use flexarm::prelude::*;
+use flexarm::stability::{
+    LoopCertificate, LoopCertifier, LoopUncertainty, RobustCertificate, RobustCertifier, robust::ROBUST_TOLERANCE,
+};
+use proptest::prelude::*;
+use proptest::test_runner::{Config, RngAlgorithm, TestCaseError, TestRng, TestRunner};
+
+use crate::stability_loop::{admissible, cases, runner, v_of, worst_ratio};
+
+/// Relative allowance on the bound for integration error (as the loop certificate's tests).
+const TOL: f64 = 1e-6;
+
+fn fig5_target(n: usize) -> Vec<Vector2<f64>> {
+    vec![Vector2::new(-PI / 14.0, -PI / 24.0); n]
+}
+
+fn interval(nominal: f64, lo: f64, hi: f64) -> Option<[f64; 2]> {
+    Some([nominal * (1.0 - lo), nominal * (1.0 + hi)])
+}
+
+/// The README box: ±20 % on EI and c, I_p in [0.04, 0.07].
+fn readme_box() -> ParameterBox {
+    ParameterBox::new(Some([0.04, 0.07]), None, Some([0.64, 0.96]), Some([1.6, 2.4]), None).unwrap()
+}
+
+fn robust(arm: &Arm, h: &dyn HModel, law: &dyn Controller, u: LoopUncertainty, b: ParameterBox) -> RobustCertificate {
+    RobustCertifier::new(arm, h, law, u, b).unwrap().certify().unwrap()
+}
+
+/// The per-plant tight rate of the plant with every segment at `x` (all five parameters).
+fn plant_rate(n: usize, x: [f64; 5], k1: f64, k2: f64, bound: UncertaintyBound) -> f64 {
+    let arm = Arm::uniform(n, Segment::new(params_from_array(x)).unwrap()).unwrap();
+    let c = Certifier::with_bound(&arm, k1, k2, bound).unwrap().tight().unwrap();
+    if c.certified { c.rate } else { 0.0 }
+}
+
+/// The minimum of [`plant_rate`] over a grid of `steps` points per uncertain parameter.
+fn grid_min(nominal: SegmentParams, b: &ParameterBox, steps: usize, k1: f64, k2: f64, bound: UncertaintyBound) -> f64 {
+    let iv = b.intervals();
+    let dims: Vec<usize> = (0..5).filter(|&k| iv[k].is_some()).collect();
+    let mut worst = f64::INFINITY;
+    let total = steps.pow(dims.len() as u32);
+    for idx in 0..total {
+        let mut x = params_array(nominal);
+        let mut r = idx;
+        for &k in &dims {
+            let [lo, hi] = iv[k].unwrap();
+            x[k] = lo + (hi - lo) * (r % steps) as f64 / (steps - 1) as f64;
+            r /= steps;
+        }
+        worst = worst.min(plant_rate(1, x, k1, k2, bound));
+    }
+    worst
+}
+
+#[test]
+fn a_box_of_width_1e9_gives_the_point_certificate_to_1e6() {
+    let arm = Arm::paper(2).unwrap();
+    let target = fig5_target(2);
+    for (h, linear) in [(SineViscous::new(-0.3, -0.1).unwrap(), true), (SineViscous::new(0.4, 0.05).unwrap(), false)] {
+        let law: Box<dyn Controller> = if linear {
+            Box::new(PdFeedforward::linear(&arm, 20.0, 8.0, &target).unwrap())
+        } else {
+            Box::new(PdFeedforward::new(&arm, 20.0, 8.0, &target, &h).unwrap())
+        };
+        let point = LoopCertifier::new(&arm, &h, &*law, LoopUncertainty::model()).unwrap().certify().unwrap();
+        let w = 1e-9;
+        let b = ParameterBox::new(
+            Some([0.05, 0.05 + w]),
+            Some([0.5 - w, 0.5]),
+            Some([0.8, 0.8 + w]),
+            Some([2.0 - w, 2.0 + w]),
+            Some([0.5, 0.5 + w]),
+        )
+        .unwrap();
+        let r = robust(&arm, &h, &*law, LoopUncertainty::model(), b);
+        assert!(point.certified && r.certified, "{:?}", r.reason);
+        assert!((r.rate - point.rate).abs() <= 1e-6 * point.rate, "robust {} point {}", r.rate, point.rate);
+        assert!(
+            (r.cells[0].v_inf - point.v_inf).abs() <= 1e-4 * point.v_inf.max(1e-12),
+            "{} {}",
+            r.cells[0].v_inf,
+            point.v_inf
+        );
+    }
+}
+
+#[test]
+fn the_robust_rate_is_within_5_percent_of_the_grid_minimum_of_the_per_plant_tight_rate() {
+    let h = SineViscous::new(-0.3, -0.1).unwrap();
+    let default = SegmentParams::default();
+    // EI* = EI/l − lc/2 = EI − 0.4 for l = 1, c = 0.8: EI in [0.38, 0.5] spans EI* ≈ 0.
+    let soft = SegmentParams { length: 1.0, stiffness: 0.44, ..default };
+    let cases = [
+        (default, ParameterBox::new(Some([0.04, 0.08]), None, interval(0.8, 0.2, 0.2), interval(2.0, 0.2, 0.2), None)),
+        (soft, ParameterBox::new(None, None, None, Some([0.38, 0.5]), None)),
+        (default, ParameterBox::new(None, Some([0.3, 0.7]), None, None, Some([0.45, 0.55]))),
+        (
+            default,
+            ParameterBox::new(
+                interval(0.05, 0.1, 0.1),
+                interval(0.5, 0.1, 0.1),
+                interval(0.8, 0.1, 0.1),
+                interval(2.0, 0.1, 0.1),
+                interval(0.5, 0.1, 0.1),
+            ),
+        ),
+    ];
+    for (k, (nominal, b)) in cases.into_iter().enumerate() {
+        let b = b.unwrap();
+        let arm = Arm::uniform(1, Segment::new(nominal).unwrap()).unwrap();
+        let target = fig5_target(1);
+        let law = PdFeedforward::new(&arm, 20.0, 8.0, &target, &h).unwrap();
+        let t = std::time::Instant::now();
+        let r = robust(&arm, &h, &law, LoopUncertainty::model(), b);
+        let elapsed = t.elapsed();
+        let bound = h.bound(&arm);
+        let grid = grid_min(nominal, &b, if k == 3 { 5 } else { 9 }, 20.0, 8.0, bound);
+        eprintln!(
+            "box {k}: robust rate {:.6} over {} cells ({} examined, {elapsed:?}), grid minimum {grid:.6}, ratio {:.4}",
+            r.rate,
+            r.cells.len(),
+            r.cells_examined,
+            r.rate / grid
+        );
+        assert!(r.certified, "box {k}: {:?}", r.reason);
+        assert!(r.rate <= grid * (1.0 + 1e-9), "box {k}: the rate exceeds a plant's own");
+        assert!(r.rate >= 0.95 * grid, "box {k}: {} < 0.95 x {grid}", r.rate);
+    }
+}
+
+#[test]
+fn growing_the_box_never_raises_the_rate_beyond_the_tolerance() {
+    let h = SineViscous::new(-0.3, -0.1).unwrap();
+    let arm = Arm::paper(1).unwrap();
+    let target = fig5_target(1);
+    let law = PdFeedforward::new(&arm, 20.0, 8.0, &target, &h).unwrap();
+    let nominal = params_array(SegmentParams::default());
+    let widths = prop::collection::vec((0.0f64..0.3, 0.0f64..0.3, 1.0f64..2.0, any::<bool>()), 5);
+    // Each case certifies two boxes (a shape search per cell): an eighth of the cases.
+    let config =
+        Config { cases: (cases() / 8).max(8), failure_persistence: None, max_shrink_iters: 10, ..Config::default() };
+    let mut config = TestRunner::new_with_rng(config, TestRng::from_seed(RngAlgorithm::ChaCha, &[41; 32]));
+    let checked = AtomicUsize::new(0);
+    config
+        .run(&(widths, 0usize..5), |(w, grow)| {
+            let make = |scale: f64, extra: Option<usize>| {
+                let iv: Vec<Option<[f64; 2]>> = (0..5)
+                    .map(|k| {
+                        let (lo, hi, f, on) = w[k];
+                        let s = if extra == Some(k) || scale > 1.0 { f * scale } else { 1.0 };
+                        // Lower bounds stay > 0: widths up to 30 % times at most 2·1.3.
+                        (on || extra == Some(k))
+                            .then(|| [nominal[k] * (1.0 - (lo * s).min(0.9)), nominal[k] * (1.0 + hi * s)])
+                    })
+                    .collect();
+                ParameterBox::new(iv[0], iv[1], iv[2], iv[3], iv[4]).unwrap()
+            };
+            let small = make(1.0, None);
+            let large = make(1.3, Some(grow));
+            let (a, b) = (
+                robust(&arm, &h, &law, LoopUncertainty::model(), small),
+                robust(&arm, &h, &law, LoopUncertainty::model(), large),
+            );
+            if !a.certified {
+                prop_assert!(!b.certified || b.rate <= 1e-12, "the larger box certifies where the smaller does not");
+                return Ok(());
+            }
+            checked.fetch_add(1, Ordering::Relaxed);
+            let allowed = a.rate / (1.0 - ROBUST_TOLERANCE) * (1.0 + 1e-9);
+            prop_assert!(b.rate <= allowed, "grown box rate {} > {} (small box {})", b.rate, allowed, a.rate);
+            Ok(())
+        })
+        .unwrap();
+    assert!(checked.load(Ordering::Relaxed) > 0);
+}
+
+#[test]
+fn the_corner_equilibrium_the_nominal_feedforward_moves_is_covered_by_its_cell() {
+    // h = 0: at rest (EI* + c*k1) κ = c*(τ_d + k1 κ_d) with τ_d = EI*_n κ_d / c*_n, closed form.
+    let arm = Arm::paper(2).unwrap();
+    let target = fig5_target(2);
+    let law = PdFeedforward::new(&arm, 20.0, 8.0, &target, &NoH).unwrap();
+    let r = robust(&arm, &NoH, &law, LoopUncertainty::model(), readme_box());
+    assert!(r.certified, "{:?}", r.reason);
+    let corner = Segment::new(SegmentParams { stiffness: 1.6, elastic: 0.96, ..SegmentParams::default() }).unwrap();
+    let nominal = Segment::default();
+    let ratio = corner.input_gain() * (nominal.effective_stiffness() / nominal.input_gain() + 20.0)
+        / (corner.effective_stiffness() + corner.input_gain() * 20.0);
+    assert!((ratio - 1.31).abs() < 0.005, "{ratio}");
+    let rest: Vec<f64> = target.iter().flat_map(|t| [t.x * ratio, t.y * ratio]).collect();
+    let state: Vec<f64> = rest.iter().copied().chain(std::iter::repeat_n(0.0, 4)).collect();
+    for x in [[0.04, 0.5, 0.96, 1.6, 0.5], [0.07, 0.5, 0.96, 1.6, 0.5]] {
+        let cell = cell_of(&r, &x).expect("a cell holds the corner");
+        let v = v_of(&cell, &state);
+        assert!(v <= cell.v_inf, "V at the corner's rest point {v} > v_inf {}", cell.v_inf);
+    }
+}
+
+#[test]
+fn sampled_and_saturated_loops_and_uncertifiable_plants_are_refused_with_the_reason() {
+    let arm = Arm::paper(2).unwrap();
+    let target = fig5_target(2);
+    let h = SineViscous::new(-0.3, -0.1).unwrap();
+    let pd = PdFeedforward::new(&arm, 20.0, 8.0, &target, &h).unwrap();
+    let sampled = Sampled::new(pd.clone(), 0.002).unwrap();
+    let r = robust(&arm, &h, &sampled, LoopUncertainty::model(), readme_box());
+    assert!(!r.certified && r.reason.as_deref().unwrap().contains("sampled loop"), "{:?}", r.reason);
+    let saturated = Saturated::new(pd.clone(), 50.0).unwrap();
+    let r = robust(&arm, &h, &saturated, LoopUncertainty::model(), readme_box());
+    assert!(!r.certified && r.reason.as_deref().unwrap().contains("saturation"), "{:?}", r.reason);
+    // Gains too low for the softest corner with a large bound: the plant's own check fails.
+    let weak = PdFeedforward::new(&arm, 1.0, 0.5, &target, &h).unwrap();
+    let big = LoopUncertainty::new(Some(UncertaintyBound::both(3.0, 1.0).unwrap()), 0.0, 1.0).unwrap();
+    let point = LoopCertifier::new(&arm, &h, &weak, big).unwrap().certify().unwrap();
+    let r = robust(&arm, &h, &weak, big, readme_box());
+    assert!(!r.certified && r.rate == 0.0);
+    let worst = r.worst_plant.expect("the uncertifiable plant is reported");
+    let x = [worst.inertia, worst.damping, worst.elastic, worst.stiffness, worst.length];
+    assert_eq!(plant_rate(1, x, 1.0, 0.5, UncertaintyBound::both(3.0, 1.0).unwrap()), 0.0, "{worst:?} {point:?}");
+    // A budget of one cell on a wide box whose single cell does not verify (its corners and
+    // centre do): undecided, never a pass.
+    let h2 = SineViscous::new(-0.3, -0.1).unwrap();
+    let law = PdFeedforward::new(&arm, 20.0, 2.0, &target, &h2).unwrap();
+    let small = LoopUncertainty::new(None, 0.0, 0.2).unwrap();
+    let wide =
+        ParameterBox::new(Some([0.01, 0.2]), Some([0.05, 1.0]), Some([0.3, 1.2]), Some([1.0, 4.0]), None).unwrap();
+    let certifier = |cells| RobustCertifier::new(&arm, &h2, &law, small, wide).unwrap().max_cells(cells);
+    let one = certifier(1).certify().unwrap();
+    assert!(!one.certified && one.rate == 0.0 && one.cells.is_empty());
+    assert_eq!(one.reason.as_deref(), Some("undecided after 1 cells"));
+}
+
+#[test]
+fn parameter_boxes_are_validated_naming_the_parameter() {
+    let err = |r: flexarm::Result<ParameterBox>| match r {
+        Err(flexarm::Error::InvalidParameter { field, .. }) => field,
+        other => panic!("expected an error, got {other:?}"),
+    };
+    assert_eq!(err(ParameterBox::new(None, None, None, Some([2.4, 1.6]), None)), "stiffness");
+    assert_eq!(err(ParameterBox::new(Some([0.0, 0.07]), None, None, None, None)), "inertia");
+    assert_eq!(err(ParameterBox::new(None, None, None, None, Some([-0.1, 0.5]))), "length");
+    assert_eq!(err(ParameterBox::new(None, Some([-0.1, 0.5]), None, None, None)), "damping");
+    assert_eq!(err(ParameterBox::new(None, None, Some([f64::NAN, 0.5]), None, None)), "elastic");
+    assert!(ParameterBox::new(None, Some([0.0, 0.5]), Some([0.0, 0.9]), None, None).is_ok());
+    let b = ParameterBox::new(None, None, None, Some([2.1, 2.4]), None).unwrap();
+    match b.check_nominal(&Arm::paper(2).unwrap()) {
+        Err(flexarm::Error::InvalidParameter { field, value, .. }) => {
+            assert_eq!((field.as_str(), value), ("stiffness", 2.0))
+        }
+        other => panic!("{other:?}"),
+    }
+    assert_eq!(PARAMETER_NAMES, ["inertia", "damping", "elastic", "stiffness", "length"]);
+}
+
+/// The cell of `r` holding the plant `x` (every segment at `x`), as a loop certificate.
+fn cell_of(r: &RobustCertificate, x: &[f64; 5]) -> Option<LoopCertificate> {
+    let k = |name: &str| PARAMETER_NAMES.iter().position(|n| *n == name).unwrap();
+    let cell = r.cells.iter().find(|c| c.cell.iter().all(|(name, [lo, hi])| *lo <= x[k(name)] && x[k(name)] <= *hi))?;
+    Some(LoopCertificate {
+        certified: true,
+        reason: None,
+        center: cell.center.clone(),
+        p: cell.p.clone(),
+        rate: cell.rate,
+        gain: cell.gain,
+        v_inf: cell.v_inf,
+        region: None,
+        bound: UncertaintyBound::zero(),
+        eta0: 0.0,
+        offset: 0.0,
+        assumes: Vec::new(),
+        applies_to_configured_loop: true,
+        violated: Vec::new(),
+        margin: 0.0,
+    })
+}
+
+/// The box-wide certificate for a plant whose segments lie at `xs`: per segment the `P`
+/// of its cell, the robust rate, gain and floor.
+fn mixed(r: &RobustCertificate, xs: &[[f64; 5]]) -> LoopCertificate {
+    let mut c = cell_of(r, &xs[0]).expect("a cell holds segment 0");
+    for (i, x) in xs.iter().enumerate() {
+        c.p[i] = cell_of(r, x).expect("a cell holds every segment").p[i];
+    }
+    if xs.iter().any(|x| cell_of(r, x).unwrap().p != c.p || x != &xs[0]) {
+        (c.rate, c.gain, c.v_inf) = (r.rate, r.gain, r.v_inf);
+    }
+    c
+}
+
+#[test]
+fn simulated_plants_of_the_box_satisfy_the_bound_of_their_cell_at_every_sample() {
+    let checked = AtomicUsize::new(0);
+    let worst = std::sync::Mutex::new(0.0f64);
+    let pick = prop::collection::vec((0usize..3, 0.0f64..1.0), 5);
+    let strategy = (
+        (0.03f64..0.08, 0.2f64..0.8, 0.5f64..1.0, 1.5f64..3.0, 0.4f64..0.6),
+        1usize..=2,
+        prop::collection::vec(prop::option::of((0.0f64..0.25, 0.0f64..0.25)), 5),
+        (5.0f64..30.0, 2.0f64..10.0, any::<bool>()),
+        (-0.5f64..0.5, -0.2f64..0.2, 0.0f64..0.05),
+        prop::collection::vec(pick, 2),
+        (-0.5f64..0.5, -2.0f64..2.0),
+    );
+    runner(43)
+        .run(&strategy, |((ip, b, c, ei, l), n, widths, (k1, k2, model_ff), (a, mu, eta0), picks, (e0, de0))| {
+            let nominal = [ip, b, c, ei, l];
+            let iv: Vec<Option<[f64; 2]>> =
+                (0..5).map(|k| widths[k].map(|(lo, hi)| [nominal[k] * (1.0 - lo), nominal[k] * (1.0 + hi)])).collect();
+            let plants = ParameterBox::new(iv[0], iv[1], iv[2], iv[3], iv[4]).unwrap();
+            let arm = Arm::uniform(n, Segment::new(params_from_array(nominal)).unwrap()).unwrap();
+            let target = fig5_target(n);
+            let h = SineViscous::new(a, mu).unwrap();
+            let law: Box<dyn Controller> = if model_ff {
+                Box::new(PdFeedforward::new(&arm, k1, k2, &target, &h).unwrap())
+            } else {
+                Box::new(PdFeedforward::linear(&arm, k1, k2, &target).unwrap())
+            };
+            let u = LoopUncertainty::new(None, eta0, 1.0).unwrap();
+            let r = robust(&arm, &h, &*law, u, plants);
+            if !r.certified {
+                return Ok(());
+            }
+            checked.fetch_add(1, Ordering::Relaxed);
+            // Each segment's plant: per parameter the lower corner, the upper one or a
+            // uniform draw inside.
+            let xs: Vec<[f64; 5]> = (0..n)
+                .map(|i| {
+                    std::array::from_fn(|k| match iv[k] {
+                        None => nominal[k],
+                        Some([lo, hi]) => match picks[i][k].0 {
+                            0 => lo,
+                            1 => hi,
+                            _ => lo + (hi - lo) * picks[i][k].1,
+                        },
+                    })
+                })
+                .collect();
+            let truth = Arm::new(xs.iter().map(|x| Segment::new(params_from_array(*x)).unwrap()).collect()).unwrap();
+            let mut cert = mixed(&r, &xs);
+            let (bound, eta0) = u.effective(h.bound(&arm));
+            (cert.bound, cert.eta0) = (bound, eta0);
+            let start = ArmState::new(&vec![Vector2::new(e0, -e0); n], &vec![Vector2::new(de0, 0.5 * de0); n]).unwrap();
+            let mut hs = admissible(&cert, &arm, &h, &target);
+            if iv[4].is_none() {
+                hs.push(Box::new(h));
+            }
+            for hh in &hs {
+                let mut controller = if model_ff {
+                    Box::new(PdFeedforward::new(&arm, k1, k2, &target, &h).unwrap()) as Box<dyn Controller>
+                } else {
+                    Box::new(PdFeedforward::linear(&arm, k1, k2, &target).unwrap())
+                };
+                let ratio = worst_ratio(&truth, &**hh, &mut *controller, &cert, &start, 3.0);
+                let mut w = worst.lock().unwrap();
+                *w = w.max(ratio);
+                if ratio.is_nan() || ratio > 1.0 + TOL {
+                    return Err(TestCaseError::fail(format!("ratio {ratio} for plant {xs:?} in {plants:?}")));
+                }
+            }
+            Ok(())
+        })
+        .unwrap();
+    eprintln!(
+        "robust certificate: {} certified of {} cases; worst V/bound {}",
+        checked.load(Ordering::Relaxed),
+        cases(),
+        worst.lock().unwrap()
+    );
+    assert!(checked.load(Ordering::Relaxed) > cases() as usize / 4);
+}
