@@ -28,7 +28,9 @@
 //!   `certify/corrected` and `certify/printed` for comparison; `certify/loop`: the loop
 //!   certificate of the `fig5-bench` built-in as configured (linear feedforward, offset);
 //!   `certify/loop-sampled`: the loop certificate of the `platform` built-in as configured
-//!   (3 segments, 2 ms zero-order hold: the sampled-data certificate).
+//!   (3 segments, 2 ms zero-order hold: the sampled-data certificate); `certify/robust`: the
+//!   robust certificate of fig5 (h = 0) over the box ±20 % on EI and c, `I_p` in `[0.04, 0.07]`;
+//! - `design/default-box`: `flexarm design` of that scenario at rate 20 (default limits).
 //!
 //! Run everything with `cargo bench --bench integrators`; one group with
 //! `cargo bench --bench integrators -- fig5` (a regex filter). The self dev-dependency
@@ -269,12 +271,36 @@ fn certify(c: &mut Criterion) {
     let platform = flexarm::scenario::Scenario::built_in("platform").expect("built in").prepare().expect("valid");
     let sampled = platform.loop_certifier().expect("fits the arm");
     g.bench_function("loop-sampled", |b| b.iter(|| black_box(&sampled).certify().expect("no solver failure")));
+    let boxed = default_box();
+    let prepared = boxed.prepare().expect("valid");
+    let robust = prepared.robust_certifier().expect("fits the arm");
+    g.bench_function("robust", |b| b.iter(|| black_box(&robust).certify().expect("no solver failure")));
+    g.finish();
+}
+
+/// fig5 (the default arm, h = 0) with ±20 % on EI and c and `I_p` in `[0.04, 0.07]`.
+fn default_box() -> flexarm::scenario::Scenario {
+    let mut s = flexarm::scenario::Scenario::built_in("fig5").expect("built in");
+    s.uncertainty = Some(flexarm::scenario::UncertaintySpec {
+        inertia: Some([0.04, 0.07]),
+        elastic: Some([0.64, 0.96]),
+        stiffness: Some([1.6, 2.4]),
+        ..Default::default()
+    });
+    s
+}
+
+fn design(c: &mut Criterion) {
+    let boxed = default_box();
+    let mut g = c.benchmark_group("design");
+    g.sample_size(10);
+    g.bench_function("default-box", |b| b.iter(|| black_box(&boxed).design(20.0, 200.0, 100.0).expect("valid")));
     g.finish();
 }
 
 criterion_group! {
     name = benches;
     config = Criterion::default().warm_up_time(Duration::from_secs(1)).measurement_time(Duration::from_secs(3));
-    targets = fig5, floor_group, scaling, montecarlo, certify
+    targets = fig5, floor_group, scaling, montecarlo, certify, design
 }
 criterion_main!(benches);
