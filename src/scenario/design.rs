@@ -21,9 +21,18 @@ impl Scenario {
     /// [`ScenarioError`] for an invalid scenario, or naming `controller` when the
     /// certifier fails.
     pub fn robust_certificate(&self) -> Result<RobustCertificate, ScenarioError> {
+        self.robust_certificate_at_least(0.0)
+    }
+
+    /// [`Scenario::robust_certificate`], stopping at the first plant whose own rate is below
+    /// `required` ([`RobustCertifier::required_rate`](crate::stability::RobustCertifier::required_rate)).
+    ///
+    /// # Errors
+    /// As [`Scenario::robust_certificate`].
+    pub fn robust_certificate_at_least(&self, required: f64) -> Result<RobustCertificate, ScenarioError> {
         let prepared = self.prepare()?;
         let fail = |e: crate::Error| ScenarioError { key: "controller".into(), message: e.to_string() };
-        prepared.robust_certifier().and_then(|c| c.certify()).map_err(fail)
+        prepared.robust_certifier().and_then(|c| c.required_rate(required).certify()).map_err(fail)
     }
 
     /// Gains that certify a V-rate of at least `rate` over the parameter box, with
@@ -34,8 +43,9 @@ impl Scenario {
     /// [`ScenarioError`] naming the key for an invalid scenario or limit.
     pub fn design(&self, rate: f64, k1_max: f64, k2_max: f64) -> Result<Result<Design, Refusal>, ScenarioError> {
         self.prepare()?;
-        let certify = |k1: f64, k2: f64| {
-            self.with_gains(k1, k2).robust_certificate().map_err(|e| crate::Error::Unsupported(e.to_string()))
+        let certify = |k1: f64, k2: f64, required: f64| {
+            let designed = self.with_gains(k1, k2);
+            designed.robust_certificate_at_least(required).map_err(|e| crate::Error::Unsupported(e.to_string()))
         };
         design_gains(rate, k1_max, k2_max, certify).map_err(|e| match e {
             crate::Error::InvalidParameter { field, value, reason } => {

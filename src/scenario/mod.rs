@@ -35,6 +35,9 @@
 //! eta2 = 0.3
 //! eta0 = 0.0              # bound on |h(kappa_d, 0) - h_model(kappa_d, 0)|
 //! scale = 1.0             # multiplies the effective eta0, eta1, eta2
+//! inertia = [0.04, 0.07]  # optional intervals [lo, hi] on the plant parameters of every
+//! elastic = [0.64, 0.96]  # segment (also damping, stiffness, length): certify adds the
+//! stiffness = [1.6, 2.4]  # robust certificate over the box; [plant] keeps the nominals
 //! [integrator]
 //! method = "dopri5"       # every shipped integrator, by name
 //! rtol = 1e-8             # adaptive methods

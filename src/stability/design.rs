@@ -52,8 +52,10 @@ pub struct Refusal {
     pub best_gains: (f64, f64),
 }
 
-/// The design (see the [module docs](self)). `certify(k1, k2)` is the robust certificate of
-/// the loop as configured with gains `(k1, k2)`.
+/// The design (see the [module docs](self)). `certify(k1, k2, required)` is the robust
+/// certificate of the loop as configured with gains `(k1, k2)`, which may stop early
+/// (uncertified) once a plant below `required` is found
+/// ([`RobustCertifier::required_rate`](super::RobustCertifier::required_rate)).
 ///
 /// # Errors
 /// [`Error::InvalidParameter`] naming `rate`, `k1_max` or `k2_max` when not finite and > 0;
@@ -63,13 +65,15 @@ pub fn design_gains(
     rate: f64,
     k1_max: f64,
     k2_max: f64,
-    certify: impl Fn(f64, f64) -> Result<RobustCertificate>,
+    certify: impl Fn(f64, f64, f64) -> Result<RobustCertificate>,
 ) -> Result<std::result::Result<Design, Refusal>> {
     crate::error::require_positive("rate", rate)?;
     crate::error::require_positive("k1_max", k1_max)?;
     crate::error::require_positive("k2_max", k2_max)?;
-    let rate_at = |k1: f64, k2: f64| -> Result<f64> {
-        let c = certify(k1, k2)?;
+    // While bisecting only "does it reach `rate`" matters: the certifier may stop at the
+    // first plant below it. The k2 maximisation asks for the full search (required 0).
+    let rate_at = |k1: f64, k2: f64, enough: bool| -> Result<f64> {
+        let c = certify(k1, k2, if enough { rate } else { 0.0 })?;
         Ok(if c.certified { c.rate } else { 0.0 })
     };
     // The best k2 at k1, or (when `enough`) the first k2 found that reaches `rate`.
@@ -78,7 +82,7 @@ pub fn design_gains(
         let mut best = (0.0, f64::NEG_INFINITY);
         for j in 0..K2_GRID {
             let k2 = if j + 1 == K2_GRID { k2_max } else { j as f64 * step };
-            let r = rate_at(k1, k2)?;
+            let r = rate_at(k1, k2, enough)?;
             if r > best.1 {
                 best = (k2, r);
             }
@@ -89,7 +93,7 @@ pub fn design_gains(
         if best.1 > 0.0 {
             let (a, b) = ((best.0 - step).max(0.0), (best.0 + step).min(k2_max));
             let failure = std::cell::Cell::new(None);
-            let f = |k2: f64| match rate_at(k1, k2) {
+            let f = |k2: f64| match rate_at(k1, k2, false) {
                 Ok(r) => r,
                 Err(e) => {
                     failure.set(Some(e));
@@ -135,7 +139,7 @@ pub fn design_gains(
         hi
     };
     let at_hi = best_k2(k1, false)?;
-    let certificate = certify(k1, at_hi.0)?;
+    let certificate = certify(k1, at_hi.0, 0.0)?;
     if !(certificate.certified && certificate.rate >= rate) {
         return Err(Error::Unsupported("the designed gains did not re-certify".into()));
     }

@@ -710,7 +710,7 @@ impl<'a> LoopCertifier<'a> {
 
     /// The rest point near the target (from the offset equilibrium of the literal law when
     /// there is no feedforward).
-    fn center(&self, law: &LinearLaw<'_>) -> Result<Vec<f64>> {
+    pub(crate) fn center(&self, law: &LinearLaw<'_>) -> Result<Vec<f64>> {
         let guess: Vec<nalgebra::Vector2<f64>> = self
             .arm
             .segments()

@@ -20,6 +20,10 @@
 //! every such plant satisfies `V ≤ v_inf` (a trajectory resting there obeys the bound as
 //! `t → ∞`), so `center` and `v_inf` cover the equilibria that the nominal `τ_d` moves.
 //!
+//! Admissibility is measured against the h-model on the **nominal** arm. An h-model that
+//! depends on the lengths (`SineViscous`, `Gravity`) evaluated on another plant's lengths is
+//! covered only when its difference from the nominal one fits the stated `(η0, η1, η2)`.
+//!
 //! # Why vertices suffice
 //!
 //! Per component, with `e = κ − center`, the plant of segment `i` gives
@@ -195,6 +199,7 @@ pub struct RobustCertifier<'a> {
     plants: ParameterBox,
     max_cells: usize,
     tolerance: f64,
+    required: f64,
 }
 
 /// What every cell shares: the law, the bound, the center and the per-segment boxes.
@@ -243,12 +248,30 @@ impl<'a> RobustCertifier<'a> {
     ) -> Result<Self> {
         let nominal = LoopCertifier::new(arm, h, controller, uncertainty)?;
         plants.check_nominal(arm)?;
-        Ok(RobustCertifier { nominal, arm, h, controller, plants, max_cells: MAX_CELLS, tolerance: ROBUST_TOLERANCE })
+        Ok(RobustCertifier {
+            nominal,
+            arm,
+            h,
+            controller,
+            plants,
+            max_cells: MAX_CELLS,
+            tolerance: ROBUST_TOLERANCE,
+            required: 0.0,
+        })
     }
 
     /// The cell budget (default [`MAX_CELLS`]).
     pub fn max_cells(mut self, cells: usize) -> Self {
         self.max_cells = cells.max(1);
+        self
+    }
+
+    /// Ask only whether the box certifies `rate` (as gain design asks): stop as soon as a
+    /// plant of the box is found whose own rate is below it (`certified = false`, that plant
+    /// as `worst_plant`), and refine no further once every cell certifies it. Default 0:
+    /// the full search.
+    pub fn required_rate(mut self, rate: f64) -> Self {
+        self.required = rate.max(0.0);
         self
     }
 
@@ -276,6 +299,10 @@ impl<'a> RobustCertifier<'a> {
             cells_examined: examined,
             assumes: self.assumes(),
         }
+    }
+
+    fn below_required(&self, upper: f64) -> String {
+        format!("a plant in the box has rate {upper:.6} < the required {}; see worst_plant", self.required)
     }
 
     fn assumes(&self) -> Vec<String> {
@@ -317,19 +344,20 @@ impl<'a> RobustCertifier<'a> {
                 .to_owned();
             return Ok(self.refused(reason, None, 0));
         }
-        let nominal = self.nominal.certify()?;
-        if nominal.center.len() != self.arm.n_segments() {
-            let why = nominal.reason.unwrap_or_else(|| "no rest point".into());
-            let worst = self.arm.segments().first().map(|s| PlantPoint::from(s.params()));
-            return Ok(self.refused(format!("nominal plant: {why}"), worst, 0));
-        }
-        let setup = self.setup(&c.law, &nominal.center);
+        let center = match self.nominal.center(&c.law) {
+            Ok(center) => center,
+            Err(e) => {
+                let reason = format!("no rest point of the nominal loop found near kappa_d ({e})");
+                let worst = self.arm.segments().first().map(|s| PlantPoint::from(s.params()));
+                return Ok(self.refused(reason, worst, 0));
+            }
+        };
+        let setup = self.setup(&c.law, center);
         Ok(self.branch_and_bound(&setup))
     }
 
-    fn setup(&self, law: &crate::control::LinearLaw<'_>, center: &[[f64; 2]]) -> Setup {
+    fn setup(&self, law: &crate::control::LinearLaw<'_>, center: Vec<f64>) -> Setup {
         let (bound, eta0) = self.nominal.effective_bound();
-        let center: Vec<f64> = center.iter().flatten().copied().collect();
         let n2 = center.len();
         let zeros = vec![0.0; n2];
         let tau_c: Vec<f64> = (0..n2)
@@ -375,6 +403,9 @@ impl<'a> RobustCertifier<'a> {
             if let Err(r) = probe.check(s, x) {
                 return self.refused(r, probe.worst.map(|w| w.1), 0);
             }
+            if probe.upper < self.required {
+                return self.refused(self.below_required(probe.upper), probe.worst.map(|w| w.1), 0);
+            }
         }
         let m = probe.worst.as_ref().map_or(s.weights.fixed(), |w| w.2);
         let mut done: Vec<(SegmentBox, CellCert)> = Vec::new();
@@ -388,6 +419,9 @@ impl<'a> RobustCertifier<'a> {
                     Err(r) => return self.refused(r, probe.worst.map(|w| w.1), examined),
                     Ok(p) => p,
                 };
+                if probe.upper < self.required {
+                    return self.refused(self.below_required(probe.upper), probe.worst.map(|w| w.1), examined);
+                }
                 match certify_cell(s, &cell, m, &start.0, start.1, self.tolerance) {
                     Some(c) => done.push((cell, c)),
                     None => {
@@ -401,8 +435,9 @@ impl<'a> RobustCertifier<'a> {
             }
             let Some(i) = (0..done.len()).min_by(|&a, &b| done[a].1.sigma.total_cmp(&done[b].1.sigma)) else { break };
             let lower = 2.0 * done[i].1.sigma;
-            if lower >= (1.0 - self.tolerance) * probe.upper || examined + 2 > self.max_cells || s.uncertain.is_empty()
-            {
+            let answered = self.required > 0.0 && lower >= self.required;
+            let tight_enough = lower >= (1.0 - self.tolerance) * probe.upper;
+            if answered || tight_enough || examined + 2 > self.max_cells || s.uncertain.is_empty() {
                 break;
             }
             let (cell, _) = done.swap_remove(i);
