@@ -24,7 +24,13 @@ fn main() -> Result<(), Box<dyn Error>> {
     let rate = 20.0;
     let design = scenario.design(rate, 200.0, 100.0)?.map_err(|r| format!("refused: best rate {}", r.best_rate))?;
     let cert = &design.certificate;
-    println!("designed k1 = {:.4}, k2 = {:.4}: certified V-rate {:.4} over {} cells", design.k1, design.k2, design.rate, cert.cells.len());
+    println!(
+        "designed k1 = {:.4}, k2 = {:.4}: certified V-rate {:.4} over {} cells",
+        design.k1,
+        design.k2,
+        design.rate,
+        cert.cells.len()
+    );
     println!("worst plant found: {:?}", cert.worst_plant);
     let designed = scenario.with_gains(design.k1, design.k2);
     let nominal = designed.prepare()?;
@@ -39,14 +45,17 @@ fn main() -> Result<(), Box<dyn Error>> {
         let plant = Arm::uniform(2, Segment::new(params_from_array(x))?)?;
         // The controller of the nominal arm: its feedforward does not know the corner.
         let mut law = PdFeedforward::new(&nominal.arm, design.k1, design.k2, &target, &NoH)?;
-        let run = Simulation::new(&plant, &NoH, &mut law).time_span(0.0, 2.0).output_interval(0.001).run()?.completed()?;
+        let run =
+            Simulation::new(&plant, &NoH, &mut law).time_span(0.0, 2.0).output_interval(0.001).run()?.completed()?;
         let cell = cert
             .cells
             .iter()
-            .find(|c| c.cell.iter().all(|(name, [lo, hi])| {
-                let k = PARAMETER_NAMES.iter().position(|n| n == name).unwrap_or(0);
-                *lo <= x[k] && x[k] <= *hi
-            }))
+            .find(|c| {
+                c.cell.iter().all(|(name, [lo, hi])| {
+                    let k = PARAMETER_NAMES.iter().position(|n| n == name).unwrap_or(0);
+                    *lo <= x[k] && x[k] <= *hi
+                })
+            })
             .ok_or("a cell holds every corner")?;
         let v = |y: &[f64]| -> f64 {
             let n2 = y.len() / 2;
@@ -74,11 +83,18 @@ fn main() -> Result<(), Box<dyn Error>> {
         worst_ratio = worst_ratio.max(ratio);
         let rest = end[0] / target[0].x;
         let name = format!("I_p = {}, c = {}, EI = {}", x[0], x[2], x[3]);
-        println!("corner {name}: rests at {rest:.3} kappa_d, within 2 % of rest after {settle:.3} s, max V/bound {ratio:.3}");
+        println!(
+            "corner {name}: rests at {rest:.3} kappa_d, within 2 % of rest after {settle:.3} s, max V/bound {ratio:.3}"
+        );
         if settle > slowest.0 {
             slowest = (settle, name);
         }
     }
-    println!("slowest corner: {} ({:.3} s); every corner within its cell's bound: {}", slowest.1, slowest.0, worst_ratio <= 1.0 + 1e-6);
+    println!(
+        "slowest corner: {} ({:.3} s); every corner within its cell's bound: {}",
+        slowest.1,
+        slowest.0,
+        worst_ratio <= 1.0 + 1e-6
+    );
     Ok(())
 }

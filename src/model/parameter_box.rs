@@ -19,8 +19,11 @@ pub const PARAMETER_NAMES: [&str; 5] = ["inertia", "damping", "elastic", "stiffn
 /// (`I_p`, `EI`, `l`) or only non-negative (`b`, `c`), as [`Segment::new`](crate::model::Segment::new) requires.
 const MUST_BE_POSITIVE: [bool; 5] = [true, false, false, true, true];
 
-/// Intervals on the segment parameters (see the [module docs](self)). Built validated by
-/// [`ParameterBox::new`]; `None` for a parameter known exactly (each segment's nominal).
+/// Intervals `[lo, hi]` on the segment parameters `I_p, b, c, EI, l`. An interval applies to
+/// every segment, and each segment's value lies anywhere in it, independently of the other
+/// segments' (constant but unknown); `None` keeps a parameter at each segment's nominal
+/// value. The nominal arm must lie in the box ([`ParameterBox::check_nominal`]). Built
+/// validated by [`ParameterBox::new`].
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct ParameterBox {
     intervals: [Option<[f64; 2]>; 5],

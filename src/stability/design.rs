@@ -7,8 +7,8 @@
 //! `f(k1) = max_{0 ≤ k2 ≤ k2_max} rate(k1, k2)`, with `rate` the certified robust rate (0
 //! when not certified). The smallest `k1` gives the smallest peak torque `k1·|e(0)|` for a
 //! step command. `k2` is maximised on a grid of [`K2_GRID`] points, refined by golden
-//! section around the best (while bisecting, the grid stops at the first `k2` that reaches
-//! `R`). `f` is taken to be nondecreasing in `k1` (more stiffness never lowers the
+//! section around the best (while bisecting, a quick pass first asks each grid point only
+//! whether it reaches `R`). `f` is taken to be nondecreasing in `k1` (more stiffness never lowers the
 //! certified rate when `k2` is free); `k1 = 0` when the open loop already reaches `R`
 //! (`EI* > 0`); otherwise the bisection on `k1` keeps a `k1_lo` with `f < R` and a `k1_hi`
 //! with `f ≥ R` and stops when `k1_hi < 1.02·k1_lo`, so the returned `k1_hi` lies in
@@ -79,15 +79,22 @@ pub fn design_gains(
     // The best k2 at k1, or (when `enough`) the first k2 found that reaches `rate`.
     let best_k2 = |k1: f64, enough: bool| -> Result<(f64, f64)> {
         let step = k2_max / (K2_GRID - 1) as f64;
+        let grid = |j: usize| if j + 1 == K2_GRID { k2_max } else { j as f64 * step };
+        if enough {
+            // The quick pass: the yes-or-no question at every grid point.
+            for j in 0..K2_GRID {
+                let r = rate_at(k1, grid(j), true)?;
+                if r >= rate {
+                    return Ok((grid(j), r));
+                }
+            }
+        }
+        // The full pass: certified rates on the grid, golden section around the best.
         let mut best = (0.0, f64::NEG_INFINITY);
         for j in 0..K2_GRID {
-            let k2 = if j + 1 == K2_GRID { k2_max } else { j as f64 * step };
-            let r = rate_at(k1, k2, enough)?;
+            let r = rate_at(k1, grid(j), false)?;
             if r > best.1 {
-                best = (k2, r);
-            }
-            if enough && best.1 >= rate {
-                return Ok(best);
+                best = (grid(j), r);
             }
         }
         if best.1 > 0.0 {
