@@ -46,6 +46,10 @@
 //! (at most 32). Each vertex is checked with the tight check's verification at `P`'s own
 //! scale (a rounding allowance included), and the cell's σ is the worst vertex's.
 //!
+//! A per-component class (`ComponentSum`, `ComponentBoth`) is verified through the stacked
+//! class with the same constants, which contains it: sound, and at most as tight as the
+//! loop certificate's exact per-component check of a single plant.
+//!
 //! The class constraints are sums over components with one multiplier, so every cell uses
 //! the same multiplier (the one of the tight certificate of the worst plant found): then the
 //! matrices of different cells can be mixed between segments.
@@ -207,6 +211,9 @@ struct Setup {
     k1: f64,
     k2: f64,
     bound: crate::model::UncertaintyBound,
+    /// The class the cells are verified for: `bound`, or the stacked class a per-component
+    /// `bound` implies.
+    stacked: crate::model::UncertaintyBound,
     weights: Weights,
     center: Vec<f64>,
     /// `τ_c` and `h_m(c, 0)` per component.
@@ -375,6 +382,7 @@ impl<'a> RobustCertifier<'a> {
             k1: law.k1,
             k2: law.k2,
             bound,
+            stacked: bound.stacked(),
             weights: Weights::new(&bound),
             center,
             tau_c,
@@ -529,10 +537,9 @@ impl Probe {
     fn check(&mut self, s: &Setup, x: &[f64; 5]) -> std::result::Result<(Vec<Mat2>, f64), String> {
         let params: Vec<SegmentParams> = (0..s.boxes.len()).map(|i| segment_at(s, i, x)).collect();
         let segments: Result<Vec<Segment>> = params.iter().map(|p| Segment::new(*p)).collect();
-        let cert = segments
-            .and_then(Arm::new)
-            .and_then(|arm| Certifier::with_bound(&arm, s.k1, s.k2, s.bound))
-            .and_then(|c| c.tight());
+        // The tight check of the class the cells verify (its multiplier and P start them).
+        let certifier = segments.and_then(Arm::new).and_then(|arm| Certifier::with_bound(&arm, s.k1, s.k2, s.stacked));
+        let cert = certifier.as_ref().map_err(Clone::clone).and_then(Certifier::tight);
         let cert = match cert {
             Ok(c) => c,
             Err(e) => {
@@ -543,6 +550,12 @@ impl Probe {
         let limiting = cert.limiting_segment().unwrap_or(0);
         if !cert.certified {
             self.worst = Some((0.0, params[limiting].into(), s.weights.fixed()));
+            let own = certifier.ok().and_then(|c| c.rebound(s.bound).tight().ok()).is_some_and(|c| c.certified);
+            if own {
+                return Err("a plant in the box certifies only by the exact per-component check; the robust \
+                            certificate verifies the stacked class it implies; see worst_plant"
+                    .to_owned());
+            }
             let why = cert.failure.map_or_else(|| "no certificate".to_owned(), |f| format!("{f:?}"));
             return Err(format!("a plant in the box is not certifiable ({why}); see worst_plant"));
         }

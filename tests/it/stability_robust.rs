@@ -73,7 +73,10 @@ fn a_box_of_width_1e9_gives_the_point_certificate_to_1e6() {
         } else {
             Box::new(PdFeedforward::new(&arm, 20.0, 8.0, &target, &h).unwrap())
         };
-        let point = LoopCertifier::new(&arm, &h, &*law, LoopUncertainty::model()).unwrap().certify().unwrap();
+        // The robust certificate verifies a per-component class through the stacked class it
+        // implies: compare with the point certificate of that stacked class.
+        let stacked = LoopUncertainty::new(Some(h.bound(&arm).stacked()), 0.0, 1.0).unwrap();
+        let point = LoopCertifier::new(&arm, &h, &*law, stacked).unwrap().certify().unwrap();
         let w = 1e-9;
         let b = ParameterBox::new(
             Some([0.05, 0.05 + w]),
@@ -83,7 +86,7 @@ fn a_box_of_width_1e9_gives_the_point_certificate_to_1e6() {
             Some([0.5, 0.5 + w]),
         )
         .unwrap();
-        let r = robust(&arm, &h, &*law, LoopUncertainty::model(), b);
+        let r = robust(&arm, &h, &*law, stacked, b);
         assert!(point.certified && r.certified, "{:?}", r.reason);
         assert!((r.rate - point.rate).abs() <= 1e-6 * point.rate, "robust {} point {}", r.rate, point.rate);
         assert!(
