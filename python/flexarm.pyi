@@ -84,6 +84,36 @@ def montecarlo(
     Raises `ValueError` for a bad scenario or option, naming it.
     """
 
+def design(scenario: Scenario, *, rate: float, k1_max: float = 200.0, k2_max: float = 100.0) -> Dict[str, Any]:
+    """Design gains, as `flexarm design --json`: the smallest `k1 <= k1_max` (within 2 %)
+    and at it the `k2 <= k2_max` of the highest rate that certify the V-rate `rate` for
+    every plant of the scenario's `[uncertainty]` parameter box (its own plant when it has
+    no intervals).
+
+    Returns `k1` and `k2` as `[theta, q]` per segment, `rate` and `certificate` (the robust
+    certificate). Raises `ValueError` when no gains within the limits reach `rate`; the
+    message gives the largest certifiable rate.
+    """
+
+def identify(
+    run: Union[Trajectory, Dict[str, Any]],
+    *,
+    length: Optional[List[float]] = None,
+    inertia: Optional[List[float]] = None,
+    confidence: float = 0.95,
+) -> Dict[str, Any]:
+    """Fit eq. (2)'s coefficients `p1 = c*/I_p`, `p2 = b/I_p`, `p3 = EI*/I_p` per segment to
+    a measured run, as `flexarm identify --json`. `run` is a `Trajectory` or a dict with
+    `t` `(n,)` and `kappa`, `dkappa`, `tau` `(n, N, 2)` (`tau`: the torque actually applied).
+    With `length` and `inertia` (one value for all segments or one per segment) the physical
+    parameters are reported too.
+
+    Returns `estimates`, `box` (simultaneous at `confidence`), `confidence`,
+    `condition_number`, `effective_sample_count`, `eta`, `segments`, `window`. Raises
+    `ValueError` naming the array, column or row of bad input, or saying what to change in
+    an experiment that does not excite the model.
+    """
+
 def scenario(spec: Scenario) -> Dict[str, Any]:
     """A scenario as a dict of the scenario schema: a built-in by name, or any scenario
     `simulate` accepts, read and normalised (defaults filled in)."""

@@ -12,6 +12,7 @@
 use serde::Serialize;
 
 use crate::model::UncertaintyBound;
+use crate::stability::design::Design;
 use crate::stability::{Certificate, Certifier, Failure, LoopCertificate, RobustCertificate};
 
 type Mat2 = [[f64; 2]; 2];
@@ -213,6 +214,39 @@ impl CertifyReport {
     pub fn to_json(&self) -> String {
         // Through `Value`, whose maps are sorted: the key order does not depend on field
         // declaration order here or in nested types.
+        serde_json::to_value(self).and_then(|v| serde_json::to_string_pretty(&v)).unwrap_or_default()
+    }
+}
+
+/// The `flexarm design --json` document, which the Python bindings return too: the gains
+/// as one `[θ, q]` row per segment, the certified robust V-rate, and the robust certificate
+/// at those gains.
+#[derive(Debug, Clone, Serialize)]
+pub struct DesignReport<'a> {
+    /// `k1` as `[θ, q]` per segment.
+    pub k1: Vec<[f64; 2]>,
+    /// `k2` as `[θ, q]` per segment.
+    pub k2: Vec<[f64; 2]>,
+    /// The certified robust V-rate.
+    pub rate: f64,
+    /// The robust certificate at the designed gains.
+    pub certificate: &'a RobustCertificate,
+}
+
+impl<'a> DesignReport<'a> {
+    /// The document of `design` for an arm of `segments` segments (uniform gains today).
+    pub fn new(design: &'a Design, segments: usize) -> Self {
+        DesignReport {
+            k1: vec![[design.k1; 2]; segments],
+            k2: vec![[design.k2; 2]; segments],
+            rate: design.rate,
+            certificate: &design.certificate,
+        }
+    }
+
+    /// Pretty JSON with sorted keys, as `design --json` prints it.
+    #[cfg(feature = "scenario-files")]
+    pub fn to_json(&self) -> String {
         serde_json::to_value(self).and_then(|v| serde_json::to_string_pretty(&v)).unwrap_or_default()
     }
 }

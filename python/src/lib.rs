@@ -16,11 +16,12 @@ use std::sync::mpsc::{RecvTimeoutError, channel};
 use std::time::Duration;
 
 use flexarm::Outcome;
+use flexarm::identify::{self, Known, Options, Record};
 use flexarm::kinematics::Backbone;
 use flexarm::model::Arm;
 use flexarm::montecarlo::{MonteCarlo, Row, Summary};
 use flexarm::observe::{Observer, Sample};
-use flexarm::report::CertifyReport;
+use flexarm::report::{CertifyReport, DesignReport};
 use flexarm::scenario::{Format, ParseError, Scenario, ScenarioError, Source, SourceError};
 use flexarm::stability::{Certifier, GainPoint, gain_grid};
 use flexarm::study::{self, Shard, StudyError};
@@ -437,6 +438,103 @@ fn montecarlo<'py>(
     Ok(out)
 }
 
+/// Designs gains for the scenario (as `flexarm design --json`): the smallest `k1` (within
+/// 2 %) with `k1 <= k1_max`, and at it the `k2 <= k2_max` of the highest rate, that certify
+/// the V-rate `rate` for every plant of the scenario's `[uncertainty]` box (the scenario's
+/// own plant when it has no intervals).
+///
+/// Returns the CLI's document as a dict: `k1` and `k2` as `[θ, q]` per segment, `rate`, and
+/// `certificate` (the robust certificate). Raises `ValueError` when no gains within the
+/// limits reach `rate`, with the largest certifiable rate in the message.
+#[pyfunction]
+#[pyo3(signature = (scenario, *, rate, k1_max = 200.0, k2_max = 100.0))]
+fn design<'py>(
+    py: Python<'py>,
+    scenario: &Bound<'py, PyAny>,
+    rate: f64,
+    k1_max: f64,
+    k2_max: f64,
+) -> PyResult<Bound<'py, PyAny>> {
+    let loaded = load(scenario)?;
+    for (name, v) in [("rate", rate), ("k1_max", k1_max), ("k2_max", k2_max)] {
+        if !(v.is_finite() && v > 0.0) {
+            return Err(PyValueError::new_err(format!("`{name}` = {v}: must be finite and > 0")));
+        }
+    }
+    let to_design = loaded.scenario.clone();
+    let found =
+        interruptible(py, false, move |_| to_design.design(rate, k1_max, k2_max))?.map_err(|e| invalid(&loaded, &e))?;
+    let d = found.map_err(|refusal| {
+        failed(
+            &loaded,
+            format!(
+                "no gains with k1 <= {k1_max} and k2 <= {k2_max} certify rate {rate}; the largest certifiable rate is {:.6} (k1 = {}, k2 = {:.6})",
+                refusal.best_rate, refusal.best_gains.0, refusal.best_gains.1
+            ),
+        )
+    })?;
+    let json = DesignReport::new(&d, loaded.scenario.segments).to_json();
+    py.import("json")?.call_method1("loads", (json,))
+}
+
+/// One `(n, N, 2)` array of `run` (a `Trajectory` or a dict of arrays) as the record's
+/// columns: `columns[j][k]` is component `j` (`θ1, q1, θ2, …`) at sample `k`.
+fn components(run: &Bound<'_, PyAny>, name: &str, n: usize) -> PyResult<Vec<Vec<f64>>> {
+    let value = if run.is_instance_of::<PyDict>() { run.get_item(name) } else { run.getattr(name) }.map_err(|_| {
+        PyValueError::new_err(format!("`{name}`: the run has no `{name}` array (a run needs t, kappa, dkappa and tau)"))
+    })?;
+    let array: numpy::PyReadonlyArray3<'_, f64> = value.extract().map_err(|_| {
+        PyValueError::new_err(format!("`{name}`: expected a float array of shape (n, N, 2), as Trajectory.{name}"))
+    })?;
+    let a = array.as_array();
+    let (rows, segments, two) = a.dim();
+    if rows != n || two != 2 {
+        return Err(PyValueError::new_err(format!(
+            "`{name}`: shape ({rows}, {segments}, {two}), expected ({n}, N, 2)"
+        )));
+    }
+    Ok((0..2 * segments).map(|j| (0..n).map(|k| a[[k, j / 2, j % 2]]).collect()).collect())
+}
+
+/// Fits the per-segment coefficients of eq. (2) to a measured run, as `flexarm identify
+/// --json`: `run` is a `Trajectory` (or a dict with `t` `(n,)` and `kappa`, `dkappa`, `tau`
+/// `(n, N, 2)`; `tau` the torque actually applied). With `length` and `inertia` (one value
+/// for every segment, or one per segment) the physical parameters are reported too.
+///
+/// Returns the CLI's JSON document as a dict: `estimates`, `box`, `confidence`,
+/// `condition_number`, `effective_sample_count`, `eta`, `segments`, `window`.
+#[pyfunction]
+#[pyo3(signature = (run, *, length = None, inertia = None, confidence = 0.95))]
+fn identify<'py>(
+    py: Python<'py>,
+    run: &Bound<'py, PyAny>,
+    length: Option<Vec<f64>>,
+    inertia: Option<Vec<f64>>,
+    confidence: f64,
+) -> PyResult<Bound<'py, PyAny>> {
+    let t = if run.is_instance_of::<PyDict>() { run.get_item("t") } else { run.getattr("t") }
+        .map_err(|_| PyValueError::new_err("`t`: the run has no `t` array (a run needs t, kappa, dkappa and tau)"))?;
+    let t: Vec<f64> = t.extract().map_err(|_| PyValueError::new_err("`t`: expected a float array of shape (n,)"))?;
+    let n = t.len();
+    let (kappa, dkappa, tau) =
+        (components(run, "kappa", n)?, components(run, "dkappa", n)?, components(run, "tau", n)?);
+    let record = Record::new(t, kappa, dkappa, tau).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    let (length, inertia) = (length.unwrap_or_default(), inertia.unwrap_or_default());
+    if length.len() != inertia.len() {
+        return Err(PyValueError::new_err(format!(
+            "`length` has {} values and `inertia` {}: give one value for all segments or one per segment to each",
+            length.len(),
+            inertia.len()
+        )));
+    }
+    let known = length.iter().zip(&inertia).map(|(&length, &inertia)| Known { inertia, length }).collect();
+    let options = Options { confidence, known, ..Options::default() };
+    let fit = interruptible(py, false, move |_| identify::identify(&record, &options))?
+        .map_err(|e| PyValueError::new_err(e.to_string()))?;
+    let json = serde_json::to_string(&fit).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+    py.import("json")?.call_method1("loads", (json,))
+}
+
 /// A scenario as a dict of the scenario schema: a built-in by name, or any scenario
 /// `simulate` accepts, read and normalised (every key present, defaults filled in).
 #[pyfunction]
@@ -464,6 +562,8 @@ fn flexarm_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(certify, m)?)?;
     m.add_function(wrap_pyfunction!(gain_map, m)?)?;
     m.add_function(wrap_pyfunction!(montecarlo, m)?)?;
+    m.add_function(wrap_pyfunction!(identify, m)?)?;
+    m.add_function(wrap_pyfunction!(design, m)?)?;
     m.add_function(wrap_pyfunction!(scenario, m)?)?;
     m.add_function(wrap_pyfunction!(scenarios, m)?)?;
     m.add_function(wrap_pyfunction!(to_toml, m)?)?;

@@ -5,21 +5,11 @@ use std::fmt::Write as _;
 use std::io::Write as _;
 use std::path::Path;
 
+use flexarm::report::DesignReport;
 use flexarm::scenario::Format;
-use serde::Serialize;
 
 use crate::certify::robust_text;
 use crate::{Failure, bad, create, load, to_stdout};
-
-/// The `design --json` document.
-#[derive(Serialize)]
-struct DesignReport<'a> {
-    /// `[θ, q]` per segment.
-    k1: Vec<[f64; 2]>,
-    k2: Vec<[f64; 2]>,
-    rate: f64,
-    certificate: &'a flexarm::stability::RobustCertificate,
-}
 
 /// The limits and outputs of one `design` call.
 pub(crate) struct Request<'a> {
@@ -68,9 +58,7 @@ pub(crate) fn design(spec: &str, r: &Request<'_>) -> Result<(), Failure> {
     }
     let n = loaded.scenario.segments;
     if r.json {
-        let report =
-            DesignReport { k1: vec![[d.k1; 2]; n], k2: vec![[d.k2; 2]; n], rate: d.rate, certificate: &d.certificate };
-        let text = serde_json::to_value(&report).and_then(|v| serde_json::to_string_pretty(&v)).unwrap_or_default();
+        let text = DesignReport::new(&d, n).to_json();
         return to_stdout(|out| writeln!(out, "{text}"));
     }
     let mut s = String::new();
