@@ -16,7 +16,7 @@ use std::sync::mpsc::{RecvTimeoutError, channel};
 use std::time::Duration;
 
 use flexarm::Outcome;
-use flexarm::identify::{self, Known, Options, Record};
+use flexarm::identify::{Known, Options, Record};
 use flexarm::kinematics::Backbone;
 use flexarm::model::Arm;
 use flexarm::montecarlo::{MonteCarlo, Row, Summary};
@@ -288,7 +288,12 @@ fn certify<'py>(py: Python<'py>, scenario: &Bound<'py, PyAny>) -> PyResult<Bound
     let loop_certifier = prepared.loop_certifier().map_err(|e| failed(&loaded, e))?;
     let looped = loop_certifier.certify().map_err(|e| failed(&loaded, e))?;
     let checks = loop_certifier.idealised().map_err(|e| failed(&loaded, e))?;
-    let json = CertifyReport::new(&certifier, &checks).with_loop(&looped).to_json();
+    let robust = prepared.robust_certificate().map_err(|e| failed(&loaded, e))?;
+    let mut report = CertifyReport::new(&certifier, &checks).with_loop(&looped);
+    if let Some(r) = &robust {
+        report = report.with_robust(r);
+    }
+    let json = report.to_json();
     py.import("json")?.call_method1("loads", (json,))
 }
 
@@ -529,7 +534,7 @@ fn identify<'py>(
     }
     let known = length.iter().zip(&inertia).map(|(&length, &inertia)| Known { inertia, length }).collect();
     let options = Options { confidence, known, ..Options::default() };
-    let fit = interruptible(py, false, move |_| identify::identify(&record, &options))?
+    let fit = interruptible(py, false, move |_| flexarm::identify::identify(&record, &options))?
         .map_err(|e| PyValueError::new_err(e.to_string()))?;
     let json = serde_json::to_string(&fit).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
     py.import("json")?.call_method1("loads", (json,))

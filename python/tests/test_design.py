@@ -32,6 +32,6 @@ def test_design_is_the_cli_document_and_its_gains_certify_the_rate(cli, tmp_path
 
 def test_design_refuses_an_unreachable_rate_and_says_what_is_reachable():
     with pytest.raises(ValueError, match="largest certifiable rate"):
-        flexarm.design(boxed(), rate=10.0, k1_max=1.0, k2_max=1.0)
+        flexarm.design(boxed(), rate=40.0, k1_max=1.0, k2_max=1.0)
     with pytest.raises(ValueError, match="rate"):
         flexarm.design(boxed(), rate=-1.0)

@@ -10,7 +10,7 @@ use crate::integrate::{ExplicitRk, Exponential, Integrator, OdeSolversDopri5, Sd
 use crate::model::{Arm, ArmState, Gravity, HModel, NoH, ParameterBox, Segment, SineViscous, UncertaintyBound};
 use crate::observe::Observer;
 use crate::sim::{MAX_SAMPLES, Run, Simulation};
-use crate::stability::{LoopCertifier, LoopUncertainty, RobustCertifier};
+use crate::stability::{LoopCertifier, LoopUncertainty, RobustCertificate, RobustCertifier};
 
 /// A scenario input that is out of range: `key` is the file's key path
 /// (`plant.inertia`, `segment[1].length`, `target.kappa[1][0]`; indices 0-based),
@@ -118,6 +118,18 @@ impl Prepared {
     pub fn robust_certifier(&self) -> Result<RobustCertifier<'_>, Error> {
         let plants = self.parameter_box.unwrap_or_default();
         RobustCertifier::new(&self.arm, &*self.h, &*self.controller, self.loop_uncertainty, plants)
+    }
+
+    /// The robust certificate over the scenario's parameter box when it has intervals
+    /// (`None` when every parameter is exact): what `certify` reports as `robust`.
+    ///
+    /// # Errors
+    /// As [`RobustCertifier::new`] and [`RobustCertifier::certify`].
+    pub fn robust_certificate(&self) -> Result<Option<RobustCertificate>, Error> {
+        if self.parameter_box.is_none() {
+            return Ok(None);
+        }
+        self.robust_certifier()?.certify().map(Some)
     }
 
     /// Runs the prepared scenario.

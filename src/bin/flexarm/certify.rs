@@ -25,7 +25,7 @@ pub(crate) fn certify(spec: &str, json: bool) -> Result<(), Failure> {
     let loop_certifier = prepared.loop_certifier().map_err(failed)?;
     let looped = loop_certifier.certify().map_err(failed)?;
     let checks = loop_certifier.idealised().map_err(failed)?;
-    let robust = robust_certificate(&prepared).map_err(failed)?;
+    let robust = prepared.robust_certificate().map_err(failed)?;
     if json {
         let mut report = CertifyReport::new(&certifier, &checks).with_loop(&looped);
         if let Some(r) = &robust {
@@ -38,14 +38,6 @@ pub(crate) fn certify(spec: &str, json: bool) -> Result<(), Failure> {
         robust_text(&mut text, r);
     }
     to_stdout(|out| out.write_all(text.as_bytes()))
-}
-
-/// The robust certificate over the scenario's parameter box, when it has one.
-pub(crate) fn robust_certificate(prepared: &Prepared) -> Result<Option<RobustCertificate>, flexarm::Error> {
-    if prepared.parameter_box.is_none() {
-        return Ok(None);
-    }
-    prepared.robust_certifier()?.certify().map(Some)
 }
 
 /// The robust certificate's lines: the verdict, the rate and the worst plant.
