@@ -29,3 +29,38 @@ def cli():
     if exe is None:
         pytest.skip("the flexarm CLI is not built (cargo build --features cli)")
     return exe
+
+
+def assert_sigint_interrupts(setup, call):
+    """Runs `setup` then `call` (Python source lines) in a child interpreter, sends SIGINT
+    half a second into `call`, and asserts it raised KeyboardInterrupt within a second."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    code = "\n".join(
+        [
+            "import sys, time, flexarm",
+            setup,
+            'print("start", flush=True)',
+            "t0 = time.perf_counter()",
+            "try:",
+            "    " + call,
+            "except KeyboardInterrupt:",
+            '    print("interrupted", time.perf_counter() - t0, flush=True)',
+            "    sys.exit(0)",
+            'print("finished", flush=True)',
+            "sys.exit(1)",
+        ]
+    )
+    p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    assert p.stdout.readline().strip() == "start"
+    time.sleep(0.5)
+    sent = time.perf_counter()
+    p.send_signal(signal.SIGINT)
+    out, _ = p.communicate(timeout=60)
+    reaction = time.perf_counter() - sent
+    assert p.returncode == 0, out
+    assert out.startswith("interrupted"), out
+    assert reaction < 1.0, reaction

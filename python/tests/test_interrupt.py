@@ -1,13 +1,10 @@
 """Long runs release the GIL, and Ctrl-C (SIGINT) interrupts them."""
 
-import signal
-import subprocess
-import sys
-import textwrap
 import threading
 import time
 
 import flexarm
+from conftest import assert_sigint_interrupts
 
 
 def long_scenario():
@@ -46,28 +43,4 @@ def test_other_python_threads_run_during_a_simulation():
 
 
 def test_sigint_interrupts_a_long_run_within_a_second():
-    code = textwrap.dedent(
-        f"""
-        import sys, time, flexarm
-        s = {long_scenario()!r}
-        print("start", flush=True)
-        t0 = time.perf_counter()
-        try:
-            flexarm.simulate(s)
-        except KeyboardInterrupt:
-            print("interrupted", time.perf_counter() - t0, flush=True)
-            sys.exit(0)
-        print("finished", flush=True)
-        sys.exit(1)
-        """
-    )
-    p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
-    assert p.stdout.readline().strip() == "start"
-    time.sleep(0.5)
-    sent = time.perf_counter()
-    p.send_signal(signal.SIGINT)
-    out, _ = p.communicate(timeout=30)
-    reaction = time.perf_counter() - sent
-    assert p.returncode == 0, out
-    assert out.startswith("interrupted"), out
-    assert reaction < 1.0, reaction
+    assert_sigint_interrupts(f"s = {long_scenario()!r}", "flexarm.simulate(s)")

@@ -2,16 +2,13 @@
 
 import csv
 import math
-import signal
 import subprocess
-import sys
-import textwrap
-import time
 
 import numpy as np
 import pytest
 
 import flexarm
+from conftest import assert_sigint_interrupts
 
 COLUMNS = [
     "index", "seed", "inertia", "damping", "elastic", "stiffness", "length", "k1", "k2",
@@ -91,29 +88,4 @@ def test_montecarlo_bad_options_raise_value_error_naming_the_option():
     ],
 )
 def test_sigint_interrupts_a_long_study_within_a_second(call):
-    code = textwrap.dedent(
-        f"""
-        import sys, time, flexarm
-        long = flexarm.scenario("fig5-bench")
-        long["t_end"] = 100.0
-        print("start", flush=True)
-        t0 = time.perf_counter()
-        try:
-            {call}
-        except KeyboardInterrupt:
-            print("interrupted", time.perf_counter() - t0, flush=True)
-            sys.exit(0)
-        print("finished", flush=True)
-        sys.exit(1)
-        """
-    )
-    p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
-    assert p.stdout.readline().strip() == "start"
-    time.sleep(0.5)
-    sent = time.perf_counter()
-    p.send_signal(signal.SIGINT)
-    out, _ = p.communicate(timeout=60)
-    reaction = time.perf_counter() - sent
-    assert p.returncode == 0, out
-    assert out.startswith("interrupted"), out
-    assert reaction < 1.0, reaction
+    assert_sigint_interrupts('long = flexarm.scenario("fig5-bench")\nlong["t_end"] = 100.0', call)

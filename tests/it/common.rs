@@ -96,3 +96,50 @@ pub fn observed_order(hs: &[f64], errs: &[f64]) -> f64 {
     let den: f64 = xs.iter().map(|x| (x - mx).powi(2)).sum();
     num / den
 }
+
+/// `Φ_T` of one segment's zero-order-hold PD loop, computed independently of the
+/// certifier: `steps` classical RK4 steps of `ẋ = A x − B_u K x_k` over one period `t`
+/// from `x_k = e_1, e_2` (column `j` is the state reached from `e_j`).
+pub fn held_loop_phi(
+    c: &flexarm::stability::PlantCoefficients,
+    k1: f64,
+    k2: f64,
+    t: f64,
+    steps: usize,
+) -> [[f64; 2]; 2] {
+    let mut phi = [[0.0; 2]; 2];
+    for col in 0..2 {
+        let x0 = if col == 0 { [1.0, 0.0] } else { [0.0, 1.0] };
+        let u = -(k1 * x0[0] + k2 * x0[1]);
+        let f = |x: [f64; 2]| {
+            [x[1], (c.input_gain * u - c.damping * x[1] - c.effective_stiffness * x[0]) / c.inertia_density]
+        };
+        let h = t / steps as f64;
+        let mut x = x0;
+        for _ in 0..steps {
+            let a = f(x);
+            let b = f([x[0] + 0.5 * h * a[0], x[1] + 0.5 * h * a[1]]);
+            let cc = f([x[0] + 0.5 * h * b[0], x[1] + 0.5 * h * b[1]]);
+            let d = f([x[0] + h * cc[0], x[1] + h * cc[1]]);
+            for i in 0..2 {
+                x[i] += h / 6.0 * (a[i] + 2.0 * b[i] + 2.0 * cc[i] + d[i]);
+            }
+        }
+        phi[0][col] = x[0];
+        phi[1][col] = x[1];
+    }
+    phi
+}
+
+/// The spectral radius of a real 2×2 matrix, from its trace and determinant.
+pub fn spectral_radius(m: &[[f64; 2]; 2]) -> f64 {
+    let tr = m[0][0] + m[1][1];
+    let det = m[0][0] * m[1][1] - m[0][1] * m[1][0];
+    let disc = 0.25 * tr * tr - det;
+    if disc >= 0.0 {
+        let r = disc.sqrt();
+        (0.5 * tr + r).abs().max((0.5 * tr - r).abs())
+    } else {
+        det.sqrt()
+    }
+}

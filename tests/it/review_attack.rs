@@ -10,6 +10,7 @@
 
 // `!(a <= b)` on purpose: a NaN is a failure.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
+use crate::common::{held_loop_phi, spectral_radius};
 use flexarm::prelude::*;
 use flexarm::stability::{PlantCoefficients, SampledVerdict, certify_sampled};
 
@@ -23,43 +24,6 @@ impl Rng {
     }
     fn lu(&mut self, lo: f64, hi: f64) -> f64 {
         (lo.ln() + (hi.ln() - lo.ln()) * self.u()).exp()
-    }
-}
-
-fn phi_rk4(c: &PlantCoefficients, k1: f64, k2: f64, t: f64) -> [[f64; 2]; 2] {
-    let mut phi = [[0.0; 2]; 2];
-    for col in 0..2 {
-        let x0 = if col == 0 { [1.0, 0.0] } else { [0.0, 1.0] };
-        let u = -(k1 * x0[0] + k2 * x0[1]);
-        let f = |x: [f64; 2]| {
-            [x[1], (c.input_gain * u - c.damping * x[1] - c.effective_stiffness * x[0]) / c.inertia_density]
-        };
-        let n = 4000;
-        let h = t / n as f64;
-        let mut x = x0;
-        for _ in 0..n {
-            let a = f(x);
-            let b = f([x[0] + 0.5 * h * a[0], x[1] + 0.5 * h * a[1]]);
-            let cc = f([x[0] + 0.5 * h * b[0], x[1] + 0.5 * h * b[1]]);
-            let d = f([x[0] + h * cc[0], x[1] + h * cc[1]]);
-            for i in 0..2 {
-                x[i] += h / 6.0 * (a[i] + 2.0 * b[i] + 2.0 * cc[i] + d[i]);
-            }
-        }
-        phi[0][col] = x[0];
-        phi[1][col] = x[1];
-    }
-    phi
-}
-fn srad(m: &[[f64; 2]; 2]) -> f64 {
-    let tr = m[0][0] + m[1][1];
-    let det = m[0][0] * m[1][1] - m[0][1] * m[1][0];
-    let disc = 0.25 * tr * tr - det;
-    if disc >= 0.0 {
-        let r = disc.sqrt();
-        (0.5 * tr + r).abs().max((0.5 * tr - r).abs())
-    } else {
-        det.sqrt()
     }
 }
 
@@ -248,7 +212,7 @@ fn attack(seed: u64, ncases: usize, extreme: bool) {
         tried += 1;
         let Ok(v) = certify_sampled(&pl, k1, k2, &bound, dbar, t) else { continue };
         // independent rho
-        let rho = pl.iter().map(|c| srad(&phi_rk4(c, k1, k2, t))).fold(0.0, f64::max);
+        let rho = pl.iter().map(|c| spectral_radius(&held_loop_phi(c, k1, k2, t, 4000))).fold(0.0, f64::max);
         let c = match v {
             SampledVerdict::Certified(c) => c,
             SampledVerdict::Refused { reason, .. } => {
@@ -332,12 +296,12 @@ fn sampled_near_instability_limit() {
         let (k1, k2) = (rng.lu(1.0, 100.0), rng.lu(0.5, 20.0));
         // bisection on T for rho = 1 (from small T, assumed stable)
         let (mut lo, mut hi) = (1e-5, 2.0);
-        if srad(&phi_rk4(&c, k1, k2, lo)) >= 1.0 {
+        if spectral_radius(&held_loop_phi(&c, k1, k2, lo, 4000)) >= 1.0 {
             continue;
         }
         for _ in 0..40 {
             let m = (lo * hi).sqrt();
-            if srad(&phi_rk4(&c, k1, k2, m)) < 1.0 { lo = m } else { hi = m }
+            if spectral_radius(&held_loop_phi(&c, k1, k2, m, 4000)) < 1.0 { lo = m } else { hi = m }
         }
         let t = lo * [0.9, 0.99, 0.999][case % 3];
         let bound = match case % 5 {
@@ -350,7 +314,7 @@ fn sampled_near_instability_limit() {
         tried += 1;
         let Ok(SampledVerdict::Certified(cc)) = certify_sampled(&pl, k1, k2, &bound, dbar, t) else { continue };
         cert += 1;
-        let rho = srad(&phi_rk4(&c, k1, k2, t));
+        let rho = spectral_radius(&held_loop_phi(&c, k1, k2, t, 4000));
         assert!(cc.rate <= -2.0 * rho.ln() / t * (1.0 + 1e-7), "rate {} limit {}", cc.rate, -2.0 * rho.ln() / t);
         let p: Vec<[[f64; 2]; 2]> = cc.p.iter().map(|pp| pp[0]).collect();
         let periods = ((6.0 / cc.rate) / t).ceil().clamp(20.0, 600.0) as usize;

@@ -377,7 +377,8 @@ fn laws_the_certifier_cannot_see_into_and_sampled_saturated_loops_are_refused_wi
 }
 
 /// `Φ_T` by RK4 of the held loop (independent of the certifier's matrix exponentials).
-use crate::stability_sampled::{independent_phi, spectral_radius};
+use crate::common::spectral_radius;
+use crate::stability_sampled::independent_phi;
 
 #[test]
 fn sampled_loops_certify_at_most_minus_two_ln_rho_over_t_and_their_runs_satisfy_the_bound() {

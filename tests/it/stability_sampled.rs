@@ -2,6 +2,7 @@
 //! (fine RK4 integration of the held loop, not a matrix exponential) and against
 //! simulations of the sampled loop under adversarial and random admissible h.
 
+use crate::common::{held_loop_phi, spectral_radius};
 use flexarm::model::RandomAdmissible;
 use flexarm::prelude::*;
 use flexarm::stability::{Certificate, PlantCoefficients, SampledCertificate, SampledVerdict, certify_sampled};
@@ -11,42 +12,9 @@ fn plant(arm: &Arm) -> Vec<PlantCoefficients> {
 }
 
 /// `Φ_T` of one default segment with PD gains `k`, by 20 000 classical RK4 steps of the
-/// held loop `ẋ = A x − B_u K x_k` from `x_k = e_1, e_2`.
+/// held loop ([`held_loop_phi`]).
 pub(crate) fn independent_phi(seg: &Segment, k1: f64, k2: f64, t: f64) -> [[f64; 2]; 2] {
-    let (ip, b, ei, cs) = (seg.inertia_density(), seg.damping(), seg.effective_stiffness(), seg.input_gain());
-    let mut phi = [[0.0; 2]; 2];
-    for col in 0..2 {
-        let x0 = if col == 0 { [1.0, 0.0] } else { [0.0, 1.0] };
-        let u = -(k1 * x0[0] + k2 * x0[1]);
-        let f = |x: [f64; 2]| [x[1], (cs * u - b * x[1] - ei * x[0]) / ip];
-        let n = 20_000;
-        let h = t / n as f64;
-        let mut x = x0;
-        for _ in 0..n {
-            let k1v = f(x);
-            let k2v = f([x[0] + 0.5 * h * k1v[0], x[1] + 0.5 * h * k1v[1]]);
-            let k3v = f([x[0] + 0.5 * h * k2v[0], x[1] + 0.5 * h * k2v[1]]);
-            let k4v = f([x[0] + h * k3v[0], x[1] + h * k3v[1]]);
-            for i in 0..2 {
-                x[i] += h / 6.0 * (k1v[i] + 2.0 * k2v[i] + 2.0 * k3v[i] + k4v[i]);
-            }
-        }
-        phi[0][col] = x[0];
-        phi[1][col] = x[1];
-    }
-    phi
-}
-
-pub(crate) fn spectral_radius(m: &[[f64; 2]; 2]) -> f64 {
-    let tr = m[0][0] + m[1][1];
-    let det = m[0][0] * m[1][1] - m[0][1] * m[1][0];
-    let disc = 0.25 * tr * tr - det;
-    if disc >= 0.0 {
-        let r = disc.sqrt();
-        (0.5 * tr + r).abs().max((0.5 * tr - r).abs())
-    } else {
-        det.sqrt()
-    }
+    held_loop_phi(&PlantCoefficients::of(seg), k1, k2, t, 20_000)
 }
 
 fn certified(arm: &Arm, bound: &UncertaintyBound, d: f64, t: f64) -> SampledCertificate {
