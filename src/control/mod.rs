@@ -135,6 +135,15 @@ pub enum LawDescription<'a> {
         /// The sampling period `T`, s.
         period: f64,
     },
+    /// `inner` plus a bounded test torque, `|s_j(t)| ≤ amplitude` per component
+    /// ([`Excited`](crate::identify::Excited)): an identification experiment. The loop
+    /// certificates refuse it; the idealised checks report the PD law as violated.
+    Excited {
+        /// The law the test torque is added to.
+        inner: Box<LawDescription<'a>>,
+        /// The test torque's amplitude, N·m.
+        amplitude: f64,
+    },
     /// A law the certifier cannot see into, with the reason.
     Unsupported(Cow<'a, str>),
 }

@@ -2,7 +2,6 @@
 //! law's output, so that `τ`, `κ` and `κ̇` are not collinear (under a plain PD law they
 //! nearly are, `τ ≈ τ_d − K1 e − K2 ė`).
 
-use std::borrow::Cow;
 use std::f64::consts::TAU;
 
 use crate::control::{Controller, LawDescription};
@@ -63,6 +62,13 @@ impl Excitation {
         Ok(())
     }
 
+    /// The amplitude: `|s_j(t)| ≤ amplitude` for every component and time.
+    pub fn amplitude(&self) -> f64 {
+        match *self {
+            Excitation::Chirp { amplitude, .. } | Excitation::Prbs { amplitude, .. } => amplitude,
+        }
+    }
+
     /// The test torque of component `j` at time `t`.
     pub fn value(&self, j: usize, t: f64) -> f64 {
         match *self {
@@ -99,7 +105,7 @@ fn unit(bits: u64) -> f64 {
 
 /// A law with a test torque added to its output: `τ = law(t, κ, κ̇, z) + s(t)`. States,
 /// sampling and checks are the law's. An experiment, not a controller to certify: it
-/// describes itself as unsupported.
+/// describes itself as [`LawDescription::Excited`], which the loop certificates refuse.
 pub struct Excited<C> {
     law: C,
     excitation: Excitation,
@@ -154,8 +160,6 @@ impl<C: Controller> Controller for Excited<C> {
     }
 
     fn describe(&self) -> LawDescription<'_> {
-        LawDescription::Unsupported(Cow::Borrowed(
-            "an excited law is an identification experiment, not a certified law",
-        ))
+        LawDescription::Excited { inner: Box::new(self.law.describe()), amplitude: self.excitation.amplitude() }
     }
 }

@@ -3,9 +3,10 @@
 
 use nalgebra::Vector2;
 
-use super::schema::{Feedforward, HSpec, IntegratorKind, Law, MAX_FIXED_STEPS, MAX_SEGMENTS, Scenario};
+use super::schema::{Feedforward, HSpec, IntegratorKind, Law, MAX_FIXED_STEPS, MAX_SEGMENTS, Scenario, Signal};
 use crate::control::{Controller, Pd, PdFeedforward, Sampled, Saturated};
 use crate::error::Error;
+use crate::identify::Excited;
 use crate::integrate::{ExplicitRk, Exponential, Integrator, OdeSolversDopri5, Sdirk4, SemiImplicitEuler};
 use crate::model::{Arm, ArmState, Gravity, HModel, NoH, ParameterBox, Segment, SineViscous, UncertaintyBound};
 use crate::observe::Observer;
@@ -317,6 +318,21 @@ impl Scenario {
             (Law::PdFeedforward, Some(Feedforward::Linear)) => {
                 Box::new(PdFeedforward::linear(arm, c.k1, c.k2, target).map_err(core)?)
             }
+        };
+        // The test torque is the digital controller's output too: added before the torque
+        // limit and the hold, as a rig generates it.
+        let law: Box<dyn Controller> = match self.excitation {
+            Some(spec) => {
+                if spec.signal == Signal::Prbs && spec.sweep.is_some() {
+                    return Err(ScenarioError::new(
+                        "excitation.sweep",
+                        "is used by signal = \"chirp\" only; remove it (a PRBS's bit rate is 2 band[1])",
+                    ));
+                }
+                let excitation = spec.excitation(self.t_end);
+                Box::new(Excited::new(law, excitation).map_err(|e| ScenarioError::in_table("excitation", e))?)
+            }
+            None => law,
         };
         let law: Box<dyn Controller> = match c.torque_limit {
             Some(limit) => {

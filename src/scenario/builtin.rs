@@ -99,6 +99,7 @@ impl From<&PaperScenario> for Scenario {
             h: HSpec::None,
             uncertainty: None,
             integrator: IntegratorSpec::default(),
+            excitation: None,
         }
     }
 }

@@ -43,6 +43,12 @@
 //! rtol = 1e-8             # adaptive methods
 //! atol = 1e-10
 //! dt = 1e-3               # fixed-step methods
+//! [excitation]            # optional: a test torque added to the law's output (experiments)
+//! signal = "chirp"        # or "prbs" (+-amplitude, one bit every 1/(2 band[1]) s)
+//! amplitude = 2.0         # N m
+//! band = [0.2, 5.0]       # Hz
+//! seed = 1                # per-component phases / bits
+//! sweep = 10.0            # chirp only: sweep duration, s; default t_end
 //! ```
 //!
 //! Keys beyond this contract: `controller.torque_limit` (saturation,
@@ -72,8 +78,8 @@ pub use builtin::PLATFORM_SAMPLE_PERIOD;
 #[cfg(feature = "scenario-files")]
 pub use files::{Format, ParseError};
 pub use schema::{
-    ControllerSpec, Feedforward, HSpec, InitialSpec, IntegratorKind, IntegratorSpec, Law, MAX_FIXED_STEPS,
-    MAX_SEGMENTS, Scenario, SegmentSpec, TargetSpec, UncertaintySpec,
+    ControllerSpec, ExcitationSpec, Feedforward, HSpec, InitialSpec, IntegratorKind, IntegratorSpec, Law,
+    MAX_FIXED_STEPS, MAX_SEGMENTS, Scenario, SegmentSpec, Signal, TargetSpec, UncertaintySpec,
 };
 #[cfg(feature = "scenario-files")]
 pub use source::{Source, SourceError};

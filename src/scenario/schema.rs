@@ -5,6 +5,7 @@ use serde::ser::SerializeStruct;
 use serde::{Deserialize, Serialize, Serializer};
 
 use super::rows;
+use crate::identify::Excitation;
 use crate::integrate::Tolerance;
 use crate::model::{SegmentParams, UncertaintyClass};
 
@@ -51,6 +52,10 @@ pub struct Scenario {
     /// The integrator.
     #[serde(default)]
     pub integrator: IntegratorSpec,
+    /// `[excitation]`: a chirp or PRBS test torque added to the controller's output, for
+    /// identification experiments; none when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub excitation: Option<ExcitationSpec>,
 }
 
 pub(super) fn default_output_dt() -> f64 {
@@ -186,6 +191,50 @@ pub enum HSpec {
         /// `g`.
         g: f64,
     },
+}
+
+/// `[excitation]`: the test torque of an identification experiment
+/// ([`Excitation`](crate::identify::Excitation)), added to the control law's output before
+/// the torque limit and the hold. Every torque component gets its own phase (chirp) or bit
+/// sequence (PRBS) drawn from `seed`. A loop with an excitation is an experiment: `certify`
+/// does not certify it (see [`LoopCertifier`](crate::stability::LoopCertifier)).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExcitationSpec {
+    /// `chirp` or `prbs`.
+    pub signal: Signal,
+    /// Amplitude, N·m, > 0.
+    pub amplitude: f64,
+    /// `[f0, f1]`, Hz, `0 ≤ f0 < f1`: the chirp's sweep; the PRBS's bit rate `2·f1`.
+    pub band: [f64; 2],
+    /// Seed of the per-component phases or bit sequences (default 0).
+    #[serde(default)]
+    pub seed: u64,
+    /// The chirp's sweep duration, s (default `t_end`: one sweep over the run).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sweep: Option<f64>,
+}
+
+/// `excitation.signal`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Signal {
+    /// A linear frequency sweep from `band[0]` to `band[1]` Hz, repeated every `sweep` s.
+    Chirp,
+    /// A pseudo-random binary sequence `±amplitude`, one bit every `1/(2·band[1])` s.
+    Prbs,
+}
+
+impl ExcitationSpec {
+    /// The test signal for a run ending at `t_end` (the chirp's default sweep), unchecked
+    /// ([`Excitation::validate`] checks it).
+    pub fn excitation(&self, t_end: f64) -> Excitation {
+        let ExcitationSpec { amplitude, band, seed, sweep, .. } = *self;
+        match self.signal {
+            Signal::Chirp => Excitation::Chirp { amplitude, band, sweep: sweep.unwrap_or(t_end), seed },
+            Signal::Prbs => Excitation::Prbs { amplitude, band, seed },
+        }
+    }
 }
 
 /// `[uncertainty]`: the bound the certificates assume (see

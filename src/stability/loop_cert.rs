@@ -127,7 +127,9 @@
 //! `certified = false` with a one-line `reason` naming the effect: a law the certifier cannot
 //! see into ([`Controller::describe`] returns
 //! [`LawDescription::Unsupported`]: user types, stateful sensor or observer laws such as the
-//! platform rig), no rest point near the target, a target that needs more torque than the
+//! platform rig), a test torque added for an identification experiment
+//! ([`LawDescription::Excited`]: a bounded exogenous input that the certificates here do not
+//! bound), no rest point near the target, a target that needs more torque than the
 //! limit, a nominal loop that is unstable (continuous or sampled), an uncertainty too large,
 //! no sector certificate, a sampled and saturated loop, and a configured start outside the
 //! region.
@@ -413,7 +415,28 @@ pub(crate) fn configured<'a>(d: &LawDescription<'a>) -> std::result::Result<Conf
             c.period = Some(*period);
             Ok(c)
         }
+        LawDescription::Excited { amplitude, .. } => Err(Cow::Owned(format!(
+            "a test torque of amplitude {amplitude} N m (an [excitation] chirp or PRBS) is added to the PD law: \
+             an identification experiment, not a loop the certificates cover; certify it without the excitation"
+        ))),
         LawDescription::Unsupported(reason) => Err(reason.clone()),
+    }
+}
+
+/// `d` without its test torques, and whether it had any: the idealised checks read the gains
+/// of the law an experiment excites.
+fn without_excitation(d: LawDescription<'_>) -> (LawDescription<'_>, bool) {
+    match d {
+        LawDescription::Excited { inner, .. } => (without_excitation(*inner).0, true),
+        LawDescription::Saturated { inner, limit } => {
+            let (inner, excited) = without_excitation(*inner);
+            (LawDescription::Saturated { inner: Box::new(inner), limit }, excited)
+        }
+        LawDescription::Sampled { inner, period } => {
+            let (inner, excited) = without_excitation(*inner);
+            (LawDescription::Sampled { inner: Box::new(inner), period }, excited)
+        }
+        other => (other, false),
     }
 }
 
@@ -665,17 +688,23 @@ impl<'a> LoopCertifier<'a> {
     /// effective bound, with `applies_to_configured_loop` and `violated` filled in by
     /// comparing [`Assumption::IDEALISED`] with the configured loop: "exact feedforward" is
     /// broken when `η0 > 0` or the law's torque at rest at `κ_d` does not balance eq. (2)
-    /// with the configured h (a linear feedforward on a plant with h, the literal PD law).
+    /// with the configured h (a linear feedforward on a plant with h, the literal PD law);
+    /// "PD law" is broken when a test torque ([`LawDescription::Excited`]) is added, and the
+    /// checks are then about the law without it.
     ///
     /// # Errors
     /// [`Error::Unsupported`] when the law does not describe itself as a PD law (the
     /// idealised checks need its gains); as [`Certifier::all`].
     pub fn idealised(&self) -> Result<[Certificate; 3]> {
-        let description = self.controller.describe();
+        let (description, excited) = without_excitation(self.controller.describe());
         let c = configured(&description).map_err(|r| Error::Unsupported(format!("law not certifiable: {r}")))?;
         let (bound, eta0) = self.effective_bound();
         let mut certs = Certifier::with_bound(self.arm, c.law.k1, c.law.k2, bound)?.all()?;
         let mut violated = Vec::new();
+        if excited {
+            // A test torque on top of the PD law: the checks are about the law without it.
+            violated.push(Assumption::PD_LAW);
+        }
         let n2 = 2 * self.arm.n_segments();
         let zeros = vec![0.0; n2];
         let h_d = self.h.eval(self.arm, c.law.target, &zeros);

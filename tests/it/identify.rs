@@ -368,3 +368,112 @@ fn cli_identify_refuses_bad_runs_naming_the_column_or_line() {
         &["column tau_theta_1", "constant", "[excitation]"],
     );
 }
+
+/// A one-segment identification experiment as a scenario: a non-default plant, a PD law
+/// and `excitation` (the `[excitation]` table's body), logged every 2 ms for 10 s.
+fn experiment_scenario(excitation: &str) -> String {
+    format!(
+        "segments = 1\nt_end = 10.0\noutput_dt = 0.002\n\
+         [plant]\ninertia = 0.06\ndamping = 0.4\nelastic = 0.9\nstiffness = 2.4\nlength = 0.45\n\
+         [target]\nkappa = [[0.3, -0.2]]\n\
+         [controller]\nlaw = \"pd-feedforward\"\nfeedforward = \"linear\"\nk1 = 20.0\nk2 = 2.0\n\
+         [uncertainty]\nstiffness = [2.2, 2.6]\n\
+         [excitation]\n{excitation}"
+    )
+}
+
+const CHIRP: &str = "signal = \"chirp\"\namplitude = 3.0\nband = [0.2, 6.0]\nseed = 7\n";
+
+#[test]
+fn excitation_keys_are_refused_with_one_line_naming_the_key() {
+    for (table, key) in [
+        ("signal = \"sine\"\namplitude = 3.0\nband = [0.2, 6.0]\n", "excitation.signal"),
+        ("signal = \"chirp\"\namplitude = 0.0\nband = [0.2, 6.0]\n", "excitation.amplitude"),
+        ("signal = \"chirp\"\namplitude = 3.0\nband = [6.0, 0.2]\n", "excitation.band"),
+        ("signal = \"chirp\"\namplitude = 3.0\nband = [-1.0, 2.0]\n", "excitation.band"),
+        ("signal = \"chirp\"\namplitude = 3.0\nband = [0.2]\n", "excitation.band"),
+        ("signal = \"chirp\"\namplitude = 3.0\nband = [0.2, 6.0]\nseed = -3\n", "excitation.seed"),
+        ("signal = \"chirp\"\namplitude = 3.0\nband = [0.2, 6.0]\nsweep = 0.0\n", "excitation.sweep"),
+        ("signal = \"prbs\"\namplitude = 3.0\nband = [0.2, 6.0]\nsweep = 2.0\n", "excitation.sweep"),
+        ("signal = \"prbs\"\namplitude = 3.0\nband = [0.2, 6.0]\nrate = 2.0\n", "excitation.rate"),
+        ("signal = \"prbs\"\nband = [0.2, 6.0]\n", "amplitude"),
+    ] {
+        let path = scratch("bad-excitation.toml", &experiment_scenario(table));
+        assert_refused(&["simulate", path.to_str().unwrap(), "--quiet"], &[key]);
+    }
+}
+
+/// The true `(p1, p2, p3)` of [`experiment_scenario`]'s plant, from eqs. (4)–(5) by hand:
+/// `c* = l c/EI`, `EI* = EI/l − (l/2) c`.
+fn experiment_truth() -> [f64; 3] {
+    let (ip, b, c, ei, l) = (0.06, 0.4, 0.9, 2.4, 0.45);
+    [l * c / ei / ip, b / ip, (ei / l - 0.5 * l * c) / ip]
+}
+
+#[test]
+fn simulate_csv_of_an_excitation_scenario_identifies_the_scenario_plant_within_its_box() {
+    let dir = scratch("experiment.toml", &experiment_scenario(CHIRP));
+    let csv = dir.with_file_name("experiment.csv");
+    let o = cli(&["simulate", dir.to_str().unwrap(), "--quiet", "--out", csv.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let identify_json = |path: &std::path::Path| -> serde_json::Value {
+        let o = cli(&["identify", path.to_str().unwrap(), "--segments", "1", "--json"]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        serde_json::from_slice(&o.stdout).unwrap()
+    };
+    let want = experiment_truth();
+    // The CSV as written: exact-model data, so the estimates are the plant's to the
+    // integrator's error (the box then measures only that error, so it is not asserted).
+    let v = identify_json(&csv);
+    for (c, key) in ["p1", "p2", "p3"].iter().enumerate() {
+        let got = v["estimates"][0][key].as_f64().unwrap();
+        assert!((got - want[c]).abs() < 1e-5 * want[c], "{key}: {got} vs {}", want[c]);
+    }
+    // The same log read through a sensor: Gaussian noise (σ = 2e-3 1/m) on the curvature
+    // columns. The box now has noise to cover, and holds the plant's coefficients.
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    let noisy_columns: Vec<usize> = (0..header.len()).filter(|&c| header[c].starts_with("kappa_")).collect();
+    for seed in [1, 2, 3] {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut noisy = text.lines().next().unwrap().to_owned() + "\n";
+        for line in text.lines().skip(1) {
+            let mut cells: Vec<String> = line.split(',').map(str::to_owned).collect();
+            for &c in &noisy_columns {
+                let (u1, u2): (f64, f64) = (rng.random_range(f64::EPSILON..1.0), rng.random());
+                let gauss = (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
+                cells[c] = (cells[c].parse::<f64>().unwrap() + 2e-3 * gauss).to_string();
+            }
+            noisy += &(cells.join(",") + "\n");
+        }
+        let v = identify_json(&scratch(&format!("noisy-{seed}.csv"), &noisy));
+        for (c, key) in ["p1", "p2", "p3"].iter().enumerate() {
+            let r = &v["box"][0][key];
+            let (lo, hi) = (r[0].as_f64().unwrap(), r[1].as_f64().unwrap());
+            assert!(lo <= want[c] && want[c] <= hi, "seed {seed}, {key}: {} not in [{lo}, {hi}]", want[c]);
+            assert!(hi - lo < 0.05 * want[c], "seed {seed}, {key}: box [{lo}, {hi}] is not informative");
+        }
+    }
+}
+
+#[test]
+fn certify_does_not_certify_a_loop_with_an_excitation() {
+    let path = scratch("excited.toml", &experiment_scenario(CHIRP));
+    let o = cli(&["certify", path.to_str().unwrap(), "--json"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["loop"]["certified"], false, "{v}");
+    assert!(v["loop"]["reason"].as_str().unwrap().contains("[excitation]"), "{v}");
+    for check in ["printed", "corrected", "tight"] {
+        assert_eq!(v[check]["applies_to_configured_loop"], false, "{check}: {v}");
+        assert!(v[check]["violated"].as_array().unwrap().iter().any(|x| x == "PD law (eq. 15)"), "{check}: {v}");
+    }
+    assert_eq!(v["robust"]["certified"], false, "{v}");
+    // The same loop without the experiment certifies: the refusal is the excitation's.
+    let plain = experiment_scenario(CHIRP).split("[excitation]").next().unwrap().to_owned();
+    let path = scratch("plain.toml", &plain);
+    let o = cli(&["certify", path.to_str().unwrap(), "--json"]);
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["loop"]["certified"], true, "{v}");
+    assert_eq!(v["tight"]["applies_to_configured_loop"], true, "{v}");
+}

@@ -77,6 +77,7 @@ fn scenario() -> impl Strategy<Value = Scenario> {
                 },
                 uncertainty: None,
                 integrator: IntegratorSpec { method: IntegratorKind::ALL[m], rtol, atol, dt },
+                excitation: None,
             })
             .prop_flat_map(|s| {
                 let n = s.segments.min(4);

@@ -167,6 +167,9 @@ fn scenario_of(fit: &Identification, request: &Request) -> Result<String, Failur
             scenario.segments, request.segments, request.segments
         )));
     }
+    // The identified scenario is for design and certification: a template's experiment
+    // (its test torque) is not part of the loop to design.
+    scenario.excitation = None;
     let mut params = Vec::new();
     for (i, e) in fit.estimates.iter().enumerate() {
         let p = e.physical.ok_or_else(|| bad("--out needs --length and --inertia"))?;
