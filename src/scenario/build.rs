@@ -26,7 +26,7 @@ pub struct ScenarioError {
 }
 
 impl ScenarioError {
-    fn new(key: impl Into<String>, message: impl Into<String>) -> Self {
+    pub(super) fn new(key: impl Into<String>, message: impl Into<String>) -> Self {
         ScenarioError { key: key.into(), message: message.into() }
     }
 

@@ -68,6 +68,7 @@ mod builtin;
 mod design;
 #[cfg(feature = "scenario-files")]
 mod files;
+mod identified;
 mod rows;
 mod schema;
 #[cfg(feature = "scenario-files")]

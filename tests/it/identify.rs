@@ -127,27 +127,68 @@ fn errors_in_variables_bias_shrinks_from_differentiating_to_modulating_estimates
     assert!(relative(ours) < 0.05 && relative(ours) < relative(naive) / 10.0, "{}", relative(ours));
 }
 
-/// The coverage study: random true plants on the emulated rig with a chirp; returns, per
-/// experiment, whether the simultaneous box holds every true coefficient, and per
-/// coefficient (p1, p2, p3 of every segment) how often it is covered.
-fn coverage(experiments: usize, t_end: f64, seed: u64) -> (usize, [usize; 3], Vec<f64>) {
+/// The seeded experiments of the coverage study: a random true one-segment plant on the
+/// emulated rig with a chirp, `t_end` long, and its log. Experiment `e` is the same in
+/// every study that uses `seed`.
+fn seeded_experiments(experiments: usize, t_end: f64, seed: u64) -> Vec<(Arm, Record)> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let (mut all, mut each, mut widths) = (0, [0; 3], Vec::new());
-    for e in 0..experiments {
-        let arm = random_arm(&mut rng, 1);
-        let config = PlatformConfig { seed: seed ^ (e as u64 + 1), ..PlatformConfig::default() };
-        let record = rig_run(&arm, config, chirp(e as u64, t_end.min(10.0)), t_end);
+    (0..experiments)
+        .map(|e| {
+            let arm = random_arm(&mut rng, 1);
+            let config = PlatformConfig { seed: seed ^ (e as u64 + 1), ..PlatformConfig::default() };
+            let record = rig_run(&arm, config, chirp(e as u64, t_end.min(10.0)), t_end);
+            (arm, record)
+        })
+        .collect()
+}
+
+/// What the coverage study measures.
+struct Coverage {
+    /// Experiments whose box holds every true coefficient.
+    all: usize,
+    /// Per coefficient `p1, p2, p3`, how often its interval holds it.
+    each: [usize; 3],
+    /// Per experiment, the relative width of the `p3` interval.
+    widths: Vec<f64>,
+    /// Per experiment, the largest `|centre − truth| / half-width` over the coefficients.
+    offsets: Vec<f64>,
+}
+
+/// The coverage study over [`seeded_experiments`].
+fn coverage(experiments: usize, t_end: f64, seed: u64) -> Coverage {
+    let mut c = Coverage { all: 0, each: [0; 3], widths: Vec::new(), offsets: Vec::new() };
+    for (arm, record) in seeded_experiments(experiments, t_end, seed) {
         let fit = identify::identify(&record, &Options::default()).unwrap();
         let want = truth(&arm.segments()[0]);
         let b = fit.bounds[0];
-        let inside: Vec<bool> = [b.p1, b.p2, b.p3].iter().zip(want).map(|(r, w)| r[0] <= w && w <= r[1]).collect();
-        for c in 0..3 {
-            each[c] += inside[c] as usize;
+        let intervals = [b.p1, b.p2, b.p3];
+        let inside: Vec<bool> = intervals.iter().zip(want).map(|(r, w)| r[0] <= w && w <= r[1]).collect();
+        for k in 0..3 {
+            c.each[k] += inside[k] as usize;
         }
-        all += inside.iter().all(|&x| x) as usize;
-        widths.push((b.p3[1] - b.p3[0]) / want[2]);
+        c.all += inside.iter().all(|&x| x) as usize;
+        c.widths.push((b.p3[1] - b.p3[0]) / want[2]);
+        let offset = intervals
+            .iter()
+            .zip(want)
+            .map(|(r, w)| (0.5 * (r[0] + r[1]) - w).abs() / (0.5 * (r[1] - r[0])))
+            .fold(0.0, f64::max);
+        c.offsets.push(offset);
     }
-    (all, each, widths)
+    c
+}
+
+/// The log-log slope of `ys` against `xs` (least squares).
+fn log_log_slope(xs: &[f64], ys: &[f64]) -> f64 {
+    let (lx, ly): (Vec<f64>, Vec<f64>) = xs.iter().zip(ys).map(|(x, y)| (x.ln(), y.ln())).unzip();
+    let n = lx.len() as f64;
+    let (mx, my) = (lx.iter().sum::<f64>() / n, ly.iter().sum::<f64>() / n);
+    lx.iter().zip(&ly).map(|(x, y)| (x - mx) * (y - my)).sum::<f64>()
+        / lx.iter().map(|x| (x - mx) * (x - mx)).sum::<f64>()
+}
+
+fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len() as f64
 }
 
 fn experiments() -> usize {
@@ -157,7 +198,7 @@ fn experiments() -> usize {
 #[test]
 fn simultaneous_box_at_095_covers_all_true_coefficients_in_at_least_93_percent() {
     let n = experiments();
-    let (all, each, _) = coverage(n, 10.0, 2026);
+    let Coverage { all, each, .. } = coverage(n, 10.0, 2026);
     eprintln!(
         "coverage over {n} experiments: all {all} ({:.1}%), p1 {} p2 {} p3 {}",
         100.0 * all as f64 / n as f64,
@@ -171,17 +212,24 @@ fn simultaneous_box_at_095_covers_all_true_coefficients_in_at_least_93_percent()
 #[test]
 fn box_width_shrinks_as_one_over_sqrt_duration_without_centre_drift() {
     let durations = [5.0, 10.0, 20.0, 40.0];
-    let mut mean_widths = Vec::new();
+    let (mut mean_widths, mut mean_offsets) = (Vec::new(), Vec::new());
     for &t_end in &durations {
-        let (_, _, widths) = coverage(8, t_end, 99);
-        mean_widths.push(widths.iter().sum::<f64>() / widths.len() as f64);
+        let c = coverage(8, t_end, 99);
+        mean_widths.push(mean(&c.widths));
+        mean_offsets.push(mean(&c.offsets));
     }
-    let (lx, ly): (Vec<f64>, Vec<f64>) = durations.iter().zip(&mean_widths).map(|(t, w)| (t.ln(), w.ln())).unzip();
-    let (mx, my) = (lx.iter().sum::<f64>() / 4.0, ly.iter().sum::<f64>() / 4.0);
-    let slope = lx.iter().zip(&ly).map(|(x, y)| (x - mx) * (y - my)).sum::<f64>()
-        / lx.iter().map(|x| (x - mx) * (x - mx)).sum::<f64>();
-    eprintln!("relative p3 box widths {mean_widths:?} over durations {durations:?}: log-log slope {slope:.3}");
+    let slope = log_log_slope(&durations, &mean_widths);
+    eprintln!(
+        "relative p3 box widths {mean_widths:?}, mean worst |centre - truth| / half-width {mean_offsets:?} \
+         over durations {durations:?}: width log-log slope {slope:.3}"
+    );
     assert!((-0.7..=-0.35).contains(&slope), "slope {slope}");
+    // A bias (a centre that drifts from the truth) stays while the half-width falls as
+    // 1/√T, so its share of the half-width would grow as √T: 2.8× from 5 s to 40 s. Without
+    // one the share is the noise's, the same at every duration and well inside the box.
+    let drift = log_log_slope(&durations, &mean_offsets);
+    assert!(drift < 0.2, "|centre - truth| / half-width grows with duration: {mean_offsets:?}, slope {drift}");
+    assert!(mean_offsets.iter().all(|&o| o < 0.7), "{mean_offsets:?}");
 }
 
 /// A one-segment record of `n` samples every 2 ms with the given torque.
@@ -432,27 +480,70 @@ fn simulate_csv_of_an_excitation_scenario_identifies_the_scenario_plant_within_i
     }
     // The same log read through a sensor: Gaussian noise (σ = 2e-3 1/m) on the curvature
     // columns. The box now has noise to cover, and holds the plant's coefficients.
-    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
-    let noisy_columns: Vec<usize> = (0..header.len()).filter(|&c| header[c].starts_with("kappa_")).collect();
     for seed in [1, 2, 3] {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let mut noisy = text.lines().next().unwrap().to_owned() + "\n";
-        for line in text.lines().skip(1) {
-            let mut cells: Vec<String> = line.split(',').map(str::to_owned).collect();
-            for &c in &noisy_columns {
-                let (u1, u2): (f64, f64) = (rng.random_range(f64::EPSILON..1.0), rng.random());
-                let gauss = (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
-                cells[c] = (cells[c].parse::<f64>().unwrap() + 2e-3 * gauss).to_string();
-            }
-            noisy += &(cells.join(",") + "\n");
-        }
-        let v = identify_json(&scratch(&format!("noisy-{seed}.csv"), &noisy));
+        let v = identify_json(&scratch(&format!("noisy-{seed}.csv"), &with_sensor_noise(&text, seed)));
         for (c, key) in ["p1", "p2", "p3"].iter().enumerate() {
             let r = &v["box"][0][key];
             let (lo, hi) = (r[0].as_f64().unwrap(), r[1].as_f64().unwrap());
             assert!(lo <= want[c] && want[c] <= hi, "seed {seed}, {key}: {} not in [{lo}, {hi}]", want[c]);
             assert!(hi - lo < 0.05 * want[c], "seed {seed}, {key}: box [{lo}, {hi}] is not informative");
         }
+    }
+}
+
+/// A `simulate` CSV with Gaussian noise (σ = 2e-3 1/m, seeded) added to its curvature
+/// columns, as a curvature sensor would read them.
+fn with_sensor_noise(csv: &str, seed: u64) -> String {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let noisy_columns: Vec<usize> = (0..header.len()).filter(|&c| header[c].starts_with("kappa_")).collect();
+    let mut noisy = csv.lines().next().unwrap().to_owned() + "\n";
+    for line in csv.lines().skip(1) {
+        let mut cells: Vec<String> = line.split(',').map(str::to_owned).collect();
+        for &c in &noisy_columns {
+            let (u1, u2): (f64, f64) = (rng.random_range(f64::EPSILON..1.0), rng.random());
+            let gauss = (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
+            cells[c] = (cells[c].parse::<f64>().unwrap() + 2e-3 * gauss).to_string();
+        }
+        noisy += &(cells.join(",") + "\n");
+    }
+    noisy
+}
+
+#[test]
+fn identify_out_feeds_design_directly_with_the_default_and_an_experiment_template() {
+    let scenario = scratch("design-experiment.toml", &experiment_scenario(CHIRP));
+    let csv = scenario.with_file_name("design-experiment.csv");
+    let o = cli(&["simulate", scenario.to_str().unwrap(), "--quiet", "--out", csv.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let noisy = scratch("design-noisy.csv", &with_sensor_noise(&std::fs::read_to_string(&csv).unwrap(), 4));
+    for template in [None, Some(scenario.to_str().unwrap())] {
+        let out = noisy.with_file_name("design-identified.toml");
+        let mut args =
+            vec!["identify", noisy.to_str().unwrap(), "--segments", "1", "--length", "0.45", "--inertia", "0.06"];
+        args.extend(["--out", out.to_str().unwrap()]);
+        if let Some(t) = template {
+            args.extend(["--template", t]);
+        }
+        let o = cli(&args);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let written = std::fs::read_to_string(&out).unwrap();
+        assert!(!written.contains("[excitation]"), "{written}");
+        for rate in ["5", "500"] {
+            let o = cli(&["design", out.to_str().unwrap(), "--rate", rate, "--json"]);
+            let err = String::from_utf8_lossy(&o.stderr);
+            match o.status.code() {
+                Some(0) => {
+                    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+                    let reached = v["rate"].as_f64().unwrap();
+                    assert!(reached >= rate.parse::<f64>().unwrap() && v["k1"].is_array(), "{v}");
+                }
+                Some(2) => assert!(err.contains("the largest certifiable rate is"), "template {template:?}: {err}"),
+                other => panic!("template {template:?}, rate {rate}: exit {other:?}: {err}"),
+            }
+        }
+        // Rate 5 is reachable for this box; rate 500 is not.
+        assert!(cli(&["design", out.to_str().unwrap(), "--rate", "5", "--json"]).status.success());
     }
 }
 
@@ -476,4 +567,136 @@ fn certify_does_not_certify_a_loop_with_an_excitation() {
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["loop"]["certified"], true, "{v}");
     assert_eq!(v["tight"]["applies_to_configured_loop"], true, "{v}");
+}
+
+/// The rate the end-to-end study asks `design` for, 1/s: reached for the typical identified
+/// box (k1 near 0, k2 near 4 reach about 17 on the study's plants).
+const DESIGN_RATE: f64 = 5.0;
+
+/// One end-to-end experiment: identify the log with the true `I_p` and `l` (what a user
+/// measures), design gains for the identified box at [`DESIGN_RATE`] (the default template:
+/// `fig5`'s target, PD with the model feedforward on the identified plant), and simulate the
+/// TRUE plant's loop with them from a state inside the range the data visited; the bound of
+/// the robust certificate's cell that holds the true plant (the nearest cell when the box
+/// misses it) is checked along the run.
+enum EndToEnd {
+    /// The bound held along the run; `true` when the true plant was inside the box.
+    Held(bool),
+    /// The bound failed along the run: the largest `V(t) / bound(t)`.
+    Violated(f64, bool),
+    /// `design` found no gains at the rate: the largest certifiable rate.
+    Refused(f64),
+}
+
+fn end_to_end(arm: &Arm, record: &Record, e: usize) -> EndToEnd {
+    use flexarm::scenario::Scenario;
+    let segment = arm.segments()[0];
+    let known = vec![Known { inertia: segment.inertia_density(), length: segment.length() }];
+    let fit = identify::identify(record, &Options { known, ..Options::default() }).unwrap();
+    let mut template = Scenario::built_in("fig5").unwrap();
+    template.segments = 1;
+    template.target.kappa.truncate(1);
+    let identified = Scenario::identified(&template, &fit).unwrap();
+    let design = match identified.design(DESIGN_RATE, 200.0, 100.0).unwrap() {
+        Ok(d) => d,
+        Err(refusal) => return EndToEnd::Refused(refusal.best_rate),
+    };
+    let cert = &design.certificate;
+    assert!(cert.certified && cert.rate >= DESIGN_RATE, "experiment {e}: {cert:?}");
+    // The cell of the true plant, by the normalised distance to it (0 inside).
+    let true_plant =
+        [("damping", segment.damping()), ("elastic", segment.elastic()), ("stiffness", segment.stiffness())];
+    let distance = |cell: &flexarm::stability::RobustCell| -> f64 {
+        true_plant
+            .iter()
+            .filter_map(|(key, v)| cell.cell.get(*key).map(|r| (r, v)))
+            .map(|(r, v)| ((r[0] - v).max(v - r[1]).max(0.0)) / (r[1] - r[0]).max(f64::MIN_POSITIVE))
+            .fold(0.0, f64::max)
+    };
+    let cell = cert.cells.iter().min_by(|a, b| distance(a).total_cmp(&distance(b))).unwrap();
+    let inside = distance(cell) == 0.0;
+    // The designed law (feedforward from the identified plant) on the true plant, h = 0.
+    let prepared = identified.with_gains(design.k1, design.k2).prepare().unwrap();
+    let mut law = prepared.controller;
+    let mut rng = ChaCha8Rng::seed_from_u64(77 + e as u64);
+    let range = |kind: usize, j: usize| -> (f64, f64) {
+        record.column(kind, j).iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| (lo.min(v), hi.max(v)))
+    };
+    let mut draw = |kind: usize, j: usize| {
+        let (lo, hi) = range(kind, j);
+        rng.random_range(lo..=hi)
+    };
+    let kappa0 = [Vector2::new(draw(0, 0), draw(0, 1))];
+    let dkappa0 = [Vector2::new(draw(1, 0), draw(1, 1))];
+    let run = Simulation::new(arm, &NoH, &mut law)
+        .integrator(ExplicitRk::dopri5(1e-10, 1e-12).unwrap())
+        .time_span(0.0, 3.0)
+        .output_interval(5e-3)
+        .initial_state(ArmState::new(&kappa0, &dkappa0).unwrap())
+        .run()
+        .unwrap()
+        .completed()
+        .unwrap();
+    let value = |k: usize| -> f64 {
+        let y = run.state(k);
+        (0..2)
+            .map(|c| {
+                let p = cell.p[0][c];
+                let (z, dz) = (y[c] - cell.center[0][c], y[2 + c]);
+                p[0][0] * z * z + 2.0 * p[0][1] * z * dz + p[1][1] * dz * dz
+            })
+            .sum()
+    };
+    let v0 = value(0);
+    let worst = (0..run.len())
+        .map(|k| {
+            let bound = cell.gain * (-cell.rate * run.times()[k]).exp() * v0 + cell.v_inf;
+            // The integrator's error, relative to the scale of V along the run.
+            value(k) / (bound + 1e-8 * (v0 + cell.v_inf))
+        })
+        .fold(0.0, f64::max);
+    if worst > 1.0 { EndToEnd::Violated(worst, inside) } else { EndToEnd::Held(inside) }
+}
+
+fn end_to_end_experiments() -> usize {
+    std::env::var("FLEXARM_IDENTIFY_EXPERIMENTS").ok().and_then(|v| v.parse().ok()).unwrap_or(4)
+}
+
+#[test]
+fn designed_from_the_identified_box_the_true_loop_obeys_its_certificate_in_95_percent() {
+    let n = end_to_end_experiments();
+    let runs = seeded_experiments(n, 10.0, 2026);
+    // The designs dominate the cost: two threads, experiments interleaved.
+    let outcomes: Vec<(usize, EndToEnd)> = std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..2)
+            .map(|worker| {
+                let runs = &runs;
+                scope.spawn(move || {
+                    (worker..runs.len())
+                        .step_by(2)
+                        .map(|e| (e, end_to_end(&runs[e].0, &runs[e].1, e)))
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        handles.into_iter().flat_map(|h| h.join().unwrap()).collect()
+    });
+    let (mut violated, mut refused, mut outside) = (Vec::new(), Vec::new(), 0);
+    for (e, outcome) in &outcomes {
+        match outcome {
+            EndToEnd::Held(inside) => outside += !inside as usize,
+            EndToEnd::Violated(ratio, inside) => {
+                outside += !inside as usize;
+                violated.push((*e, *ratio, *inside));
+            }
+            EndToEnd::Refused(best) => refused.push((*e, *best)),
+        }
+    }
+    eprintln!(
+        "end to end over {n} experiments at rate {DESIGN_RATE}: {} bound violations {violated:?}, {} design refusals \
+         {refused:?}, true plant outside the identified box in {outside}",
+        violated.len(),
+        refused.len()
+    );
+    assert!((violated.len() + refused.len()) as f64 <= 0.05 * n as f64, "{violated:?} {refused:?}");
 }

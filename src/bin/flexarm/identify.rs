@@ -6,8 +6,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use flexarm::identify::{self, Identification, IdentifyError, Known, Options, Record, column_name};
-use flexarm::model::{Segment, SegmentParams};
-use flexarm::scenario::{Scenario, SegmentSpec};
+use flexarm::scenario::Scenario;
 
 use crate::{Failure, bad, create, load, to_stdout};
 
@@ -144,13 +143,12 @@ fn report_text(origin: &str, fit: &Identification) -> String {
     s
 }
 
-/// The scenario `--out` writes: the template with `[plant]` (and `[[segment]]`) set to the
-/// estimates and `[uncertainty]` to the box's hull over the segments and `η`.
+/// The scenario `--out` writes: the template made [`Scenario::identified`].
 fn scenario_of(fit: &Identification, request: &Request) -> Result<String, Failure> {
     if request.length.is_empty() {
         return Err(bad("--out needs --length and --inertia: the physical parameters need I_p and l"));
     }
-    let mut scenario = match &request.template {
+    let scenario = match &request.template {
         Some(spec) => load(spec)?.scenario,
         None => {
             let mut s = Scenario::built_in("fig5").ok_or_else(|| bad("built-in fig5 missing"))?;
@@ -167,51 +165,8 @@ fn scenario_of(fit: &Identification, request: &Request) -> Result<String, Failur
             scenario.segments, request.segments, request.segments
         )));
     }
-    // The identified scenario is for design and certification: a template's experiment
-    // (its test torque) is not part of the loop to design.
-    scenario.excitation = None;
-    let mut params = Vec::new();
-    for (i, e) in fit.estimates.iter().enumerate() {
-        let p = e.physical.ok_or_else(|| bad("--out needs --length and --inertia"))?;
-        let segment = SegmentParams {
-            inertia_density: p.inertia,
-            damping: p.damping,
-            elastic: p.elastic,
-            stiffness: p.stiffness,
-            length: p.length,
-        };
-        Segment::new(segment).map_err(|err| {
-            bad(format!(
-                "segment[{i}]: the estimates are not a valid plant ({err}); record a longer or better-excited run"
-            ))
-        })?;
-        params.push(segment);
-    }
-    scenario.plant = params[0];
-    scenario.segment = params.iter().map(|p| SegmentSpec::between(params[0], *p)).collect();
-    while scenario.segment.last().is_some_and(|s| *s == SegmentSpec::default()) {
-        scenario.segment.pop();
-    }
-    let mut value = toml::Value::try_from(&scenario).map_err(|e| bad(format!("cannot write the scenario: {e}")))?;
-    let table = value.as_table_mut().ok_or_else(|| bad("cannot write the scenario"))?;
-    let mut uncertainty = toml::map::Map::new();
-    uncertainty.insert("class".into(), "component-sum".into());
-    uncertainty.insert("eta1".into(), fit.eta.eta1.into());
-    uncertainty.insert("eta2".into(), fit.eta.eta2.into());
-    let hull = |f: fn(&identify::Physical<[f64; 2]>) -> [f64; 2]| -> toml::Value {
-        let (lo, hi) = fit
-            .bounds
-            .iter()
-            .filter_map(|b| b.physical.as_ref())
-            .map(f)
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), r| (lo.min(r[0]), hi.max(r[1])));
-        toml::Value::Array(vec![lo.into(), hi.into()])
-    };
-    uncertainty.insert("damping".into(), hull(|p| p.damping));
-    uncertainty.insert("elastic".into(), hull(|p| p.elastic));
-    uncertainty.insert("stiffness".into(), hull(|p| p.stiffness));
-    table.insert("uncertainty".into(), toml::Value::Table(uncertainty));
-    let text = toml::to_string(&value).map_err(|e| bad(format!("cannot write the scenario: {e}")))?;
+    let scenario = Scenario::identified(&scenario, fit).map_err(|e| bad(format!("{}: {}", e.key, e.message)))?;
+    let text = scenario.to_toml();
     Ok(format!(
         "# Identified by `flexarm identify` at confidence {}: [plant] holds the estimates, [uncertainty] the\n# simultaneous box (hull over the segments) and the residual bound, which covers the visited state range only.\n{text}",
         fit.confidence
