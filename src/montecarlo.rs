@@ -22,13 +22,14 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
+use crate::control::Controller;
 use crate::error::Error;
 use crate::model::SegmentParams;
-use crate::paper::{Fig5Bench, StepMetrics};
-use crate::scenario::{Scenario, ScenarioError};
+use crate::observe::{Observer, Sample};
+use crate::paper::{Fig5Bench, StepResponse};
+use crate::scenario::{Prepared, Scenario, ScenarioError};
 use crate::sim::Simulation;
 use crate::study::{self, Shard, StudyError, item_seed};
-use crate::trajectory::Trajectory;
 
 /// A Monte Carlo study around a nominal [`Scenario`].
 ///
@@ -59,7 +60,7 @@ pub struct Draw {
     pub k2: f64,
 }
 
-/// One run's CSV row: its draw and its step-response figures ([`StepMetrics`] of every
+/// One run's CSV row: its draw and its step-response figures ([`StepMetrics`](crate::paper::StepMetrics) of every
 /// component of every segment, the worst one), over the scenario's output samples.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Row {
@@ -147,15 +148,8 @@ impl Row {
         })
     }
 
-    /// The figures of a (possibly partial) run towards `target`.
-    fn measure(
-        index: usize,
-        draw: Draw,
-        trajectory: &Trajectory,
-        target: &[nalgebra::Vector2<f64>],
-        diverged: bool,
-    ) -> Row {
-        let steps = trajectory.stats().accepted_steps;
+    /// The row of a (possibly partial) run from the figures its samples gave.
+    fn measure(index: usize, draw: Draw, figures: &RowFigures<'_>, steps: u64, diverged: bool) -> Row {
         let mut row = Row {
             index,
             draw,
@@ -166,14 +160,36 @@ impl Row {
             diverged,
             steps,
         };
-        let Ok(metrics) = StepMetrics::of_trajectory(trajectory, target) else { return row };
+        let Some(Ok(response)) = &figures.response else { return row };
+        let metrics = response.metrics();
         let all = metrics.iter().flatten();
         row.final_error = all.clone().map(|m| m.final_error).fold(0.0, f64::max);
         row.overshoot = all.clone().map(|m| m.overshoot).fold(0.0, f64::max);
         row.settling_time = all.map(|m| m.settling_time).try_fold(0.0, |worst: f64, t| t.map(|t| worst.max(t)));
-        row.peak_torque =
-            (0..trajectory.len()).flat_map(|k| trajectory.torques(k).iter().map(|t| t.abs())).fold(0.0, f64::max);
+        row.peak_torque = figures.peak_torque;
         row
+    }
+}
+
+/// What a [`Row`] needs of a run, folded in as its samples stream by (the run records
+/// nothing): the step response of every component ([`StepMetrics`](crate::paper::StepMetrics), as
+/// [`StepMetrics::of_trajectory`](crate::paper::StepMetrics::of_trajectory) gives it) and the largest `|τ|`.
+struct RowFigures<'t> {
+    target: &'t [nalgebra::Vector2<f64>],
+    /// `None` before the first sample; an error if the first sample did not fit `target`.
+    response: Option<Result<StepResponse, Error>>,
+    /// The largest `|τ|` over the samples so far, sample by sample, component by component.
+    peak_torque: f64,
+}
+
+impl Observer for RowFigures<'_> {
+    fn on_sample(&mut self, s: &Sample<'_>) {
+        match &mut self.response {
+            None => self.response = Some(StepResponse::new(self.target, s.t, s.kappa)),
+            Some(Ok(response)) => response.push(s.t, s.kappa),
+            Some(Err(_)) => {}
+        }
+        self.peak_torque = s.torque.iter().map(|t| t.abs()).fold(self.peak_torque, f64::max);
     }
 }
 
@@ -258,6 +274,26 @@ impl MonteCarlo {
     /// whose scenario sits on a validation edge).
     pub fn run_one(&self, i: usize) -> Result<Row, StudyError> {
         let item = |message: String| StudyError::Item { index: i, message };
+        let (draw, plant, mut controller) = self.set_up(i)?;
+        let mut figures = RowFigures { target: &plant.target, response: None, peak_torque: 0.0 };
+        let result = Simulation::new(&plant.arm, &*plant.h, &mut *controller)
+            .boxed_integrator(plant.integrator)
+            .time_span(0.0, plant.t_end)
+            .output_interval(plant.output_dt)
+            .initial_state(plant.initial)
+            .observe(&mut figures)
+            .without_recording()
+            .run();
+        let run = result.map_err(|e| item(e.to_string()))?;
+        // No observer can interrupt this run: anything but completion is a divergence.
+        let (steps, diverged) = (run.trajectory.stats().accepted_steps, !run.outcome.is_completed());
+        Ok(Row::measure(i, draw, &figures, steps, diverged))
+    }
+
+    /// Run `i`'s draw, its perturbed plant and its controller (designed on the nominal
+    /// plant with the drawn gains).
+    fn set_up(&self, i: usize) -> Result<(Draw, Prepared, Box<dyn Controller>), StudyError> {
+        let item = |message: String| StudyError::Item { index: i, message };
         let draw = self.draw(i);
         let mut perturbed = self.scenario.clone();
         perturbed.plant = draw.plant;
@@ -277,16 +313,8 @@ impl MonteCarlo {
         designed.controller.k1 = draw.k1;
         designed.controller.k2 = draw.k2;
         let plant = perturbed.prepare().map_err(|e| item(e.to_string()))?;
-        let mut controller = designed.prepare().map_err(|e| item(e.to_string()))?.controller;
-        let result = Simulation::new(&plant.arm, &*plant.h, &mut *controller)
-            .boxed_integrator(plant.integrator)
-            .time_span(0.0, plant.t_end)
-            .output_interval(plant.output_dt)
-            .initial_state(plant.initial)
-            .run();
-        let run = result.map_err(|e| item(e.to_string()))?;
-        // No observer can interrupt this run: anything but completion is a divergence.
-        Ok(Row::measure(i, draw, &run.trajectory, &plant.target, !run.outcome.is_completed()))
+        let controller = designed.prepare().map_err(|e| item(e.to_string()))?.controller;
+        Ok((draw, plant, controller))
     }
 
     /// Every run, one after the other on the calling thread.
@@ -524,6 +552,55 @@ mod tests {
         let reference = (Fig5Bench::REFERENCE_FINAL_KAPPA[0] + std::f64::consts::PI / 14.0).abs();
         assert!((row.final_error - reference).abs() < 1e-6, "{} vs {reference}", row.final_error);
         assert!(row.settling_time.is_none(), "the offset is outside the 2 % band");
+    }
+
+    #[test]
+    fn rows_equal_the_figures_of_the_recorded_run_bit_for_bit() {
+        // The row folds the samples as they stream and records nothing; recompute its
+        // figures from the recorded trajectory with the textbook definitions (last sample
+        // outside the 2 % band, largest excursion past the target, largest |τ|).
+        let study = MonteCarlo::fig5_bench(4, 5);
+        for i in 0..4 {
+            let row = study.run_one(i).unwrap();
+            let (_, plant, mut controller) = study.set_up(i).unwrap();
+            let traj = Simulation::new(&plant.arm, &*plant.h, &mut *controller)
+                .boxed_integrator(plant.integrator)
+                .time_span(0.0, plant.t_end)
+                .output_interval(plant.output_dt)
+                .initial_state(plant.initial)
+                .run()
+                .unwrap()
+                .completed()
+                .unwrap();
+            let n2 = 2 * traj.n_segments();
+            let goal = |c: usize| plant.target[c / 2][c % 2];
+            let x = |k: usize, c: usize| traj.state(k)[c];
+            let last = traj.len() - 1;
+            let largest = (0..n2).map(|c| (goal(c) - x(0, c)).abs()).fold(0.0, f64::max);
+            let (mut final_error, mut overshoot, mut settling) = (0.0f64, 0.0f64, Some(0.0f64));
+            for c in 0..n2 {
+                let step = (goal(c) - x(0, c)).abs();
+                let reference = if step > 0.0 { step } else { largest };
+                let direction = (goal(c) - x(0, c)).signum();
+                let beyond = (0..=last)
+                    .map(|k| if step > 0.0 { (x(k, c) - goal(c)) * direction } else { (x(k, c) - goal(c)).abs() });
+                overshoot = overshoot.max(beyond.fold(0.0, f64::max) / reference);
+                final_error = final_error.max((x(last, c) - goal(c)).abs());
+                let outside = (0..=last).rev().find(|&k| (x(k, c) - goal(c)).abs() > 0.02 * reference);
+                let settled = match outside {
+                    None => Some(traj.times()[0]),
+                    Some(k) if k < last => Some(traj.times()[k + 1]),
+                    Some(_) => None,
+                };
+                settling = settling.zip(settled).map(|(a, b)| a.max(b));
+            }
+            let peak = (0..=last).flat_map(|k| traj.torques(k).iter().map(|t| t.abs())).fold(0.0, f64::max);
+            assert_eq!(row.final_error.to_bits(), final_error.to_bits(), "run {i}");
+            assert_eq!(row.overshoot.to_bits(), overshoot.to_bits(), "run {i}");
+            assert_eq!(row.settling_time.map(f64::to_bits), settling.map(f64::to_bits), "run {i}");
+            assert_eq!(row.peak_torque.to_bits(), peak.to_bits(), "run {i}");
+            assert_eq!(row.steps, traj.stats().accepted_steps, "run {i}");
+        }
     }
 
     #[test]

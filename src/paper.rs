@@ -348,30 +348,11 @@ impl StepMetrics {
             });
         }
         require_positive("reference", reference)?;
-        let band = 0.02 * reference;
-        let initial = values[0];
-        let final_value = values[values.len() - 1];
-        let direction = (target - initial).signum();
-        let moves = target != initial;
-        let overshoot = values
-            .iter()
-            .map(|&x| if moves { (x - target) * direction } else { (x - target).abs() })
-            .fold(0.0f64, f64::max)
-            / reference;
-        let settling_time = match values.iter().rposition(|&x| (x - target).abs() > band) {
-            None => Some(times[0]),
-            Some(k) if k + 1 < values.len() => Some(times[k + 1]),
-            Some(_) => None,
-        };
-        Ok(StepMetrics {
-            target,
-            initial,
-            final_value,
-            band,
-            settling_time,
-            overshoot,
-            final_error: (final_value - target).abs(),
-        })
+        let mut tracker = StepTracker::new(target, values[0], reference, times[0]);
+        for (&t, &x) in times.iter().zip(values).skip(1) {
+            tracker.push(t, x);
+        }
+        Ok(tracker.metrics())
     }
 
     /// Metrics of every component of every segment of `trajectory` towards `target`
@@ -389,29 +370,128 @@ impl StepMetrics {
         if trajectory.is_empty() {
             return Err(Error::DimensionMismatch { field: "trajectory".into(), expected: 1, found: 0 });
         }
-        let largest = (0..n)
-            .flat_map(|i| {
-                let k0 = trajectory.kappa(0, i);
-                [(target[i].x - k0.x).abs(), (target[i].y - k0.y).abs()]
-            })
-            .fold(0.0f64, f64::max);
         let times = trajectory.times();
-        let mut out = Vec::with_capacity(n);
-        for (i, goal) in target.iter().enumerate() {
-            let metric = |c: usize| -> Result<StepMetrics> {
-                let values: Vec<f64> = (0..trajectory.len()).map(|k| trajectory.kappa(k, i)[c]).collect();
-                let step = (goal[c] - values[0]).abs();
-                let reference = if step > 0.0 {
-                    step
+        let mut response = StepResponse::new(target, times[0], &trajectory.state(0)[..2 * n])?;
+        for (k, &t) in times.iter().enumerate().skip(1) {
+            response.push(t, &trajectory.state(k)[..2 * n]);
+        }
+        Ok(response.metrics())
+    }
+}
+
+/// [`StepMetrics`] of one component, built sample by sample in time order (the one
+/// definition of the figures: [`StepMetrics::new`] and the streaming [`StepResponse`]
+/// both fold their samples through it).
+#[derive(Debug, Clone, Copy)]
+struct StepTracker {
+    target: f64,
+    initial: f64,
+    reference: f64,
+    band: f64,
+    /// `sign(target − initial)`, or 0 for a component that does not move.
+    direction: f64,
+    /// The largest excursion beyond the target so far (before dividing by `reference`).
+    excursion: f64,
+    last: f64,
+    /// The time of the first sample after the latest one outside the band; `None` while
+    /// the latest sample is outside it.
+    inside_since: Option<f64>,
+}
+
+impl StepTracker {
+    /// A tracker whose first sample is `x0` at `t0`.
+    fn new(target: f64, x0: f64, reference: f64, t0: f64) -> Self {
+        let direction = if target != x0 { (target - x0).signum() } else { 0.0 };
+        let mut tracker = StepTracker {
+            target,
+            initial: x0,
+            reference,
+            band: 0.02 * reference,
+            direction,
+            excursion: 0.0,
+            last: x0,
+            inside_since: None,
+        };
+        tracker.push(t0, x0);
+        tracker
+    }
+
+    fn push(&mut self, t: f64, x: f64) {
+        let beyond = if self.direction != 0.0 { (x - self.target) * self.direction } else { (x - self.target).abs() };
+        self.excursion = self.excursion.max(beyond);
+        if (x - self.target).abs() > self.band {
+            self.inside_since = None;
+        } else if self.inside_since.is_none() {
+            self.inside_since = Some(t);
+        }
+        self.last = x;
+    }
+
+    fn metrics(&self) -> StepMetrics {
+        StepMetrics {
+            target: self.target,
+            initial: self.initial,
+            final_value: self.last,
+            band: self.band,
+            settling_time: self.inside_since,
+            overshoot: self.excursion / self.reference,
+            final_error: (self.last - self.target).abs(),
+        }
+    }
+}
+
+/// The [`StepMetrics`] of every component of a run, folded in as its samples stream by,
+/// so a caller that needs only the figures (a Monte Carlo row) need not record the run.
+/// Equal, bit for bit, to [`StepMetrics::of_trajectory`] of the recorded samples.
+#[derive(Debug, Clone)]
+pub(crate) struct StepResponse {
+    components: Vec<StepTracker>,
+}
+
+impl StepResponse {
+    /// The response towards `target` (per segment) whose first sample is `kappa0` (flat
+    /// layout `[κ_θ1, κ_q1, …]`) at `t0`. A component's reference step is its own step, or
+    /// the largest step of the run for one that does not move (1 if none moves).
+    ///
+    /// # Errors
+    /// [`Error::DimensionMismatch`] when `kappa0` does not have two entries per target;
+    /// [`Error::InvalidParameter`] for a reference step that is not finite.
+    pub(crate) fn new(target: &[Vector2<f64>], t0: f64, kappa0: &[f64]) -> Result<Self> {
+        if kappa0.len() != 2 * target.len() {
+            return Err(Error::DimensionMismatch {
+                field: "kappa".into(),
+                expected: 2 * target.len(),
+                found: kappa0.len(),
+            });
+        }
+        let goal = |k: usize| target[k / 2][k % 2];
+        let step = |k: usize| (goal(k) - kappa0[k]).abs();
+        let largest = (0..kappa0.len()).map(step).fold(0.0f64, f64::max);
+        let components = (0..kappa0.len())
+            .map(|k| {
+                let reference = if step(k) > 0.0 {
+                    step(k)
                 } else if largest > 0.0 {
                     largest
                 } else {
                     1.0
                 };
-                StepMetrics::new(times, &values, goal[c], reference)
-            };
-            out.push([metric(0)?, metric(1)?]);
+                require_positive("reference", reference)?;
+                Ok(StepTracker::new(goal(k), kappa0[k], reference, t0))
+            })
+            .collect::<Result<_>>()?;
+        Ok(StepResponse { components })
+    }
+
+    /// The next sample, `kappa` at `t`.
+    pub(crate) fn push(&mut self, t: f64, kappa: &[f64]) {
+        for (c, &x) in self.components.iter_mut().zip(kappa) {
+            c.push(t, x);
         }
-        Ok(out)
+    }
+
+    /// `[κ_θ, κ_q]` metrics per segment, over the samples so far.
+    pub(crate) fn metrics(&self) -> Vec<[StepMetrics; 2]> {
+        self.components.chunks_exact(2).map(|c| [c[0].metrics(), c[1].metrics()]).collect()
     }
 }

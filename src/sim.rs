@@ -359,6 +359,8 @@ pub struct Simulation<'a> {
     output_interval: f64,
     initial: Option<ArmState>,
     observers: Vec<&'a mut dyn Observer>,
+    /// Whether the returned trajectory holds the samples.
+    record: bool,
 }
 
 impl<'a> Simulation<'a> {
@@ -375,6 +377,7 @@ impl<'a> Simulation<'a> {
             output_interval: 0.01,
             initial: None,
             observers: Vec::new(),
+            record: true,
         }
     }
 
@@ -416,6 +419,14 @@ impl<'a> Simulation<'a> {
         self
     }
 
+    /// Keeps no samples: the returned trajectory is empty but for the work counters, and
+    /// the observers alone see the samples. For a caller that reduces the samples as they
+    /// stream (a Monte Carlo row), storing them is most of a short run's cost.
+    pub fn without_recording(mut self) -> Self {
+        self.record = false;
+        self
+    }
+
     /// Validates the set-up and runs it.
     ///
     /// # Errors
@@ -427,8 +438,18 @@ impl<'a> Simulation<'a> {
     /// A run that fails part-way or is stopped by an observer is not an error: see
     /// [`Run::outcome`].
     pub fn run(self) -> Result<Run> {
-        let Simulation { arm, h, controller, mut integrator, t0, t_end, output_interval, initial, mut observers } =
-            self;
+        let Simulation {
+            arm,
+            h,
+            controller,
+            mut integrator,
+            t0,
+            t_end,
+            output_interval,
+            initial,
+            mut observers,
+            record,
+        } = self;
         require_finite("t0", t0)?;
         if !(t_end.is_finite() && t_end > t0) {
             return Err(Error::invalid("t_end", t_end, format!("must be finite and > t0 = {t0}")));
@@ -477,7 +498,7 @@ impl<'a> Simulation<'a> {
             o.on_start(arm, t0);
         }
         let grid = Grid::new(t0, t_end, output_interval);
-        let mut run = Driver { arm, integrator: &mut *integrator, recorder, observers, grid, next_out: 0 };
+        let mut run = Driver { arm, integrator: &mut *integrator, recorder, record, observers, grid, next_out: 0 };
         // A continuous law is shared for the whole run (and may take the fused path); a
         // sampled one is updated at every sample instant.
         let (law, clock) = match period {
@@ -578,6 +599,8 @@ struct Driver<'r, 'a> {
     arm: &'a Arm,
     integrator: &'r mut (dyn Integrator + 'a),
     recorder: TrajectoryRecorder,
+    /// Whether `recorder` takes the samples (it always takes the work counters).
+    record: bool,
     observers: Vec<&'a mut dyn Observer>,
     grid: Grid,
     next_out: usize,
@@ -587,7 +610,9 @@ impl Driver<'_, '_> {
     fn emit(&mut self, t: f64, y: &[f64], torque: &[f64]) {
         let n2 = 2 * self.arm.n_segments();
         let sample = Sample { t, kappa: &y[..n2], dkappa: &y[n2..2 * n2], controller_state: &y[2 * n2..], torque };
-        self.recorder.on_sample(&sample);
+        if self.record {
+            self.recorder.on_sample(&sample);
+        }
         for o in self.observers.iter_mut() {
             o.on_sample(&sample);
         }
