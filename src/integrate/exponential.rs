@@ -64,9 +64,16 @@ pub struct Exponential {
 #[derive(Debug, Clone)]
 struct ExpStages {
     linearisation: Linearisation,
-    /// The linear part of the current step: one block shared by every pair, or one each.
+    /// The distinct blocks of the current step's linear part (bit for bit): the φ-functions
+    /// are computed once per distinct block, so an arm whose segments move alike (every
+    /// uniform arm from rest) pays for two blocks, not for one per pair.
     blocks: Vec<Block>,
-    /// `(φ(hL/2), φ(hL))` per block, valid for step `phi_h` (NaN: stale).
+    /// Per pair, the index of its block in `blocks`; empty when one block serves every pair.
+    which: Vec<u32>,
+    /// `blocks` and `which` being built by [`ExpStages::set_blocks`].
+    next_blocks: Vec<Block>,
+    next_which: Vec<u32>,
+    /// `(φ(hL/2), φ(hL))` per distinct block, valid for step `phi_h` (NaN: stale).
     phis: Vec<(Phi, Phi)>,
     phi_h: f64,
     /// `g1 … g4` of the last attempt.
@@ -118,6 +125,9 @@ impl Exponential {
             exp: ExpStages {
                 linearisation: Linearisation::default(),
                 blocks: Vec::new(),
+                which: Vec::new(),
+                next_blocks: Vec::new(),
+                next_which: Vec::new(),
                 phis: Vec::new(),
                 phi_h: f64::NAN,
                 g: Default::default(),
@@ -152,13 +162,39 @@ fn lin(a: [f64; 2], ca: f64, b: [f64; 2]) -> [f64; 2] {
 }
 
 impl ExpStages {
-    /// Sets the linear part to `blocks` (one shared block when all are equal).
+    /// Sets the linear part to `blocks` (one shared by every pair, or one per pair), kept as
+    /// its distinct blocks and each pair's index among them.
     fn set_blocks(&mut self, blocks: &[Block]) {
-        let shared = blocks.iter().all(|b| *b == blocks[0]);
-        let blocks = if shared { &blocks[..1] } else { blocks };
-        if self.blocks != blocks {
-            self.blocks.clear();
-            self.blocks.extend_from_slice(blocks);
+        /// Beyond this many distinct blocks, a pair's block is only compared with its two
+        /// predecessors' (the same component of the previous segment, the other component
+        /// of its own), which finds the repeats of an arm whose segments move alike.
+        const SCAN: usize = 8;
+        let same =
+            |a: &Block, b: &Block| a.iter().flatten().zip(b.iter().flatten()).all(|(x, y)| x.to_bits() == y.to_bits());
+        let (distinct, which) = (&mut self.next_blocks, &mut self.next_which);
+        distinct.clear();
+        which.clear();
+        for (k, b) in blocks.iter().enumerate() {
+            let found = if distinct.len() <= SCAN {
+                distinct.iter().position(|d| same(d, b))
+            } else {
+                [k.checked_sub(2), k.checked_sub(1)]
+                    .into_iter()
+                    .flatten()
+                    .map(|j| which[j] as usize)
+                    .find(|&i| same(&distinct[i], b))
+            };
+            which.push(found.unwrap_or_else(|| {
+                distinct.push(*b);
+                distinct.len() - 1
+            }) as u32);
+        }
+        if distinct.len() == 1 {
+            which.clear();
+        }
+        if self.blocks != *distinct || self.which != *which {
+            std::mem::swap(&mut self.blocks, distinct);
+            std::mem::swap(&mut self.which, which);
             self.phi_h = f64::NAN;
         }
     }
@@ -188,12 +224,16 @@ impl Stages for ExpStages {
             Some(b) if n % 2 == 0 && (b.len() == 1 || b.len() == pairs) && !b.is_empty() => b,
             _ => return Err(IntegrationError { t: t0, kind: FailureKind::NoLinearPart }),
         };
-        self.blocks.clear();
-        self.blocks.extend_from_slice(blocks);
-        self.phi_h = f64::NAN;
         // Room for one block per pair, so that a refresh never allocates inside a step.
-        self.blocks.reserve(pairs);
+        for v in [&mut self.blocks, &mut self.next_blocks] {
+            v.reserve(pairs);
+        }
+        for v in [&mut self.which, &mut self.next_which] {
+            v.reserve(pairs);
+        }
         self.phis.reserve(pairs);
+        self.set_blocks(blocks);
+        self.phi_h = f64::NAN;
         self.jac.resize(pairs, [[0.0; 2]; 2]);
         for v in self.g.iter_mut().chain([&mut self.u, &mut self.f]) {
             v.resize(n, 0.0);
@@ -210,7 +250,7 @@ impl Stages for ExpStages {
             }
             self.jac = jac;
         }
-        remainder(&self.blocks, &d.y1, &d.f1, &mut self.g[0]);
+        remainder(&self.blocks, &self.which, &d.y1, &d.f1, &mut self.g[0]);
     }
 
     fn attempt(
@@ -227,32 +267,32 @@ impl Stages for ExpStages {
         let [g1, g2, g3, g4] = &mut self.g;
         // Stage 2 and 3 at t + h/2.
         for k in 0..n {
-            let Phi([e, p1, ..]) = self.phis[at(self.blocks.len(), k)].0;
+            let Phi([e, p1, ..]) = self.phis[at(&self.which, k)].0;
             let u = lin(apply(&e, pair(y, n, k)), 0.5 * h, apply(&p1, pair(g1, n, k)));
             set_pair(&mut self.u, n, k, u);
         }
         sys.rhs(t + 0.5 * h, &self.u, &mut self.f);
-        remainder(&self.blocks, &self.u, &self.f, g2);
+        remainder(&self.blocks, &self.which, &self.u, &self.f, g2);
         for k in 0..n {
-            let Phi([_, _, p2, _]) = self.phis[at(self.blocks.len(), k)].0;
+            let Phi([_, _, p2, _]) = self.phis[at(&self.which, k)].0;
             let (a, b) = (pair(g2, n, k), pair(g1, n, k));
             let u = lin(pair(&self.u, n, k), h, apply(&p2, [a[0] - b[0], a[1] - b[1]]));
             set_pair(&mut self.u, n, k, u);
         }
         sys.rhs(t + 0.5 * h, &self.u, &mut self.f);
-        remainder(&self.blocks, &self.u, &self.f, g3);
+        remainder(&self.blocks, &self.which, &self.u, &self.f, g3);
         // Stage 4 at t + h.
         for k in 0..n {
-            let Phi([e, p1, p2, _]) = self.phis[at(self.blocks.len(), k)].1;
+            let Phi([e, p1, p2, _]) = self.phis[at(&self.which, k)].1;
             let (a1, a3) = (pair(g1, n, k), pair(g3, n, k));
             let w = lin(apply(&p1, a1), 2.0, apply(&p2, [a3[0] - a1[0], a3[1] - a1[1]]));
             set_pair(&mut self.u, n, k, lin(apply(&e, pair(y, n, k)), h, w));
         }
         sys.rhs(t + h, &self.u, &mut self.f);
-        remainder(&self.blocks, &self.u, &self.f, g4);
+        remainder(&self.blocks, &self.which, &self.u, &self.f, g4);
         // The solution, then its slope (the next step's first, and g5 of the estimate).
         for k in 0..n {
-            let Phi([e, p1, p2, p3]) = self.phis[at(self.blocks.len(), k)].1;
+            let Phi([e, p1, p2, p3]) = self.phis[at(&self.which, k)].1;
             let (a1, a2, a3, a4) = (pair(g1, n, k), pair(g2, n, k), pair(g3, n, k), pair(g4, n, k));
             let c2 = std::array::from_fn(|i| -3.0 * a1[i] + 2.0 * a2[i] + 2.0 * a3[i] - a4[i]);
             let c3 = std::array::from_fn(|i| 4.0 * (a1[i] - a2[i] - a3[i] + a4[i]));
@@ -265,8 +305,8 @@ impl Stages for ExpStages {
         // err = y+ − ŷ = h [φ2 (−2g1 + 2g2 + 2g3 − g4 − g5) + 4 φ3 (g1 − g2 − g3 + g4)],
         // written into `u` (free now).
         for k in 0..n {
-            let b = &self.blocks[at(self.blocks.len(), k)];
-            let Phi([_, _, p2, p3]) = self.phis[at(self.blocks.len(), k)].1;
+            let b = &self.blocks[at(&self.which, k)];
+            let Phi([_, _, p2, p3]) = self.phis[at(&self.which, k)].1;
             let (a1, a2, a3, a4) = (pair(g1, n, k), pair(g2, n, k), pair(g3, n, k), pair(g4, n, k));
             let ly = apply(b, pair(&state.y_new, n, k));
             let f5 = pair(&self.f, n, k);
@@ -284,17 +324,17 @@ impl Stages for ExpStages {
     }
 }
 
-/// The index of pair `k`'s block among `len` blocks (one shared, or one per pair).
+/// The index of pair `k`'s block (`which` empty: the one shared block).
 #[inline(always)]
-fn at(len: usize, k: usize) -> usize {
-    if len == 1 { 0 } else { k }
+fn at(which: &[u32], k: usize) -> usize {
+    if which.is_empty() { 0 } else { which[k] as usize }
 }
 
-/// `out = f − L y` for the linear part `blocks`.
-fn remainder(blocks: &[Block], y: &[f64], f: &[f64], out: &mut [f64]) {
+/// `out = f − L y` for the linear part (`blocks`, `which`).
+fn remainder(blocks: &[Block], which: &[u32], y: &[f64], f: &[f64], out: &mut [f64]) {
     let n = y.len() / 2;
     for k in 0..n {
-        let ly = apply(&blocks[at(blocks.len(), k)], pair(y, n, k));
+        let ly = apply(&blocks[at(which, k)], pair(y, n, k));
         let fk = pair(f, n, k);
         set_pair(out, n, k, [fk[0] - ly[0], fk[1] - ly[1]]);
     }
@@ -325,14 +365,28 @@ impl Integrator for Exponential {
         let th = theta * h;
         let n = out.len() / 2;
         let [g1, g2, g3, g4] = &x.g;
+        let phi_of = |b: usize| {
+            let m = &x.blocks[b];
+            phi(&[[th * m[0][0], th * m[0][1]], [th * m[1][0], th * m[1][1]]])
+        };
+        // The φ-functions of θhL once per distinct block (up to `FEW`; beyond, per pair with
+        // the last one kept).
+        const FEW: usize = 8;
+        let few = x.blocks.len() <= FEW;
+        let mut phis = [Phi::default(); FEW];
+        if few {
+            for (b, p) in phis.iter_mut().enumerate().take(x.blocks.len()) {
+                *p = phi_of(b);
+            }
+        }
         let mut cached: Option<(usize, Phi)> = None;
         for k in 0..n {
-            let b = at(x.blocks.len(), k);
+            let b = at(&x.which, k);
             let p = match cached {
+                _ if few => phis[b],
                 Some((i, p)) if i == b => p,
                 _ => {
-                    let m = &x.blocks[b];
-                    let p = phi(&[[th * m[0][0], th * m[0][1]], [th * m[1][0], th * m[1][1]]]);
+                    let p = phi_of(b);
                     cached = Some((b, p));
                     p
                 }

@@ -53,16 +53,26 @@ pub(crate) fn apply(m: &M2, v: [f64; 2]) -> [f64; 2] {
     [m[0][0] * v[0] + m[0][1] * v[1], m[1][0] * v[0] + m[1][1] * v[1]]
 }
 
+/// `1/k!` for `k < TERMS + 3`, each the reciprocal of the product `1·2·…·k` rounded step
+/// by step.
+const INVERSE_FACTORIALS: [f64; TERMS + 3] = {
+    let mut factorial = 1.0;
+    let mut inverse = [1.0; TERMS + 3];
+    let mut k = 1;
+    while k < TERMS + 3 {
+        factorial *= k as f64;
+        inverse[k] = 1.0 / factorial;
+        k += 1;
+    }
+    inverse
+};
+
 /// `φ_0 … φ_3` at `X` with `‖X‖∞ ≤ 1/2`.
 fn series(x: &M2) -> Phi {
     // Horner on φ_3 = Σ_j X^j/(j+3)!: p ← I/(j+3)! + X p, from the highest term down.
-    let mut factorial = [1.0; TERMS + 3];
-    for i in 1..factorial.len() {
-        factorial[i] = factorial[i - 1] * i as f64;
-    }
-    let mut p = scale(1.0 / factorial[TERMS + 2], &IDENTITY);
+    let mut p = scale(INVERSE_FACTORIALS[TERMS + 2], &IDENTITY);
     for j in (0..TERMS - 1).rev() {
-        p = plus_identity(&mul(x, &p), 1.0 / factorial[j + 3]);
+        p = plus_identity(&mul(x, &p), INVERSE_FACTORIALS[j + 3]);
     }
     let phi3 = p;
     let phi2 = plus_identity(&mul(x, &phi3), 0.5);
@@ -89,11 +99,13 @@ fn inf_norm(x: &M2) -> f64 {
 pub(crate) fn phi_half_and_full(x: &M2) -> (Phi, Phi) {
     let norm = inf_norm(x);
     // At least one doubling, so that X/2 is on the way; more until ‖X/2^s‖ ≤ 1/2.
-    let mut s = 1;
-    while norm > 0.5 * f64::powi(2.0, s) && s < 1000 {
+    // `bound = 2^(s−1)`, doubled exactly.
+    let (mut s, mut bound) = (1, 1.0);
+    while norm > bound && s < 1000 {
         s += 1;
+        bound *= 2.0;
     }
-    let mut p = series(&scale(f64::powi(2.0, -s), x));
+    let mut p = series(&scale(0.5 / bound, x));
     for _ in 1..s {
         p = double(&p);
     }

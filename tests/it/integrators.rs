@@ -647,3 +647,44 @@ fn benchmarked_answer_settings_reach_the_fig5_bench_answer_and_1e_5_is_the_loose
     assert!(reaches(Box::new(Exponential::new(1e-5, 1e-8).unwrap())));
     assert!(!reaches(Box::new(Exponential::new(3e-5, 3e-8).unwrap())));
 }
+
+/// A decoupled arm (h = 0) integrated as a whole equals, bit for bit, each of its segments
+/// integrated alone: with fixed steps nothing couples the segments, so this checks that
+/// the exponential method applies to every pair the φ-functions of its own block, with
+/// repeated blocks (shared φ) and distinct ones, few (one φ each per output) or many.
+#[test]
+fn exponential_gives_each_segment_of_a_decoupled_arm_the_bits_of_that_segment_alone() {
+    let dt = 0.05;
+    let t_end = 1.0;
+    for lengths in [vec![0.3, 0.3, 0.4, 0.3], vec![0.3, 0.3, 0.35, 0.4, 0.3, 0.45, 0.5, 0.55, 0.6, 0.6, 0.65, 0.7, 0.3]]
+    {
+        let seg = |l: f64| Segment::new(SegmentParams { length: l, ..Default::default() }).unwrap();
+        let n = lengths.len();
+        let target: Vec<Vector2<f64>> =
+            (0..n).map(|i| Vector2::new(-0.2 + 0.03 * i as f64, 0.1 - 0.02 * i as f64)).collect();
+        let kappa0: Vec<Vector2<f64>> = (0..n).map(|i| Vector2::new(0.01 * i as f64, -0.02)).collect();
+        let whole_arm = Arm::new(lengths.iter().map(|&l| seg(l)).collect()).unwrap();
+        let mut y0: Vec<f64> = kappa0.iter().flat_map(|k| [k.x, k.y]).collect();
+        y0.extend(std::iter::repeat_n(0.3, 2 * n));
+        for lin in [Linearisation::Fixed, Linearisation::EveryStep] {
+            let run = |arm: &Arm, target: &[Vector2<f64>], y0: &[f64]| {
+                let pd = PdFeedforward::linear(arm, K1, K2, target).unwrap();
+                let mut sys = ClosedLoop::new(arm, &NoH, &pd).unwrap();
+                let mut integ = Exponential::fixed(dt).unwrap().with_linearisation(lin);
+                let y = integrate_to(&mut integ, &mut sys, 0.0, y0, t_end);
+                let mut mid = vec![0.0; y.len()];
+                integ.interpolate(t_end - 0.3 * dt, &mut mid);
+                (y, mid)
+            };
+            let (y, mid) = run(&whole_arm, &target, &y0);
+            for i in 0..n {
+                let alone = Arm::new(vec![seg(lengths[i])]).unwrap();
+                let own = |v: &[f64]| [v[2 * i], v[2 * i + 1], v[2 * n + 2 * i], v[2 * n + 2 * i + 1]];
+                let (ya, mida) = run(&alone, &target[i..=i], &own(&y0));
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&own(&y)), bits(&ya), "{lin:?}, {n} segments: segment {i} at t_end");
+                assert_eq!(bits(&own(&mid)), bits(&mida), "{lin:?}, {n} segments: segment {i} interpolated");
+            }
+        }
+    }
+}
