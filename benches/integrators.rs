@@ -39,6 +39,7 @@
 mod floor;
 
 use std::hint::black_box;
+use std::sync::OnceLock;
 use std::time::Duration;
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
@@ -90,6 +91,71 @@ fn run<I: Integrator + Clone>(proto: &I, arm: &Arm, h: &dyn HModel, ctrl: &dyn C
 #[inline(never)]
 fn measured<R>(f: impl FnOnce() -> R) -> R {
     black_box(f())
+}
+
+/// Whether criterion's command line selects benchmark `id`, decided as criterion decides
+/// it (the first positional argument as a regex, or the exact id with `--exact`; nothing
+/// with `--ignored`). Set-ups that integrate (counting the steps of `scaling/*/100000`,
+/// checking the floor against flexarm) run only for benchmarks that will run, so that
+/// `cargo bench --bench integrators -- fig5/dopri5` starts at once.
+fn selected(id: &str) -> bool {
+    enum Filter {
+        All,
+        Regex(regex::Regex),
+        Exact(String),
+        None,
+    }
+    static FILTER: OnceLock<Filter> = OnceLock::new();
+    let filter = FILTER.get_or_init(|| {
+        // criterion's options that take a value (`--name value`; `--name=value` is one word).
+        const VALUED: [&str; 20] = [
+            "-c",
+            "--color",
+            "--colour",
+            "-s",
+            "--save-baseline",
+            "-b",
+            "--baseline",
+            "--baseline-lenient",
+            "--format",
+            "--profile-time",
+            "--load-baseline",
+            "--sample-size",
+            "--warm-up-time",
+            "--measurement-time",
+            "--nresamples",
+            "--noise-threshold",
+            "--confidence-level",
+            "--significance-level",
+            "--plotting-backend",
+            "--output-format",
+        ];
+        let args: Vec<String> = std::env::args().skip(1).collect();
+        let (mut positional, mut skip) = (None, false);
+        for a in &args {
+            if std::mem::take(&mut skip) {
+                continue;
+            }
+            if VALUED.contains(&a.as_str()) {
+                skip = true;
+            } else if !a.starts_with('-') && positional.is_none() {
+                positional = Some(a.clone());
+            }
+        }
+        let flag = |f: &str| args.iter().any(|a| a == f);
+        match positional {
+            _ if flag("--ignored") => Filter::None,
+            None => Filter::All,
+            Some(f) if flag("--exact") => Filter::Exact(f),
+            Some(f) => Filter::Regex(regex::Regex::new(&f).expect("criterion refuses a filter that is no regex")),
+        }
+    });
+    match filter {
+        Filter::All => true,
+        Filter::Regex(r) => r.is_match(id),
+        Filter::Exact(e) => e == id,
+        Filter::None => false,
+    }
 }
 
 fn bench_one<I: Integrator + Clone>(
@@ -153,6 +219,9 @@ fn scale_fig5<I: Integrator + Clone>(
     proto: I,
 ) {
     for n in [2usize, 100, 1000, 10_000, 100_000] {
+        if !selected(&format!("scaling/{id}/{n}")) {
+            continue;
+        }
         let (arm, ctrl, h) = plant(n);
         // Steps are deterministic: count them once to express throughput per segment-step.
         let (_, stats) = run(&proto, &arm, &h, &ctrl, T_END);
@@ -174,6 +243,9 @@ fn scaling(c: &mut Criterion) {
     // per step, which is what must stay linear in N.
     let proto = ExplicitRk::rk4(1e-2).unwrap();
     for n in [2usize, 100, 1000, 10_000, 100_000] {
+        if !selected(&format!("scaling/rk4-gravity/{n}")) {
+            continue;
+        }
         let (arm, ctrl, sv) = plant(n);
         let h = HSum(sv, Gravity::new(GRAVITY).unwrap());
         let (_, stats) = run(&proto, &arm, &h, &ctrl, 1.0);
@@ -214,6 +286,9 @@ fn floor_group(c: &mut Criterion) {
         (2, 1e-10, 1e-12, "dopri5-plain/rtol1e-10"),
         (10_000, 1e-6, 1e-9, "dopri5-plain/10000"),
     ] {
+        if !selected(&format!("floor/{id}")) {
+            continue;
+        }
         let p = floor_plant(n);
         // The floor is only a floor if it does flexarm's work: the same steps and, with the
         // same arithmetic in the same order, the same final state to the bit.
