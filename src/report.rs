@@ -13,6 +13,7 @@ use serde::Serialize;
 
 use crate::model::UncertaintyBound;
 use crate::stability::design::Design;
+use crate::stability::rules::TuningRules;
 use crate::stability::{Certificate, Certifier, Failure, LoopCertificate, RobustCertificate};
 
 type Mat2 = [[f64; 2]; 2];
@@ -231,6 +232,10 @@ pub struct DesignReport<'a> {
     pub rate: f64,
     /// The robust certificate at the designed gains.
     pub certificate: &'a RobustCertificate,
+    /// The tuning rules at the rate asked for, checked at the designed gains (they cover
+    /// the continuous, unsaturated loop only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rules: Option<&'a TuningRules>,
 }
 
 impl<'a> DesignReport<'a> {
@@ -241,6 +246,7 @@ impl<'a> DesignReport<'a> {
             k2: vec![[design.k2; 2]; segments],
             rate: design.rate,
             certificate: &design.certificate,
+            rules: design.rules.as_ref(),
         }
     }
 

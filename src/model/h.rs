@@ -44,6 +44,18 @@ pub trait HModel: Send + Sync {
         None
     }
 
+    /// The model on every arm that differs from `arm` only in its segments' lengths, each
+    /// anywhere in `lengths = [lo, hi]` (which holds `arm`'s own): a bound that holds on all
+    /// of those arms, and the largest `‖h(arm′; κ, 0) − h(arm; κ, 0)‖` over them at `kappa`.
+    /// The robust certificate ([`RobustCertifier`](crate::stability::RobustCertifier))
+    /// widens the model's own class and `η0` with these when the length is uncertain. The
+    /// default, `None`, says the model cannot bound it: a certificate over an uncertain
+    /// length then refuses the model rather than assume its nominal bound.
+    fn over_lengths(&self, arm: &Arm, lengths: [f64; 2], kappa: &[f64]) -> Option<(UncertaintyBound, f64)> {
+        let _ = (arm, lengths, kappa);
+        None
+    }
+
     /// Evaluates `h(κ, κ̇)` into a new vector; convenient outside hot loops.
     fn eval(&self, arm: &Arm, kappa: &[f64], dkappa: &[f64]) -> Vec<f64> {
         let mut h = vec![0.0; kappa.len()];
@@ -65,6 +77,9 @@ impl<T: HModel + ?Sized> HModel for &T {
     fn componentwise(&self) -> Option<Componentwise> {
         (**self).componentwise()
     }
+    fn over_lengths(&self, arm: &Arm, lengths: [f64; 2], kappa: &[f64]) -> Option<(UncertaintyBound, f64)> {
+        (**self).over_lengths(arm, lengths, kappa)
+    }
 }
 
 impl<T: HModel + ?Sized> HModel for Box<T> {
@@ -79,6 +94,9 @@ impl<T: HModel + ?Sized> HModel for Box<T> {
     }
     fn componentwise(&self) -> Option<Componentwise> {
         (**self).componentwise()
+    }
+    fn over_lengths(&self, arm: &Arm, lengths: [f64; 2], kappa: &[f64]) -> Option<(UncertaintyBound, f64)> {
+        (**self).over_lengths(arm, lengths, kappa)
     }
 }
 
@@ -121,6 +139,9 @@ impl HModel for NoH {
     }
     fn componentwise(&self) -> Option<Componentwise> {
         Some(Componentwise::Zero)
+    }
+    fn over_lengths(&self, _: &Arm, _: [f64; 2], _: &[f64]) -> Option<(UncertaintyBound, f64)> {
+        Some((UncertaintyBound::zero(), 0.0))
     }
 }
 
@@ -206,6 +227,20 @@ impl HModel for SineViscous {
 
     fn componentwise(&self) -> Option<Componentwise> {
         Some(Componentwise::SineViscous { a: self.a, mu: self.mu })
+    }
+
+    /// The bound with `max l = hi`; per component `|a|·|sin(l′κ) − sin(lκ)| ≤
+    /// |a|·min(2, |κ|·max(hi − l, l − lo))`.
+    fn over_lengths(&self, arm: &Arm, lengths: [f64; 2], kappa: &[f64]) -> Option<(UncertaintyBound, f64)> {
+        let [lo, hi] = lengths;
+        let bound = UncertaintyBound::component_sum(self.a.abs() * hi, self.mu.abs()).ok()?;
+        let mut sum = 0.0;
+        for (k, x) in kappa.iter().enumerate() {
+            let l = arm.segments().get(k / 2)?.length();
+            let shift = self.a.abs() * (x.abs() * (hi - l).max(l - lo)).min(2.0);
+            sum += shift * shift;
+        }
+        Some((bound, sum.sqrt()))
     }
 }
 
@@ -329,6 +364,22 @@ impl HModel for Gravity {
         let eta1 = self.g.abs() * l_max * Gravity::prefix_sum_norm(arm.n_segments());
         UncertaintyBound::sum(eta1, 0.0).unwrap_or_else(|_| UncertaintyBound::zero())
     }
+
+    /// The bound with `max l = hi`; `|sin θ′_j − sin θ_j| ≤ min(2, Σ_{m ≤ j} Δl_m |κ_θm|)`,
+    /// `Δl_m = max(hi − l_m, l_m − lo)`.
+    fn over_lengths(&self, arm: &Arm, lengths: [f64; 2], kappa: &[f64]) -> Option<(UncertaintyBound, f64)> {
+        let [lo, hi] = lengths;
+        let eta1 = self.g.abs() * hi * Gravity::prefix_sum_norm(arm.n_segments());
+        let bound = UncertaintyBound::sum(eta1, 0.0).ok()?;
+        let (mut reach, mut sum) = (0.0, 0.0);
+        for (k, seg) in kappa.chunks_exact(2).zip(arm.segments()) {
+            let l = seg.length();
+            reach += (hi - l).max(l - lo) * k[0].abs();
+            let shift = self.g.abs() * reach.min(2.0);
+            sum += shift * shift;
+        }
+        Some((bound, sum.sqrt()))
+    }
 }
 
 /// The sum of two h-models; its bound is the sum of theirs ([`UncertaintyBound::plus`]).
@@ -346,6 +397,11 @@ impl<A: HModel, B: HModel> HModel for HSum<A, B> {
     fn check(&self, arm: &Arm) -> Result<()> {
         self.0.check(arm)?;
         self.1.check(arm)
+    }
+    fn over_lengths(&self, arm: &Arm, lengths: [f64; 2], kappa: &[f64]) -> Option<(UncertaintyBound, f64)> {
+        let (a, sa) = self.0.over_lengths(arm, lengths, kappa)?;
+        let (b, sb) = self.1.over_lengths(arm, lengths, kappa)?;
+        Some((a.plus(&b), sa + sb))
     }
 }
 
@@ -477,6 +533,11 @@ impl HModel for RandomAdmissible {
 
     fn check(&self, arm: &Arm) -> Result<()> {
         arm.check_len("RandomAdmissible target", self.target.len() / 2)
+    }
+
+    /// The same: the model does not read the arm.
+    fn over_lengths(&self, _: &Arm, _: [f64; 2], _: &[f64]) -> Option<(UncertaintyBound, f64)> {
+        Some((self.bound, 0.0))
     }
 }
 

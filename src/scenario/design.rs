@@ -47,11 +47,21 @@ impl Scenario {
             let designed = self.with_gains(k1, k2);
             designed.robust_certificate_at_least(required).map_err(|e| crate::Error::Unsupported(e.to_string()))
         };
-        design_gains(rate, k1_max, k2_max, certify).map_err(|e| match e {
+        let fail = |e: crate::Error| match e {
             crate::Error::InvalidParameter { field, value, reason } => {
                 ScenarioError { key: field, message: format!("{reason} (got {value})") }
             }
             other => ScenarioError { key: "controller".into(), message: other.to_string() },
-        })
+        };
+        let bound = |k1: f64, k2: f64| {
+            let designed = self.with_gains(k1, k2).prepare().map_err(|e| crate::Error::Unsupported(e.to_string()))?;
+            designed.robust_certifier()?.rate_bound()
+        };
+        let mut found = design_gains(rate, k1_max, k2_max, certify, bound).map_err(fail)?;
+        if let Ok(d) = &mut found {
+            let designed = self.with_gains(d.k1, d.k2).prepare()?;
+            d.rules = Some(designed.robust_certifier().and_then(|c| c.tuning_rules(rate, k2_max)).map_err(fail)?);
+        }
+        Ok(found)
     }
 }

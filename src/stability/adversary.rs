@@ -113,4 +113,9 @@ impl HModel for Adversary {
         arm.check_len("Adversary target", self.target.len() / 2)?;
         arm.check_len("Adversary segments", self.row.len())
     }
+
+    /// The same: the adversary does not read the arm.
+    fn over_lengths(&self, _: &Arm, _: [f64; 2], _: &[f64]) -> Option<(UncertaintyBound, f64)> {
+        Some((self.bound, 0.0))
+    }
 }

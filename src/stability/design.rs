@@ -17,12 +17,30 @@
 //!
 //! When `f(k1_max) < R` no gains within the limits reach `R`: the refusal gives the best
 //! rate found, `f(k1_max)`.
+//!
+//! # What makes it fast
+//!
+//! A full robust certificate (branch and bound to its tolerance) costs tens of per-plant
+//! checks; the lowest per-plant rate over the box's corners and centre, `U(k1, k2)`
+//! ([`RobustCertifier::rate_bound`](super::RobustCertifier::rate_bound)), costs a few, and
+//! bounds the certified rate from above. So:
+//!
+//! - "does `k1` reach `R`" maximises `U` over `k2` (the same grid and golden section) and
+//!   answers **no** when even that maximum is below `R` (to within [`BOUND_SLACK`]: no
+//!   `k2` can certify more than `U`); otherwise it asks the certifier, with the early stop
+//!   of [`RobustCertifier::required_rate`](super::RobustCertifier::required_rate), at the
+//!   `k2` of largest `U`, and only when that fails runs the quick pass and the full `k2`
+//!   search;
+//! - the full `k2` search certifies its grid points in decreasing order of `U` and skips a
+//!   point whose `U` is below the best certified rate already found (it cannot beat it),
+//!   so it picks the same grid point as certifying every one would.
 
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::stability::RobustCertificate;
 use crate::stability::golden_section;
+use crate::stability::rules::TuningRules;
 
 /// Points of the `k2` grid before golden-section refinement.
 pub const K2_GRID: usize = 17;
@@ -41,6 +59,9 @@ pub struct Design {
     pub rate: f64,
     /// The robust certificate at `(k1, k2)`.
     pub certificate: RobustCertificate,
+    /// The tuning rules ([`rules`](super::rules)) at the rate asked for, checked at
+    /// `(k1, k2)`, when the caller knows the plant box ([`Scenario::design`](crate::scenario::Scenario::design) does).
+    pub rules: Option<TuningRules>,
 }
 
 /// Why no gains within the limits reach the rate asked for.
@@ -52,20 +73,32 @@ pub struct Refusal {
     pub best_gains: (f64, f64),
 }
 
+/// Relative allowance on the per-plant bound `U`: the certified rate never exceeds `U` by
+/// more than the tight check's own back-off (`10⁻⁴`), so `U < (1 − BOUND_SLACK)·R` proves
+/// that no `k2` reaches `R`, and a grid point with `(1 + BOUND_SLACK)·U` below the best
+/// certified rate cannot beat it.
+pub const BOUND_SLACK: f64 = 1e-3;
+
+/// Golden-section steps of the `k2` refinement.
+const K2_STEPS: usize = 12;
+
 /// The design (see the [module docs](self)). `certify(k1, k2, required)` is the robust
 /// certificate of the loop as configured with gains `(k1, k2)`, which may stop early
 /// (uncertified) once a plant below `required` is found
-/// ([`RobustCertifier::required_rate`](super::RobustCertifier::required_rate)).
+/// ([`RobustCertifier::required_rate`](super::RobustCertifier::required_rate));
+/// `bound(k1, k2)` its per-plant upper bound
+/// ([`RobustCertifier::rate_bound`](super::RobustCertifier::rate_bound)).
 ///
 /// # Errors
 /// [`Error::InvalidParameter`] naming `rate`, `k1_max` or `k2_max` when not finite and > 0;
-/// whatever `certify` returns. `Ok(Err(refusal))` when no gains within the limits reach
-/// `rate`.
+/// whatever `certify` or `bound` return. `Ok(Err(refusal))` when no gains within the limits
+/// reach `rate`.
 pub fn design_gains(
     rate: f64,
     k1_max: f64,
     k2_max: f64,
     certify: impl Fn(f64, f64, f64) -> Result<RobustCertificate>,
+    bound: impl Fn(f64, f64) -> Result<f64>,
 ) -> Result<std::result::Result<Design, Refusal>> {
     crate::error::require_positive("rate", rate)?;
     crate::error::require_positive("k1_max", k1_max)?;
@@ -76,51 +109,78 @@ pub fn design_gains(
         let c = certify(k1, k2, if enough { rate } else { 0.0 })?;
         Ok(if c.certified { c.rate } else { 0.0 })
     };
+    let step = k2_max / (K2_GRID - 1) as f64;
+    let grid = |j: usize| if j + 1 == K2_GRID { k2_max } else { j as f64 * step };
+    // Golden section of `f` on the grid cell either side of `k2`, keeping `best`.
+    let refine = |k2: f64, mut best: (f64, f64), f: &dyn Fn(f64) -> Result<f64>| -> Result<(f64, f64)> {
+        let (a, b) = ((k2 - step).max(0.0), (k2 + step).min(k2_max));
+        let failure = std::cell::Cell::new(None);
+        let g = |x: f64| match f(x) {
+            Ok(r) => r,
+            Err(e) => {
+                failure.set(Some(e));
+                f64::NEG_INFINITY
+            }
+        };
+        for (x, r) in golden_section(a, b, K2_STEPS, |x, y| x > y, g) {
+            if r > best.1 {
+                best = (x, r);
+            }
+        }
+        match failure.take() {
+            Some(e) => Err(e),
+            None => Ok(best),
+        }
+    };
+    // The bound U at every grid point of k1.
+    let bounds = |k1: f64| -> Result<Vec<f64>> { (0..K2_GRID).map(|j| bound(k1, grid(j))).collect() };
     // The best k2 at k1, or (when `enough`) the first k2 found that reaches `rate`.
-    let best_k2 = |k1: f64, enough: bool| -> Result<(f64, f64)> {
-        let step = k2_max / (K2_GRID - 1) as f64;
-        let grid = |j: usize| if j + 1 == K2_GRID { k2_max } else { j as f64 * step };
+    let best_k2 = |k1: f64, enough: bool, u: &[f64]| -> Result<(f64, f64)> {
         if enough {
-            // The quick pass: the yes-or-no question at every grid point.
+            // The quick pass: the yes-or-no question at every grid point that may reach it.
             for j in 0..K2_GRID {
+                if (1.0 + BOUND_SLACK) * u[j] < rate {
+                    continue;
+                }
                 let r = rate_at(k1, grid(j), true)?;
                 if r >= rate {
                     return Ok((grid(j), r));
                 }
             }
         }
-        // The full pass: certified rates on the grid, golden section around the best.
-        let mut best = (0.0, f64::NEG_INFINITY);
-        for j in 0..K2_GRID {
+        // The full pass: certified rates on the grid in decreasing order of U, skipping the
+        // points U shows cannot beat the best so far (ties go to the smaller k2, as an
+        // ascending scan keeps them), then golden section around the best.
+        let mut order: Vec<usize> = (0..K2_GRID).collect();
+        order.sort_by(|&a, &b| u[b].total_cmp(&u[a]).then(a.cmp(&b)));
+        let mut best = (0usize, f64::NEG_INFINITY);
+        for j in order {
+            if best.1 > 0.0 && (1.0 + BOUND_SLACK) * u[j] < best.1 {
+                continue;
+            }
             let r = rate_at(k1, grid(j), false)?;
-            if r > best.1 {
-                best = (grid(j), r);
+            if r > best.1 || (r == best.1 && j < best.0) {
+                best = (j, r);
             }
         }
-        if best.1 > 0.0 {
-            let (a, b) = ((best.0 - step).max(0.0), (best.0 + step).min(k2_max));
-            let failure = std::cell::Cell::new(None);
-            let f = |k2: f64| match rate_at(k1, k2, false) {
-                Ok(r) => r,
-                Err(e) => {
-                    failure.set(Some(e));
-                    f64::NEG_INFINITY
-                }
-            };
-            for (k2, r) in golden_section(a, b, 12, |x, y| x > y, f) {
-                if r > best.1 {
-                    best = (k2, r);
-                }
-            }
-            if let Some(e) = failure.take() {
-                return Err(e);
-            }
-        }
-        Ok(best)
+        let best = (grid(best.0), best.1);
+        if best.1 > 0.0 { refine(best.0, best, &|k2| rate_at(k1, k2, false)) } else { Ok(best) }
     };
-    let reaches = |k1: f64| -> Result<bool> { Ok(best_k2(k1, true)?.1 >= rate) };
+    let reaches = |k1: f64| -> Result<bool> {
+        let u = bounds(k1)?;
+        let (j, top) =
+            (0..K2_GRID).map(|j| (j, u[j])).fold((0, f64::NEG_INFINITY), |a, b| if b.1 > a.1 { b } else { a });
+        let (k2, top) = refine(grid(j), (grid(j), top), &|k2| bound(k1, k2))?;
+        if top < (1.0 - BOUND_SLACK) * rate {
+            return Ok(false);
+        }
+        if rate_at(k1, k2, true)? >= rate {
+            return Ok(true);
+        }
+        Ok(best_k2(k1, true, &u)?.1 >= rate)
+    };
     if !reaches(k1_max)? {
-        let top = best_k2(k1_max, false)?;
+        let top = best_k2(k1_max, false, &bounds(k1_max)?)?;
         return Ok(Err(Refusal { best_rate: top.1.max(0.0), best_gains: (k1_max, top.0) }));
     }
     // k1 = 0 when the open loop already reaches the rate (EI* > 0 and enough damping).
@@ -145,10 +205,10 @@ pub fn design_gains(
         }
         hi
     };
-    let at_hi = best_k2(k1, false)?;
+    let at_hi = best_k2(k1, false, &bounds(k1)?)?;
     let certificate = certify(k1, at_hi.0, 0.0)?;
     if !(certificate.certified && certificate.rate >= rate) {
         return Err(Error::Unsupported("the designed gains did not re-certify".into()));
     }
-    Ok(Ok(Design { k1, k2: at_hi.0, rate: certificate.rate, certificate }))
+    Ok(Ok(Design { k1, k2: at_hi.0, rate: certificate.rate, certificate, rules: None }))
 }

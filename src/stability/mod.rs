@@ -108,6 +108,7 @@ pub mod lp;
 mod lyapunov;
 mod printed;
 pub mod robust;
+pub mod rules;
 pub mod sampled;
 mod tight;
 

@@ -20,9 +20,19 @@
 //! every such plant satisfies `V ≤ v_inf` (a trajectory resting there obeys the bound as
 //! `t → ∞`), so `center` and `v_inf` cover the equilibria that the nominal `τ_d` moves.
 //!
-//! Admissibility is measured against the h-model on the **nominal** arm. An h-model that
-//! depends on the lengths (`SineViscous`, `Gravity`) evaluated on another plant's lengths is
-//! covered only when its difference from the nominal one fits the stated `(η0, η1, η2)`.
+//! Admissibility is measured against the h-model on the **nominal** arm.
+//!
+//! # Uncertain lengths
+//!
+//! An h-model that reads the lengths (`SineViscous` through `sin(lκ)`, `Gravity` through
+//! `θ = Σ l κ_θ`; both bounds scale with `max l`) is, on a plant of another length, a
+//! different function. With the model's own bound (no explicit `[uncertainty]` bound) and
+//! an uncertain length `[lo, hi]`, the class and `η0` are therefore widened over every
+//! length in the box ([`HModel::over_lengths`]): the class is the model's bound with
+//! `max l = hi`, and `η0` grows by the largest `‖h(arm′; κ_d, 0) − h(arm; κ_d, 0)‖` (both
+//! times `scale`), so the plant's own `h` on its own lengths is admissible. A model that
+//! cannot bound itself over lengths is refused with that reason. An explicit bound is the
+//! user's statement about the true `h` and is used as given.
 //!
 //! # Why vertices suffice
 //!
@@ -81,8 +91,11 @@
 //! the cell's vertices. A cell that does not verify is split along its relatively widest
 //! interval after its centre plant is checked. Once every cell verifies, the cell of lowest
 //! rate is split while that rate is below `(1 − tolerance)` times the lowest per-plant rate
-//! seen (an upper bound on the robust rate). The cell budget ends the search: with a cell
-//! still unverified the verdict is "undecided after N cells" (`certified = false`).
+//! seen (an upper bound on the robust rate), unless a [required rate](RobustCertifier::required_rate)
+//! is asked for and reached. Reaching the cell budget before either happens, with a cell still
+//! unverified or with every cell verified at a rate below that target, gives the verdict
+//! "undecided after N cells" (`certified = false`, rate 0): never a pass at a rate the search
+//! did not bring within its tolerance.
 //!
 //! # What is refused
 //!
@@ -99,6 +112,7 @@ use crate::error::{Error, Result};
 use crate::model::{Arm, HModel, PARAMETER_NAMES, ParameterBox, Segment, SegmentBox, SegmentParams, params_from_array};
 use crate::stability::hinf::sym2_eigenvalues;
 use crate::stability::loop_cert::{configured, optimise_shape};
+use crate::stability::rules::{TuningRules, WorstCase};
 use crate::stability::tight::{Mat2, Weights, lyapunov_candidate, sigma_at_unit_multiplier};
 use crate::stability::{Assumption, Certifier, LoopCertifier, LoopUncertainty, golden_section};
 
@@ -200,6 +214,7 @@ pub struct RobustCertifier<'a> {
     arm: &'a Arm,
     h: &'a dyn HModel,
     controller: &'a dyn Controller,
+    uncertainty: LoopUncertainty,
     plants: ParameterBox,
     max_cells: usize,
     tolerance: f64,
@@ -228,6 +243,8 @@ struct Setup {
     group: Vec<usize>,
     /// The uncertain parameters (indices into [`PARAMETER_NAMES`]).
     uncertain: Vec<usize>,
+    /// The whole box as one cell.
+    root: SegmentBox,
 }
 
 /// A cell's verified certificate.
@@ -260,6 +277,7 @@ impl<'a> RobustCertifier<'a> {
             arm,
             h,
             controller,
+            uncertainty,
             plants,
             max_cells: MAX_CELLS,
             tolerance: ROBUST_TOLERANCE,
@@ -328,43 +346,112 @@ impl<'a> RobustCertifier<'a> {
         a
     }
 
+    /// The tuning rules ([`rules`](super::rules)) at rate `rate` with `k2 ≤ k2_limit` for
+    /// this box and the class every plant of it satisfies, checked at the law's gains.
+    /// They cover the continuous, unsaturated loop whatever the configured one is.
+    ///
+    /// # Errors
+    /// [`Error::Unsupported`] when the law is not a PD law the certifiers see into, or the
+    /// h-model cannot bound itself over an uncertain length; as [`TuningRules::new`].
+    pub fn tuning_rules(&self, rate: f64, k2_limit: f64) -> Result<TuningRules> {
+        let description = self.controller.describe();
+        let c = configured(&description).map_err(|r| Error::Unsupported(format!("law not certifiable: {r}")))?;
+        let (bound, _) = self
+            .effective_bound(c.law.target)
+            .ok_or_else(|| Error::Unsupported("the h-model cannot bound itself over the uncertain length".into()))?;
+        let boxes: Vec<SegmentBox> = self.arm.segments().iter().map(|s| self.plants.segment_box(s.params())).collect();
+        TuningRules::new(WorstCase::new(&boxes, &bound)?, rate, k2_limit, c.law.k1, c.law.k2)
+    }
+
     /// The robust certificate (see the [module docs](self)).
     ///
     /// # Errors
     /// As [`LoopCertifier::certify`].
     pub fn certify(&self) -> Result<RobustCertificate> {
+        Ok(match self.prepared() {
+            Ok(setup) => self.branch_and_bound(&setup),
+            Err(refusal) => *refusal,
+        })
+    }
+
+    /// The lowest per-plant (tight) rate over the box's corners and centre, the plants the
+    /// branch and bound checks first: an upper bound on the rate [`RobustCertifier::certify`]
+    /// returns (the robust `P` of a cell is one candidate of each plant's own tight check),
+    /// at a small fraction of its cost. 0 when one of those plants is not certifiable or the
+    /// loop is refused. Gain design steers its `k2` search with it.
+    ///
+    /// # Errors
+    /// As [`RobustCertifier::certify`].
+    pub fn rate_bound(&self) -> Result<f64> {
+        let Ok(setup) = self.prepared() else { return Ok(0.0) };
+        let mut probe = Probe { worst: None, upper: f64::INFINITY };
+        for x in &first_plants(&setup) {
+            if probe.check(&setup, x).is_err() {
+                return Ok(0.0);
+            }
+        }
+        Ok(probe.upper)
+    }
+
+    /// What every cell shares, or the refusal of the box before any plant is checked.
+    fn prepared(&self) -> std::result::Result<Setup, Box<RobustCertificate>> {
         let description = self.controller.describe();
         let c = match configured(&description) {
             Ok(c) => c,
-            Err(reason) => return Ok(self.refused(format!("law not certifiable: {reason}"), None, 0)),
+            Err(reason) => return Err(Box::new(self.refused(format!("law not certifiable: {reason}"), None, 0))),
         };
         if let Some(t) = c.period {
             let reason = format!(
                 "sampled loop (zero-order hold, T = {t} s): the robust certificate covers the continuous loop only \
                  (e^(AT) is not affine in the plant coefficients)"
             );
-            return Ok(self.refused(reason, None, 0));
+            return Err(Box::new(self.refused(reason, None, 0)));
         }
         if c.limit.is_some() {
             let reason = "torque saturation: the robust certificate covers the unsaturated loop only \
                           (the sector region is not affine in the plant coefficients)"
                 .to_owned();
-            return Ok(self.refused(reason, None, 0));
+            return Err(Box::new(self.refused(reason, None, 0)));
         }
         let center = match self.nominal.center(&c.law) {
             Ok(center) => center,
             Err(e) => {
                 let reason = format!("no rest point of the nominal loop found near kappa_d ({e})");
                 let worst = self.arm.segments().first().map(|s| PlantPoint::from(s.params()));
-                return Ok(self.refused(reason, worst, 0));
+                return Err(Box::new(self.refused(reason, worst, 0)));
             }
         };
-        let setup = self.setup(&c.law, center);
-        Ok(self.branch_and_bound(&setup))
+        let Some((bound, eta0)) = self.effective_bound(c.law.target) else {
+            let reason = "the h-model cannot bound itself over the uncertain segment length (HModel::over_lengths); \
+                          give [uncertainty] an explicit bound or make the length exact"
+                .to_owned();
+            return Err(Box::new(self.refused(reason, None, 0)));
+        };
+        Ok(self.setup(&c.law, center, bound, eta0))
     }
 
-    fn setup(&self, law: &crate::control::LinearLaw<'_>, center: Vec<f64>) -> Setup {
-        let (bound, eta0) = self.nominal.effective_bound();
+    /// The class and `η0` every plant of the box satisfies (see the
+    /// [module docs](self#uncertain-lengths)); `None` when the length is uncertain and the
+    /// h-model cannot bound itself over it.
+    fn effective_bound(&self, target: &[f64]) -> Option<(crate::model::UncertaintyBound, f64)> {
+        let length = self.plants.intervals()[4].filter(|[lo, hi]| hi > lo);
+        match (length, self.uncertainty.bound()) {
+            (Some(lengths), None) => {
+                let (own, shift) = self.h.over_lengths(self.arm, lengths, target)?;
+                let (bound, eta0) = self.uncertainty.effective(own);
+                Some((bound, eta0 + self.uncertainty.scale() * shift))
+            }
+            _ => Some(self.nominal.effective_bound()),
+        }
+    }
+
+    fn setup(
+        &self,
+        law: &crate::control::LinearLaw<'_>,
+        center: Vec<f64>,
+        bound: crate::model::UncertaintyBound,
+        eta0: f64,
+    ) -> Setup {
         let n2 = center.len();
         let zeros = vec![0.0; n2];
         let tau_c: Vec<f64> = (0..n2)
@@ -392,22 +479,15 @@ impl<'a> RobustCertifier<'a> {
             distinct,
             group,
             uncertain,
+            root: root_box(&self.plants),
         }
     }
 
     fn branch_and_bound(&self, s: &Setup) -> RobustCertificate {
-        let root: SegmentBox = std::array::from_fn(|k| self.plants.intervals()[k].unwrap_or([0.0; 2]));
+        let root = s.root;
         // Per-plant checks: the corners and the centre of the box.
         let mut probe = Probe { worst: None, upper: f64::INFINITY };
-        let mut points = vec![midpoint(&root)];
-        for mask in 0..(1usize << s.uncertain.len()) {
-            let mut x = midpoint(&root);
-            for (j, &k) in s.uncertain.iter().enumerate() {
-                x[k] = root[k][(mask >> j) & 1];
-            }
-            points.push(x);
-        }
-        for x in &points {
+        for x in &first_plants(s) {
             if let Err(r) = probe.check(s, x) {
                 return self.refused(r, probe.worst.map(|w| w.1), 0);
             }
@@ -445,8 +525,15 @@ impl<'a> RobustCertifier<'a> {
             let lower = 2.0 * done[i].1.sigma;
             let answered = self.required > 0.0 && lower >= self.required;
             let tight_enough = lower >= (1.0 - self.tolerance) * probe.upper;
-            if answered || tight_enough || examined + 2 > self.max_cells || s.uncertain.is_empty() {
+            if answered || tight_enough || s.uncertain.is_empty() {
                 break;
+            }
+            if examined + 2 > self.max_cells {
+                // Every cell verifies, but at a rate the search could not bring within the
+                // tolerance of the per-plant minimum: undecided, not a pass at a rate below
+                // what was asked of the search.
+                let reason = format!("undecided after {examined} cells");
+                return self.refused(reason, probe.worst.map(|w| w.1), examined);
             }
             let (cell, _) = done.swap_remove(i);
             todo.extend(split(s, &cell));
@@ -498,6 +585,26 @@ fn floor(beta: f64, offset: f64, sigma: f64) -> (f64, f64) {
 
 fn norm(v: impl Iterator<Item = f64>) -> f64 {
     v.map(|x| x * x).sum::<f64>().sqrt()
+}
+
+/// The whole box as one cell (0 where a parameter is exact: `segment_at` reads only the
+/// uncertain ones).
+fn root_box(plants: &ParameterBox) -> SegmentBox {
+    std::array::from_fn(|k| plants.intervals()[k].unwrap_or([0.0; 2]))
+}
+
+/// The plants checked before any cell: the centre of the box, then its corners.
+fn first_plants(s: &Setup) -> Vec<[f64; 5]> {
+    let root = s.root;
+    let mut points = vec![midpoint(&root)];
+    for mask in 0..(1usize << s.uncertain.len()) {
+        let mut x = midpoint(&root);
+        for (j, &k) in s.uncertain.iter().enumerate() {
+            x[k] = root[k][(mask >> j) & 1];
+        }
+        points.push(x);
+    }
+    points
 }
 
 fn midpoint(cell: &SegmentBox) -> [f64; 5] {

@@ -93,6 +93,18 @@ fn design_out_certify_simulate_is_a_pipeline() {
     assert_eq!(v["k1"].as_array().unwrap().len(), 2);
     assert!(k1 > 0.0 && v["rate"].as_f64().unwrap() >= 20.0);
     assert_eq!(v["certificate"]["certified"], true);
+    // The tuning rules, checked at the designed gains (h = 0: k2 >= (R I_hi - b)/c*_lo).
+    let rules = &v["rules"];
+    assert_eq!(rules["holds_for"], "continuous unsaturated loop");
+    assert_eq!(rules["satisfied"], true);
+    assert!((rules["k2_min"].as_f64().unwrap() - (20.0 * 0.07 - 0.5) / (0.5 * 0.64 / 2.4)).abs() < 1e-9);
+    assert!(rules["k1_min"].as_f64().unwrap() <= k1 && k2 <= rules["k2_max"].as_f64().unwrap());
+    let text = flexarm(&["design", path.to_str().unwrap(), "--rate", "20"], None);
+    let said = String::from_utf8_lossy(&text.stdout);
+    assert!(
+        said.contains("tuning rules for rate 20 (continuous unsaturated loop") && said.contains("satisfy them"),
+        "{said}"
+    );
     let c = flexarm(&["certify", out.to_str().unwrap(), "--json"], None);
     assert_eq!(c.status.code(), Some(0), "{}", stderr(&c));
     let cv: serde_json::Value = serde_json::from_slice(&c.stdout).unwrap();

@@ -24,6 +24,7 @@ mod stability_lyapunov;
 mod stability_printed;
 mod stability_properties;
 mod stability_robust;
+mod stability_rules;
 mod stability_sampled;
 mod stability_tight;
 mod sweeps;

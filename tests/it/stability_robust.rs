@@ -245,6 +245,90 @@ fn sampled_and_saturated_loops_and_uncertifiable_plants_are_refused_with_the_rea
 }
 
 #[test]
+fn a_spent_cell_budget_is_undecided_never_a_pass_below_the_tolerance() {
+    let h = SineViscous::new(-0.3, -0.1).unwrap();
+    let nominal = SegmentParams::default();
+    let b =
+        ParameterBox::new(Some([0.04, 0.08]), None, interval(0.8, 0.2, 0.2), interval(2.0, 0.2, 0.2), None).unwrap();
+    let arm = Arm::uniform(1, Segment::new(nominal).unwrap()).unwrap();
+    let target = fig5_target(1);
+    let law = PdFeedforward::new(&arm, 20.0, 8.0, &target, &h).unwrap();
+    let certifier = || RobustCertifier::new(&arm, &h, &law, LoopUncertainty::model(), b).unwrap();
+    // The whole box verifies as one cell (a loose tolerance stops there) ...
+    let coarse = certifier().tolerance(0.99).unwrap().certify().unwrap();
+    assert!(coarse.certified && coarse.cells_examined == 1, "{coarse:?}");
+    // ... at a rate the default tolerance refines further.
+    let full = certifier().certify().unwrap();
+    let reference = grid_min(nominal, &b, 9, 20.0, 8.0, h.bound(&arm));
+    assert!(full.certified && full.cells_examined > 1 && full.rate > coarse.rate, "{full:?}");
+    assert!(full.rate >= (1.0 - ROBUST_TOLERANCE) * reference, "{} vs grid {reference}", full.rate);
+    // Every budget below what the search needs is undecided, never the coarse pass.
+    for cells in 1..full.cells_examined {
+        let r = certifier().max_cells(cells).certify().unwrap();
+        assert!(!r.certified && r.rate == 0.0 && r.cells.is_empty(), "{cells} cells: {r:?}");
+        assert_eq!(r.reason, Some(format!("undecided after {} cells", r.cells_examined)));
+        assert!(r.cells_examined <= cells);
+    }
+    assert_eq!(certifier().max_cells(full.cells_examined).certify().unwrap(), full);
+}
+
+/// An h-model that does not say how it depends on the lengths (the default `over_lengths`).
+struct Opaque;
+
+impl HModel for Opaque {
+    fn accumulate(&self, arm: &Arm, kappa: &[f64], dkappa: &[f64], h: &mut [f64]) {
+        SineViscous::new(0.2, 0.0).unwrap().accumulate(arm, kappa, dkappa, h)
+    }
+    fn bound(&self, arm: &Arm) -> UncertaintyBound {
+        SineViscous::new(0.2, 0.0).unwrap().bound(arm)
+    }
+}
+
+#[test]
+fn an_uncertain_length_widens_the_h_models_class_so_its_own_h_at_the_length_corners_obeys_its_cell() {
+    let arm = Arm::paper(2).unwrap();
+    let target = fig5_target(2);
+    let lengths = ParameterBox::new(None, None, None, None, Some([0.35, 0.65])).unwrap();
+    let h = SineViscous::new(0.6, 0.05).unwrap();
+    let law = PdFeedforward::new(&arm, 12.0, 4.0, &target, &h).unwrap();
+    let widened = robust(&arm, &h, &law, LoopUncertainty::model(), lengths);
+    assert!(widened.certified, "{:?}", widened.reason);
+    // The class is the model's at l = 0.65 (η1 = 0.6·0.65), not at the nominal 0.5: the
+    // longest plant's own tight rate with that class bounds the robust rate.
+    let nominal_class =
+        plant_rate(2, [0.05, 0.5, 0.8, 2.0, 0.65], 12.0, 4.0, h.bound(&Arm::paper(2).unwrap()).stacked());
+    let own = plant_rate(
+        2,
+        [0.05, 0.5, 0.8, 2.0, 0.65],
+        12.0,
+        4.0,
+        UncertaintyBound::component_sum(0.6 * 0.65, 0.05).unwrap().stacked(),
+    );
+    assert!(own < nominal_class && widened.rate <= own * (1.0 + 1e-9), "{} {own} {nominal_class}", widened.rate);
+    let start = ArmState::new(&[Vector2::new(0.3, -0.2); 2], &[Vector2::new(-1.0, 0.5); 2]).unwrap();
+    for l in [0.35, 0.65] {
+        let x = [0.05, 0.5, 0.8, 2.0, l];
+        let truth = Arm::uniform(2, Segment::new(params_from_array(x)).unwrap()).unwrap();
+        let ratio = |r: &RobustCertificate| {
+            let cert = cell_of(r, &x).expect("a cell holds the corner");
+            let mut pd = PdFeedforward::new(&arm, 12.0, 4.0, &target, &h).unwrap();
+            worst_ratio(&truth, &h, &mut pd, &cert, &start, 3.0)
+        };
+        let w = ratio(&widened);
+        assert!(w <= 1.0 + TOL, "length {l}: V/bound {w}");
+    }
+    let opaque = PdFeedforward::new(&arm, 12.0, 4.0, &target, &Opaque).unwrap();
+    let refused = robust(&arm, &Opaque, &opaque, LoopUncertainty::model(), lengths);
+    assert!(
+        !refused.certified && refused.reason.as_deref().unwrap().contains("uncertain segment length"),
+        "{refused:?}"
+    );
+    // An exact length needs nothing from the model.
+    let exact = ParameterBox::new(None, None, None, Some([1.8, 2.2]), None).unwrap();
+    assert!(robust(&arm, &Opaque, &opaque, LoopUncertainty::model(), exact).certified);
+}
+
+#[test]
 fn parameter_boxes_are_validated_naming_the_parameter() {
     let err = |r: flexarm::Result<ParameterBox>| match r {
         Err(flexarm::Error::InvalidParameter { field, .. }) => field,
@@ -352,13 +436,21 @@ fn simulated_plants_of_the_box_satisfy_the_bound_of_their_cell_at_every_sample()
                 .collect();
             let truth = Arm::new(xs.iter().map(|x| Segment::new(params_from_array(*x)).unwrap()).collect()).unwrap();
             let mut cert = mixed(&r, &xs);
-            let (bound, eta0) = u.effective(h.bound(&arm));
-            (cert.bound, cert.eta0) = (bound, eta0);
+            // The class the certificate covers: the model's own, widened over an uncertain length.
+            let own = match iv[4] {
+                Some(lengths) => {
+                    let flat: Vec<f64> = target.iter().flat_map(|v| [v.x, v.y]).collect();
+                    let (b, shift) = h.over_lengths(&arm, lengths, &flat).unwrap();
+                    let (b, e) = u.effective(b);
+                    (b, e + shift)
+                }
+                None => u.effective(h.bound(&arm)),
+            };
+            (cert.bound, cert.eta0) = own;
             let start = ArmState::new(&vec![Vector2::new(e0, -e0); n], &vec![Vector2::new(de0, 0.5 * de0); n]).unwrap();
             let mut hs = admissible(&cert, &arm, &h, &target);
-            if iv[4].is_none() {
-                hs.push(Box::new(h));
-            }
+            // The plant's own h, on its own lengths.
+            hs.push(Box::new(h));
             for hh in &hs {
                 let mut controller = if model_ff {
                     Box::new(PdFeedforward::new(&arm, k1, k2, &target, &h).unwrap()) as Box<dyn Controller>

@@ -7,6 +7,7 @@ use std::path::Path;
 
 use flexarm::report::DesignReport;
 use flexarm::scenario::Format;
+use flexarm::stability::rules::TuningRules;
 
 use crate::certify::robust_text;
 use crate::{Failure, bad, create, load, to_stdout};
@@ -65,5 +66,31 @@ pub(crate) fn design(spec: &str, r: &Request<'_>) -> Result<(), Failure> {
     let _ =
         writeln!(s, "{}: k1 = {:.6}, k2 = {:.6} certify rate {:.6} >= {}", loaded.origin, d.k1, d.k2, d.rate, r.rate);
     robust_text(&mut s, &d.certificate);
+    if let Some(rules) = &d.rules {
+        rules_text(&mut s, rules);
+    }
     to_stdout(|out| out.write_all(s.as_bytes()))
+}
+
+/// The tuning rules in a few lines: the bounds they put on the gains, and whether the
+/// designed gains meet them.
+fn rules_text(s: &mut String, r: &TuningRules) {
+    let num = |v: Option<f64>| v.map_or_else(|| "none".to_owned(), |v| format!("{v:.6}"));
+    let _ = writeln!(
+        s,
+        "tuning rules for rate {} ({}; nu = {:.6}, lambda = {:.6}): k1 > {}",
+        r.rate,
+        r.holds_for,
+        r.nu,
+        r.lambda,
+        num(r.k1_min)
+    );
+    let _ = writeln!(
+        s,
+        "  at k1 = {:.6}: k2 in [{}, {}]; the designed gains {} them",
+        r.k1,
+        num(r.k2_min),
+        num(r.k2_max),
+        if r.satisfied { "satisfy" } else { "do not satisfy" }
+    );
 }
