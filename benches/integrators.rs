@@ -263,6 +263,7 @@ fn floor_plant(n: usize) -> floor::Plant {
     let (arm, ctrl, h) = plant(n);
     let seg = arm.segments()[0];
     let law = ctrl.linear_law().expect("PD with feedforward is a linear law");
+    let (k1, k2) = law.gains.as_uniform().expect("fig5-bench has uniform gains");
     floor::Plant {
         inverse_inertia: 1.0 / seg.inertia_density(),
         damping: seg.damping(),
@@ -270,8 +271,8 @@ fn floor_plant(n: usize) -> floor::Plant {
         input_gain: seg.input_gain(),
         two_over_length: 2.0 / seg.length(),
         length: seg.length(),
-        k1: law.k1,
-        k2: law.k2,
+        k1,
+        k2,
         a: h.a(),
         mu: h.mu(),
         target: law.target.to_vec(),

@@ -213,6 +213,14 @@ impl MonteCarlo {
     /// [`ScenarioError`] for a scenario that does not validate.
     pub fn new(scenario: Scenario, runs: usize, seed: u64) -> Result<Self, ScenarioError> {
         scenario.prepare()?;
+        for (key, gain) in [("controller.k1", &scenario.controller.k1), ("controller.k2", &scenario.controller.k2)] {
+            if gain.uniform().is_none() {
+                return Err(ScenarioError::new(
+                    key,
+                    "montecarlo perturbs one scalar gain; write it as a number, not rows",
+                ));
+            }
+        }
         Ok(MonteCarlo { scenario, spread: 0.2, runs, seed })
     }
 
@@ -254,7 +262,9 @@ impl MonteCarlo {
         let (seed, f) = self.factors(i);
         let c = &self.scenario.controller;
         let plant = scaled(self.scenario.plant, [f[0], f[1], f[2], f[3], f[4]]);
-        Draw { seed, plant, k1: c.k1 * f[5], k2: c.k2 * f[6] }
+        // `new` admits only scalar gains.
+        let (k1, k2) = (c.k1.uniform().unwrap_or(f64::NAN), c.k2.uniform().unwrap_or(f64::NAN));
+        Draw { seed, plant, k1: k1 * f[5], k2: k2 * f[6] }
     }
 
     /// Run `i`'s seed and its factors for `I_p`, `b`, `c`, `EI`, `l`, `k1`, `k2`.
@@ -306,12 +316,12 @@ impl MonteCarlo {
                 *v = v.map(|x| x * f);
             }
         }
-        perturbed.controller.k1 = draw.k1;
-        perturbed.controller.k2 = draw.k2;
+        perturbed.controller.k1 = draw.k1.into();
+        perturbed.controller.k2 = draw.k2.into();
         // The controller is designed on the nominal plant with the drawn gains.
         let mut designed = self.scenario.clone();
-        designed.controller.k1 = draw.k1;
-        designed.controller.k2 = draw.k2;
+        designed.controller.k1 = draw.k1.into();
+        designed.controller.k2 = draw.k2.into();
         let plant = perturbed.prepare().map_err(|e| item(e.to_string()))?;
         let controller = designed.prepare().map_err(|e| item(e.to_string()))?.controller;
         Ok((draw, plant, controller))

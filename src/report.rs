@@ -11,6 +11,7 @@
 
 use serde::Serialize;
 
+use crate::control::Gains;
 use crate::model::UncertaintyBound;
 use crate::stability::design::Design;
 use crate::stability::rules::TuningRules;
@@ -107,10 +108,12 @@ pub struct CertifyReport {
     pub corrected: GuaranteeReport,
     /// The tight certificate ([theory §5](crate::theory#5-the-tight-certificate)).
     pub tight: GuaranteeReport,
-    /// Proportional gain `k1` (`K1 = k1 I`, eq. 15).
+    /// Proportional gain `k1` (`K1 = k1 I`, eq. 15); with per-segment gains the largest.
     pub k1: f64,
-    /// Derivative gain `k2` (`K2 = k2 I`, eq. 15).
+    /// Derivative gain `k2` (`K2 = k2 I`, eq. 15); with per-segment gains the largest.
     pub k2: f64,
+    /// The gains certified, one `[θ, q]` row per segment (`{"k1": …, "k2": …}`).
+    pub gains: Gains,
     /// The uncertainty bound on `Δh` (eqs. 8–9) the checks assume.
     pub bound: UncertaintyBound,
 }
@@ -193,6 +196,7 @@ impl CertifyReport {
             robust: None,
             k1: certifier.k1(),
             k2: certifier.k2(),
+            gains: certifier.gains(),
             bound: certifier.bound(),
         }
     }

@@ -56,6 +56,9 @@ impl Law<'_> {
 struct Fused<'a> {
     h: Componentwise,
     law: LinearLaw<'a>,
+    /// The law's `(k1, k2)` when every component shares them: the right-hand side then
+    /// holds them in registers instead of loading them per component.
+    uniform: Option<(f64, f64)>,
 }
 
 impl<'a> ClosedLoop<'a> {
@@ -78,11 +81,12 @@ impl<'a> ClosedLoop<'a> {
         let n2 = 2 * arm.n_segments();
         let coef = if arm.is_uniform() { vec![arm.segments()[0]] } else { arm.segments().to_vec() };
         let n_states = controller.get().state_dim();
+        let fits = |law: &LinearLaw<'_>| {
+            law.target.len() == n2 && law.gains.k1().len() == n2 && law.feedforward.is_none_or(|f| f.len() == n2)
+        };
         let fused = match (&controller, h.componentwise()) {
             (Law::Shared(c), Some(h)) if n_states == 0 => match c.linear_law() {
-                Some(law) if law.target.len() == n2 && law.feedforward.is_none_or(|f| f.len() == n2) => {
-                    Some(Fused { h, law })
-                }
+                Some(law) if fits(&law) => Some(Fused { h, law, uniform: law.gains.as_uniform() }),
                 _ => None,
             },
             _ => None,
@@ -91,15 +95,15 @@ impl<'a> ClosedLoop<'a> {
         // samples) for a sampled law; unknown with controller states.
         let gains = match &controller {
             _ if n_states > 0 => None,
-            Law::Shared(c) => c.linear_law().map(|law| (law.k1, law.k2)),
-            Law::Exclusive(_) => Some((0.0, 0.0)),
+            Law::Shared(c) => c.linear_law().filter(fits).map(|law| (law.gains.k1(), law.gains.k2())),
+            Law::Exclusive(_) => Some((&[][..], &[][..])),
         };
-        let linear = gains.map(|(k1, k2)| coef.iter().flat_map(|s| [s.linear_block(k1, k2); 2]).collect::<Vec<_>>());
-        let linear = linear.map(|mut b| {
-            if coef.len() == 1 {
-                b.truncate(1);
-            }
-            b
+        let linear = gains.map(|(k1, k2)| {
+            let gain = |g: &[f64], k: usize| g.get(k).copied().unwrap_or(0.0);
+            let block = |k: usize| arm.segments()[k / 2].linear_block(gain(k1, k), gain(k2, k));
+            // One shared block when every component's is the same by construction.
+            let shared = coef.len() == 1 && [k1, k2].iter().all(|g| g.iter().all(|&v| v == gain(g, 0)));
+            (0..if shared { 1 } else { n2 }).map(block).collect::<Vec<_>>()
         });
         ClosedLoop { arm, h, controller, n_states, h_buf: vec![0.0; n2], tau: vec![0.0; n2], coef, fused, linear }
     }
@@ -140,14 +144,22 @@ impl<'a> ClosedLoop<'a> {
 /// uniform arm). The general path makes five passes over buffers of length `2N` and three
 /// dynamic calls.
 #[inline(always)]
-fn fused_rhs<'c>(seg: impl Fn(usize) -> &'c Segment, f: &Fused<'_>, y: &[f64], dy: &mut [f64]) {
+fn fused_rhs<'c>(
+    seg: impl Fn(usize) -> &'c Segment,
+    gain: impl Fn(usize) -> (f64, f64),
+    f: &Fused<'_>,
+    y: &[f64],
+    dy: &mut [f64],
+) {
     const B: usize = SIN_BLOCK;
     // Monomorphised per (h form, feedforward) pair: h (by blocks of B components, as
     // `SineViscous` evaluates it, and one by one for the tail) and `torque(pd, k)` (which
     // adds τ_d,k to the PD part, or not) inline into loops the compiler vectorises.
     #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
     fn pass<'c>(
         seg: &impl Fn(usize) -> &'c Segment,
+        gain: &impl Fn(usize) -> (f64, f64),
         law: &LinearLaw<'_>,
         y: &[f64],
         dy: &mut [f64],
@@ -159,8 +171,9 @@ fn fused_rhs<'c>(seg: impl Fn(usize) -> &'c Segment, f: &Fused<'_>, y: &[f64], d
         let (kappa, dkappa) = y.split_at(n2);
         let (dpos, dvel) = dy.split_at_mut(n2);
         let (kappa, dkappa, dpos, dvel) = (&kappa[..n2], &dkappa[..n2], &mut dpos[..n2], &mut dvel[..n2]);
-        let (k1, k2, target) = (law.k1, law.k2, law.target);
+        let target = law.target;
         let component = |k: usize, kap: f64, dk: f64, h: f64| {
+            let (k1, k2) = gain(k);
             let tau = torque(pd_torque(k1, k2, kap, target[k], dk), k);
             (dk, seg(k).acceleration(kap, dk, h, tau))
         };
@@ -193,15 +206,17 @@ fn fused_rhs<'c>(seg: impl Fn(usize) -> &'c Segment, f: &Fused<'_>, y: &[f64], d
     let zero_block = |_: &[f64; B], _: &[f64; B], _: usize| [0.0; B];
     let zero_one = |_: f64, _: f64, _: f64| 0.0;
     match (f.h, law.feedforward) {
-        (Componentwise::Zero, None) => pass(&seg, law, y, dy, zero_block, zero_one, |pd, _| pd),
-        (Componentwise::Zero, Some(tau_d)) => pass(&seg, law, y, dy, zero_block, zero_one, |pd, k| pd + tau_d[k]),
+        (Componentwise::Zero, None) => pass(&seg, &gain, law, y, dy, zero_block, zero_one, |pd, _| pd),
+        (Componentwise::Zero, Some(tau_d)) => {
+            pass(&seg, &gain, law, y, dy, zero_block, zero_one, |pd, k| pd + tau_d[k])
+        }
         (Componentwise::SineViscous { a, mu }, None) => {
             let one = |l, kap, dk| sine_viscous(a, mu, l, kap, dk);
-            pass(&seg, law, y, dy, sv_block(a, mu), one, |pd, _| pd)
+            pass(&seg, &gain, law, y, dy, sv_block(a, mu), one, |pd, _| pd)
         }
         (Componentwise::SineViscous { a, mu }, Some(tau_d)) => {
             let one = |l, kap, dk| sine_viscous(a, mu, l, kap, dk);
-            pass(&seg, law, y, dy, sv_block(a, mu), one, |pd, k| pd + tau_d[k])
+            pass(&seg, &gain, law, y, dy, sv_block(a, mu), one, |pd, k| pd + tau_d[k])
         }
     }
 }
@@ -213,10 +228,15 @@ impl OdeSystem for ClosedLoop<'_> {
 
     fn rhs(&mut self, t: f64, y: &[f64], dy: &mut [f64]) {
         let n2 = self.tau.len();
-        if let Some(f) = self.fused {
-            match &self.coef[..] {
-                [c] => fused_rhs(|_| c, &f, y, dy),
-                coef => fused_rhs(|k| &coef[k / 2], &f, y, dy),
+        if let Some(f) = &self.fused {
+            // Gains held in registers when uniform (every paper scenario), loaded per
+            // component otherwise; the arithmetic is the same.
+            let per_component = |k: usize| (f.law.gains.k1()[k], f.law.gains.k2()[k]);
+            match (&self.coef[..], f.uniform) {
+                ([c], Some(g)) => fused_rhs(|_| c, |_| g, f, y, dy),
+                (coef, Some(g)) => fused_rhs(|k| &coef[k / 2], |_| g, f, y, dy),
+                ([c], None) => fused_rhs(|_| c, per_component, f, y, dy),
+                (coef, None) => fused_rhs(|k| &coef[k / 2], per_component, f, y, dy),
             }
             return;
         }
@@ -257,7 +277,8 @@ impl OdeSystem for ClosedLoop<'_> {
     }
 
     /// The 2×2 blocks of eq. (2) with the linear PD law (15) on each pair `(κ_k, κ̇_k)`:
-    /// `[[0, 1], [−(EI* + c*k1)/I_p, −(b + c*k2)/I_p]]` (one block for a uniform arm); the
+    /// `[[0, 1], [−(EI* + c*k1_k)/I_p, −(b + c*k2_k)/I_p]]` (one block for a uniform arm
+    /// under uniform gains); the
     /// open-loop plant's with a held torque. The h-term, the feedforward and the target
     /// stay in the remainder. `None` when the controller has no linear law.
     fn linear_part(&self) -> Option<&[Block]> {

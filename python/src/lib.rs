@@ -271,9 +271,7 @@ fn simulate(py: Python<'_>, scenario: &Bound<'_, PyAny>) -> PyResult<Trajectory>
 /// The certifier of a scenario: its arm, gains and uncertainty bound.
 fn certifier(loaded: &Source) -> PyResult<(Certifier, flexarm::scenario::Prepared)> {
     let prepared = loaded.scenario.prepare().map_err(|e| invalid(&loaded, &e))?;
-    let c = &loaded.scenario.controller;
-    let certifier =
-        Certifier::with_bound(&prepared.arm, c.k1, c.k2, prepared.uncertainty).map_err(|e| failed(&loaded, e))?;
+    let certifier = prepared.certifier().map_err(|e| failed(&loaded, e))?;
     Ok((certifier, prepared))
 }
 

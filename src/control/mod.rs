@@ -3,17 +3,21 @@
 //! and wrappers for torque saturation and sampling.
 
 mod equilibrium;
+mod gains;
 mod pd;
 mod pid;
 mod wrappers;
 
 pub use equilibrium::static_equilibrium;
+pub use gains::Gains;
 pub(crate) use pd::pd_torque;
 pub use pd::{Pd, PdFeedforward};
 pub use pid::Pid;
 pub use wrappers::{Sampled, Saturated};
 
 use std::borrow::Cow;
+
+use nalgebra::Vector2;
 
 use crate::error::Result;
 use crate::model::Arm;
@@ -148,17 +152,43 @@ pub enum LawDescription<'a> {
     Unsupported(Cow<'a, str>),
 }
 
-/// `τ_k = −k1 (κ_k − κ_d,k) − k2 κ̇_k`, plus `τ_d,k` when there is a feedforward, for every
-/// component `k` (the PD of eq. 15; with eq. 11's `τ_d`, eq. 12). Returned by
+/// `τ_k = −k1_k (κ_k − κ_d,k) − k2_k κ̇_k`, plus `τ_d,k` when there is a feedforward, for
+/// every component `k` (the PD of eq. 15 with `K1 = diag(k_1θ^i, k_1q^i)`,
+/// `K2 = diag(k_2θ^i, k_2q^i)`; with eq. 11's `τ_d`, eq. 12). Returned by
 /// [`Controller::linear_law`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LinearLaw<'a> {
-    /// Proportional gain `k1`.
-    pub k1: f64,
-    /// Derivative gain `k2`.
-    pub k2: f64,
+    /// The gains `K1`, `K2`, one per component.
+    pub gains: &'a Gains,
     /// `κ_d` in the state layout (length `2N`).
     pub target: &'a [f64],
     /// `τ_d` in the torque layout (length `2N`), if the law has a feedforward.
     pub feedforward: Option<&'a [f64]>,
+}
+
+impl LinearLaw<'_> {
+    /// Component `k`'s torque at curvature `kappa` and rate `dkappa`: the PD part
+    /// (the formula of [`Pd`]) plus `τ_d,k` when there is a feedforward.
+    pub fn torque(&self, k: usize, kappa: f64, dkappa: f64) -> f64 {
+        let pd = pd_torque(self.gains.k1()[k], self.gains.k2()[k], kappa, self.target[k], dkappa);
+        self.feedforward.map_or(pd, |f| pd + f[k])
+    }
+
+    /// Where a rest-point search on `arm` starts: `κ_d` with a feedforward; without one, the
+    /// literal law's linear offset equilibrium `c*k1 κ_d / (EI* + c*k1)` per component
+    /// (exact when h = 0, [theory §3](crate::theory#3-control)).
+    pub(crate) fn rest_guess(&self, arm: &Arm) -> Vec<Vector2<f64>> {
+        let component = |k: usize| {
+            let s = &arm.segments()[k / 2];
+            let k1 = self.gains.k1()[k];
+            let stiff = s.closed_loop_stiffness(k1);
+            let scale = match self.feedforward {
+                Some(_) => 1.0,
+                None if stiff != 0.0 => s.input_gain() * k1 / stiff,
+                None => 1.0,
+            };
+            self.target[k] * scale
+        };
+        (0..arm.n_segments()).map(|i| Vector2::new(component(2 * i), component(2 * i + 1))).collect()
+    }
 }

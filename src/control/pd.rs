@@ -2,12 +2,12 @@
 
 use nalgebra::Vector2;
 
-use crate::control::{Controller, LawDescription, LinearLaw, static_equilibrium};
-use crate::error::{Error, Result, require_non_negative};
+use crate::control::{Controller, Gains, LawDescription, LinearLaw, static_equilibrium};
+use crate::error::{Error, Result};
 use crate::model::{Arm, HModel, NoH, flatten_finite};
 
 /// The literal PD law of Theorem 1, eq. (15): `τ = −K1 e − K2 ė`, `e = κ − κ_d`,
-/// `K_j = k_j·I` for every segment.
+/// `K1 = diag(k_1θ^i, k_1q^i)`, `K2 = diag(k_2θ^i, k_2q^i)` per segment ([`Gains`]).
 ///
 /// Without the feedforward `τ_d` of eq. (11) this law does **not** reach `κ_d`: the arm
 /// settles where `EI*κ − (2/l)h(κ, 0) = −c*K1(κ − κ_d)`, see [`Pd::offset_equilibrium`].
@@ -15,31 +15,40 @@ use crate::model::{Arm, HModel, NoH, flatten_finite};
 /// law the proof is about.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Pd {
-    k1: f64,
-    k2: f64,
+    gains: Gains,
     target: Vec<f64>,
 }
 
 impl Pd {
-    /// `τ = −k1 (κ − κ_d) − k2 κ̇` with one target `κ_d = (κ_θd, κ_qd)` per segment.
+    /// `τ = −k1 (κ − κ_d) − k2 κ̇` (`K_j = k_j·I` on every segment) with one target
+    /// `κ_d = (κ_θd, κ_qd)` per segment.
     ///
     /// # Errors
     /// [`Error::InvalidParameter`] for a negative or non-finite gain (`k1`, `k2`) or a
     /// non-finite target entry.
     pub fn new(k1: f64, k2: f64, target: &[Vector2<f64>]) -> Result<Self> {
-        require_non_negative("k1", k1)?;
-        require_non_negative("k2", k2)?;
-        Ok(Pd { k1, k2, target: flatten_finite("target", target)? })
+        Self::with_gains(Gains::uniform(target.len(), k1, k2)?, target)
     }
 
-    /// The proportional gain `k1` (`K1 = k1·I`).
-    pub fn k1(&self) -> f64 {
-        self.k1
+    /// `τ = −K1 (κ − κ_d) − K2 κ̇` with diagonal per-segment, per-component gains.
+    ///
+    /// # Errors
+    /// [`Error::DimensionMismatch`] (field `gains`) unless there is one gain row per target;
+    /// [`Error::InvalidParameter`] for a non-finite target entry.
+    pub fn with_gains(gains: Gains, target: &[Vector2<f64>]) -> Result<Self> {
+        if gains.n_segments() != target.len() {
+            return Err(Error::DimensionMismatch {
+                field: "gains".into(),
+                expected: target.len(),
+                found: gains.n_segments(),
+            });
+        }
+        Ok(Pd { gains, target: flatten_finite("target", target)? })
     }
 
-    /// The derivative gain `k2` (`K2 = k2·I`).
-    pub fn k2(&self) -> f64 {
-        self.k2
+    /// The gains `K1`, `K2`.
+    pub fn gains(&self) -> &Gains {
+        &self.gains
     }
 
     /// The target `κ_d` in the flat layout `[κ_θ1d, κ_q1d, …]`.
@@ -58,23 +67,18 @@ impl Pd {
     pub fn offset_equilibrium(&self, arm: &Arm, h: &dyn HModel) -> Result<Vec<Vector2<f64>>> {
         self.check(arm)?;
         // The equilibrium without h is the natural starting point, and exact when h = 0.
-        let guess: Vec<Vector2<f64>> = arm
-            .segments()
-            .iter()
-            .enumerate()
-            .map(|(i, s)| {
-                let stiff = s.closed_loop_stiffness(self.k1);
-                let scale = if stiff != 0.0 { s.input_gain() * self.k1 / stiff } else { 1.0 };
-                Vector2::new(self.target[2 * i], self.target[2 * i + 1]) * scale
-            })
-            .collect();
+        let guess = self.law().rest_guess(arm);
         static_equilibrium(arm, h, self, &guess)
     }
 
+    fn law(&self) -> LinearLaw<'_> {
+        LinearLaw { gains: &self.gains, target: &self.target, feedforward: None }
+    }
+
     fn write_torque(&self, kappa: &[f64], dkappa: &[f64], tau: &mut [f64]) {
-        let (k1, k2) = (self.k1, self.k2);
-        for (((t, k), dk), kd) in tau.iter_mut().zip(kappa).zip(dkappa).zip(&self.target) {
-            *t = pd_torque(k1, k2, *k, *kd, *dk);
+        let rows = tau.iter_mut().zip(kappa).zip(dkappa).zip(&self.target).zip(self.gains.k1()).zip(self.gains.k2());
+        for (((((t, k), dk), kd), k1), k2) in rows {
+            *t = pd_torque(*k1, *k2, *k, *kd, *dk);
         }
     }
 }
@@ -85,11 +89,11 @@ impl Controller for Pd {
     }
 
     fn linear_law(&self) -> Option<LinearLaw<'_>> {
-        Some(LinearLaw { k1: self.k1, k2: self.k2, target: &self.target, feedforward: None })
+        Some(self.law())
     }
 
     fn describe(&self) -> LawDescription<'_> {
-        LawDescription::Linear(LinearLaw { k1: self.k1, k2: self.k2, target: &self.target, feedforward: None })
+        LawDescription::Linear(self.law())
     }
 
     fn check(&self, arm: &Arm) -> Result<()> {
@@ -115,7 +119,16 @@ impl PdFeedforward {
     /// [`Error::Unsupported`] if a segment has `c* = 0` (it cannot be actuated, so no `τ_d`
     /// exists).
     pub fn new(arm: &Arm, k1: f64, k2: f64, target: &[Vector2<f64>], nominal: &dyn HModel) -> Result<Self> {
-        let pd = Pd::new(k1, k2, target)?;
+        Self::with_gains(arm, Gains::uniform(target.len(), k1, k2)?, target, nominal)
+    }
+
+    /// Feedforward from eq. (11) with the nominal model `nominal`, and diagonal
+    /// per-segment, per-component gains (`τ_d` does not depend on them).
+    ///
+    /// # Errors
+    /// As [`Pd::with_gains`] and [`PdFeedforward::new`].
+    pub fn with_gains(arm: &Arm, gains: Gains, target: &[Vector2<f64>], nominal: &dyn HModel) -> Result<Self> {
+        let pd = Pd::with_gains(gains, target)?;
         pd.check(arm)?;
         nominal.check(arm)?;
         let n2 = pd.target.len();
@@ -157,10 +170,10 @@ impl Controller for PdFeedforward {
     fn torque(&self, _t: f64, kappa: &[f64], dkappa: &[f64], _state: &[f64], tau: &mut [f64]) {
         // One fused pass (this runs in every stage of every step): the same arithmetic,
         // in the same order, as `write_torque` followed by `+= τ_d`.
-        let (k1, k2) = (self.pd.k1, self.pd.k2);
+        let g = &self.pd.gains;
         let rows = tau.iter_mut().zip(kappa).zip(dkappa).zip(&self.pd.target).zip(&self.tau_d);
-        for ((((t, k), dk), kd), d) in rows {
-            *t = pd_torque(k1, k2, *k, *kd, *dk) + d;
+        for (((((t, k), dk), kd), d), (k1, k2)) in rows.zip(g.k1().iter().zip(g.k2())) {
+            *t = pd_torque(*k1, *k2, *k, *kd, *dk) + d;
         }
     }
 
@@ -169,13 +182,11 @@ impl Controller for PdFeedforward {
     }
 
     fn linear_law(&self) -> Option<LinearLaw<'_>> {
-        let pd = &self.pd;
-        Some(LinearLaw { k1: pd.k1, k2: pd.k2, target: &pd.target, feedforward: Some(&self.tau_d) })
+        Some(LinearLaw { feedforward: Some(&self.tau_d), ..self.pd.law() })
     }
 
     fn describe(&self) -> LawDescription<'_> {
-        let pd = &self.pd;
-        LawDescription::Linear(LinearLaw { k1: pd.k1, k2: pd.k2, target: &pd.target, feedforward: Some(&self.tau_d) })
+        LawDescription::Linear(LinearLaw { feedforward: Some(&self.tau_d), ..self.pd.law() })
     }
 }
 

@@ -3,15 +3,17 @@
 
 use nalgebra::Vector2;
 
-use super::schema::{Feedforward, HSpec, IntegratorKind, Law, MAX_FIXED_STEPS, MAX_SEGMENTS, Scenario, Signal};
-use crate::control::{Controller, Pd, PdFeedforward, Sampled, Saturated};
+use super::schema::{
+    Feedforward, GainSpec, HSpec, IntegratorKind, Law, MAX_FIXED_STEPS, MAX_SEGMENTS, Scenario, Signal,
+};
+use crate::control::{Controller, Gains, Pd, PdFeedforward, Sampled, Saturated};
 use crate::error::Error;
 use crate::identify::Excited;
 use crate::integrate::{ExplicitRk, Exponential, Integrator, OdeSolversDopri5, Sdirk4, SemiImplicitEuler};
 use crate::model::{Arm, ArmState, Gravity, HModel, NoH, ParameterBox, Segment, SineViscous, UncertaintyBound};
 use crate::observe::Observer;
 use crate::sim::{MAX_SAMPLES, Run, Simulation};
-use crate::stability::{LoopCertifier, LoopUncertainty, RobustCertificate, RobustCertifier};
+use crate::stability::{Certifier, LoopCertifier, LoopUncertainty, RobustCertificate, RobustCertifier};
 
 /// A scenario input that is out of range: `key` is the file's key path
 /// (`plant.inertia`, `segment[1].length`, `target.kappa[1][0]`; indices 0-based),
@@ -26,7 +28,7 @@ pub struct ScenarioError {
 }
 
 impl ScenarioError {
-    pub(super) fn new(key: impl Into<String>, message: impl Into<String>) -> Self {
+    pub(crate) fn new(key: impl Into<String>, message: impl Into<String>) -> Self {
         ScenarioError { key: key.into(), message: message.into() }
     }
 
@@ -71,6 +73,8 @@ pub struct Prepared {
     pub h: Box<dyn HModel>,
     /// The controller.
     pub controller: Box<dyn Controller>,
+    /// The controller's gains `K1`, `K2` (`controller.k1`, `controller.k2`).
+    pub gains: Gains,
     /// The integrator.
     pub integrator: Box<dyn Integrator>,
     /// Initial state.
@@ -101,6 +105,15 @@ impl std::fmt::Debug for Prepared {
 }
 
 impl Prepared {
+    /// The idealised checks of the prepared gains on the arm under the effective class
+    /// bound ([`Certifier`]).
+    ///
+    /// # Errors
+    /// As [`Certifier::with_gains`] (per-component gains are not a case of these checks).
+    pub fn certifier(&self) -> Result<Certifier, Error> {
+        Certifier::with_gains(&self.arm, &self.gains, self.uncertainty)
+    }
+
     /// The certifier of the loop exactly as prepared: arm, h-model, controller,
     /// `[uncertainty]` and the initial state ([`LoopCertifier`]).
     ///
@@ -262,6 +275,7 @@ impl Scenario {
             arm,
             h,
             controller,
+            gains: self.gains()?,
             integrator,
             initial,
             target,
@@ -296,6 +310,35 @@ impl Scenario {
         Arm::new(segments).map_err(|e| ScenarioError::at("segments", e))
     }
 
+    /// `controller.k1` and `controller.k2` as the law's gains: a number on every component,
+    /// or exactly one `[θ, q]` row per segment, every entry finite and `≥ 0`.
+    fn gains(&self) -> Result<Gains, ScenarioError> {
+        let n = self.segments;
+        let c = &self.controller;
+        let mut rows = Vec::with_capacity(2);
+        for (name, spec) in [("k1", &c.k1), ("k2", &c.k2)] {
+            let key = format!("controller.{name}");
+            let r = spec.rows(n);
+            if r.len() != n {
+                let what = format!("has {} rows, expected {n} (one [theta, q] row per segment)", r.len());
+                return Err(ScenarioError::new(if r.len() > n { format!("{key}[{n}]") } else { key }, what));
+            }
+            for (i, row) in r.iter().enumerate() {
+                for (j, v) in row.iter().enumerate() {
+                    if !(v.is_finite() && *v >= 0.0) {
+                        let at = match spec {
+                            GainSpec::Uniform(_) => key.clone(),
+                            GainSpec::Rows(_) => format!("{key}[{i}][{j}]"),
+                        };
+                        return Err(ScenarioError::new(at, format!("must be finite and >= 0 (got {v})")));
+                    }
+                }
+            }
+            rows.push(r);
+        }
+        Gains::per_component(&rows[0], &rows[1]).map_err(|e| ScenarioError::in_table("controller", e))
+    }
+
     fn build_controller(
         &self,
         arm: &Arm,
@@ -303,6 +346,7 @@ impl Scenario {
         h: &dyn HModel,
     ) -> Result<Box<dyn Controller>, ScenarioError> {
         let c = &self.controller;
+        let gains = self.gains()?;
         let core = |e| ScenarioError::in_table("controller", e);
         let law: Box<dyn Controller> = match (c.law, c.feedforward) {
             (Law::Pd, Some(_)) => {
@@ -311,12 +355,12 @@ impl Scenario {
                     "is not used by law = \"pd\"; remove it or use law = \"pd-feedforward\"",
                 ));
             }
-            (Law::Pd, None) => Box::new(Pd::new(c.k1, c.k2, target).map_err(core)?),
+            (Law::Pd, None) => Box::new(Pd::with_gains(gains.clone(), target).map_err(core)?),
             (Law::PdFeedforward, None | Some(Feedforward::Model)) => {
-                Box::new(PdFeedforward::new(arm, c.k1, c.k2, target, h).map_err(core)?)
+                Box::new(PdFeedforward::with_gains(arm, gains.clone(), target, h).map_err(core)?)
             }
             (Law::PdFeedforward, Some(Feedforward::Linear)) => {
-                Box::new(PdFeedforward::linear(arm, c.k1, c.k2, target).map_err(core)?)
+                Box::new(PdFeedforward::with_gains(arm, gains.clone(), target, &NoH).map_err(core)?)
             }
         };
         // The test torque is the digital controller's output too: added before the torque

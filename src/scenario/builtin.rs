@@ -91,8 +91,8 @@ impl From<&PaperScenario> for Scenario {
             controller: ControllerSpec {
                 law: Law::PdFeedforward,
                 feedforward: Some(Feedforward::Model),
-                k1,
-                k2,
+                k1: k1.into(),
+                k2: k2.into(),
                 torque_limit: None,
                 sample_period: None,
             },

@@ -9,8 +9,8 @@ impl Scenario {
     /// The same scenario with gains `k1`, `k2`.
     pub fn with_gains(&self, k1: f64, k2: f64) -> Scenario {
         let mut s = self.clone();
-        s.controller.k1 = k1;
-        s.controller.k2 = k2;
+        s.controller.k1 = k1.into();
+        s.controller.k2 = k2.into();
         s
     }
 

@@ -23,8 +23,8 @@
 //! [controller]
 //! law = "pd-feedforward"  # or "pd" (eq. 15 literally)
 //! feedforward = "model"   # tau_d from eq. 11 with the plant's h; "linear" = EI* kappa_d / c*
-//! k1 = 20.0
-//! k2 = 8.0
+//! k1 = 20.0              # or one [theta, q] row per segment: [[20.0, 20.0], [15.0, 18.0]]
+//! k2 = 8.0                # likewise
 //! [h]                     # the plant's nonlinear term; default model = "none"
 //! model = "sine-viscous"  # h = a*sin(length*kappa) + mu*dkappa, per component
 //! a = -0.3
@@ -79,7 +79,7 @@ pub use builtin::PLATFORM_SAMPLE_PERIOD;
 #[cfg(feature = "scenario-files")]
 pub use files::{Format, ParseError};
 pub use schema::{
-    ControllerSpec, ExcitationSpec, Feedforward, HSpec, InitialSpec, IntegratorKind, IntegratorSpec, Law,
+    ControllerSpec, ExcitationSpec, Feedforward, GainSpec, HSpec, InitialSpec, IntegratorKind, IntegratorSpec, Law,
     MAX_FIXED_STEPS, MAX_SEGMENTS, Scenario, SegmentSpec, Signal, TargetSpec, UncertaintySpec,
 };
 #[cfg(feature = "scenario-files")]

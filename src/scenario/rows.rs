@@ -1,5 +1,5 @@
-//! Strict readers for the `[theta, q]` rows of `target.kappa`, `initial.kappa` and
-//! `initial.dkappa`. A plain `[f64; 2]` lets TOML drop the entries after the second one
+//! Strict readers for the `[theta, q]` rows of `target.kappa`, `initial.kappa`,
+//! `initial.dkappa` and the row form of `controller.k1` and `controller.k2`. A plain `[f64; 2]` lets TOML drop the entries after the second one
 //! without a word; these readers count every entry of a row and refuse a row that is not
 //! exactly two numbers. The key and the row index (`target.kappa[0]`) come from the
 //! path of the error (see [`Scenario::parse`](super::Scenario::parse)).
@@ -9,6 +9,8 @@ use std::fmt;
 use serde::Deserializer;
 use serde::de::{DeserializeSeed, Error, IgnoredAny, SeqAccess, Visitor};
 
+use super::schema::GainSpec;
+
 /// An array of rows.
 pub(super) fn rows<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<[f64; 2]>, D::Error> {
     d.deserialize_seq(Rows)
@@ -17,6 +19,37 @@ pub(super) fn rows<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<[f64; 2]>, D::
 /// An optional array of rows: absent, `null` (JSON) or the rows.
 pub(super) fn optional_rows<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Vec<[f64; 2]>>, D::Error> {
     d.deserialize_option(Optional)
+}
+
+/// A gain: one number, or an array of rows.
+pub(super) fn gain<'de, D: Deserializer<'de>>(d: D) -> Result<GainSpec, D::Error> {
+    d.deserialize_any(Gain)
+}
+
+struct Gain;
+
+impl<'de> Visitor<'de> for Gain {
+    type Value = GainSpec;
+
+    fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str("a number, or an array of [theta, q] rows (one per segment)")
+    }
+
+    fn visit_f64<E: Error>(self, v: f64) -> Result<Self::Value, E> {
+        Ok(GainSpec::Uniform(v))
+    }
+
+    fn visit_i64<E: Error>(self, v: i64) -> Result<Self::Value, E> {
+        Ok(GainSpec::Uniform(v as f64))
+    }
+
+    fn visit_u64<E: Error>(self, v: u64) -> Result<Self::Value, E> {
+        Ok(GainSpec::Uniform(v as f64))
+    }
+
+    fn visit_seq<A: SeqAccess<'de>>(self, seq: A) -> Result<Self::Value, A::Error> {
+        Rows.visit_seq(seq).map(GainSpec::Rows)
+    }
 }
 
 struct Optional;

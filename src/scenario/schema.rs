@@ -159,10 +159,13 @@ pub struct ControllerSpec {
     /// How `τ_d` is computed (`pd-feedforward` only; default `model`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub feedforward: Option<Feedforward>,
-    /// `k1` (`K1 = k1·I`).
-    pub k1: f64,
-    /// `k2` (`K2 = k2·I`).
-    pub k2: f64,
+    /// `k1`: one number (`K1 = k1·I`) or one `[θ, q]` row per segment
+    /// (`K1 = diag(k_1θ^i, k_1q^i)`).
+    #[serde(deserialize_with = "rows::gain")]
+    pub k1: GainSpec,
+    /// `k2`, as `k1`.
+    #[serde(deserialize_with = "rows::gain")]
+    pub k2: GainSpec,
     /// Torque saturation per component, N·m ([`Saturated`](crate::control::Saturated)).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub torque_limit: Option<f64>,
@@ -170,6 +173,50 @@ pub struct ControllerSpec {
     /// ([`Sampled`](crate::control::Sampled)).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sample_period: Option<f64>,
+}
+
+/// `controller.k1` or `controller.k2`: `k1 = 20.0`, or `k1 = [[20.0, 20.0], [15.0, 18.0]]`
+/// (one `[θ, q]` row per segment, checked against `segments` when the scenario is prepared).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum GainSpec {
+    /// The same gain on every component of every segment.
+    Uniform(f64),
+    /// One `[θ, q]` row per segment.
+    Rows(Vec<[f64; 2]>),
+}
+
+impl GainSpec {
+    /// The gain when it is one number.
+    pub fn uniform(&self) -> Option<f64> {
+        match self {
+            GainSpec::Uniform(v) => Some(*v),
+            GainSpec::Rows(_) => None,
+        }
+    }
+
+    /// The gain as one `[θ, q]` row per segment of an `n`-segment arm (a number repeated;
+    /// rows as written, whatever their count).
+    pub fn rows(&self, n: usize) -> Vec<[f64; 2]> {
+        match self {
+            GainSpec::Uniform(v) => vec![[*v; 2]; n],
+            GainSpec::Rows(r) => r.clone(),
+        }
+    }
+
+    /// `rows` as a spec: one number when every entry is the same, rows otherwise.
+    pub fn from_rows(rows: &[[f64; 2]]) -> Self {
+        match rows.first() {
+            Some(&[v, _]) if rows.iter().all(|r| r[0] == v && r[1] == v) => GainSpec::Uniform(v),
+            _ => GainSpec::Rows(rows.to_vec()),
+        }
+    }
+}
+
+impl From<f64> for GainSpec {
+    fn from(v: f64) -> Self {
+        GainSpec::Uniform(v)
+    }
 }
 
 /// `[h]`: the plant's nonlinear term, tagged by `model`.

@@ -91,12 +91,12 @@
 //! # Sampling: the sampled-data certificate
 //!
 //! A zero-order-hold PD loop ([`LawDescription::Sampled`] around a PD law) is certified by
-//! [`certify_sampled`]: the same split `w = w_c + d`
+//! [`certify_sampled`](crate::stability::certify_sampled): the same split `w = w_c + d`
 //! (the class around `center` plus the constant part, `‖d‖ ≤ offset`) enters it as the class
 //! and the disturbance bound `d̄ = offset`, and it returns per segment one `P` for both
 //! components, `rate ≤ −2 ln ρ(Φ_T)/T` (it caps it there), `gain` (the intersample
 //! excursion), `v_inf` and no region; it verifies its own numbers against its returned
-//! `P` (see [`sampled`](crate::stability::sampled)). A loop with `ρ(Φ_T) ≥ 1` is refused as
+//! `P` (see [`sampled`]). A loop with `ρ(Φ_T) ≥ 1` is refused as
 //! "sampled loop unstable at T = … s (ρ = …)". Sampling starts at `t = 0` (the simulation
 //! samples first at the start of the run). A loop that is sampled **and** saturated is
 //! refused: the sector argument needs the continuous law, the sampled-data certificate a
@@ -148,12 +148,12 @@ use std::borrow::Cow;
 
 use serde::{Deserialize, Serialize};
 
-use crate::control::{Controller, LawDescription, LinearLaw, pd_torque, static_equilibrium};
+use crate::control::{Controller, Gains, LawDescription, LinearLaw, static_equilibrium};
 use crate::error::{Error, Result, require_finite, require_non_negative};
 use crate::model::{Arm, ArmState, HModel, UncertaintyBound, UncertaintyClass};
 use crate::stability::component::component_sigma;
 use crate::stability::hinf::sym2_eigenvalues;
-use crate::stability::sampled::{PlantCoefficients, SampledVerdict, certify_sampled};
+use crate::stability::sampled::{self, PlantCoefficients, SampledVerdict};
 use crate::stability::tight::{Mat2, Weights, certified_sigma, lyapunov_candidate, sigma_at_unit_multiplier};
 use crate::stability::{Assumption, Certificate, Certifier, Failure, SegmentLoop};
 
@@ -344,10 +344,8 @@ impl LoopCertificate {
 pub(crate) struct LoopProblem {
     /// The arm.
     pub arm: Arm,
-    /// Proportional gain.
-    pub k1: f64,
-    /// Derivative gain.
-    pub k2: f64,
+    /// The gains, one `(k1, k2)` per segment (θ and q equal).
+    pub gains: Gains,
     /// The effective class bound.
     pub bound: UncertaintyBound,
     /// `sup ‖d(t)‖` around the center.
@@ -361,9 +359,17 @@ pub(crate) struct LoopProblem {
 }
 
 impl LoopProblem {
-    /// One [`SegmentLoop`] per segment at gains `λ·(k1, k2)`.
+    /// One [`SegmentLoop`] per segment at its gains `λ·(k1, k2)`.
     pub fn segments(&self, lambda: f64) -> Vec<SegmentLoop> {
-        self.arm.segments().iter().map(|s| SegmentLoop::new(s, lambda * self.k1, lambda * self.k2)).collect()
+        let g = &self.gains;
+        let loops = self.arm.segments().iter().enumerate();
+        loops.map(|(i, s)| SegmentLoop::new(s, lambda * g.k1()[2 * i], lambda * g.k2()[2 * i])).collect()
+    }
+
+    /// The idealised certifier of the problem's arm and bound at `λ` times its gains.
+    fn certifier(&self, lambda: f64) -> Result<Certifier> {
+        let gains = if lambda == 1.0 { self.gains.clone() } else { self.gains.scaled(lambda) };
+        Certifier::with_gains(&self.arm, &gains, self.bound)
     }
 }
 
@@ -445,9 +451,8 @@ struct LinearController<'a>(LinearLaw<'a>);
 
 impl Controller for LinearController<'_> {
     fn torque(&self, _t: f64, kappa: &[f64], dkappa: &[f64], _state: &[f64], tau: &mut [f64]) {
-        let l = &self.0;
         for k in 0..tau.len() {
-            tau[k] = pd_torque(l.k1, l.k2, kappa[k], l.target[k], dkappa[k]) + l.feedforward.map_or(0.0, |f| f[k]);
+            tau[k] = self.0.torque(k, kappa[k], dkappa[k]);
         }
     }
 }
@@ -587,11 +592,7 @@ impl<'a> LoopCertifier<'a> {
         };
         base.center = center.chunks_exact(2).map(|c| [c[0], c[1]]).collect();
         let zeros = vec![0.0; n2];
-        let tau_c: Vec<f64> = (0..n2)
-            .map(|k| {
-                pd_torque(c.law.k1, c.law.k2, center[k], c.law.target[k], 0.0) + c.law.feedforward.map_or(0.0, |f| f[k])
-            })
-            .collect();
+        let tau_c: Vec<f64> = (0..n2).map(|k| c.law.torque(k, center[k], 0.0)).collect();
         let headroom = match c.limit {
             None => None,
             Some(limit) => {
@@ -630,10 +631,17 @@ impl<'a> LoopCertifier<'a> {
             let y = init.as_slice();
             (0..n2).map(|k| [y[k] - center[k], y[n2 + k]]).collect()
         });
+        if let Some(i) = (0..self.arm.n_segments()).find(|&i| c.law.gains.segment(i).is_none()) {
+            let reason = format!(
+                "per-component gains on segment {i} (k1 = {:?}, k2 = {:?}): the loop certificate covers one (k1, k2) per segment",
+                c.law.gains.k1_rows()[i],
+                c.law.gains.k2_rows()[i]
+            );
+            return Ok((LoopCertificate::refused(reason, &base), None));
+        }
         let problem = LoopProblem {
             arm: self.arm.clone(),
-            k1: c.law.k1,
-            k2: c.law.k2,
+            gains: c.law.gains.clone(),
             bound,
             offset: base.offset,
             headroom,
@@ -699,7 +707,7 @@ impl<'a> LoopCertifier<'a> {
         let (description, excited) = without_excitation(self.controller.describe());
         let c = configured(&description).map_err(|r| Error::Unsupported(format!("law not certifiable: {r}")))?;
         let (bound, eta0) = self.effective_bound();
-        let mut certs = Certifier::with_bound(self.arm, c.law.k1, c.law.k2, bound)?.all()?;
+        let mut certs = Certifier::with_gains(self.arm, c.law.gains, bound)?.all()?;
         let mut violated = Vec::new();
         if excited {
             // A test torque on top of the PD law: the checks are about the law without it.
@@ -740,22 +748,7 @@ impl<'a> LoopCertifier<'a> {
     /// The rest point near the target (from the offset equilibrium of the literal law when
     /// there is no feedforward).
     pub(crate) fn center(&self, law: &LinearLaw<'_>) -> Result<Vec<f64>> {
-        let guess: Vec<nalgebra::Vector2<f64>> = self
-            .arm
-            .segments()
-            .iter()
-            .enumerate()
-            .map(|(i, s)| {
-                let scale = match law.feedforward {
-                    Some(_) => 1.0,
-                    None => {
-                        let stiff = s.effective_stiffness() + s.input_gain() * law.k1;
-                        if stiff != 0.0 { s.input_gain() * law.k1 / stiff } else { 1.0 }
-                    }
-                };
-                nalgebra::Vector2::new(law.target[2 * i], law.target[2 * i + 1]) * scale
-            })
-            .collect();
+        let guess = law.rest_guess(self.arm);
         let c = static_equilibrium(self.arm, self.h, &LinearController(*law), &guess)?;
         let flat: Vec<f64> = c.iter().flat_map(|v| [v.x, v.y]).collect();
         for (k, v) in flat.iter().enumerate() {
@@ -766,7 +759,7 @@ impl<'a> LoopCertifier<'a> {
 
     /// Without saturation `η0` moves only `v_inf`: the tight check's exact scale on `(η1, η2)`.
     fn margin_unsaturated(&self, p: &LoopProblem) -> f64 {
-        match Certifier::with_bound(&p.arm, p.k1, p.k2, p.bound) {
+        match p.certifier(1.0) {
             Ok(c) => c.max_uncertainty_scale().unwrap_or(0.0),
             Err(_) => 0.0,
         }
@@ -822,8 +815,7 @@ fn norm(v: impl Iterator<Item = f64>) -> f64 {
 /// The continuous, unsaturated loop: the tight certificate's `P`, re-verified, plus the
 /// input-to-state bound.
 fn continuous(problem: &LoopProblem) -> std::result::Result<LoopBound, String> {
-    let certifier = Certifier::with_bound(&problem.arm, problem.k1, problem.k2, problem.bound)
-        .map_err(|e| format!("invalid gains: {e}"))?;
+    let certifier = problem.certifier(1.0).map_err(|e| format!("invalid gains: {e}"))?;
     let tight = certifier.tight().map_err(|e| format!("tight search failed: {e}"))?;
     if !tight.certified {
         return Err(refusal_of(&tight));
@@ -839,7 +831,8 @@ fn continuous(problem: &LoopProblem) -> std::result::Result<LoopBound, String> {
 /// numbers against its returned `P`; it is global.
 fn sampled(problem: &LoopProblem, period: f64) -> std::result::Result<LoopBound, String> {
     let plant: Vec<PlantCoefficients> = problem.arm.segments().iter().map(PlantCoefficients::of).collect();
-    match certify_sampled(&plant, problem.k1, problem.k2, &problem.bound, problem.offset, period) {
+    let gains: Vec<(f64, f64)> = problem.segments(1.0).iter().map(|s| (s.k1, s.k2)).collect();
+    match sampled::certify_held(&plant, &gains, &problem.bound, problem.offset, period) {
         Ok(SampledVerdict::Certified(c)) => {
             Ok(LoopBound { p: c.p, rate: c.rate, gain: c.gain, v_inf: c.v_inf, region: None })
         }
@@ -932,7 +925,7 @@ fn sector(problem: &LoopProblem, alpha: f64) -> Option<LoopBound> {
     // Starting points: the tight certificates of the vertex loops.
     let mut starts: Vec<(f64, Vec<Mat2>)> = Vec::new();
     for &l in &lambdas {
-        if let Ok(c) = Certifier::with_bound(&problem.arm, l * problem.k1, l * problem.k2, problem.bound) {
+        if let Ok(c) = problem.certifier(l) {
             if let Ok(t) = c.tight() {
                 if t.certified {
                     starts.push((w.parameter(t.multiplier), t.lyapunov.clone()));
@@ -1082,7 +1075,7 @@ fn finish(problem: &LoopProblem, ps: &[Mat2], lambdas: &[f64], m: f64, w: &Weigh
     if ps.len() != n {
         return None;
     }
-    let (k1, k2) = (problem.k1, problem.k2);
+    let loops = problem.segments(1.0);
     let mut sigma = f64::INFINITY;
     let mut beta = 0.0f64;
     let mut gram = Vec::with_capacity(n);
@@ -1106,7 +1099,8 @@ fn finish(problem: &LoopProblem, ps: &[Mat2], lambdas: &[f64], m: f64, w: &Weigh
         };
         sigma = sigma.min(segment_sigma);
         beta = beta.max(b2 * b2 * p[1][1]);
-        // K P⁻¹ Kᵀ with K = (k1, k2).
+        // K P⁻¹ Kᵀ with K = (k1, k2) of the segment.
+        let (k1, k2) = (loops[i].k1, loops[i].k2);
         let det = p[0][0] * p[1][1] - p[0][1] * p[0][1];
         gram.push((k1 * k1 * p[1][1] - 2.0 * k1 * k2 * p[0][1] + k2 * k2 * p[0][0]) / det);
     }

@@ -121,8 +121,8 @@ pub use sampled::{PlantCoefficients, SampledCertificate, SampledVerdict, certify
 
 use serde::{Deserialize, Serialize};
 
-use crate::control::PdFeedforward;
-use crate::error::{Result, require_non_negative};
+use crate::control::{Gains, PdFeedforward};
+use crate::error::Result;
 use crate::model::{Arm, HModel, Segment, UncertaintyBound};
 
 /// The assumptions certificates state in [`Certificate::assumes`] and
@@ -312,10 +312,13 @@ pub struct Certificate {
     /// Decay rate of `V` (`V(t) ≤ V(0)e^{−rate·t}`), `0` when not certified. For the printed
     /// check this is the rate (34) *claims*, `m*/M*`.
     pub rate: f64,
-    /// Proportional gain `k1` (`K1 = k1 I`, eq. 15).
+    /// Proportional gain `k1` (`K1 = k1 I`, eq. 15); with per-segment gains the largest.
     pub k1: f64,
-    /// Derivative gain `k2` (`K2 = k2 I`, eq. 15).
+    /// Derivative gain `k2` (`K2 = k2 I`, eq. 15); with per-segment gains the largest.
     pub k2: f64,
+    /// The gains checked, per segment (`{"k1": [[θ, q], …], "k2": …}`).
+    #[serde(default)]
+    pub gains: Gains,
     /// The uncertainty bound assumed.
     pub bound: UncertaintyBound,
     /// `P_i` per segment (length `N`; all zeros when nothing was found).
@@ -388,15 +391,21 @@ impl Certificate {
     }
 }
 
-/// A plant/gain pair to certify: the arm, PD gains `k1`, `k2` (eq. 15, `K_j = k_j I`), and
-/// the uncertainty bound on `Δh` (eqs. 8–9, [theory §2](crate::theory#2-uncertainty-classes)).
+/// A plant/gain pair to certify: the arm, PD gains per segment (eq. 15,
+/// `K_j = k_j^i I` on segment `i`), and the uncertainty bound on `Δh` (eqs. 8–9,
+/// [theory §2](crate::theory#2-uncertainty-classes)).
+///
+/// Segments decouple in every check (each has its own `P_i`), so each segment is analysed at
+/// its own `(k1, k2)`; segments equal in parameters and gains are analysed once. Gains that
+/// differ between the θ and q components of one segment are not a case of these checks
+/// (their `V` shares one `P_i` per segment and one scalar loop per component).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Certifier {
     arm: Arm,
-    k1: f64,
-    k2: f64,
+    /// `(k1, k2)` of each segment.
+    gains: Vec<(f64, f64)>,
     bound: UncertaintyBound,
-    /// Indices of the first segment of each group of identical segments.
+    /// Indices of the first segment of each group of segments equal in parameters and gains.
     distinct: Vec<usize>,
 }
 
@@ -416,12 +425,13 @@ impl Certifier {
     /// the error dynamics are the same around its offset equilibrium, not around `κ_d`.)
     ///
     /// # Errors
-    /// As [`Certifier::new`]; [`Error::DimensionMismatch`](crate::Error::DimensionMismatch)
+    /// As [`Certifier::with_gains`]; [`Error::DimensionMismatch`](crate::Error::DimensionMismatch)
     /// if the controller does not fit `arm`.
     pub fn for_controller(arm: &Arm, controller: &PdFeedforward, h: &dyn HModel) -> Result<Self> {
         use crate::control::Controller;
         controller.check(arm)?;
-        Self::new(arm, controller.pd().k1(), controller.pd().k2(), h)
+        h.check(arm)?;
+        Self::with_gains(arm, controller.pd().gains(), h.bound(arm))
     }
 
     /// Gains `k1`, `k2` on `arm` with a user-supplied `bound` (overrides the h-model's).
@@ -429,11 +439,33 @@ impl Certifier {
     /// # Errors
     /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) for a negative or non-finite gain.
     pub fn with_bound(arm: &Arm, k1: f64, k2: f64, bound: UncertaintyBound) -> Result<Self> {
-        require_non_negative("k1", k1)?;
-        require_non_negative("k2", k2)?;
+        Self::with_gains(arm, &Gains::uniform(arm.n_segments(), k1, k2)?, bound)
+    }
+
+    /// Per-segment gains on `arm` with a user-supplied `bound`.
+    ///
+    /// # Errors
+    /// [`Error::DimensionMismatch`](crate::Error::DimensionMismatch) (field `gains`) unless
+    /// there is one gain row per segment; [`Error::Unsupported`](crate::Error::Unsupported)
+    /// when a segment's θ and q gains differ (see the type's docs).
+    pub fn with_gains(arm: &Arm, gains: &Gains, bound: UncertaintyBound) -> Result<Self> {
+        arm.check_len("gains", gains.n_segments())?;
+        let gains = (0..arm.n_segments())
+            .map(|i| {
+                gains.segment(i).ok_or_else(|| {
+                    crate::Error::Unsupported(format!(
+                        "segment {i} has different theta and q gains (k1 = {:?}, k2 = {:?}): \
+                         the idealised checks take one (k1, k2) per segment",
+                        gains.k1_rows()[i],
+                        gains.k2_rows()[i]
+                    ))
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
         let segs = arm.segments();
-        let distinct = (0..segs.len()).filter(|&i| !segs[..i].contains(&segs[i])).collect();
-        Ok(Certifier { arm: arm.clone(), k1, k2, bound, distinct })
+        let same = |i: usize, j: usize| segs[i] == segs[j] && gains[i] == gains[j];
+        let distinct = (0..segs.len()).filter(|&i| !(0..i).any(|j| same(i, j))).collect();
+        Ok(Certifier { arm: arm.clone(), gains, bound, distinct })
     }
 
     /// The arm.
@@ -441,14 +473,21 @@ impl Certifier {
         &self.arm
     }
 
-    /// `k1`.
+    /// The largest `k1` over the segments (every segment's for uniform gains).
     pub fn k1(&self) -> f64 {
-        self.k1
+        self.gains.iter().map(|g| g.0).fold(0.0, f64::max)
     }
 
-    /// `k2`.
+    /// The largest `k2` over the segments (every segment's for uniform gains).
     pub fn k2(&self) -> f64 {
-        self.k2
+        self.gains.iter().map(|g| g.1).fold(0.0, f64::max)
+    }
+
+    /// The gains checked, per segment and component.
+    pub fn gains(&self) -> Gains {
+        let (k1, k2): (Vec<f64>, Vec<f64>) = self.gains.iter().copied().unzip();
+        // Entries were validated on the way in.
+        Gains::per_segment(&k1, &k2).unwrap_or_else(|_| unreachable!("validated gains"))
     }
 
     /// The bound assumed.
@@ -470,7 +509,10 @@ impl Certifier {
     }
 
     pub(crate) fn loops(&self) -> impl Iterator<Item = (usize, SegmentLoop)> + '_ {
-        self.distinct.iter().map(|&i| (i, SegmentLoop::new(&self.arm.segments()[i], self.k1, self.k2)))
+        self.distinct.iter().map(|&i| {
+            let (k1, k2) = self.gains[i];
+            (i, SegmentLoop::new(&self.arm.segments()[i], k1, k2))
+        })
     }
 
     pub(crate) fn min_length(&self) -> f64 {
@@ -480,10 +522,10 @@ impl Certifier {
     /// Maps per-distinct-segment matrices onto every segment.
     pub(crate) fn spread(&self, per_distinct: &[[[f64; 2]; 2]]) -> Vec<[[f64; 2]; 2]> {
         let segs = self.arm.segments();
-        segs.iter()
-            .map(|s| {
-                let g = self.distinct.iter().position(|&j| segs[j] == *s).unwrap_or(0);
-                per_distinct.get(g).copied().unwrap_or([[0.0; 2]; 2])
+        (0..segs.len())
+            .map(|i| {
+                let g = self.distinct.iter().position(|&j| segs[j] == segs[i] && self.gains[j] == self.gains[i]);
+                per_distinct.get(g.unwrap_or(0)).copied().unwrap_or([[0.0; 2]; 2])
             })
             .collect()
     }
@@ -494,8 +536,9 @@ impl Certifier {
             certified: false,
             sound: method != Method::Printed,
             rate: 0.0,
-            k1: self.k1,
-            k2: self.k2,
+            k1: self.k1(),
+            k2: self.k2(),
+            gains: self.gains(),
             bound: self.bound,
             lyapunov: vec![[[0.0; 2]; 2]; self.arm.n_segments()],
             paper: None,

@@ -107,7 +107,7 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use crate::control::{Controller, pd_torque};
+use crate::control::{Controller, Gains};
 use crate::error::{Error, Result};
 use crate::model::{Arm, HModel, PARAMETER_NAMES, ParameterBox, Segment, SegmentBox, SegmentParams, params_from_array};
 use crate::stability::hinf::sym2_eigenvalues;
@@ -223,8 +223,8 @@ pub struct RobustCertifier<'a> {
 
 /// What every cell shares: the law, the bound, the center and the per-segment boxes.
 struct Setup {
-    k1: f64,
-    k2: f64,
+    /// The gains, one `(k1, k2)` per segment (θ and q equal).
+    gains: Gains,
     bound: crate::model::UncertaintyBound,
     /// The class the cells are verified for: `bound`, or the stacked class a per-component
     /// `bound` implies.
@@ -360,7 +360,10 @@ impl<'a> RobustCertifier<'a> {
             .effective_bound(c.law.target)
             .ok_or_else(|| Error::Unsupported("the h-model cannot bound itself over the uncertain length".into()))?;
         let boxes: Vec<SegmentBox> = self.arm.segments().iter().map(|s| self.plants.segment_box(s.params())).collect();
-        TuningRules::new(WorstCase::new(&boxes, &bound)?, rate, k2_limit, c.law.k1, c.law.k2)
+        let (k1, k2) = c.law.gains.as_uniform().ok_or_else(|| {
+            Error::Unsupported("per-segment or per-component gains: the tuning rules are for one (k1, k2)".into())
+        })?;
+        TuningRules::new(WorstCase::new(&boxes, &bound)?, rate, k2_limit, k1, k2)
     }
 
     /// The robust certificate (see the [module docs](self)).
@@ -421,6 +424,14 @@ impl<'a> RobustCertifier<'a> {
                 return Err(Box::new(self.refused(reason, worst, 0)));
             }
         };
+        if let Some(i) = (0..self.arm.n_segments()).find(|&i| c.law.gains.segment(i).is_none()) {
+            let reason = format!(
+                "per-component gains on segment {i} (k1 = {:?}, k2 = {:?}): the robust certificate covers one (k1, k2) per segment",
+                c.law.gains.k1_rows()[i],
+                c.law.gains.k2_rows()[i]
+            );
+            return Err(Box::new(self.refused(reason, None, 0)));
+        }
         let Some((bound, eta0)) = self.effective_bound(c.law.target) else {
             let reason = "the h-model cannot bound itself over the uncertain segment length (HModel::over_lengths); \
                           give [uncertainty] an explicit bound or make the length exact"
@@ -454,20 +465,19 @@ impl<'a> RobustCertifier<'a> {
     ) -> Setup {
         let n2 = center.len();
         let zeros = vec![0.0; n2];
-        let tau_c: Vec<f64> = (0..n2)
-            .map(|k| pd_torque(law.k1, law.k2, center[k], law.target[k], 0.0) + law.feedforward.map_or(0.0, |f| f[k]))
-            .collect();
+        let tau_c: Vec<f64> = (0..n2).map(|k| law.torque(k, center[k], 0.0)).collect();
         let h_c = self.h.eval(self.arm, &center, &zeros);
         let h_d = self.h.eval(self.arm, law.target, &zeros);
         let shift = norm((0..n2).map(|k| center[k] - law.target[k]));
         let model_shift = norm((0..n2).map(|k| h_c[k] - h_d[k]));
         let boxes: Vec<SegmentBox> = self.arm.segments().iter().map(|s| self.plants.segment_box(s.params())).collect();
-        let distinct: Vec<usize> = (0..boxes.len()).filter(|&i| !boxes[..i].contains(&boxes[i])).collect();
-        let group = boxes.iter().map(|b| distinct.iter().position(|&j| boxes[j] == *b).unwrap_or(0)).collect();
+        let gains = law.gains;
+        let same = |i: usize, j: usize| boxes[i] == boxes[j] && gains.segment(i) == gains.segment(j);
+        let distinct: Vec<usize> = (0..boxes.len()).filter(|&i| !(0..i).any(|j| same(i, j))).collect();
+        let group = (0..boxes.len()).map(|i| distinct.iter().position(|&j| same(i, j)).unwrap_or(0)).collect();
         let uncertain = (0..5).filter(|&k| self.plants.intervals()[k].is_some_and(|[lo, hi]| hi > lo)).collect();
         Setup {
-            k1: law.k1,
-            k2: law.k2,
+            gains: gains.clone(),
             bound,
             stacked: bound.stacked(),
             weights: Weights::new(&bound),
@@ -645,7 +655,7 @@ impl Probe {
         let params: Vec<SegmentParams> = (0..s.boxes.len()).map(|i| segment_at(s, i, x)).collect();
         let segments: Result<Vec<Segment>> = params.iter().map(|p| Segment::new(*p)).collect();
         // The tight check of the class the cells verify (its multiplier and P start them).
-        let certifier = segments.and_then(Arm::new).and_then(|arm| Certifier::with_bound(&arm, s.k1, s.k2, s.stacked));
+        let certifier = segments.and_then(Arm::new).and_then(|arm| Certifier::with_gains(&arm, &s.gains, s.stacked));
         let cert = certifier.as_ref().map_err(Clone::clone).and_then(Certifier::tight);
         let cert = match cert {
             Ok(c) => c,
@@ -743,7 +753,7 @@ fn certify_cell(s: &Setup, cell: &SegmentBox, m: f64, start: &[Mat2], centre: f6
     let mut sigma = f64::INFINITY;
     let mut beta = 0.0f64;
     for (g, &i) in s.distinct.iter().enumerate() {
-        let groups = vertices(&segment_cell(s, i, cell), s.k1, s.k2);
+        let groups = vertices(&segment_cell(s, i, cell), s.gains.k1()[2 * i], s.gains.k2()[2 * i]);
         let (mut best, mut p) = best_scale(&start[g], &groups, w, q);
         // The centre plant's own rate bounds what any P can do here; search the shape only
         // when its matrix falls short of it.

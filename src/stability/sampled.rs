@@ -221,18 +221,42 @@ pub fn certify_sampled(
     offset_bound: f64,
     period: f64,
 ) -> Result<SampledVerdict> {
+    require_finite("k1", k1)?;
+    require_finite("k2", k2)?;
+    certify_held(plant, &vec![(k1, k2); plant.len()], bound, offset_bound, period)
+}
+
+/// [`certify_sampled`] with each segment's own `(k1, k2)` (`gains[i]` on `plant[i]`; the
+/// segments decouple, so each hold is segment `i`'s loop at its gains).
+pub(crate) fn certify_held(
+    plant: &[PlantCoefficients],
+    gains: &[(f64, f64)],
+    bound: &UncertaintyBound,
+    offset_bound: f64,
+    period: f64,
+) -> Result<SampledVerdict> {
     if plant.is_empty() {
         return Err(crate::Error::NoSegments);
     }
     for (i, c) in plant.iter().enumerate() {
         c.validate(i)?;
     }
-    require_finite("k1", k1)?;
-    require_finite("k2", k2)?;
+    if gains.len() != plant.len() {
+        return Err(crate::Error::DimensionMismatch {
+            field: "gains".into(),
+            expected: plant.len(),
+            found: gains.len(),
+        });
+    }
+    for (i, &(k1, k2)) in gains.iter().enumerate() {
+        require_finite(&format!("k1[{i}]"), k1)?;
+        require_finite(&format!("k2[{i}]"), k2)?;
+    }
     require_non_negative("offset_bound", offset_bound)?;
     require_positive("period", period)?;
-    let distinct: Vec<usize> = (0..plant.len()).filter(|&i| !plant[..i].contains(&plant[i])).collect();
-    let holds: Vec<Hold> = distinct.iter().map(|&i| Hold::new(&plant[i], k1, k2, period)).collect();
+    let same = |i: usize, j: usize| plant[i] == plant[j] && gains[i] == gains[j];
+    let distinct: Vec<usize> = (0..plant.len()).filter(|&i| !(0..i).any(|j| same(i, j))).collect();
+    let holds: Vec<Hold> = distinct.iter().map(|&i| Hold::new(&plant[i], gains[i].0, gains[i].1, period)).collect();
     let rho = holds.iter().map(Hold::spectral_radius).fold(0.0, f64::max);
     let refuse = |reason: String| Ok(SampledVerdict::Refused { reason, spectral_radius: rho });
     if !rho.is_finite() {
@@ -268,7 +292,7 @@ pub fn certify_sampled(
     };
     cert.p = (0..plant.len())
         .map(|i| {
-            let g = distinct.iter().position(|&j| plant[j] == plant[i]).unwrap_or(0);
+            let g = distinct.iter().position(|&j| same(i, j)).unwrap_or(0);
             cert.p[g]
         })
         .collect();

@@ -7,6 +7,7 @@ mod common;
 mod control;
 mod errors;
 mod figures;
+mod gains;
 mod golden;
 mod identify;
 mod integrators;

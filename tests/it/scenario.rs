@@ -137,7 +137,10 @@ fn structural_errors_name_the_key_and_line() {
     let err = Scenario::parse(&wrong_type, Format::Toml).unwrap_err();
     assert_eq!(err.line, Some(19), "{err:?}");
     assert_eq!(err.key.as_deref(), Some("controller.k1"), "{err:?}");
-    assert_eq!(err.to_string(), "controller.k1 (line 19): invalid type: string \"twenty\", expected f64");
+    assert_eq!(
+        err.to_string(),
+        "controller.k1 (line 19): invalid type: string \"twenty\", expected a number, or an array of [theta, q] rows (one per segment)"
+    );
     for (from, to, word, key) in [
         ("method = \"dopri5\"", "method = \"euler\"", "euler", "integrator.method"),
         ("law = \"pd-feedforward\"", "law = \"pid\"", "pid", "controller.law"),
@@ -385,7 +388,7 @@ fn templates_show_only_the_keys_the_method_uses_in_readable_numbers() {
     assert!(fixed.contains("dt = 2.5e-5\n") && !fixed.contains("rtol"), "{fixed}");
     assert_eq!(parse_toml(&fixed), s);
     // Readable numbers read back bit for bit, large and small.
-    s.controller.k1 = 1.234e17;
+    s.controller.k1 = 1.234e17.into();
     s.t_end = 12345.678;
     s.target.kappa[0][0] = -3.3e-7;
     assert_eq!(parse_toml(&s.to_toml()), s);

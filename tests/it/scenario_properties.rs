@@ -65,8 +65,8 @@ fn scenario() -> impl Strategy<Value = Scenario> {
                 controller: ControllerSpec {
                     law: if c.0 { Law::Pd } else { Law::PdFeedforward },
                     feedforward: (!c.0).then_some(if c.1 { Feedforward::Model } else { Feedforward::Linear }),
-                    k1: c.2,
-                    k2: c.3,
+                    k1: c.2.into(),
+                    k2: c.3.into(),
                     torque_limit: c.4,
                     sample_period: c.5,
                 },

@@ -266,8 +266,8 @@ fn a_diverging_run_is_a_row_with_diverged_true() {
     s.plant.damping = 0.0;
     s.plant.stiffness = 1e-3;
     s.plant.length = 10.0;
-    s.controller.k1 = 0.0;
-    s.controller.k2 = 0.0;
+    s.controller.k1 = 0.0.into();
+    s.controller.k2 = 0.0.into();
     s.t_end = 1.0;
     let study = MonteCarlo::new(s, 4, 3).unwrap();
     let rows = study.run_serial().unwrap();

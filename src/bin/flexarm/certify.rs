@@ -12,9 +12,7 @@ use crate::{Failure, Loaded, bad, load, to_stdout};
 /// The certifier of a scenario: its arm, gains and uncertainty bound.
 pub(crate) fn certifier(loaded: &Loaded) -> Result<(Certifier, Prepared), Failure> {
     let prepared = loaded.scenario.prepare().map_err(|e| loaded.invalid(&e.key, &e.message))?;
-    let c = &loaded.scenario.controller;
-    let certifier = Certifier::with_bound(&prepared.arm, c.k1, c.k2, prepared.uncertainty)
-        .map_err(|e| bad(format!("{}: {e}", loaded.origin)))?;
+    let certifier = prepared.certifier().map_err(|e| bad(format!("{}: {e}", loaded.origin)))?;
     Ok((certifier, prepared))
 }
 
@@ -80,11 +78,14 @@ fn report_text(
         flexarm::model::UncertaintyClass::ComponentBoth => "component-both",
         flexarm::model::UncertaintyClass::ComponentSum => "component-sum",
     };
+    let gains = certifier.gains();
+    let (k1, k2) = match gains.as_uniform() {
+        Some((k1, k2)) => (k1.to_string(), k2.to_string()),
+        None => (format!("{:?}", gains.k1_rows()), format!("{:?}", gains.k2_rows())),
+    };
     let _ = writeln!(
         s,
-        "{origin}: k1 = {}, k2 = {}, uncertainty class {class}, eta1 = {}, eta2 = {}",
-        certifier.k1(),
-        certifier.k2(),
+        "{origin}: k1 = {k1}, k2 = {k2}, uncertainty class {class}, eta1 = {}, eta2 = {}",
         bound.eta1(),
         bound.eta2()
     );

@@ -36,6 +36,14 @@ pub(crate) fn gain_map(
     sharding: &Sharding,
 ) -> Result<(), Failure> {
     let loaded = load(spec)?;
+    for (key, gain) in
+        [("controller.k1", &loaded.scenario.controller.k1), ("controller.k2", &loaded.scenario.controller.k2)]
+    {
+        if gain.uniform().is_none() {
+            let why = "gain-map sweeps one scalar gain for the whole arm; write it as a number (per-segment rows cannot be swept)";
+            return Err(loaded.invalid(key, why).into());
+        }
+    }
     let as_json = out.is_some_and(|p| p.extension().is_some_and(|e| e == "json"));
     if as_json && (sharding.shard.is_some() || sharding.force) {
         return Err(bad("`--shard` writes CSV rows to merge: use an --out that does not end in .json"));
