@@ -42,7 +42,15 @@ impl Scenario {
     /// # Errors
     /// [`ScenarioError`] naming the key for an invalid scenario or limit.
     pub fn design(&self, rate: f64, k1_max: f64, k2_max: f64) -> Result<Result<Design, Refusal>, ScenarioError> {
-        self.prepare()?;
+        let prepared = self.prepare()?;
+        // A loop no gains can be certified for is refused with its reason, not with a
+        // "largest certifiable rate" of 0.
+        if let Some(reason) = prepared.robust_certifier().ok().and_then(|c| c.refusal_for_any_gains()) {
+            return Err(ScenarioError {
+                key: "controller".into(),
+                message: format!("no gains can be designed: {reason}"),
+            });
+        }
         let certify = |k1: f64, k2: f64, required: f64| {
             let designed = self.with_gains(k1, k2);
             designed.robust_certificate_at_least(required).map_err(|e| crate::Error::Unsupported(e.to_string()))

@@ -99,9 +99,12 @@
 //!
 //! # What is refused
 //!
-//! Sampled (zero-order hold) and saturated loops: `e^{AT}` and the sector region are not
-//! affine in the plant coefficients, so the vertex argument does not carry over; they are
-//! refused with that reason, never passed.
+//! Sampled (zero-order hold) and saturated loops over a box with intervals: `e^{AT}` and the
+//! sector region are not affine in the plant coefficients, so the vertex argument does not
+//! carry over; they are refused with that reason, never passed. Over a box that is one point
+//! (no intervals) the certificate of such a loop is the loop certificate
+//! ([`LoopCertifier`]) itself, as the single cell, so that gain design covers every loop the
+//! loop certificate covers.
 
 use std::collections::BTreeMap;
 
@@ -371,6 +374,9 @@ impl<'a> RobustCertifier<'a> {
     /// # Errors
     /// As [`LoopCertifier::certify`].
     pub fn certify(&self) -> Result<RobustCertificate> {
+        if self.plants.is_exact() && self.held_or_clamped() {
+            return self.point_certificate();
+        }
         Ok(match self.prepared() {
             Ok(setup) => self.branch_and_bound(&setup),
             Err(refusal) => *refusal,
@@ -386,6 +392,9 @@ impl<'a> RobustCertifier<'a> {
     /// # Errors
     /// As [`RobustCertifier::certify`].
     pub fn rate_bound(&self) -> Result<f64> {
+        if self.plants.is_exact() && self.held_or_clamped() {
+            return Ok(self.point_certificate()?.rate);
+        }
         let Ok(setup) = self.prepared() else { return Ok(0.0) };
         let mut probe = Probe { worst: None, upper: f64::INFINITY };
         for x in &first_plants(&setup) {
@@ -396,26 +405,87 @@ impl<'a> RobustCertifier<'a> {
         Ok(probe.upper)
     }
 
-    /// What every cell shares, or the refusal of the box before any plant is checked.
-    fn prepared(&self) -> std::result::Result<Setup, Box<RobustCertificate>> {
-        let description = self.controller.describe();
-        let c = match configured(&description) {
+    /// Why no gains can be certified for this loop and box, whatever their values: a law
+    /// the certifiers cannot see into, or a sampled or saturated loop over a box with
+    /// intervals (the vertex argument does not cover them; a box that is one point goes
+    /// through the loop certificate instead). `None` when gains may be certified.
+    pub fn refusal_for_any_gains(&self) -> Option<String> {
+        if self.plants.is_exact() && self.held_or_clamped() { None } else { self.structural_refusal() }
+    }
+
+    /// The refusals of [`RobustCertifier::prepared`] that do not depend on the gains.
+    fn structural_refusal(&self) -> Option<String> {
+        let c = match configured(&self.controller.describe()) {
             Ok(c) => c,
-            Err(reason) => return Err(Box::new(self.refused(format!("law not certifiable: {reason}"), None, 0))),
+            Err(reason) => return Some(format!("law not certifiable: {reason}")),
         };
         if let Some(t) = c.period {
-            let reason = format!(
+            return Some(format!(
                 "sampled loop (zero-order hold, T = {t} s): the robust certificate covers the continuous loop only \
                  (e^(AT) is not affine in the plant coefficients)"
-            );
+            ));
+        }
+        c.limit.map(|_| {
+            "torque saturation: the robust certificate covers the unsaturated loop only \
+             (the sector region is not affine in the plant coefficients)"
+                .to_owned()
+        })
+    }
+
+    /// Whether the configured law is sampled or saturated.
+    fn held_or_clamped(&self) -> bool {
+        configured(&self.controller.describe()).is_ok_and(|c| c.period.is_some() || c.limit.is_some())
+    }
+
+    /// A box that is one point on a sampled or saturated loop: the loop certificate of the
+    /// configured loop ([`LoopCertifier`]), as the single cell.
+    fn point_certificate(&self) -> Result<RobustCertificate> {
+        let c = self.nominal.certify()?;
+        let refused = if !c.certified {
+            Some(c.reason.clone().unwrap_or_else(|| "no loop certificate".into()))
+        } else if !c.applies_to_configured_loop {
+            Some(format!(
+                "the loop certificate does not apply to the configured loop (violated: {})",
+                c.violated.join(", ")
+            ))
+        } else if c.rate < self.required {
+            Some(self.below_required(c.rate))
+        } else {
+            None
+        };
+        let nominal = self.arm.segments().first().map(|s| PlantPoint::from(s.params()));
+        if let Some(reason) = refused {
+            return Ok(RobustCertificate { assumes: c.assumes, ..self.refused(reason, nominal, 1) });
+        }
+        let cell = RobustCell {
+            cell: BTreeMap::new(),
+            center: c.center.clone(),
+            p: c.p.clone(),
+            rate: c.rate,
+            gain: c.gain,
+            v_inf: c.v_inf,
+            region: c.region,
+        };
+        Ok(RobustCertificate {
+            certified: true,
+            reason: None,
+            rate: c.rate,
+            gain: c.gain,
+            v_inf: c.v_inf,
+            cells: vec![cell],
+            worst_plant: nominal,
+            cells_examined: 1,
+            assumes: c.assumes,
+        })
+    }
+
+    /// What every cell shares, or the refusal of the box before any plant is checked.
+    fn prepared(&self) -> std::result::Result<Setup, Box<RobustCertificate>> {
+        if let Some(reason) = self.structural_refusal() {
             return Err(Box::new(self.refused(reason, None, 0)));
         }
-        if c.limit.is_some() {
-            let reason = "torque saturation: the robust certificate covers the unsaturated loop only \
-                          (the sector region is not affine in the plant coefficients)"
-                .to_owned();
-            return Err(Box::new(self.refused(reason, None, 0)));
-        }
+        let description = self.controller.describe();
+        let c = configured(&description).map_err(|r| Box::new(self.refused(r.into_owned(), None, 0)))?;
         let center = match self.nominal.center(&c.law) {
             Ok(center) => center,
             Err(e) => {

@@ -7,8 +7,9 @@
 //! The **continuous, unsaturated** PD loop (eq. 15) on every plant of the box, every
 //! admissible `h`: the claim of the robust certificate's `rate` (offsets add the
 //! input-to-state floor of [theory §8.2](crate::theory#82-offsets-an-input-to-state-bound)
-//! as there). A zero-order hold or a torque limit is not covered: sampled and saturated
-//! loops go through [`design`](super::design), whose certificate is the loop's own.
+//! as there). A zero-order hold or a torque limit is not covered: a sampled or saturated
+//! loop with exact parameters goes through [`design`](super::design), whose certificate is
+//! then the loop certificate itself; over a box with intervals such loops are refused.
 //!
 //! # The rules
 //!

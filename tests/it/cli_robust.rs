@@ -142,3 +142,34 @@ fn designed_gains_certify_the_rate_and_3_percent_less_k1_cannot_for_any_k2() {
     let open = scenario.design(5.0, k1_max, k2_max).unwrap().unwrap();
     assert!(open.k1 == 0.0 && open.rate >= 5.0);
 }
+
+/// fig5 (h = 0) with `line` added to its `[controller]` table.
+fn fig5_controller_with(line: &str) -> Scenario {
+    let text =
+        Scenario::built_in("fig5").unwrap().to_toml().replace("[controller]\n", &format!("[controller]\n{line}\n"));
+    Scenario::parse(&text, flexarm::scenario::Format::Toml).unwrap()
+}
+
+#[test]
+fn design_covers_a_sampled_loop_without_intervals_and_refuses_one_with_intervals_with_the_reason() {
+    use crate::common::{held_loop_phi, spectral_radius};
+    let (rate, period) = (5.0, 0.002);
+    let sampled = fig5_controller_with(&format!("sample_period = {period}"));
+    let d = sampled.design(rate, 200.0, 100.0).unwrap().expect("the loop certificate covers the held loop");
+    assert!(d.certificate.certified && d.rate >= rate && d.certificate.cells.len() == 1, "{d:?}");
+    // Independent necessary condition: a V-rate R of the held loop needs its one-period map
+    // to contract the state by e^(−RT/2), i.e. −2 ln ρ(Φ_T)/T ≥ R (Φ_T by RK4 here).
+    let arm = sampled.prepare().unwrap().arm;
+    let c = flexarm::stability::PlantCoefficients::of(&arm.segments()[0]);
+    let rho = spectral_radius(&held_loop_phi(&c, d.k1, d.k2, period, 2000));
+    assert!(-2.0 * rho.ln() / period >= rate * (1.0 - 1e-9), "rho = {rho}, gains ({}, {})", d.k1, d.k2);
+    // The same loop over a box with intervals: no gains can be certified, and the reason says why.
+    let mut with_box = sampled.clone();
+    with_box.uncertainty =
+        Scenario::parse(&fig5_with(README_BOX), flexarm::scenario::Format::Toml).unwrap().uncertainty;
+    let e = with_box.design(rate, 200.0, 100.0).unwrap_err();
+    assert!(e.key == "controller" && e.message.contains("sampled loop"), "{e:?}");
+    let saturated = fig5_controller_with("torque_limit = 50.0");
+    let d = saturated.design(rate, 200.0, 100.0).unwrap().expect("the loop certificate covers the clamped loop");
+    assert!(d.certificate.certified && d.rate >= rate);
+}

@@ -2,6 +2,7 @@
 
 use std::fmt::Write as _;
 
+use flexarm::control::Gains;
 use flexarm::model::Arm;
 use flexarm::report::CertifyReport;
 use flexarm::scenario::Prepared;
@@ -50,7 +51,7 @@ pub(crate) fn robust_text(s: &mut String, r: &RobustCertificate) {
         let _ = writeln!(
             s,
             "  robust (every plant in the parameter box): certified, V(t) <= {} exp(-{:.6} t) V(0) + {:.6e} over {} cells{worst}",
-            r.gain,
+            gain_text(r.gain),
             r.rate,
             r.v_inf,
             r.cells.len()
@@ -99,7 +100,7 @@ fn report_text(
         None => writeln!(s, "  printed (16)-(18): no (alpha, beta, gamma) satisfies them"),
     };
     let _ = writeln!(s, "    {}", scope_line(printed, "margin"));
-    let groups = distinct_segments(certifier.arm());
+    let groups = distinct_segments(certifier.arm(), &certifier.gains());
     for (name, c) in [("corrected", corrected), ("tight", tight)] {
         let lower = name == "corrected" && c.margin.is_finite();
         let scope = scope_line(c, if lower { "margin >=" } else { "margin" });
@@ -132,6 +133,12 @@ fn report_text(
     s
 }
 
+/// A certificate's gain on `V(0)` as printed: whole gains (1, 2 from the offset bound) stay
+/// short; a hold's factor gets 6 places.
+fn gain_text(g: f64) -> String {
+    if g.fract() == 0.0 { format!("{g}") } else { format!("{g:.6}") }
+}
+
 /// A margin as printed: a number or "unbounded".
 fn margin_text(m: f64) -> String {
     if m == f64::INFINITY { "unbounded".into() } else { format!("{m:.6}") }
@@ -159,8 +166,7 @@ fn loop_text(s: &mut String, c: &LoopCertificate) {
     let _ = writeln!(
         s,
         "  loop (as configured): certified, V(t) <= {} exp(-{:.6} t) V(0) + {:.6e} around center [{}]",
-        // Whole gains (1, 2 from the offset bound) stay short; a hold's factor gets 6 places.
-        if c.gain.fract() == 0.0 { format!("{}", c.gain) } else { format!("{:.6}", c.gain) },
+        gain_text(c.gain),
         c.rate,
         c.v_inf,
         center.join(", ")
@@ -174,13 +180,15 @@ fn loop_text(s: &mut String, c: &LoopCertificate) {
     let _ = writeln!(s, "    {region}; margin {}; {applies}", margin_text(c.margin));
 }
 
-/// The segments of `arm` grouped by equal parameters, each group in order, groups in the
-/// order of their first segment.
-fn distinct_segments(arm: &Arm) -> Vec<Vec<usize>> {
+/// The segments of `arm` grouped by equal parameters and equal gains (each is its own
+/// problem with its own `P` otherwise), each group in order, groups in the order of their
+/// first segment.
+fn distinct_segments(arm: &Arm, gains: &Gains) -> Vec<Vec<usize>> {
     let segments = arm.segments();
+    let same = |i: usize, j: usize| segments[i] == segments[j] && gains.segment(i) == gains.segment(j);
     let mut groups: Vec<Vec<usize>> = Vec::new();
-    for (i, segment) in segments.iter().enumerate() {
-        match groups.iter_mut().find(|g| segments[g[0]] == *segment) {
+    for i in 0..segments.len() {
+        match groups.iter_mut().find(|g| same(g[0], i)) {
             Some(group) => group.push(i),
             None => groups.push(vec![i]),
         }
