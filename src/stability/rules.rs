@@ -60,10 +60,13 @@
 //! numerator is affine in `EI*, b, c*` and smallest at `EI*_lo`, `b_hi` and the `c*` end
 //! the sign of `x` picks).
 //!
-//! This is the fixed-structure `P = [[μ + λ², λ], [λ, 1]]` per unit of `e, ė` (the paper's
-//! eq. (19) `V` has the same shape, `γ`, `β` playing `λ`, 1); the robust certificate
-//! searches every `P`, so it certifies at least what the rules promise, up to its own
-//! tolerance.
+//! This is the fixed-structure `P = [[μ_k + λ², λ], [λ, 1]]` per unit of `e, ė` (the
+//! paper's eq. (19) `V` has the same shape, `γ`, `β` playing `λ`, 1). `μ_k` is each plant's
+//! own: the parameters are constant, so this `V` is a Lyapunov function of every plant of
+//! the box, but not one `P` shared by a cell as the robust certificate's
+//! ([`RobustCertifier`](super::RobustCertifier)) is. The two are separate arguments: at its
+//! default tolerance the robust certificate may report a rate somewhat below `R` for gains
+//! the rules admit, while the rules' own claim stands by the proof above.
 
 use serde::{Deserialize, Serialize};
 
