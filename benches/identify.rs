@@ -1,4 +1,4 @@
-//! Criterion benchmark of identification. Id:
+//! Criterion benchmark of identification, a group of `benches/integrators.rs`. Id:
 //!
 //! - `identify/platform-10s`: [`identify::identify`] with the default options on the log of
 //!   a 10 s experiment on the emulated platform at 500 Hz (the `platform` paper arm, 3
@@ -7,18 +7,16 @@
 //!   (5000 samples of 18 columns) are made once, outside the timing: the id measures the
 //!   estimator alone (window integrals, per-segment least squares, covariance, box, η).
 //!
-//! Run it alone with `cargo bench --bench identify -- identify/platform-10s`.
+//! Run it alone with `cargo bench --bench integrators -- identify/platform-10s`.
 
-use std::hint::black_box;
-use std::time::Duration;
-
-use criterion::{Criterion, criterion_group, criterion_main};
+use criterion::Criterion;
 use flexarm::Simulation;
 use flexarm::control::PdFeedforward;
 use flexarm::identify::{self, Excitation, Excited, Options, Record};
 use flexarm::model::NoH;
 use flexarm::paper::PaperScenario;
 use flexarm::platform::{PlatformConfig, Rig};
+use std::hint::black_box;
 
 /// The log of a 10 s chirp experiment on the emulated platform.
 fn platform_log() -> Record {
@@ -39,7 +37,8 @@ fn platform_log() -> Record {
     Record::from_rig(&run, rig.samples()).expect("samples on the output grid")
 }
 
-fn identify_group(c: &mut Criterion) {
+/// The `identify` group.
+pub fn identify_group(c: &mut Criterion) {
     let record = platform_log();
     let options = Options::default();
     // The bench measures a successful identification, not an early refusal.
@@ -50,10 +49,3 @@ fn identify_group(c: &mut Criterion) {
     });
     g.finish();
 }
-
-criterion_group! {
-    name = benches;
-    config = Criterion::default().warm_up_time(Duration::from_secs(1)).measurement_time(Duration::from_secs(3));
-    targets = identify_group
-}
-criterion_main!(benches);

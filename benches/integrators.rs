@@ -31,12 +31,14 @@
 //!   (3 segments, 2 ms zero-order hold: the sampled-data certificate); `certify/robust`: the
 //!   robust certificate of fig5 (h = 0) over the box ±20 % on EI and c, `I_p` in `[0.04, 0.07]`;
 //! - `design/default-box`: `flexarm design` of that scenario at rate 20 (default limits).
+//! - `identify/platform-10s`: identification of a 10 s emulated-platform log (`benches/identify.rs`).
 //!
 //! Run everything with `cargo bench --bench integrators`; one group with
 //! `cargo bench --bench integrators -- fig5` (a regex filter). The self dev-dependency
 //! enables the `parallel` feature here.
 
 mod floor;
+mod identify;
 
 use std::hint::black_box;
 use std::sync::OnceLock;
@@ -377,6 +379,6 @@ fn design(c: &mut Criterion) {
 criterion_group! {
     name = benches;
     config = Criterion::default().warm_up_time(Duration::from_secs(1)).measurement_time(Duration::from_secs(3));
-    targets = fig5, floor_group, scaling, montecarlo, certify, design
+    targets = fig5, floor_group, scaling, montecarlo, certify, design, identify::identify_group
 }
 criterion_main!(benches);
