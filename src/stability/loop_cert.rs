@@ -495,6 +495,26 @@ impl<'a> LoopCertifier<'a> {
         Ok(LoopCertifier { arm, h, controller, uncertainty, initial: None })
     }
 
+    /// The arm the loop closes on.
+    pub(crate) fn arm(&self) -> &'a Arm {
+        self.arm
+    }
+
+    /// The plant's h-model.
+    pub(crate) fn h(&self) -> &'a dyn HModel {
+        self.h
+    }
+
+    /// The configured law.
+    pub(crate) fn controller(&self) -> &'a dyn Controller {
+        self.controller
+    }
+
+    /// The uncertainty the loop is certified against.
+    pub(crate) fn uncertainty(&self) -> LoopUncertainty {
+        self.uncertainty
+    }
+
     /// The configured initial state: a finite `region` is then checked to contain it.
     ///
     /// # Errors

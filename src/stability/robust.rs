@@ -213,11 +213,9 @@ pub struct RobustCertificate {
 /// # Ok::<(), flexarm::Error>(())
 /// ```
 pub struct RobustCertifier<'a> {
+    /// The loop certifier of the nominal plant: it also holds the arm, h-model, law and
+    /// uncertainty every cell is certified with.
     nominal: LoopCertifier<'a>,
-    arm: &'a Arm,
-    h: &'a dyn HModel,
-    controller: &'a dyn Controller,
-    uncertainty: LoopUncertainty,
     plants: ParameterBox,
     max_cells: usize,
     tolerance: f64,
@@ -275,17 +273,7 @@ impl<'a> RobustCertifier<'a> {
     ) -> Result<Self> {
         let nominal = LoopCertifier::new(arm, h, controller, uncertainty)?;
         plants.check_nominal(arm)?;
-        Ok(RobustCertifier {
-            nominal,
-            arm,
-            h,
-            controller,
-            uncertainty,
-            plants,
-            max_cells: MAX_CELLS,
-            tolerance: ROBUST_TOLERANCE,
-            required: 0.0,
-        })
+        Ok(RobustCertifier { nominal, plants, max_cells: MAX_CELLS, tolerance: ROBUST_TOLERANCE, required: 0.0 })
     }
 
     /// The cell budget (default [`MAX_CELLS`]).
@@ -313,6 +301,11 @@ impl<'a> RobustCertifier<'a> {
         }
         self.tolerance = tolerance;
         Ok(self)
+    }
+
+    /// Per segment, its box (its own nominal where a parameter is exact).
+    fn segment_boxes(&self) -> Vec<SegmentBox> {
+        self.nominal.arm().segments().iter().map(|s| self.plants.segment_box(s.params())).collect()
     }
 
     fn refused(&self, reason: String, worst: Option<PlantPoint>, examined: usize) -> RobustCertificate {
@@ -357,12 +350,12 @@ impl<'a> RobustCertifier<'a> {
     /// [`Error::Unsupported`] when the law is not a PD law the certifiers see into, or the
     /// h-model cannot bound itself over an uncertain length; as [`TuningRules::new`].
     pub fn tuning_rules(&self, rate: f64, k2_limit: f64) -> Result<TuningRules> {
-        let description = self.controller.describe();
+        let description = self.nominal.controller().describe();
         let c = configured(&description).map_err(|r| Error::Unsupported(format!("law not certifiable: {r}")))?;
         let (bound, _) = self
             .effective_bound(c.law.target)
             .ok_or_else(|| Error::Unsupported("the h-model cannot bound itself over the uncertain length".into()))?;
-        let boxes: Vec<SegmentBox> = self.arm.segments().iter().map(|s| self.plants.segment_box(s.params())).collect();
+        let boxes = self.segment_boxes();
         let (k1, k2) = c.law.gains.as_uniform().ok_or_else(|| {
             Error::Unsupported("per-segment or per-component gains: the tuning rules are for one (k1, k2)".into())
         })?;
@@ -415,7 +408,7 @@ impl<'a> RobustCertifier<'a> {
 
     /// The refusals of [`RobustCertifier::prepared`] that do not depend on the gains.
     fn structural_refusal(&self) -> Option<String> {
-        let c = match configured(&self.controller.describe()) {
+        let c = match configured(&self.nominal.controller().describe()) {
             Ok(c) => c,
             Err(reason) => return Some(format!("law not certifiable: {reason}")),
         };
@@ -434,7 +427,7 @@ impl<'a> RobustCertifier<'a> {
 
     /// Whether the configured law is sampled or saturated.
     fn held_or_clamped(&self) -> bool {
-        configured(&self.controller.describe()).is_ok_and(|c| c.period.is_some() || c.limit.is_some())
+        configured(&self.nominal.controller().describe()).is_ok_and(|c| c.period.is_some() || c.limit.is_some())
     }
 
     /// A box that is one point on a sampled or saturated loop: the loop certificate of the
@@ -453,7 +446,7 @@ impl<'a> RobustCertifier<'a> {
         } else {
             None
         };
-        let nominal = self.arm.segments().first().map(|s| PlantPoint::from(s.params()));
+        let nominal = self.nominal.arm().segments().first().map(|s| PlantPoint::from(s.params()));
         if let Some(reason) = refused {
             return Ok(RobustCertificate { assumes: c.assumes, ..self.refused(reason, nominal, 1) });
         }
@@ -484,17 +477,17 @@ impl<'a> RobustCertifier<'a> {
         if let Some(reason) = self.structural_refusal() {
             return Err(Box::new(self.refused(reason, None, 0)));
         }
-        let description = self.controller.describe();
+        let description = self.nominal.controller().describe();
         let c = configured(&description).map_err(|r| Box::new(self.refused(r.into_owned(), None, 0)))?;
         let center = match self.nominal.center(&c.law) {
             Ok(center) => center,
             Err(e) => {
                 let reason = format!("no rest point of the nominal loop found near kappa_d ({e})");
-                let worst = self.arm.segments().first().map(|s| PlantPoint::from(s.params()));
+                let worst = self.nominal.arm().segments().first().map(|s| PlantPoint::from(s.params()));
                 return Err(Box::new(self.refused(reason, worst, 0)));
             }
         };
-        if let Some(i) = (0..self.arm.n_segments()).find(|&i| c.law.gains.segment(i).is_none()) {
+        if let Some(i) = (0..self.nominal.arm().n_segments()).find(|&i| c.law.gains.segment(i).is_none()) {
             let reason = format!(
                 "per-component gains on segment {i} (k1 = {:?}, k2 = {:?}): the robust certificate covers one (k1, k2) per segment",
                 c.law.gains.k1_rows()[i],
@@ -516,11 +509,11 @@ impl<'a> RobustCertifier<'a> {
     /// h-model cannot bound itself over it.
     fn effective_bound(&self, target: &[f64]) -> Option<(crate::model::UncertaintyBound, f64)> {
         let length = self.plants.intervals()[4].filter(|[lo, hi]| hi > lo);
-        match (length, self.uncertainty.bound()) {
+        match (length, self.nominal.uncertainty().bound()) {
             (Some(lengths), None) => {
-                let (own, shift) = self.h.over_lengths(self.arm, lengths, target)?;
-                let (bound, eta0) = self.uncertainty.effective(own);
-                Some((bound, eta0 + self.uncertainty.scale() * shift))
+                let (own, shift) = self.nominal.h().over_lengths(self.nominal.arm(), lengths, target)?;
+                let (bound, eta0) = self.nominal.uncertainty().effective(own);
+                Some((bound, eta0 + self.nominal.uncertainty().scale() * shift))
             }
             _ => Some(self.nominal.effective_bound()),
         }
@@ -536,11 +529,11 @@ impl<'a> RobustCertifier<'a> {
         let n2 = center.len();
         let zeros = vec![0.0; n2];
         let tau_c: Vec<f64> = (0..n2).map(|k| law.torque(k, center[k], 0.0)).collect();
-        let h_c = self.h.eval(self.arm, &center, &zeros);
-        let h_d = self.h.eval(self.arm, law.target, &zeros);
+        let h_c = self.nominal.h().eval(self.nominal.arm(), &center, &zeros);
+        let h_d = self.nominal.h().eval(self.nominal.arm(), law.target, &zeros);
         let shift = norm((0..n2).map(|k| center[k] - law.target[k]));
         let model_shift = norm((0..n2).map(|k| h_c[k] - h_d[k]));
-        let boxes: Vec<SegmentBox> = self.arm.segments().iter().map(|s| self.plants.segment_box(s.params())).collect();
+        let boxes = self.segment_boxes();
         let gains = law.gains;
         let same = |i: usize, j: usize| boxes[i] == boxes[j] && gains.segment(i) == gains.segment(j);
         let distinct: Vec<usize> = (0..boxes.len()).filter(|&i| !(0..i).any(|j| same(i, j))).collect();
