@@ -270,8 +270,8 @@ fn simulate(py: Python<'_>, scenario: &Bound<'_, PyAny>) -> PyResult<Trajectory>
 
 /// The certifier of a scenario: its arm, gains and uncertainty bound.
 fn certifier(loaded: &Source) -> PyResult<(Certifier, flexarm::scenario::Prepared)> {
-    let prepared = loaded.scenario.prepare().map_err(|e| invalid(&loaded, &e))?;
-    let certifier = prepared.certifier().map_err(|e| failed(&loaded, e))?;
+    let prepared = loaded.scenario.prepare().map_err(|e| invalid(loaded, &e))?;
+    let certifier = prepared.certifier().map_err(|e| failed(loaded, e))?;
     Ok((certifier, prepared))
 }
 
