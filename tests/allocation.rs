@@ -145,3 +145,26 @@ fn fixed_exponential_steps_allocate_nothing() {
     let mut i = Exponential::fixed(1e-2).unwrap().with_linearisation(Linearisation::Fixed);
     assert_eq!(allocations_in_steps(&mut i, 2, &fig5_h(), 500), 0);
 }
+
+#[test]
+fn exponential_dense_output_allocates_nothing() {
+    // 50 segments, refreshed linear part: one block per component after the first step, so
+    // the dense output's φ-functions of the output spacing fill one set per block.
+    let p = Fig5Bench::new(50).unwrap();
+    let h = fig5_h();
+    let mut sys = ClosedLoop::new(p.arm(), &h, p.controller()).unwrap();
+    let mut i = Exponential::new(1e-6, 1e-9).unwrap();
+    let mut y = vec![0.0; p.arm().state_dim()];
+    i.init(&mut sys, 0.0, &y.clone()).unwrap();
+    let before = allocations();
+    let mut k = 1;
+    while i.t() < 10.0 {
+        i.step(&mut sys, 10.0).unwrap();
+        while (k as f64) * 1e-3 < i.t() {
+            i.interpolate(k as f64 * 1e-3, &mut y);
+            k += 1;
+        }
+    }
+    assert_eq!(k, 10_000);
+    assert_eq!(allocations() - before, 0);
+}

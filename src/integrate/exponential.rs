@@ -4,6 +4,7 @@ use crate::error::{FailureKind, IntegrationError, Result, require_positive};
 use crate::integrate::phi::{Phi, apply, phi, phi_half_and_full};
 use crate::integrate::stepper::{Mode, Stages, StepState, Stepper, forward_to_stepper};
 use crate::integrate::{Block, Integrator, OdeSystem, StepControl, Tolerance};
+use std::cell::RefCell;
 
 /// Which linear part [`Exponential`] treats exactly.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -51,7 +52,9 @@ pub enum Linearisation {
 /// φ-functions: by scaling and squaring of a Taylor series (no eigenvalues, so no special
 /// case for repeated or complex ones), cached for the step size and the linear part of the
 /// last attempt. Dense output is the method's continuous extension (the weights with
-/// `θ`-scaled φ-functions: exact on the linear part, third order).
+/// `θ`-scaled φ-functions: exact on the linear part, third order); see
+/// [`interpolate`](Exponential::interpolate) for how successive output times in one step
+/// share their φ-functions.
 ///
 /// A system without a linear part is refused at [`init`](Integrator::init) with
 /// [`FailureKind::NoLinearPart`].
@@ -84,6 +87,33 @@ struct ExpStages {
     f: Vec<f64>,
     /// Scratch for the Jacobian blocks of [`Linearisation::EveryStep`].
     jac: Vec<Block>,
+    /// Counts accepted steps and restarts: the step the dense output's state belongs to.
+    step: u64,
+    /// Counts changes of `blocks`: the linear part cached φ-functions belong to.
+    generation: u64,
+    /// The dense output's running state ([`Exponential::interpolate`] takes `&self`).
+    dense: RefCell<Dense>,
+}
+
+/// The dense output's state between output times of one step (see
+/// [`Exponential::interpolate`]).
+#[derive(Debug, Clone, Default)]
+struct Dense {
+    /// `ExpStages::step` of the step the state belongs to (0: none yet).
+    step: u64,
+    /// The time the state describes.
+    s: f64,
+    /// At time `s`, in the state's layout: the solution, and the step's forcing polynomial
+    /// `p` with its first two derivatives.
+    y: Vec<f64>,
+    p: Vec<f64>,
+    dp: Vec<f64>,
+    ddp: Vec<f64>,
+    /// The spacing `δ` whose φ-functions `phis` (per distinct block) are cached, and the
+    /// `ExpStages::generation` of the blocks they belong to (0: none yet).
+    delta: f64,
+    generation: u64,
+    phis: Vec<Phi>,
 }
 
 impl Exponential {
@@ -134,6 +164,9 @@ impl Exponential {
                 u: Vec::new(),
                 f: Vec::new(),
                 jac: Vec::new(),
+                step: 0,
+                generation: 0,
+                dense: RefCell::new(Dense::default()),
             },
         }
     }
@@ -196,6 +229,7 @@ impl ExpStages {
             std::mem::swap(&mut self.blocks, distinct);
             std::mem::swap(&mut self.which, which);
             self.phi_h = f64::NAN;
+            self.generation += 1;
         }
     }
 
@@ -206,8 +240,7 @@ impl ExpStages {
         }
         self.phis.resize(self.blocks.len(), Default::default());
         for (p, b) in self.phis.iter_mut().zip(&self.blocks) {
-            let hb = [[h * b[0][0], h * b[0][1]], [h * b[1][0], h * b[1][1]]];
-            *p = phi_half_and_full(&hb);
+            *p = phi_half_and_full(&scaled(h, b));
         }
         self.phi_h = h;
     }
@@ -234,6 +267,13 @@ impl Stages for ExpStages {
         self.phis.reserve(pairs);
         self.set_blocks(blocks);
         self.phi_h = f64::NAN;
+        self.step += 1;
+        self.generation += 1;
+        let dense = self.dense.get_mut();
+        for v in [&mut dense.y, &mut dense.p, &mut dense.dp, &mut dense.ddp] {
+            v.resize(n, 0.0);
+        }
+        dense.phis.reserve(pairs);
         self.jac.resize(pairs, [[0.0; 2]; 2]);
         for v in self.g.iter_mut().chain([&mut self.u, &mut self.f]) {
             v.resize(n, 0.0);
@@ -321,7 +361,14 @@ impl Stages for ExpStages {
 
     fn end_slope(&mut self, _sys: &mut dyn OdeSystem, state: &mut StepState) {
         std::mem::swap(&mut state.dense.f1, &mut self.f);
+        self.step += 1;
     }
+}
+
+/// `c·M`.
+#[inline(always)]
+fn scaled(c: f64, m: &Block) -> Block {
+    [[c * m[0][0], c * m[0][1]], [c * m[1][0], c * m[1][1]]]
 }
 
 /// The index of pair `k`'s block (`which` empty: the one shared block).
@@ -353,6 +400,20 @@ impl Integrator for Exponential {
     /// The continuous extension at `θ = (t − t0)/h`:
     /// `y(θ) = φ0(θhL) y0 + h [θ φ1 g1 + θ² φ2 (−3g1 + 2g2 + 2g3 − g4) + 4θ³ φ3 (g1 − g2 − g3 + g4)]`
     /// with `φ_k = φ_k(θhL)`, which is the step itself at `θ = 1`.
+    ///
+    /// That is the exact solution at `s = θh` of `ẏ = L y + p(s)`, `y(0) = y0`, with the
+    /// quadratic forcing `p(s) = g1 + (c2/h) s + (c3/(2h²)) s²` (`c2 = −3g1 + 2g2 + 2g3 − g4`,
+    /// `c3 = 4(g1 − g2 − g3 + g4)`), since `∫₀^s e^{(s−u)L} u^j/j! du = s^{j+1} φ_{j+1}(sL)`.
+    /// So the next output time `s + δ` of the same step follows from the state at `s` by
+    /// `y ← φ0(δL) y + δ φ1(δL) p + δ² φ2(δL) p′ + δ³ φ3(δL) p″`, with `p`, `p′` advanced
+    /// as polynomials: on an output grid of spacing `δ`, the φ-functions of `δL` are computed
+    /// once per distinct block and reused while the linear part stays the same, instead of
+    /// those of `θhL` at every output time. A time is reached this way when it follows the
+    /// last one asked for in the same step; the first of a step, or one asked for out of
+    /// order, is evaluated from the step's start. The spacings of a grid `t0 + kΔ` differ by
+    /// a few ulps of `t`: a spacing within `10⁻⁸` (relative) of the cached `δ` reuses its
+    /// φ-functions and adds the first-order correction `r·ẏ = r (L y + p)` for the
+    /// difference `r`, whose error `r²|ÿ|/2` is far below rounding.
     fn interpolate(&self, t: f64, out: &mut [f64]) {
         let d = &self.core.state.dense;
         let h = d.t1 - d.t0;
@@ -361,14 +422,47 @@ impl Integrator for Exponential {
             return;
         }
         let x = &self.exp;
+        let n = out.len() / 2;
+        let mut dense = x.dense.borrow_mut();
+        let dense = &mut *dense;
+        if dense.step == x.step && t > dense.s {
+            let delta = t - dense.s;
+            let mut r = delta - dense.delta;
+            if !(dense.generation == x.generation && r.abs() <= 1e-8 * dense.delta) {
+                dense.phis.clear();
+                dense.phis.extend(x.blocks.iter().map(|m| phi(&scaled(delta, m))));
+                dense.delta = delta;
+                dense.generation = x.generation;
+                r = 0.0;
+            }
+            let dl = dense.delta;
+            let (d2, d3) = (dl * dl, dl * dl * dl);
+            for k in 0..n {
+                let b = at(&x.which, k);
+                let Phi([e, p1, p2, p3]) = dense.phis[b];
+                let (y, p, dp, ddp) =
+                    (pair(&dense.y, n, k), pair(&dense.p, n, k), pair(&dense.dp, n, k), pair(&dense.ddp, n, k));
+                let y = lin(lin(lin(apply(&e, y), dl, apply(&p1, p)), d2, apply(&p2, dp)), d3, apply(&p3, ddp));
+                let p = lin(lin(p, dl, dp), 0.5 * d2, ddp);
+                let dp = lin(dp, dl, ddp);
+                if r == 0.0 {
+                    set_pair(&mut dense.y, n, k, y);
+                    set_pair(&mut dense.p, n, k, p);
+                    set_pair(&mut dense.dp, n, k, dp);
+                } else {
+                    set_pair(&mut dense.y, n, k, lin(y, r, lin(apply(&x.blocks[b], y), 1.0, p)));
+                    set_pair(&mut dense.p, n, k, lin(p, r, dp));
+                    set_pair(&mut dense.dp, n, k, lin(dp, r, ddp));
+                }
+            }
+            dense.s = t;
+            out.copy_from_slice(&dense.y);
+            return;
+        }
         let theta = (t - d.t0) / h;
         let th = theta * h;
-        let n = out.len() / 2;
         let [g1, g2, g3, g4] = &x.g;
-        let phi_of = |b: usize| {
-            let m = &x.blocks[b];
-            phi(&[[th * m[0][0], th * m[0][1]], [th * m[1][0], th * m[1][1]]])
-        };
+        let phi_of = |b: usize| phi(&scaled(th, &x.blocks[b]));
         // The φ-functions of θhL once per distinct block (up to `FEW`; beyond, per pair with
         // the last one kept).
         const FEW: usize = 8;
@@ -380,6 +474,7 @@ impl Integrator for Exponential {
             }
         }
         let mut cached: Option<(usize, Phi)> = None;
+        let (b1, b2) = (1.0 / h, 1.0 / (h * h));
         for k in 0..n {
             let b = at(&x.which, k);
             let p = match cached {
@@ -397,6 +492,14 @@ impl Integrator for Exponential {
             let c3 = std::array::from_fn(|i| 4.0 * (a1[i] - a2[i] - a3[i] + a4[i]));
             let w = lin(lin(apply(&p1, a1), theta, apply(&p2, c2)), theta * theta, apply(&p3, c3));
             set_pair(out, n, k, lin(apply(&e, pair(&d.y0, n, k)), th, w));
+            // The forcing polynomial and its derivatives at s = θh, for the next output time.
+            let (c2, c3) = ([b1 * c2[0], b1 * c2[1]], [b2 * c3[0], b2 * c3[1]]);
+            set_pair(&mut dense.p, n, k, lin(lin(a1, th, c2), 0.5 * th * th, c3));
+            set_pair(&mut dense.dp, n, k, lin(c2, th, c3));
+            set_pair(&mut dense.ddp, n, k, c3);
         }
+        dense.y.copy_from_slice(out);
+        dense.s = t;
+        dense.step = x.step;
     }
 }

@@ -580,6 +580,46 @@ fn exponential_is_exact_to_rounding_on_the_linear_loop_for_any_step() {
     }
 }
 
+/// The dense output between the steps, not only the steps: with steps of 2.5 s, every
+/// 0.01 s output time (250 per step, reached one from the last, the grid's ulp-sized
+/// spacing differences included) and times asked for out of order match the closed-form
+/// solution to rounding.
+#[test]
+fn exponential_dense_output_is_exact_to_rounding_on_the_linear_loop_at_every_output_time() {
+    let arm = smooth_arm();
+    let target = targets();
+    let pd = PdFeedforward::linear(&arm, K1, K2, &target).unwrap();
+    let y0 = initial();
+    let (dt, t_end, out_dt) = (2.5, 10.0, 0.01);
+    for lin in [Linearisation::Fixed, Linearisation::EveryStep] {
+        let mut sys = ClosedLoop::new(&arm, &NoH, &pd).unwrap();
+        let mut integ = Exponential::fixed(dt).unwrap().with_linearisation(lin);
+        integ.init(&mut sys, 0.0, &y0).unwrap();
+        let mut y = vec![0.0; y0.len()];
+        let mut worst = 0.0f64;
+        let mut check = |integ: &Exponential, t: f64, y: &mut Vec<f64>| {
+            integ.interpolate(t, y);
+            worst = worst.max(max_diff(y, &linear_closed_loop_exact(&arm, K1, K2, &target, &y0, t)));
+        };
+        let mut k = 1usize;
+        while integ.t() < t_end {
+            integ.step(&mut sys, t_end).unwrap();
+            while (k as f64) * out_dt < integ.t() {
+                check(&integ, k as f64 * out_dt, &mut y);
+                k += 1;
+            }
+        }
+        assert_eq!(k, 1000);
+        // Backwards within the last step, then forwards again.
+        for t in [9.0, 8.0, 8.01, 7.6] {
+            check(&integ, t, &mut y);
+        }
+        let scale = y0.iter().fold(1.0f64, |m, v| m.max(v.abs()));
+        eprintln!("{lin:?}: largest dense-output error {worst:e}");
+        assert!(worst <= 1e-13 * scale, "{lin:?}: error {worst:e}");
+    }
+}
+
 #[test]
 fn exponential_refuses_a_system_without_linear_part() {
     let arm = smooth_arm();
