@@ -40,6 +40,7 @@
 mod floor;
 mod identify;
 
+use flexarm::stability::design::DesignOptions;
 use std::hint::black_box;
 use std::sync::OnceLock;
 use std::time::Duration;
@@ -372,7 +373,9 @@ fn design(c: &mut Criterion) {
     let boxed = default_box();
     let mut g = c.benchmark_group("design");
     g.sample_size(10);
-    g.bench_function("default-box", |b| b.iter(|| black_box(&boxed).design(20.0, 200.0, 100.0).expect("valid")));
+    g.bench_function("default-box", |b| {
+        b.iter(|| black_box(&boxed).design(&DesignOptions::new(20.0, 200.0, 100.0)).expect("valid"))
+    });
     g.finish();
 }
 

@@ -7,6 +7,7 @@
 //! cargo run --release --example design_box
 //! ```
 
+use flexarm::stability::design::DesignOptions;
 use std::error::Error;
 
 use flexarm::model::{PARAMETER_NAMES, params_array, params_from_array};
@@ -22,7 +23,9 @@ fn main() -> Result<(), Box<dyn Error>> {
         ..Default::default()
     });
     let rate = 20.0;
-    let design = scenario.design(rate, 200.0, 100.0)?.map_err(|r| format!("refused: best rate {}", r.best_rate))?;
+    let design = scenario
+        .design(&DesignOptions::new(rate, 200.0, 100.0))?
+        .map_err(|r| format!("refused: best rate {}", r.best_rate))?;
     let cert = &design.certificate;
     println!(
         "designed k1 = {:.4}, k2 = {:.4}: certified V-rate {:.4} over {} cells",

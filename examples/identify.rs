@@ -22,6 +22,7 @@ use flexarm::identify::{self, Excitation, Excited, Known, Options, Record};
 use flexarm::platform::{PlatformConfig, Rig};
 use flexarm::prelude::*;
 use flexarm::scenario::Scenario;
+use flexarm::stability::design::DesignOptions;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
@@ -149,7 +150,9 @@ fn main() -> Result<(), AnyError> {
     template.segments = 1;
     template.target.kappa.truncate(1);
     let identified = Scenario::identified(&template, &fit)?;
-    let design = identified.design(RATE, 200.0, 100.0)?.map_err(|r| format!("refused: best rate {}", r.best_rate))?;
+    let design = identified
+        .design(&DesignOptions::new(RATE, 200.0, 100.0))?
+        .map_err(|r| format!("refused: best rate {}", r.best_rate))?;
     let cert = &design.certificate;
     println!(
         "design at rate {RATE}: k1 = {:.4}, k2 = {:.4}; robust certificate over the box: {} with V-rate {:.4} over {} cells",

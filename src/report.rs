@@ -243,11 +243,11 @@ pub struct DesignReport<'a> {
 }
 
 impl<'a> DesignReport<'a> {
-    /// The document of `design` for an arm of `segments` segments (uniform gains today).
-    pub fn new(design: &'a Design, segments: usize) -> Self {
+    /// The document of `design`.
+    pub fn new(design: &'a Design) -> Self {
         DesignReport {
-            k1: vec![[design.k1; 2]; segments],
-            k2: vec![[design.k2; 2]; segments],
+            k1: design.gains.k1_rows(),
+            k2: design.gains.k2_rows(),
             rate: design.rate,
             certificate: &design.certificate,
             rules: design.rules.as_ref(),

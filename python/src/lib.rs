@@ -22,6 +22,7 @@ use flexarm::model::Arm;
 use flexarm::montecarlo::{MonteCarlo, Row, Summary};
 use flexarm::observe::{Observer, Sample};
 use flexarm::report::{CertifyReport, DesignReport};
+use flexarm::stability::design::DesignOptions;
 use flexarm::scenario::{Format, ParseError, Scenario, ScenarioError, Source, SourceError};
 use flexarm::stability::{Certifier, GainPoint, gain_grid};
 use flexarm::study::{self, Shard, StudyError};
@@ -465,18 +466,11 @@ fn design<'py>(
         }
     }
     let to_design = loaded.scenario.clone();
+    let options = DesignOptions::new(rate, k1_max, k2_max);
     let found =
-        interruptible(py, false, move |_| to_design.design(rate, k1_max, k2_max))?.map_err(|e| invalid(&loaded, &e))?;
-    let d = found.map_err(|refusal| {
-        failed(
-            &loaded,
-            format!(
-                "no gains with k1 <= {k1_max} and k2 <= {k2_max} certify rate {rate}; the largest certifiable rate is {:.6} (k1 = {}, k2 = {:.6})",
-                refusal.best_rate, refusal.best_gains.0, refusal.best_gains.1
-            ),
-        )
-    })?;
-    let json = DesignReport::new(&d, loaded.scenario.segments).to_json();
+        interruptible(py, false, move |_| to_design.design(&options))?.map_err(|e| invalid(&loaded, &e))?;
+    let d = found.map_err(|refusal| failed(&loaded, refusal.message(&options)))?;
+    let json = DesignReport::new(&d).to_json();
     py.import("json")?.call_method1("loads", (json,))
 }
 

@@ -91,8 +91,10 @@
 //! the cell's vertices. A cell that does not verify is split along its relatively widest
 //! interval after its centre plant is checked. Once every cell verifies, the cell of lowest
 //! rate is split while that rate is below `(1 − tolerance)` times the lowest per-plant rate
-//! seen (an upper bound on the robust rate), unless a [required rate](RobustCertifier::required_rate)
-//! is asked for and reached. Reaching the cell budget before either happens, with a cell still
+//! seen (an upper bound on the robust rate); with a [required rate](RobustCertifier::required_rate)
+//! `R` it is split instead while that rate is below `R` (every plant seen reaches `R`, so a finer
+//! partition may still certify it), whatever the tolerance, and no further once it reaches `R`.
+//! Reaching the cell budget before either happens, with a cell still
 //! unverified or with every cell verified at a rate below that target, gives the verdict
 //! "undecided after N cells" (`certified = false`, rate 0): never a pass at a rate the search
 //! did not bring within its tolerance.
@@ -284,8 +286,9 @@ impl<'a> RobustCertifier<'a> {
 
     /// Ask only whether the box certifies `rate` (as gain design asks): stop as soon as a
     /// plant of the box is found whose own rate is below it (`certified = false`, that plant
-    /// as `worst_plant`), and refine no further once every cell certifies it. Default 0:
-    /// the full search.
+    /// as `worst_plant`), refine no further once every cell certifies it, and keep refining
+    /// while it does not (the tolerance does not stop it; the cell budget does, with the
+    /// verdict "undecided"). Default 0: the full search to the tolerance.
     pub fn required_rate(mut self, rate: f64) -> Self {
         self.required = rate.max(0.0);
         self
@@ -396,6 +399,41 @@ impl<'a> RobustCertifier<'a> {
             }
         }
         Ok(probe.upper)
+    }
+
+    /// Per segment, the lowest own (tight) rate of that segment alone, with its gains, over
+    /// the corners and centre of its box, under the class every cell is verified for. The
+    /// S-procedure condition is a sum over segments sharing σ and the multiplier, so a plant's
+    /// rate is at most each of its segments' own: every entry bounds
+    /// [`RobustCertifier::rate_bound`] (and the certified rate) from above, and depends only
+    /// on that segment's box and gains. 0 for a segment with a plant that is not certifiable
+    /// (or every segment when the loop is refused); a sampled or saturated loop over a box
+    /// that is one point gives its loop certificate's rate for every segment. Gain design
+    /// steers each segment's `k2` with it.
+    ///
+    /// # Errors
+    /// As [`RobustCertifier::certify`].
+    pub fn segment_rate_bounds(&self) -> Result<Vec<f64>> {
+        let n = self.nominal.arm().n_segments();
+        if self.plants.is_exact() && self.held_or_clamped() {
+            // The loop certificate does not split into segments: its rate for each.
+            return Ok(vec![self.point_certificate()?.rate; n]);
+        }
+        let Ok(setup) = self.prepared() else { return Ok(vec![0.0; n]) };
+        let (k1, k2) = (setup.gains.k1_rows(), setup.gains.k2_rows());
+        let own_rate = |i: usize, x: &[f64; 5]| -> f64 {
+            let gains = Gains::per_component(&[k1[i]], &[k2[i]]);
+            let arm = Segment::new(segment_at(&setup, i, x)).and_then(|seg| Arm::new(vec![seg]));
+            let cert = arm.and_then(|arm| Certifier::with_gains(&arm, &gains?, setup.stacked)?.tight());
+            cert.ok().filter(|c| c.certified).map_or(0.0, |c| c.rate)
+        };
+        let plants = first_plants(&setup);
+        let distinct: Vec<f64> = setup
+            .distinct
+            .iter()
+            .map(|&i| plants.iter().map(|x| own_rate(i, x)).fold(f64::INFINITY, f64::min))
+            .collect();
+        Ok(setup.group.iter().map(|&g| distinct[g]).collect())
     }
 
     /// Why no gains can be certified for this loop and box, whatever their values: a law
@@ -596,15 +634,21 @@ impl<'a> RobustCertifier<'a> {
             }
             let Some(i) = (0..done.len()).min_by(|&a, &b| done[a].1.sigma.total_cmp(&done[b].1.sigma)) else { break };
             let lower = 2.0 * done[i].1.sigma;
-            let answered = self.required > 0.0 && lower >= self.required;
-            let tight_enough = lower >= (1.0 - self.tolerance) * probe.upper;
-            if answered || tight_enough || s.uncertain.is_empty() {
+            // With a required rate the question is "lower >= required", and every plant seen
+            // so far reaches it (else refused above): while lower < required <= upper a
+            // finer partition may still certify it, so the tolerance is no reason to stop.
+            let finished = if self.required > 0.0 {
+                lower >= self.required
+            } else {
+                lower >= (1.0 - self.tolerance) * probe.upper
+            };
+            if finished || s.uncertain.is_empty() {
                 break;
             }
             if examined + 2 > self.max_cells {
                 // Every cell verifies, but at a rate the search could not bring within the
-                // tolerance of the per-plant minimum: undecided, not a pass at a rate below
-                // what was asked of the search.
+                // tolerance of the per-plant minimum (or up to the required rate): undecided,
+                // not a pass at a rate below what was asked of the search.
                 let reason = format!("undecided after {examined} cells");
                 return self.refused(reason, probe.worst.map(|w| w.1), examined);
             }

@@ -3,6 +3,7 @@
 //! `design --out g.toml && certify g.toml --json && simulate g.toml`.
 
 use flexarm::scenario::Scenario;
+use flexarm::stability::design::DesignOptions;
 use flexarm::stability::robust::ROBUST_TOLERANCE;
 
 use crate::cli::{assert_bad_input, flexarm, scratch, stderr};
@@ -110,15 +111,16 @@ fn design_out_certify_simulate_is_a_pipeline() {
     let cv: serde_json::Value = serde_json::from_slice(&c.stdout).unwrap();
     assert_eq!(cv["k1"].as_f64().unwrap(), k1);
     assert_eq!(cv["k2"].as_f64().unwrap(), k2);
-    assert!(cv["robust"]["rate"].as_f64().unwrap() >= 20.0);
+    // `certify` searches to its tolerance, design until the rate it was asked for.
+    assert!(
+        cv["robust"]["certified"] == true && cv["robust"]["rate"].as_f64().unwrap() >= (1.0 - ROBUST_TOLERANCE) * 20.0
+    );
     let s = flexarm(&["simulate", out.to_str().unwrap(), "--quiet"], None);
     assert_eq!(s.status.code(), Some(0), "{}", stderr(&s));
     assert!(s.stdout.len() > 1000);
     // Beyond reach: exit 2 with the largest certifiable rate.
     let o = flexarm(&["design", path.to_str().unwrap(), "--rate", "500", "--k1-max", "50", "--k2-max", "5"], None);
     assert_bad_input(&o, &["no gains with k1 <= 50 and k2 <= 5 certify rate 500", "the largest certifiable rate is"]);
-    let o = flexarm(&["design", path.to_str().unwrap(), "--rate", "5", "--per-component"], None);
-    assert_bad_input(&o, &["--per-component"]);
 }
 
 #[test]
@@ -128,18 +130,18 @@ fn designed_gains_certify_the_rate_and_3_percent_less_k1_cannot_for_any_k2() {
     // 2·sqrt(EI*/I_p) ≈ 13 with the best damping.
     let (rate, k1_max, k2_max) = (20.0, 200.0, 100.0);
     let t = std::time::Instant::now();
-    let d = scenario.design(rate, k1_max, k2_max).unwrap().unwrap();
+    let d = scenario.design(&DesignOptions::new(rate, k1_max, k2_max)).unwrap().unwrap();
     eprintln!("designed k1 = {}, k2 = {}, rate {} in {:?}", d.k1, d.k2, d.rate, t.elapsed());
-    let again = scenario.with_gains(d.k1, d.k2).robust_certificate().unwrap();
+    let again = scenario.with_gains(d.k1, d.k2).robust_certificate_at_least(rate).unwrap();
     assert!(again.certified && again.rate >= rate);
     let lower = 0.97 * d.k1;
     for j in 0..=400 {
         let k2 = k2_max * j as f64 / 400.0;
-        let c = scenario.with_gains(lower, k2).robust_certificate().unwrap();
+        let c = scenario.with_gains(lower, k2).robust_certificate_at_least(rate).unwrap();
         assert!(!(c.certified && c.rate >= rate), "k1 = {lower}, k2 = {k2} certifies {}", c.rate);
     }
     // The open loop of the default arm is stable: a low rate needs no stiffness at all.
-    let open = scenario.design(5.0, k1_max, k2_max).unwrap().unwrap();
+    let open = scenario.design(&DesignOptions::new(5.0, k1_max, k2_max)).unwrap().unwrap();
     assert!(open.k1 == 0.0 && open.rate >= 5.0);
 }
 
@@ -155,7 +157,10 @@ fn design_covers_a_sampled_loop_without_intervals_and_refuses_one_with_intervals
     use crate::common::{held_loop_phi, spectral_radius};
     let (rate, period) = (5.0, 0.002);
     let sampled = fig5_controller_with(&format!("sample_period = {period}"));
-    let d = sampled.design(rate, 200.0, 100.0).unwrap().expect("the loop certificate covers the held loop");
+    let d = sampled
+        .design(&DesignOptions::new(rate, 200.0, 100.0))
+        .unwrap()
+        .expect("the loop certificate covers the held loop");
     assert!(d.certificate.certified && d.rate >= rate && d.certificate.cells.len() == 1, "{d:?}");
     // Independent necessary condition: a V-rate R of the held loop needs its one-period map
     // to contract the state by e^(−RT/2), i.e. −2 ln ρ(Φ_T)/T ≥ R (Φ_T by RK4 here).
@@ -167,9 +172,12 @@ fn design_covers_a_sampled_loop_without_intervals_and_refuses_one_with_intervals
     let mut with_box = sampled.clone();
     with_box.uncertainty =
         Scenario::parse(&fig5_with(README_BOX), flexarm::scenario::Format::Toml).unwrap().uncertainty;
-    let e = with_box.design(rate, 200.0, 100.0).unwrap_err();
+    let e = with_box.design(&DesignOptions::new(rate, 200.0, 100.0)).unwrap_err();
     assert!(e.key == "controller" && e.message.contains("sampled loop"), "{e:?}");
     let saturated = fig5_controller_with("torque_limit = 50.0");
-    let d = saturated.design(rate, 200.0, 100.0).unwrap().expect("the loop certificate covers the clamped loop");
+    let d = saturated
+        .design(&DesignOptions::new(rate, 200.0, 100.0))
+        .unwrap()
+        .expect("the loop certificate covers the clamped loop");
     assert!(d.certificate.certified && d.rate >= rate);
 }

@@ -5,6 +5,7 @@
 use flexarm::identify::{self, Excitation, Excited, IdentifyError, Known, Options, Record};
 use flexarm::platform::{PlatformConfig, Rig};
 use flexarm::prelude::*;
+use flexarm::stability::design::DesignOptions;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -597,7 +598,7 @@ fn end_to_end(arm: &Arm, record: &Record, e: usize) -> EndToEnd {
     template.segments = 1;
     template.target.kappa.truncate(1);
     let identified = Scenario::identified(&template, &fit).unwrap();
-    let design = match identified.design(DESIGN_RATE, 200.0, 100.0).unwrap() {
+    let design = match identified.design(&DesignOptions::new(DESIGN_RATE, 200.0, 100.0)).unwrap() {
         Ok(d) => d,
         Err(refusal) => return EndToEnd::Refused(refusal.best_rate),
     };

@@ -5,6 +5,7 @@ mod cli;
 mod cli_robust;
 mod common;
 mod control;
+mod design;
 mod errors;
 mod figures;
 mod gains;

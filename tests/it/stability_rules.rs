@@ -3,6 +3,7 @@
 //! rates, the robust certificate of gains the rules admit; on the README box, the gains
 //! `design` finds.
 
+use flexarm::stability::design::DesignOptions;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use flexarm::model::{ParameterBox, params_from_array};
@@ -140,7 +141,7 @@ fn on_the_readme_box_the_rules_admit_a_k1_within_5_percent_of_the_designed_one()
         stiffness: Some([1.6, 2.4]),
         ..Default::default()
     });
-    let d = s.design(20.0, 200.0, 100.0).unwrap().unwrap();
+    let d = s.design(&DesignOptions::new(20.0, 200.0, 100.0)).unwrap().unwrap();
     let rules = d.rules.clone().expect("design reports the rules");
     let k1_min = rules.k1_min.expect("the rules admit gains");
     assert!(k1_min <= d.k1 && d.k1 <= 1.05 * k1_min, "rules k1 > {k1_min}, designed {}", d.k1);

@@ -7,6 +7,7 @@ use std::path::Path;
 
 use flexarm::report::DesignReport;
 use flexarm::scenario::Format;
+use flexarm::stability::design::DesignOptions;
 use flexarm::stability::rules::TuningRules;
 
 use crate::certify::robust_text;
@@ -24,47 +25,48 @@ pub(crate) struct Request<'a> {
 
 pub(crate) fn design(spec: &str, r: &Request<'_>) -> Result<(), Failure> {
     let loaded = load(spec)?;
-    if r.per_component {
-        return Err(bad(format!("{}: --per-component: per-component gains are not supported yet", loaded.origin)));
-    }
     for (flag, v) in [("--rate", r.rate), ("--k1-max", r.k1_max), ("--k2-max", r.k2_max)] {
         if !(v.is_finite() && v > 0.0) {
             return Err(bad(format!("{}: {flag}: must be finite and > 0 (got {v})", loaded.origin)));
         }
     }
     let file = r.out.map(create).transpose()?;
-    let found = loaded.scenario.design(r.rate, r.k1_max, r.k2_max).map_err(|e| loaded.invalid(&e.key, &e.message))?;
-    let d = match found {
-        Ok(d) => d,
-        Err(refusal) => {
-            return Err(bad(format!(
-                "{}: no gains with k1 <= {} and k2 <= {} certify rate {}; the largest certifiable rate is {:.6} (k1 = {}, k2 = {:.6})",
-                loaded.origin,
-                r.k1_max,
-                r.k2_max,
-                r.rate,
-                refusal.best_rate,
-                refusal.best_gains.0,
-                refusal.best_gains.1
-            )));
-        }
-    };
+    let options = DesignOptions::new(r.rate, r.k1_max, r.k2_max).per_component(r.per_component);
+    let found = loaded.scenario.design(&options).map_err(|e| loaded.invalid(&e.key, &e.message))?;
+    let d = found.map_err(|refusal| bad(format!("{}: {}", loaded.origin, refusal.message(&options))))?;
     if let (Some(mut file), Some(path)) = (file, r.out) {
-        let designed = loaded.scenario.with_gains(d.k1, d.k2);
+        let designed = loaded.scenario.with_gain_rows(&d.gains);
         let text = match Format::detect(Some(path), "") {
             Format::Json => designed.to_json(),
             _ => designed.to_toml(),
         };
         file.write_all(text.as_bytes()).map_err(|e| bad(format!("{}: cannot write: {e}", path.display())))?;
     }
-    let n = loaded.scenario.segments;
     if r.json {
-        let text = DesignReport::new(&d, n).to_json();
+        let text = DesignReport::new(&d).to_json();
         return to_stdout(|out| writeln!(out, "{text}"));
     }
     let mut s = String::new();
-    let _ =
-        writeln!(s, "{}: k1 = {:.6}, k2 = {:.6} certify rate {:.6} >= {}", loaded.origin, d.k1, d.k2, d.rate, r.rate);
+    if d.gains.as_uniform().is_some() {
+        let _ = writeln!(
+            s,
+            "{}: k1 = {:.6}, k2 = {:.6} certify rate {:.6} >= {}",
+            loaded.origin, d.k1, d.k2, d.rate, r.rate
+        );
+    } else {
+        let _ = writeln!(s, "{}: these gains certify rate {:.6} >= {}", loaded.origin, d.rate, r.rate);
+        for (i, (k1, k2)) in d.gains.k1_rows().iter().zip(d.gains.k2_rows()).enumerate() {
+            let _ = writeln!(
+                s,
+                "  segment {}: k1 = [{:.6}, {:.6}], k2 = [{:.6}, {:.6}] (theta, q)",
+                i + 1,
+                k1[0],
+                k1[1],
+                k2[0],
+                k2[1]
+            );
+        }
+    }
     robust_text(&mut s, &d.certificate);
     if let Some(rules) = &d.rules {
         rules_text(&mut s, rules);

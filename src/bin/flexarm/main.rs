@@ -87,7 +87,7 @@ enum Command {
         /// Write the scenario with the designed gains here (.json for JSON, else TOML).
         #[arg(long)]
         out: Option<PathBuf>,
-        /// One (k1, k2) per component (not supported yet: refused).
+        /// One (k1, k2) per component of every segment (theta != q allowed).
         #[arg(long)]
         per_component: bool,
     },
