@@ -22,8 +22,8 @@ use flexarm::model::Arm;
 use flexarm::montecarlo::{MonteCarlo, Row, Summary};
 use flexarm::observe::{Observer, Sample};
 use flexarm::report::{CertifyReport, DesignReport};
-use flexarm::stability::design::DesignOptions;
 use flexarm::scenario::{Format, ParseError, Scenario, ScenarioError, Source, SourceError};
+use flexarm::stability::design::DesignOptions;
 use flexarm::stability::{Certifier, GainPoint, gain_grid};
 use flexarm::study::{self, Shard, StudyError};
 use numpy::ndarray::{Array1, Array2, Array3};
@@ -467,8 +467,7 @@ fn design<'py>(
     }
     let to_design = loaded.scenario.clone();
     let options = DesignOptions::new(rate, k1_max, k2_max);
-    let found =
-        interruptible(py, false, move |_| to_design.design(&options))?.map_err(|e| invalid(&loaded, &e))?;
+    let found = interruptible(py, false, move |_| to_design.design(&options))?.map_err(|e| invalid(&loaded, &e))?;
     let d = found.map_err(|refusal| failed(&loaded, refusal.message(&options)))?;
     let json = DesignReport::new(&d).to_json();
     py.import("json")?.call_method1("loads", (json,))
