@@ -134,6 +134,10 @@ pub struct PrintedReport {
     pub claimed_rate: Option<f64>,
     /// Always `false`: the printed conditions do not imply stability.
     pub sound: bool,
+    /// Why the conditions were not evaluated, when they were not: a segment whose θ and q
+    /// gains differ ((16)–(17) are stated for `k_θ = k_q`). Absent otherwise.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub not_evaluated: Option<String>,
     /// Scope and margin.
     #[serde(flatten)]
     pub scope: Scope,
@@ -146,13 +150,14 @@ pub struct GuaranteeReport {
     pub certified: bool,
     /// The certified decay rate of `V`, `None` when not certified.
     pub rate: Option<f64>,
-    /// The first segment's `P` scaled to largest eigenvalue one
-    /// ([`Certificate::normalized_lyapunov`]), `None` when not certified.
+    /// The first segment's `P` (its θ component's when the components have their own)
+    /// scaled to largest eigenvalue one ([`Certificate::normalized_lyapunov`]), `None` when
+    /// not certified.
     pub p: Option<[[f64; 2]; 2]>,
     /// Why not, when not certified.
     pub failure: Option<Failure>,
-    /// Every segment's `P` as `[P_θ, P_q]` (the same matrix for both components), scaled
-    /// as `p`: the tight check only, when certified.
+    /// Every segment's `P` as `[P_θ, P_q]` (the same matrix for both components unless the
+    /// segment's θ and q gains differ), scaled as `p`: the tight check only, when certified.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub p_segments: Option<Vec<[Mat2; 2]>>,
     /// Scope and margin.
@@ -163,11 +168,11 @@ pub struct GuaranteeReport {
 impl GuaranteeReport {
     fn of(c: &Certificate, per_segment: bool) -> Self {
         let ok = c.is_guarantee();
-        let p_segments = (per_segment && ok).then(|| c.normalized_lyapunov().into_iter().map(|p| [p, p]).collect());
+        let p_segments = (per_segment && ok).then(|| c.normalized_lyapunov());
         GuaranteeReport {
             certified: ok,
             rate: ok.then_some(c.rate),
-            p: if ok { c.normalized_lyapunov().first().copied() } else { None },
+            p: if ok { c.normalized_lyapunov().first().map(|p| p[0]) } else { None },
             failure: c.failure.clone(),
             p_segments,
             scope: Scope::of(c),
@@ -188,6 +193,10 @@ impl CertifyReport {
                 gamma: paper.map(|p| p.gamma),
                 claimed_rate: printed.certified.then_some(printed.rate),
                 sound: printed.sound,
+                not_evaluated: match &printed.failure {
+                    Some(Failure::NotApplicable { reason }) => Some(reason.clone()),
+                    _ => None,
+                },
                 scope: Scope::of(printed),
             },
             corrected: GuaranteeReport::of(corrected, false),

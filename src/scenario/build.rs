@@ -109,7 +109,7 @@ impl Prepared {
     /// bound ([`Certifier`]).
     ///
     /// # Errors
-    /// As [`Certifier::with_gains`] (per-component gains are not a case of these checks).
+    /// As [`Certifier::with_gains`].
     pub fn certifier(&self) -> Result<Certifier, Error> {
         Certifier::with_gains(&self.arm, &self.gains, self.uncertainty)
     }

@@ -6,11 +6,12 @@ use crate::error::{Error, Result};
 use crate::model::{Arm, HModel, UncertaintyBound, flatten_finite};
 use crate::stability::Certificate;
 
-/// For a certificate with matrices `P_i`, the admissible `Δh` that maximises `V̇`:
-/// `w = m·v/‖v‖` with `v = (Bᵢᵀ P_i x_k)_k` stacked over all components (`B_i = (0,
-/// 2/(l_i I_p,i))`, `x_k = (e_k, ė_k)`), and the largest magnitude the class allows on the
+/// For a certificate with matrices `P_k` (one per component, [`Certificate::component_lyapunov`]),
+/// the admissible `Δh` that maximises `V̇`:
+/// `w = m·v/‖v‖` with `v = (Bᵢᵀ P_k x_k)_k` stacked over all components (`k` of segment
+/// `i`, `B_i = (0, 2/(l_i I_p,i))`, `x_k = (e_k, ė_k)`), and the largest magnitude the class allows on the
 /// stacked norms: `m = min(η1‖e‖, η2‖ė‖)` (`Both`) or `m = η1‖e‖ + η2‖ė‖` (`Sum`). For a
-/// per-component class, per component: `w_k = m_k·sign(Bᵢᵀ P_i x_k)` with `m_k` the largest
+/// per-component class, per component: `w_k = m_k·sign(Bᵢᵀ P_k x_k)` with `m_k` the largest
 /// admissible `|Δh_k|` (the exact worst case for `V̇`). For the paper's `V` (eq. 19) `v ∝ βė + γe`, the direction of [theory §4](crate::theory#4-the-lyapunov-argument)'s counterexample.
 ///
 /// `h(κ_d, 0) = 0`, so `Δh = h` around the target it was built for, and it reports the
@@ -19,7 +20,7 @@ use crate::stability::Certificate;
 pub struct Adversary {
     bound: UncertaintyBound,
     target: Vec<f64>,
-    /// `Bᵢᵀ P_i` per segment: `b2·(P_10, P_11)`.
+    /// `Bᵢᵀ P_k` per component (flat layout): `b2·(P_10, P_11)`.
     row: Vec<[f64; 2]>,
 }
 
@@ -48,15 +49,13 @@ impl Adversary {
     ) -> Result<Self> {
         let target = flatten_finite("target", target)?;
         arm.check_len("target", target.len() / 2)?;
-        arm.check_len("certificate.lyapunov", certificate.lyapunov.len())?;
+        arm.check_len("certificate.lyapunov", certificate.n_segments())?;
         if certificate.lyapunov.iter().all(|p| p.iter().flatten().all(|v| *v == 0.0)) {
             return Err(Error::Unsupported("the certificate has no Lyapunov matrix (it did not certify)".into()));
         }
-        let row = arm
-            .segments()
-            .iter()
-            .zip(&certificate.lyapunov)
-            .map(|(s, p)| {
+        let row = (0..2 * arm.n_segments())
+            .map(|k| {
+                let (s, p) = (&arm.segments()[k / 2], certificate.component_matrix(k));
                 let b2 = 2.0 / (s.length() * s.inertia_density());
                 [b2 * 0.5 * (p[1][0] + p[0][1]), b2 * p[1][1]]
             })
@@ -77,7 +76,7 @@ impl HModel for Adversary {
             // of B_iᵀP_i x_k: the whole budget of every component, each on its own.
             for k in 0..h.len() {
                 let (e, de) = (kappa[k] - self.target[k], dkappa[k]);
-                let r = &self.row[k / 2];
+                let r = &self.row[k];
                 let v = r[0] * e + r[1] * de;
                 if v != 0.0 {
                     h[k] += self.bound.component_max_magnitude(e, de).copysign(v);
@@ -88,7 +87,7 @@ impl HModel for Adversary {
         let (mut e2, mut de2, mut v2) = (0.0, 0.0, 0.0);
         for k in 0..h.len() {
             let (e, de) = (kappa[k] - self.target[k], dkappa[k]);
-            let r = &self.row[k / 2];
+            let r = &self.row[k];
             let v = r[0] * e + r[1] * de;
             e2 += e * e;
             de2 += de * de;
@@ -100,7 +99,7 @@ impl HModel for Adversary {
         }
         let c = m / v2.sqrt();
         for k in 0..h.len() {
-            let r = &self.row[k / 2];
+            let r = &self.row[k];
             h[k] += c * (r[0] * (kappa[k] - self.target[k]) + r[1] * dkappa[k]);
         }
     }
@@ -111,7 +110,7 @@ impl HModel for Adversary {
 
     fn check(&self, arm: &Arm) -> Result<()> {
         arm.check_len("Adversary target", self.target.len() / 2)?;
-        arm.check_len("Adversary segments", self.row.len())
+        arm.check_len("Adversary segments", self.row.len() / 2)
     }
 
     /// The same: the adversary does not read the arm.

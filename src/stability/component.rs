@@ -207,7 +207,7 @@ impl Certifier {
         for (g, (_, s)) in self.loops().enumerate() {
             let mut starts: Vec<Mat2> = lyapunov_candidate(s.a0(), s.a1(), 0.0).into_iter().collect();
             if stacked.certified {
-                starts.push(stacked.lyapunov[self.distinct[g]]);
+                starts.push(self.loop_matrix(&stacked, g));
             }
             let (sigma, p) = best_component_matrix(&starts, &s, &self.bound);
             sigmas.push(sigma);

@@ -82,9 +82,17 @@
 //! global certificate when one exists (a promise about every initial state), else the best
 //! rate on a grid of `α`.
 //!
+//! # Per-component gains
+//!
+//! Every step above is per component: the split `w = w_c + d`, the S-procedure, the sector
+//! `λ_k` with that component's `(k1, k2)` and the region's `K_k P_k⁻¹ K_kᵀ`, and the
+//! sampled-data certificate's holds. A segment whose θ and q gains differ is therefore two
+//! loops with their own `P` (`p[i] = [P_θ, P_q]`, different), and the argument carries over
+//! verbatim ([theory §5.7](crate::theory#57-per-component-gains)).
+//!
 //! # Verification
 //!
-//! Every returned number is computed from the returned `P` itself: per segment the rate
+//! Every returned number is computed from the returned `P` itself: per component the rate
 //! `P` certifies at its own scale, worst vertex, with a rounding allowance (as the tight
 //! check does), then `β`, `r`, `v_inf` and `region` from the same `P`.
 //!
@@ -93,8 +101,8 @@
 //! A zero-order-hold PD loop ([`LawDescription::Sampled`] around a PD law) is certified by
 //! [`certify_sampled`](crate::stability::certify_sampled): the same split `w = w_c + d`
 //! (the class around `center` plus the constant part, `‖d‖ ≤ offset`) enters it as the class
-//! and the disturbance bound `d̄ = offset`, and it returns per segment one `P` for both
-//! components, `rate ≤ −2 ln ρ(Φ_T)/T` (it caps it there), `gain` (the intersample
+//! and the disturbance bound `d̄ = offset`, and it returns per segment `[P_θ, P_q]` (one
+//! matrix for both unless their gains differ), `rate ≤ −2 ln ρ(Φ_T)/T` (it caps it there), `gain` (the intersample
 //! excursion), `v_inf` and no region; it verifies its own numbers against its returned
 //! `P` (see [`sampled`]). A loop with `ρ(Φ_T) ≥ 1` is refused as
 //! "sampled loop unstable at T = … s (ρ = …)". Sampling starts at `t = 0` (the simulation
@@ -344,7 +352,7 @@ impl LoopCertificate {
 pub(crate) struct LoopProblem {
     /// The arm.
     pub arm: Arm,
-    /// The gains, one `(k1, k2)` per segment (θ and q equal).
+    /// The gains, per segment and component.
     pub gains: Gains,
     /// The effective class bound.
     pub bound: UncertaintyBound,
@@ -359,11 +367,11 @@ pub(crate) struct LoopProblem {
 }
 
 impl LoopProblem {
-    /// One [`SegmentLoop`] per segment at its gains `λ·(k1, k2)`.
-    pub fn segments(&self, lambda: f64) -> Vec<SegmentLoop> {
-        let g = &self.gains;
-        let loops = self.arm.segments().iter().enumerate();
-        loops.map(|(i, s)| SegmentLoop::new(s, lambda * g.k1()[2 * i], lambda * g.k2()[2 * i])).collect()
+    /// One [`SegmentLoop`] per component (flat layout `[θ1, q1, θ2, …]`) at its gains
+    /// `λ·(k1, k2)`.
+    pub fn components(&self, lambda: f64) -> Vec<SegmentLoop> {
+        let (g, segs) = (&self.gains, self.arm.segments());
+        (0..2 * segs.len()).map(|k| SegmentLoop::new(&segs[k / 2], lambda * g.k1()[k], lambda * g.k2()[k])).collect()
     }
 
     /// The idealised certifier of the problem's arm and bound at `λ` times its gains.
@@ -651,14 +659,6 @@ impl<'a> LoopCertifier<'a> {
             let y = init.as_slice();
             (0..n2).map(|k| [y[k] - center[k], y[n2 + k]]).collect()
         });
-        if let Some(i) = (0..self.arm.n_segments()).find(|&i| c.law.gains.segment(i).is_none()) {
-            let reason = format!(
-                "per-component gains on segment {i} (k1 = {:?}, k2 = {:?}): the loop certificate covers one (k1, k2) per segment",
-                c.law.gains.k1_rows()[i],
-                c.law.gains.k2_rows()[i]
-            );
-            return Ok((LoopCertificate::refused(reason, &base), None));
-        }
         let problem = LoopProblem {
             arm: self.arm.clone(),
             gains: c.law.gains.clone(),
@@ -842,7 +842,8 @@ fn continuous(problem: &LoopProblem) -> std::result::Result<LoopBound, String> {
     }
     let w = Weights::new(&problem.bound);
     let m = w.parameter(tight.multiplier);
-    finish(problem, &tight.lyapunov, &[1.0], m, &w).ok_or_else(|| "the tight P did not verify".to_owned())
+    let ps: Vec<Mat2> = (0..2 * problem.arm.n_segments()).map(|k| *tight.component_matrix(k)).collect();
+    finish(problem, &ps, &[1.0], m, &w).ok_or_else(|| "the tight P did not verify".to_owned())
 }
 
 /// The sampled loop (zero-order hold, no saturation): the sampled-data certificate of
@@ -851,7 +852,7 @@ fn continuous(problem: &LoopProblem) -> std::result::Result<LoopBound, String> {
 /// numbers against its returned `P`; it is global.
 fn sampled(problem: &LoopProblem, period: f64) -> std::result::Result<LoopBound, String> {
     let plant: Vec<PlantCoefficients> = problem.arm.segments().iter().map(PlantCoefficients::of).collect();
-    let gains: Vec<(f64, f64)> = problem.segments(1.0).iter().map(|s| (s.k1, s.k2)).collect();
+    let gains: Vec<[(f64, f64); 2]> = (0..problem.arm.n_segments()).map(|i| problem.gains.components(i)).collect();
     match sampled::certify_held(&plant, &gains, &problem.bound, problem.offset, period) {
         Ok(SampledVerdict::Certified(c)) => {
             Ok(LoopBound { p: c.p, rate: c.rate, gain: c.gain, v_inf: c.v_inf, region: None })
@@ -872,6 +873,7 @@ fn refusal_of(c: &Certificate) -> String {
         }
         Some(Failure::UncertaintyTooLarge { max_eta_scale: None }) => "uncertainty too large".to_owned(),
         Some(Failure::ConditionsViolated) => "conditions violated".to_owned(),
+        Some(Failure::NotApplicable { reason }) => reason.clone(),
         Some(Failure::VerificationFailed { .. }) | None => "no certificate verified".to_owned(),
     }
 }
@@ -936,8 +938,8 @@ fn value_of(p: &[[Mat2; 2]], x: &[[f64; 2]]) -> f64 {
         .sum()
 }
 
-/// A common `P` per segment for the sector vertices `{alpha, 1}`, verified (`None` when none
-/// certifies).
+/// A common `P` per component loop for the sector vertices `{alpha, 1}`, verified (`None`
+/// when none certifies).
 fn sector(problem: &LoopProblem, alpha: f64) -> Option<LoopBound> {
     let lambdas = vertices(alpha);
     let w = Weights::new(&problem.bound);
@@ -948,7 +950,8 @@ fn sector(problem: &LoopProblem, alpha: f64) -> Option<LoopBound> {
         if let Ok(c) = problem.certifier(l) {
             if let Ok(t) = c.tight() {
                 if t.certified {
-                    starts.push((w.parameter(t.multiplier), t.lyapunov.clone()));
+                    let ps = (0..2 * problem.arm.n_segments()).map(|k| *t.component_matrix(k)).collect();
+                    starts.push((w.parameter(t.multiplier), ps));
                 }
             }
         }
@@ -959,25 +962,18 @@ fn sector(problem: &LoopProblem, alpha: f64) -> Option<LoopBound> {
     } else {
         ms.push(w.fixed());
     }
-    let segs: Vec<Vec<(f64, f64)>> = (0..problem.arm.n_segments())
-        .map(|i| {
-            lambdas
-                .iter()
-                .map(|&l| {
-                    let s = &problem.segments(l)[i];
-                    (s.a0(), s.a1())
-                })
-                .collect()
-        })
-        .collect();
-    let b2: Vec<f64> = problem.segments(1.0).iter().map(SegmentLoop::b2).collect();
+    // Per component (flat layout), the vertex loops.
+    let at: Vec<Vec<SegmentLoop>> = lambdas.iter().map(|&l| problem.components(l)).collect();
+    let segs: Vec<Vec<(f64, f64)>> =
+        (0..2 * problem.arm.n_segments()).map(|k| at.iter().map(|c| (c[k].a0(), c[k].a1())).collect()).collect();
+    let b2: Vec<f64> = problem.components(1.0).iter().map(SegmentLoop::b2).collect();
     let mut best: Option<(f64, f64, Vec<Mat2>)> = None;
     for &m in &ms {
         let q = q_of(m);
         let mut ps = Vec::with_capacity(segs.len());
         let mut worst = f64::INFINITY;
         for (i, verts) in segs.iter().enumerate() {
-            // Distinct segments only: reuse an identical earlier one.
+            // Distinct component loops only: reuse an identical earlier one.
             if let Some(j) = (0..i).find(|&j| segs[j] == *verts && b2[j] == b2[i]) {
                 let p: Mat2 = ps[j];
                 ps.push(p);
@@ -1086,41 +1082,33 @@ pub(crate) fn optimise_shape(cands: &[Mat2], score: impl Fn(&Mat2) -> f64) -> (f
     (best.1, shape(best.0))
 }
 
-/// Every number of the certificate from the given `P_i` (unit multiplier) and vertex set:
-/// the verification. `None` when they do not certify a positive rate, or a region cannot
-/// contain the offset's floor.
+/// Every number of the certificate from the given `P_k` (one per component, flat layout,
+/// unit multiplier) and vertex set: the verification. `None` when they do not certify a
+/// positive rate, or a region cannot contain the offset's floor.
 fn finish(problem: &LoopProblem, ps: &[Mat2], lambdas: &[f64], m: f64, w: &Weights) -> Option<LoopBound> {
     let q = w.q(m);
     let n = problem.arm.n_segments();
-    if ps.len() != n {
+    if ps.len() != 2 * n {
         return None;
     }
-    let loops = problem.segments(1.0);
+    let loops = problem.components(1.0);
+    let at: Vec<Vec<SegmentLoop>> = lambdas.iter().map(|&l| problem.components(l)).collect();
     let mut sigma = f64::INFINITY;
     let mut beta = 0.0f64;
-    let mut gram = Vec::with_capacity(n);
-    for (i, p) in ps.iter().enumerate() {
-        let verts: Vec<(f64, f64)> = lambdas
-            .iter()
-            .map(|&l| {
-                let s = &problem.segments(l)[i];
-                (s.a0(), s.a1())
-            })
-            .collect();
-        let b2 = problem.segments(1.0)[i].b2();
-        let segment_sigma = if problem.bound.class().is_componentwise() && !problem.bound.is_zero() {
+    let mut gram = Vec::with_capacity(2 * n);
+    for (k, p) in ps.iter().enumerate() {
+        let verts: Vec<(f64, f64)> = at.iter().map(|c| (c[k].a0(), c[k].a1())).collect();
+        let b2 = loops[k].b2();
+        let loop_sigma = if problem.bound.class().is_componentwise() && !problem.bound.is_zero() {
             // The exact per-component worst case: scale-free, and at least the stacked σ.
-            lambdas
-                .iter()
-                .map(|&l| component_sigma(p, &problem.segments(l)[i], &problem.bound))
-                .fold(f64::INFINITY, f64::min)
+            at.iter().map(|c| component_sigma(p, &c[k], &problem.bound)).fold(f64::INFINITY, f64::min)
         } else {
             sigma_at_unit_multiplier(p, &verts, b2, w.s, q)
         };
-        sigma = sigma.min(segment_sigma);
+        sigma = sigma.min(loop_sigma);
         beta = beta.max(b2 * b2 * p[1][1]);
-        // K P⁻¹ Kᵀ with K = (k1, k2) of the segment.
-        let (k1, k2) = (loops[i].k1, loops[i].k2);
+        // K P⁻¹ Kᵀ with K = (k1, k2) of the component.
+        let (k1, k2) = (loops[k].k1, loops[k].k2);
         let det = p[0][0] * p[1][1] - p[0][1] * p[0][1];
         gram.push((k1 * k1 * p[1][1] - 2.0 * k1 * k2 * p[0][1] + k2 * k2 * p[0][0]) / det);
     }
@@ -1138,7 +1126,7 @@ fn finish(problem: &LoopProblem, ps: &[Mat2], lambdas: &[f64], m: f64, w: &Weigh
         (Some(room), a) => {
             let mut reg = f64::INFINITY;
             for (k, h) in room.iter().enumerate() {
-                let g = gram[k / 2];
+                let g = gram[k];
                 if !(g > 0.0 && g.is_finite()) {
                     return None;
                 }
@@ -1152,5 +1140,5 @@ fn finish(problem: &LoopProblem, ps: &[Mat2], lambdas: &[f64], m: f64, w: &Weigh
         }
     };
     let (gain, v_inf) = if offset == 0.0 { (1.0, 0.0) } else { (2.0, 2.0 * r * r) };
-    Some(LoopBound { p: ps.iter().map(|p| [*p, *p]).collect(), rate: 2.0 * sigma, gain, v_inf, region })
+    Some(LoopBound { p: ps.chunks_exact(2).map(|c| [c[0], c[1]]).collect(), rate: 2.0 * sigma, gain, v_inf, region })
 }

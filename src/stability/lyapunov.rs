@@ -32,14 +32,14 @@ impl EnvelopeCheck {
 }
 
 impl Certificate {
-    /// `V = Σ_i Σ_{k ∈ seg i} x_kᵀ P_i x_k` at the flat state `state` (`[κ | κ̇]`, length `4N`)
+    /// `V = Σ_k x_kᵀ P_k x_k` (`P_k` the matrix of component `k`, see [`Certificate::lyapunov`]) at the flat state `state` (`[κ | κ̇]`, length `4N`)
     /// for the flat target `target` (`κ_d`, length `2N`); for the paper's checks this is
     /// eq. (19) summed over components.
     ///
     /// # Errors
     /// [`Error::DimensionMismatch`] when the lengths do not match the certificate's `N`.
     pub fn lyapunov_value(&self, state: &[f64], target: &[f64]) -> Result<f64> {
-        let n = self.lyapunov.len();
+        let n = self.n_segments();
         if state.len() != 4 * n {
             return Err(Error::DimensionMismatch { field: "state".into(), expected: 4 * n, found: state.len() });
         }
@@ -53,7 +53,7 @@ impl Certificate {
         let n2 = target.len();
         let mut v = 0.0;
         for k in 0..n2 {
-            let p = &self.lyapunov[k / 2];
+            let p = self.component_matrix(k);
             let (e, de) = (state[k] - target[k], state[n2 + k]);
             v += p[0][0] * e * e + (p[0][1] + p[1][0]) * e * de + p[1][1] * de * de;
         }
@@ -69,7 +69,7 @@ impl Certificate {
     /// [`Error::InvalidParameter`] for a non-finite target or an empty trajectory.
     pub fn envelope(&self, trajectory: &Trajectory, target: &[Vector2<f64>]) -> Result<EnvelopeCheck> {
         let target = flatten_finite("target", target)?;
-        let n = self.lyapunov.len();
+        let n = self.n_segments();
         if trajectory.n_segments() != n {
             return Err(Error::DimensionMismatch {
                 field: "trajectory".into(),

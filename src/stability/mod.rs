@@ -13,7 +13,8 @@
 //!
 //! with `Δh` in the class the h-model reports ([`UncertaintyBound`], stacked whole-arm
 //! norms). A certificate is a quadratic `V = Σ_k x_kᵀ P_i x_k`, `x_k = (e_k, ė_k)`, and a
-//! rate such that **every** admissible `Δh` gives `V(t) ≤ V(0) e^{−rate·t}`.
+//! rate such that **every** admissible `Δh` gives `V(t) ≤ V(0) e^{−rate·t}` (with gains that
+//! differ between a segment's components, one `P_k` per component instead).
 //!
 //! | check | V | status |
 //! |---|---|---|
@@ -25,6 +26,12 @@
 //! [`UncertaintyClass::ComponentBoth`](crate::model::UncertaintyClass::ComponentBoth)) the
 //! tight check uses the exact per-component worst case (the `component` module); the printed
 //! and corrected checks use the stacked class they imply.
+//!
+//! Per-component gains (`k_θ ≠ k_q` on a segment, [`Gains::per_component`]) are covered by
+//! the corrected and tight checks: each component whose gains differ is one more loop with
+//! its own `P` ([`Certifier`], [theory §5.7](crate::theory#57-per-component-gains)). The
+//! printed conditions are stated for `k_θ = k_q` and are not evaluated for such gains
+//! ([`Failure::NotApplicable`]).
 //!
 //! A digital controller (zero-order hold, [`Sampled`](crate::control::Sampled)) is not the
 //! continuous loop these checks assume: [`certify_sampled`] is its sampled-data certificate
@@ -294,13 +301,21 @@ pub enum Failure {
         /// independent of its scale; `+∞` when no candidate was positive definite).
         max_eigenvalue: f64,
     },
+    /// The check does not cover the configured gains: the printed conditions (16)–(18) are
+    /// stated for `k_θ = k_q` (the paper's `K_j = diag(k_θj, k_qj)`, `k_θj = k_qj = k_j`)
+    /// and are not evaluated for a segment whose components differ.
+    NotApplicable {
+        /// One line naming what is not covered.
+        reason: String,
+    },
 }
 
 /// The result of any of the three checks (see the [module docs](self)).
 ///
-/// `V = Σ_i Σ_{k ∈ segment i} x_kᵀ P_i x_k` with `x_k = (e_k, ė_k)` and `P_i = lyapunov[i]`;
-/// when `certified` (and `sound`), every `h` admissible for `bound` gives
-/// `V(t) ≤ V(0) e^{−rate·t}`.
+/// `V = Σ_k x_kᵀ P_k x_k` over every curvature component `k` with `x_k = (e_k, ė_k)` and
+/// `P_k` read from [`Certificate::lyapunov`] ([`Certificate::component_lyapunov`] gives it
+/// per component whatever the layout); when `certified` (and `sound`), every `h`
+/// admissible for `bound` gives `V(t) ≤ V(0) e^{−rate·t}`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Certificate {
     /// Which check.
@@ -312,16 +327,22 @@ pub struct Certificate {
     /// Decay rate of `V` (`V(t) ≤ V(0)e^{−rate·t}`), `0` when not certified. For the printed
     /// check this is the rate (34) *claims*, `m*/M*`.
     pub rate: f64,
-    /// Proportional gain `k1` (`K1 = k1 I`, eq. 15); with per-segment gains the largest.
+    /// Proportional gain `k1` (`K1 = k1 I`, eq. 15); with per-segment or per-component
+    /// gains the largest.
     pub k1: f64,
-    /// Derivative gain `k2` (`K2 = k2 I`, eq. 15); with per-segment gains the largest.
+    /// Derivative gain `k2` (`K2 = k2 I`, eq. 15); with per-segment or per-component gains
+    /// the largest.
     pub k2: f64,
     /// The gains checked, per segment (`{"k1": [[θ, q], …], "k2": …}`).
     #[serde(default)]
     pub gains: Gains,
     /// The uncertainty bound assumed.
     pub bound: UncertaintyBound,
-    /// `P_i` per segment (length `N`; all zeros when nothing was found).
+    /// The Lyapunov matrices (all zeros when nothing was found). One `P_i` per segment
+    /// (length `N`, both components of segment `i` use `P_i`) when every segment's θ and q
+    /// components share their gains; otherwise one per component in the flat state layout
+    /// `[P_θ1, P_q1, P_θ2, …]` (length `2N`), each component being its own loop (see
+    /// [`Certifier`]). [`Certificate::component_lyapunov`] reads either layout.
     pub lyapunov: Vec<[[f64; 2]; 2]>,
     /// `(α, β, γ, ε)` for the paper-structured checks.
     pub paper: Option<PaperParameters>,
@@ -360,8 +381,9 @@ impl Certificate {
 
     /// The segment (0-based; the first of its kind when several are equal) whose own decay
     /// rate is the certified one: the segment that limits the rate. Reported by the tight
-    /// check, which verifies every distinct segment's rate (its slack
-    /// `-lambda_max(P^-1/2 N P^-1/2) seg i` is the margin of segment `i` over the rate);
+    /// check, which verifies every distinct loop's rate (its slack
+    /// `-lambda_max(P^-1/2 N P^-1/2) seg i` is the margin of segment `i` over the rate, or
+    /// `… seg i theta` / `… seg i q` for a component of a segment whose components differ);
     /// `None` for the other checks and when not certified.
     pub fn limiting_segment(&self) -> Option<usize> {
         if !self.certified {
@@ -370,44 +392,106 @@ impl Certificate {
         self.slacks
             .iter()
             .filter_map(|s| {
-                let seg = s.name.strip_prefix(tight::RATE_SLACK)?.trim().parse::<usize>().ok()?;
+                let rest = s.name.strip_prefix(tight::RATE_SLACK)?;
+                let seg = rest.split_whitespace().next()?.parse::<usize>().ok()?;
                 Some((seg, s.value))
             })
             .min_by(|a, b| a.1.total_cmp(&b.1))
             .map(|(seg, _)| seg)
     }
 
-    /// The Lyapunov matrices divided by their common largest eigenvalue, so the largest
-    /// eigenvalue is one. `V` and any positive multiple certify the same rate; the tight check's raw
+    /// `true` when [`Certificate::lyapunov`] holds one matrix per component (some segment's
+    /// θ and q gains differ), `false` for one per segment.
+    pub fn is_per_component(&self) -> bool {
+        let n = self.gains.n_segments();
+        n > 0 && self.lyapunov.len() == 2 * n
+    }
+
+    /// `[P_θ, P_q]` per segment, whatever the layout of [`Certificate::lyapunov`] (the same
+    /// matrix twice for a segment whose components share `P_i`).
+    pub fn component_lyapunov(&self) -> Vec<[[[f64; 2]; 2]; 2]> {
+        self.in_pairs(&self.lyapunov)
+    }
+
+    /// Matrices in the layout of [`Certificate::lyapunov`] as `[P_θ, P_q]` per segment.
+    fn in_pairs(&self, ms: &[[[f64; 2]; 2]]) -> Vec<[[[f64; 2]; 2]; 2]> {
+        if self.is_per_component() {
+            ms.chunks_exact(2).map(|c| [c[0], c[1]]).collect()
+        } else {
+            ms.iter().map(|p| [*p, *p]).collect()
+        }
+    }
+
+    /// The number of segments the certificate is about.
+    pub(crate) fn n_segments(&self) -> usize {
+        if self.is_per_component() { self.lyapunov.len() / 2 } else { self.lyapunov.len() }
+    }
+
+    /// The matrix of flat component `k` (unchecked index).
+    pub(crate) fn component_matrix(&self, k: usize) -> &[[f64; 2]; 2] {
+        if self.is_per_component() { &self.lyapunov[k] } else { &self.lyapunov[k / 2] }
+    }
+
+    /// The Lyapunov matrices as `[P_θ, P_q]` per segment ([`Certificate::component_lyapunov`])
+    /// divided by their common largest eigenvalue, so the largest eigenvalue is one. `V` and any positive multiple certify the same rate; the tight check's raw
     /// matrices carry the arbitrary scale of its Riccati solve (often ~1e-12), which this
     /// removes for display. All matrices share one factor, so their ratios (which the
     /// stacked-norm argument relies on) are kept. Zero matrices (no certificate) stay zero.
-    pub fn normalized_lyapunov(&self) -> Vec<[[f64; 2]; 2]> {
+    pub fn normalized_lyapunov(&self) -> Vec<[[[f64; 2]; 2]; 2]> {
         let top = self.lyapunov.iter().map(|p| hinf::sym2_eigenvalues(p).1).fold(0.0, f64::max);
         if !(top > 0.0 && top.is_finite()) {
-            return self.lyapunov.clone();
+            return self.component_lyapunov();
         }
-        self.lyapunov.iter().map(|p| p.map(|row| row.map(|v| v / top))).collect()
+        let scaled: Vec<_> = self.lyapunov.iter().map(|p| p.map(|row| row.map(|v| v / top))).collect();
+        self.in_pairs(&scaled)
     }
 }
 
-/// A plant/gain pair to certify: the arm, PD gains per segment (eq. 15,
-/// `K_j = k_j^i I` on segment `i`), and the uncertainty bound on `Δh` (eqs. 8–9,
+/// A plant/gain pair to certify: the arm, the PD gains `K1 = diag(k_1θ^i, k_1q^i)`,
+/// `K2 = diag(k_2θ^i, k_2q^i)` (eq. 15), and the uncertainty bound on `Δh` (eqs. 8–9,
 /// [theory §2](crate::theory#2-uncertainty-classes)).
 ///
-/// Segments decouple in every check (each has its own `P_i`), so each segment is analysed at
-/// its own `(k1, k2)`; segments equal in parameters and gains are analysed once. Gains that
-/// differ between the θ and q components of one segment are not a case of these checks
-/// (their `V` shares one `P_i` per segment and one scalar loop per component).
+/// # Loops
+///
+/// Every check is a sum over curvature components of one 2×2 loop each (eq. 12 per
+/// component), so the unit of analysis is a **loop**: a segment whose θ and q components
+/// share `(k1, k2)` is one loop (both components are the same problem and share `P_i`); a
+/// segment whose components differ is two loops, θ and q, each with its own `(k1, k2)` and
+/// its own `P`. Loops equal in segment parameters and gains are analysed once. The
+/// certificates then carry one `P` per segment, or, when some segment's components differ,
+/// one per component ([`Certificate::lyapunov`]). The printed conditions (16)–(18) are
+/// stated for `k_θ = k_q` only and are not evaluated for a segment whose components differ
+/// ([`Failure::NotApplicable`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Certifier {
     arm: Arm,
-    /// `(k1, k2)` of each segment.
-    gains: Vec<(f64, f64)>,
+    gains: Gains,
     bound: UncertaintyBound,
-    /// Indices of the first segment of each group of segments equal in parameters and gains.
-    distinct: Vec<usize>,
+    /// The first loop of each group of loops equal in segment parameters and gains.
+    distinct: Vec<Loop>,
 }
+
+/// One loop of a [`Certifier`] (see its docs): a segment, and which component when the
+/// segment's θ and q gains differ (`None`: both components, which share the gains).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct Loop {
+    pub segment: usize,
+    pub component: Option<usize>,
+}
+
+/// How slacks and messages name the loop: `0` for a whole segment, `0 theta` or `0 q` for
+/// one component of a segment whose components differ.
+impl std::fmt::Display for Loop {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.component {
+            None => write!(f, "{}", self.segment),
+            Some(c) => write!(f, "{} {}", self.segment, COMPONENT_NAMES[c]),
+        }
+    }
+}
+
+/// The names of the curvature components in slack names and messages.
+pub(crate) const COMPONENT_NAMES: [&str; 2] = ["theta", "q"];
 
 impl Certifier {
     /// Gains `k1`, `k2` on `arm`, with the bound the h-model `h` reports for `arm`.
@@ -442,30 +526,55 @@ impl Certifier {
         Self::with_gains(arm, &Gains::uniform(arm.n_segments(), k1, k2)?, bound)
     }
 
-    /// Per-segment gains on `arm` with a user-supplied `bound`.
+    /// Per-segment, per-component gains on `arm` with a user-supplied `bound` (see the
+    /// type's docs for how components with different gains are analysed).
     ///
     /// # Errors
     /// [`Error::DimensionMismatch`](crate::Error::DimensionMismatch) (field `gains`) unless
-    /// there is one gain row per segment; [`Error::Unsupported`](crate::Error::Unsupported)
-    /// when a segment's θ and q gains differ (see the type's docs).
+    /// there is one gain row per segment.
     pub fn with_gains(arm: &Arm, gains: &Gains, bound: UncertaintyBound) -> Result<Self> {
         arm.check_len("gains", gains.n_segments())?;
-        let gains = (0..arm.n_segments())
-            .map(|i| {
-                gains.segment(i).ok_or_else(|| {
-                    crate::Error::Unsupported(format!(
-                        "segment {i} has different theta and q gains (k1 = {:?}, k2 = {:?}): \
-                         the idealised checks take one (k1, k2) per segment",
-                        gains.k1_rows()[i],
-                        gains.k2_rows()[i]
-                    ))
-                })
+        let mut certifier = Certifier { arm: arm.clone(), gains: gains.clone(), bound, distinct: Vec::new() };
+        let all = certifier.all_loops();
+        certifier.distinct = all
+            .iter()
+            .enumerate()
+            .filter(|&(n, l)| !all[..n].iter().any(|m| certifier.same(*m, *l)))
+            .map(|(_, l)| *l)
+            .collect();
+        Ok(certifier)
+    }
+
+    /// Every loop, in segment order (θ before q).
+    fn all_loops(&self) -> Vec<Loop> {
+        (0..self.arm.n_segments())
+            .flat_map(|i| match self.gains.segment(i) {
+                Some(_) => vec![Loop { segment: i, component: None }],
+                None => (0..2).map(|c| Loop { segment: i, component: Some(c) }).collect(),
             })
-            .collect::<Result<Vec<_>>>()?;
-        let segs = arm.segments();
-        let same = |i: usize, j: usize| segs[i] == segs[j] && gains[i] == gains[j];
-        let distinct = (0..segs.len()).filter(|&i| !(0..i).any(|j| same(i, j))).collect();
-        Ok(Certifier { arm: arm.clone(), gains, bound, distinct })
+            .collect()
+    }
+
+    /// `(k1, k2)` of a loop.
+    fn loop_gains(&self, l: Loop) -> (f64, f64) {
+        self.gains.components(l.segment)[l.component.unwrap_or(0)]
+    }
+
+    /// Two loops are the same problem: equal segment parameters and equal gains.
+    fn same(&self, a: Loop, b: Loop) -> bool {
+        let segs = self.arm.segments();
+        segs[a.segment] == segs[b.segment] && self.loop_gains(a) == self.loop_gains(b)
+    }
+
+    /// `true` when some segment's θ and q gains differ: the certificates then carry one `P`
+    /// per component.
+    pub(crate) fn per_component(&self) -> bool {
+        (0..self.arm.n_segments()).any(|i| self.gains.segment(i).is_none())
+    }
+
+    /// The first segment whose θ and q gains differ, if any.
+    pub(crate) fn split_segment(&self) -> Option<usize> {
+        (0..self.arm.n_segments()).find(|&i| self.gains.segment(i).is_none())
     }
 
     /// The arm.
@@ -473,21 +582,19 @@ impl Certifier {
         &self.arm
     }
 
-    /// The largest `k1` over the segments (every segment's for uniform gains).
+    /// The largest `k1` over the segments and components (every one's for uniform gains).
     pub fn k1(&self) -> f64 {
-        self.gains.iter().map(|g| g.0).fold(0.0, f64::max)
+        self.gains.k1().iter().copied().fold(0.0, f64::max)
     }
 
-    /// The largest `k2` over the segments (every segment's for uniform gains).
+    /// The largest `k2` over the segments and components (every one's for uniform gains).
     pub fn k2(&self) -> f64 {
-        self.gains.iter().map(|g| g.1).fold(0.0, f64::max)
+        self.gains.k2().iter().copied().fold(0.0, f64::max)
     }
 
     /// The gains checked, per segment and component.
     pub fn gains(&self) -> Gains {
-        let (k1, k2): (Vec<f64>, Vec<f64>) = self.gains.iter().copied().unzip();
-        // Entries were validated on the way in.
-        Gains::per_segment(&k1, &k2).unwrap_or_else(|_| unreachable!("validated gains"))
+        self.gains.clone()
     }
 
     /// The bound assumed.
@@ -508,10 +615,11 @@ impl Certifier {
         Ok([self.printed(), self.corrected(), self.tight()?])
     }
 
-    pub(crate) fn loops(&self) -> impl Iterator<Item = (usize, SegmentLoop)> + '_ {
-        self.distinct.iter().map(|&i| {
-            let (k1, k2) = self.gains[i];
-            (i, SegmentLoop::new(&self.arm.segments()[i], k1, k2))
+    /// The distinct loops and their coefficients.
+    pub(crate) fn loops(&self) -> impl Iterator<Item = (Loop, SegmentLoop)> + '_ {
+        self.distinct.iter().map(|&l| {
+            let (k1, k2) = self.loop_gains(l);
+            (l, SegmentLoop::new(&self.arm.segments()[l.segment], k1, k2))
         })
     }
 
@@ -519,18 +627,34 @@ impl Certifier {
         self.arm.segments().iter().map(Segment::length).fold(f64::INFINITY, f64::min)
     }
 
-    /// Maps per-distinct-segment matrices onto every segment.
+    /// Maps per-distinct-loop matrices onto every segment, or onto every component (flat
+    /// layout) when some segment's components differ: the layout of
+    /// [`Certificate::lyapunov`].
     pub(crate) fn spread(&self, per_distinct: &[[[f64; 2]; 2]]) -> Vec<[[f64; 2]; 2]> {
-        let segs = self.arm.segments();
-        (0..segs.len())
-            .map(|i| {
-                let g = self.distinct.iter().position(|&j| segs[j] == segs[i] && self.gains[j] == self.gains[i]);
+        let n = self.arm.n_segments();
+        let slots: Vec<Loop> = if self.per_component() {
+            (0..2 * n).map(|k| Loop { segment: k / 2, component: Some(k % 2) }).collect()
+        } else {
+            (0..n).map(|i| Loop { segment: i, component: None }).collect()
+        };
+        slots
+            .into_iter()
+            .map(|slot| {
+                let g = self.distinct.iter().position(|&l| self.same(l, slot));
                 per_distinct.get(g.unwrap_or(0)).copied().unwrap_or([[0.0; 2]; 2])
             })
             .collect()
     }
 
+    /// The matrix of distinct loop `g` in a certificate of this certifier (its layout).
+    pub(crate) fn loop_matrix(&self, cert: &Certificate, g: usize) -> [[f64; 2]; 2] {
+        let l = self.distinct[g];
+        let slot = if self.per_component() { 2 * l.segment + l.component.unwrap_or(0) } else { l.segment };
+        cert.lyapunov.get(slot).copied().unwrap_or([[0.0; 2]; 2])
+    }
+
     pub(crate) fn blank(&self, method: Method) -> Certificate {
+        let slots = if self.per_component() { 2 } else { 1 } * self.arm.n_segments();
         Certificate {
             method,
             certified: false,
@@ -540,7 +664,7 @@ impl Certifier {
             k2: self.k2(),
             gains: self.gains(),
             bound: self.bound,
-            lyapunov: vec![[[0.0; 2]; 2]; self.arm.n_segments()],
+            lyapunov: vec![[[0.0; 2]; 2]; slots],
             paper: None,
             multiplier: None,
             slacks: Vec::new(),
@@ -552,11 +676,11 @@ impl Certifier {
         }
     }
 
-    /// The first segment whose nominal loop is not exponentially stable.
+    /// The first loop whose nominal dynamics are not exponentially stable.
     pub(crate) fn nominal_failure(&self) -> Option<Failure> {
-        self.loops().find_map(|(i, s)| {
+        self.loops().find_map(|(l, s)| {
             let d = s.slowest_decay();
-            (d <= 0.0).then_some(Failure::NominalUnstable { segment: i, slowest_decay: d })
+            (d <= 0.0).then_some(Failure::NominalUnstable { segment: l.segment, slowest_decay: d })
         })
     }
 }

@@ -59,7 +59,13 @@ impl Certifier {
     ///
     /// The result has `sound = false`: these conditions do not imply stability (see the
     /// [module docs](super) and [theory §4](crate::theory#4-the-lyapunov-argument)).
+    ///
+    /// Not evaluated (`certified = false`, [`Failure::NotApplicable`]) when a segment's θ
+    /// and q gains differ: the paper states (16)–(17) for `k_θj = k_qj = k_j`.
     pub fn printed_at(&self, params: PaperParameters) -> Certificate {
+        if let Some(refusal) = self.printed_refusal() {
+            return refusal;
+        }
         let x = [params.alpha, params.beta, params.gamma];
         let (eta1, eta2) = (self.bound.eta1(), self.bound.eta2());
         let mut cert = self.blank(Method::Printed);
@@ -101,8 +107,14 @@ impl Certifier {
     ///
     /// `margin` is the largest `s` at which (16)–(18) still hold for `(sη1, sη2)`, found by
     /// bracketing (factors of 2, up to `2^40`, beyond which it is `+∞`) and bisection.
+    ///
+    /// For gains whose θ and q components differ on some segment, the refusal of
+    /// [`Certifier::printed_at`] with margin 0.
     pub fn printed(&self) -> Certificate {
         let mut cert = self.printed_search();
+        if self.split_segment().is_some() {
+            return cert;
+        }
         cert.margin = self.printed_margin(cert.certified);
         cert
     }
@@ -141,6 +153,9 @@ impl Certifier {
     }
 
     fn printed_search(&self) -> Certificate {
+        if let Some(refusal) = self.printed_refusal() {
+            return refusal;
+        }
         let (eta1, eta2) = (self.bound.eta1(), self.bound.eta2());
         let mut rows = vec![[0.0, 0.0, 1.0]];
         for (_, s) in self.loops() {
@@ -159,6 +174,23 @@ impl Certifier {
             }
             _ => self.printed_violated(),
         }
+    }
+
+    /// The refusal for gains the printed conditions do not express: a segment whose θ and
+    /// q gains differ (the paper's (16)–(17) take `k_θj = k_qj = k_j`).
+    fn printed_refusal(&self) -> Option<Certificate> {
+        let i = self.split_segment()?;
+        let mut cert = self.blank(Method::Printed);
+        let g = self.gains();
+        cert.failure = Some(Failure::NotApplicable {
+            reason: format!(
+                "segment {i} has different theta and q gains (k1 = {:?}, k2 = {:?}): the printed conditions \
+                 (16)-(17) are stated for k_theta = k_q",
+                g.k1_rows()[i],
+                g.k2_rows()[i]
+            ),
+        });
+        Some(cert)
     }
 
     fn printed_violated(&self) -> Certificate {

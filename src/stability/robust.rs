@@ -56,6 +56,11 @@
 //! (at most 32). Each vertex is checked with the tight check's verification at `P`'s own
 //! scale (a rounding allowance included), and the cell's σ is the worst vertex's.
 //!
+//! The polytope is per component loop: a segment whose θ and q gains differ has one
+//! polytope (and one `P`) per component, each from that component's `(k1, k2)`; a cell's
+//! `p` is `[P_θ, P_q]` per segment in every case, the same matrix twice when the
+//! components share their gains.
+//!
 //! A per-component class (`ComponentSum`, `ComponentBoth`) is verified through the stacked
 //! class with the same constants, which contains it: sound, and at most as tight as the
 //! loop certificate's exact per-component check of a single plant.
@@ -86,7 +91,7 @@
 //! # Branch and bound
 //!
 //! The box's corners and centre are checked first: a plant whose own (tight) check fails
-//! refuses the box and is reported as `worst_plant`. Each cell gets a `P` per segment (the
+//! refuses the box and is reported as `worst_plant`. Each cell gets a `P` per loop (the
 //! tight certificate of the cell's centre plant, rescaled, else a shape search), verified at
 //! the cell's vertices. A cell that does not verify is split along its relatively widest
 //! interval after its centre plant is checked. Once every cell verifies, the cell of lowest
@@ -226,7 +231,7 @@ pub struct RobustCertifier<'a> {
 
 /// What every cell shares: the law, the bound, the center and the per-segment boxes.
 struct Setup {
-    /// The gains, one `(k1, k2)` per segment (θ and q equal).
+    /// The gains, per segment and component.
     gains: Gains,
     bound: crate::model::UncertaintyBound,
     /// The class the cells are verified for: `bound`, or the stacked class a per-component
@@ -241,7 +246,8 @@ struct Setup {
     fixed_offset: f64,
     /// Per segment, its box (its own nominal where a parameter is exact).
     boxes: Vec<SegmentBox>,
-    /// First segment of each group of segments with equal boxes, and the group of each segment.
+    /// The component loops (flat index `k = 2i + c`): the first of each group of
+    /// components with equal segment boxes and equal gains, and the group of each component.
     distinct: Vec<usize>,
     group: Vec<usize>,
     /// The uncertain parameters (indices into [`PARAMETER_NAMES`]).
@@ -252,7 +258,7 @@ struct Setup {
 
 /// A cell's verified certificate.
 struct CellCert {
-    /// Per distinct segment `P` (unit multiplier).
+    /// Per distinct component loop `P` (unit multiplier).
     p: Vec<Mat2>,
     sigma: f64,
     beta: f64,
@@ -428,12 +434,17 @@ impl<'a> RobustCertifier<'a> {
             cert.ok().filter(|c| c.certified).map_or(0.0, |c| c.rate)
         };
         let plants = first_plants(&setup);
-        let distinct: Vec<f64> = setup
-            .distinct
-            .iter()
-            .map(|&i| plants.iter().map(|x| own_rate(i, x)).fold(f64::INFINITY, f64::min))
-            .collect();
-        Ok(setup.group.iter().map(|&g| distinct[g]).collect())
+        // Segments equal in box and gains have the same own rate: computed once.
+        let same = |i: usize, j: usize| setup.boxes[i] == setup.boxes[j] && k1[i] == k1[j] && k2[i] == k2[j];
+        let mut rates: Vec<f64> = Vec::with_capacity(n);
+        for i in 0..n {
+            let rate = match (0..i).find(|&j| same(i, j)) {
+                Some(j) => rates[j],
+                None => plants.iter().map(|x| own_rate(i, x)).fold(f64::INFINITY, f64::min),
+            };
+            rates.push(rate);
+        }
+        Ok(rates)
     }
 
     /// Why no gains can be certified for this loop and box, whatever their values: a law
@@ -525,14 +536,6 @@ impl<'a> RobustCertifier<'a> {
                 return Err(Box::new(self.refused(reason, worst, 0)));
             }
         };
-        if let Some(i) = (0..self.nominal.arm().n_segments()).find(|&i| c.law.gains.segment(i).is_none()) {
-            let reason = format!(
-                "per-component gains on segment {i} (k1 = {:?}, k2 = {:?}): the robust certificate covers one (k1, k2) per segment",
-                c.law.gains.k1_rows()[i],
-                c.law.gains.k2_rows()[i]
-            );
-            return Err(Box::new(self.refused(reason, None, 0)));
-        }
         let Some((bound, eta0)) = self.effective_bound(c.law.target) else {
             let reason = "the h-model cannot bound itself over the uncertain segment length (HModel::over_lengths); \
                           give [uncertainty] an explicit bound or make the length exact"
@@ -573,9 +576,10 @@ impl<'a> RobustCertifier<'a> {
         let model_shift = norm((0..n2).map(|k| h_c[k] - h_d[k]));
         let boxes = self.segment_boxes();
         let gains = law.gains;
-        let same = |i: usize, j: usize| boxes[i] == boxes[j] && gains.segment(i) == gains.segment(j);
-        let distinct: Vec<usize> = (0..boxes.len()).filter(|&i| !(0..i).any(|j| same(i, j))).collect();
-        let group = (0..boxes.len()).map(|i| distinct.iter().position(|&j| same(i, j)).unwrap_or(0)).collect();
+        let gain = |k: usize| gains.components(k / 2)[k % 2];
+        let same = |k: usize, j: usize| boxes[k / 2] == boxes[j / 2] && gain(k) == gain(j);
+        let distinct: Vec<usize> = (0..2 * boxes.len()).filter(|&k| !(0..k).any(|j| same(k, j))).collect();
+        let group = (0..2 * boxes.len()).map(|k| distinct.iter().position(|&j| same(k, j)).unwrap_or(0)).collect();
         let uncertain = (0..5).filter(|&k| self.plants.intervals()[k].is_some_and(|[lo, hi]| hi > lo)).collect();
         Setup {
             gains: gains.clone(),
@@ -666,7 +670,7 @@ impl<'a> RobustCertifier<'a> {
                 RobustCell {
                     cell: s.uncertain.iter().map(|&k| (PARAMETER_NAMES[k].to_owned(), cell[k])).collect(),
                     center: s.center.chunks_exact(2).map(|r| [r[0], r[1]]).collect(),
-                    p: s.group.iter().map(|&g| [c.p[g], c.p[g]]).collect(),
+                    p: s.group.chunks_exact(2).map(|g| [c.p[g[0]], c.p[g[1]]]).collect(),
                     rate: 2.0 * c.sigma,
                     gain,
                     v_inf,
@@ -757,7 +761,7 @@ struct Probe {
 
 impl Probe {
     /// The tight certificate of the plant at `x` (every segment at `x` in its uncertain
-    /// parameters): its per-distinct-segment `P`, or the refusal naming the plant.
+    /// parameters): its `P` per distinct component loop, or the refusal naming the plant.
     fn check(&mut self, s: &Setup, x: &[f64; 5]) -> std::result::Result<(Vec<Mat2>, f64), String> {
         let params: Vec<SegmentParams> = (0..s.boxes.len()).map(|i| segment_at(s, i, x)).collect();
         let segments: Result<Vec<Segment>> = params.iter().map(|p| Segment::new(*p)).collect();
@@ -787,7 +791,7 @@ impl Probe {
             self.upper = cert.rate;
             self.worst = Some((cert.rate, params[limiting].into(), s.weights.parameter(cert.multiplier)));
         }
-        Ok((s.distinct.iter().map(|&i| cert.lyapunov[i]).collect(), 0.5 * cert.rate))
+        Ok((s.distinct.iter().map(|&k| *cert.component_matrix(k)).collect(), 0.5 * cert.rate))
     }
 }
 
@@ -859,8 +863,8 @@ fn certify_cell(s: &Setup, cell: &SegmentBox, m: f64, start: &[Mat2], centre: f6
     let mut ps = Vec::with_capacity(s.distinct.len());
     let mut sigma = f64::INFINITY;
     let mut beta = 0.0f64;
-    for (g, &i) in s.distinct.iter().enumerate() {
-        let groups = vertices(&segment_cell(s, i, cell), s.gains.k1()[2 * i], s.gains.k2()[2 * i]);
+    for (g, &k) in s.distinct.iter().enumerate() {
+        let groups = vertices(&segment_cell(s, k / 2, cell), s.gains.k1()[k], s.gains.k2()[k]);
         let (mut best, mut p) = best_scale(&start[g], &groups, w, q);
         // The centre plant's own rate bounds what any P can do here; search the shape only
         // when its matrix falls short of it.

@@ -26,7 +26,10 @@
 //!
 //! # The certificate
 //!
-//! `V = Σ_i Σ_c x_icᵀ S_i x_ic` with one `S_i ≻ 0` per segment (both components share it).
+//! `V = Σ_i Σ_c x_icᵀ S_ic x_ic` with one `S ≻ 0` per hold: a hold is one component's loop,
+//! and both components of a segment share one `S_i` when they share their gains (a segment
+//! whose θ and q gains differ has two holds). Everything below is per hold and summed over
+//! components, so `r`, `μ` and `κ` are maxima over the holds.
 //!
 //! **One period (lifting).** The class gives, with the S-procedure multiplier of the tight
 //! check (`θ` or `ρ`, [theory §5](crate::theory#5-the-tight-certificate)), `‖Δh‖² ≤ Σ_k x_kᵀ Q x_k`,
@@ -165,7 +168,7 @@ pub struct SampledCertificate {
     pub spectral_radius: f64,
     /// `−2 ln ρ(Φ_T)/T`: no rate can exceed it.
     pub rate_limit: f64,
-    /// Per segment, `[P_θ, P_q]` (equal: both components share the matrix).
+    /// Per segment, `[P_θ, P_q]` (equal unless the segment's θ and q gains differ).
     pub p: Vec<[Mat2; 2]>,
     /// The V-rate (`> 0`, `≤ rate_limit`).
     pub rate: f64,
@@ -223,14 +226,16 @@ pub fn certify_sampled(
 ) -> Result<SampledVerdict> {
     require_finite("k1", k1)?;
     require_finite("k2", k2)?;
-    certify_held(plant, &vec![(k1, k2); plant.len()], bound, offset_bound, period)
+    certify_held(plant, &vec![[(k1, k2); 2]; plant.len()], bound, offset_bound, period)
 }
 
-/// [`certify_sampled`] with each segment's own `(k1, k2)` (`gains[i]` on `plant[i]`; the
-/// segments decouple, so each hold is segment `i`'s loop at its gains).
+/// [`certify_sampled`] with each component's own `(k1, k2)` (`gains[i] = [(k1θ, k2θ),
+/// (k1q, k2q)]` on `plant[i]`). Every hold is one component's loop at its gains and the
+/// argument of the module docs sums over components, so a component with gains of its own
+/// is one more hold with its own `S`; components equal in plant and gains share one.
 pub(crate) fn certify_held(
     plant: &[PlantCoefficients],
-    gains: &[(f64, f64)],
+    gains: &[[(f64, f64); 2]],
     bound: &UncertaintyBound,
     offset_bound: f64,
     period: f64,
@@ -248,15 +253,19 @@ pub(crate) fn certify_held(
             found: gains.len(),
         });
     }
-    for (i, &(k1, k2)) in gains.iter().enumerate() {
-        require_finite(&format!("k1[{i}]"), k1)?;
-        require_finite(&format!("k2[{i}]"), k2)?;
+    for (i, row) in gains.iter().enumerate() {
+        for &(k1, k2) in row {
+            require_finite(&format!("k1[{i}]"), k1)?;
+            require_finite(&format!("k2[{i}]"), k2)?;
+        }
     }
     require_non_negative("offset_bound", offset_bound)?;
     require_positive("period", period)?;
-    let same = |i: usize, j: usize| plant[i] == plant[j] && gains[i] == gains[j];
-    let distinct: Vec<usize> = (0..plant.len()).filter(|&i| !(0..i).any(|j| same(i, j))).collect();
-    let holds: Vec<Hold> = distinct.iter().map(|&i| Hold::new(&plant[i], gains[i].0, gains[i].1, period)).collect();
+    // The component loops, flat layout `k = 2i + c`.
+    let gain = |k: usize| gains[k / 2][k % 2];
+    let same = |k: usize, j: usize| plant[k / 2] == plant[j / 2] && gain(k) == gain(j);
+    let distinct: Vec<usize> = (0..2 * plant.len()).filter(|&k| !(0..k).any(|j| same(k, j))).collect();
+    let holds: Vec<Hold> = distinct.iter().map(|&k| Hold::new(&plant[k / 2], gain(k).0, gain(k).1, period)).collect();
     let rho = holds.iter().map(Hold::spectral_radius).fold(0.0, f64::max);
     let refuse = |reason: String| Ok(SampledVerdict::Refused { reason, spectral_radius: rho });
     if !rho.is_finite() {
@@ -290,12 +299,8 @@ pub(crate) fn certify_held(
             "sampled loop at T = {period} s (ρ = {rho:.3}): uncertainty too large for a sampled-data certificate"
         ));
     };
-    cert.p = (0..plant.len())
-        .map(|i| {
-            let g = distinct.iter().position(|&j| same(i, j)).unwrap_or(0);
-            cert.p[g]
-        })
-        .collect();
+    let of = |k: usize| cert.p[distinct.iter().position(|&j| same(k, j)).unwrap_or(0)][0];
+    cert.p = (0..plant.len()).map(|i| [of(2 * i), of(2 * i + 1)]).collect();
     Ok(SampledVerdict::Certified(cert))
 }
 

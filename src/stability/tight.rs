@@ -34,7 +34,9 @@
 //! tolerance on `λmax(M)`, whose size depends on the arbitrary scale of `P`.
 //!
 //! Different segments get their own `P_i`, but share `σ` and the multiplier (the
-//! constraints are on the stacked norms). The reported rate is the worst segment's.
+//! constraints are on the stacked norms). So does each component of a segment whose θ and q
+//! gains differ: it is one more loop with its own `A` and its own `P` (see [`Certifier`]).
+//! The reported rate is the worst loop's.
 
 use crate::error::Result;
 use crate::model::{UncertaintyBound, UncertaintyClass};

@@ -229,21 +229,19 @@ mod certificates {
     }
 
     #[test]
-    fn per_component_gains_are_refused_by_the_idealised_checks_and_the_loop_certificate() {
+    fn per_component_gains_are_certified_by_the_sound_checks_and_the_loop_certificate_and_refused_by_the_printed_one() {
         let arm = Arm::paper(2).unwrap();
         let gains = Gains::per_component(&[[20.0, 15.0], [20.0, 20.0]], &[[8.0, 8.0]; 2]).unwrap();
         let bound = UncertaintyBound::both(1.0, 0.3).unwrap();
-        let err = Certifier::with_gains(&arm, &gains, bound).unwrap_err();
-        assert!(matches!(err, flexarm::Error::Unsupported(ref m) if m.contains("segment 0")), "{err}");
+        let [printed, corrected, tight] = Certifier::with_gains(&arm, &gains, bound).unwrap().all().unwrap();
+        assert!(!printed.certified, "{printed:?}");
+        assert!(corrected.certified && tight.certified);
+        assert_eq!(tight.lyapunov.len(), 4, "one P per component");
         let target = [Vector2::new(-0.2, 0.1); 2];
         let law = PdFeedforward::with_gains(&arm, gains, &target, &NoH).unwrap();
         let cert = LoopCertifier::new(&arm, &NoH, &law, LoopUncertainty::model()).unwrap().certify().unwrap();
-        assert!(!cert.certified);
-        assert!(
-            cert.reason.as_deref().is_some_and(|r| r.contains("per-component gains on segment 0")),
-            "{:?}",
-            cert.reason
-        );
+        assert!(cert.certified, "{:?}", cert.reason);
+        assert_ne!(cert.p[0][0], cert.p[0][1]);
     }
 }
 
@@ -317,12 +315,28 @@ mod scenarios {
         assert_eq!(doc["gains"]["k1"], serde_json::json!([[20.0, 20.0], [12.0, 12.0]]));
         assert_eq!(doc["gains"]["k2"], serde_json::json!([[8.0, 8.0], [3.0, 3.0]]));
         assert_eq!(doc["loop"]["certified"], serde_json::json!(true), "{doc}");
-        // Per-component gains: simulate runs, certify refuses with the reason.
-        let text = fig5_with("[[20.0, 15.0], [12.0, 12.0]]", "8.0");
+        // Per-component gains: simulate runs, certify certifies them end to end (the printed
+        // conditions, stated for k_theta = k_q, are not evaluated).
+        let text = fig5_with("[[20.0, 30.0], [20.0, 30.0]]", "8.0");
         let path = scratch("gain-rows-component.toml", &text);
         let o = flexarm(&["simulate", path.to_str().unwrap()], None);
         assert!(o.status.success(), "{}", crate::cli::stderr(&o));
+        let o = flexarm(&["certify", path.to_str().unwrap(), "--json"], None);
+        assert!(o.status.success(), "{}", crate::cli::stderr(&o));
+        let doc: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        assert_eq!(doc["gains"]["k1"], serde_json::json!([[20.0, 30.0], [20.0, 30.0]]));
+        assert_eq!(doc["printed"]["holds"], serde_json::json!(false), "{doc}");
+        for check in ["corrected", "tight"] {
+            assert_eq!(doc[check]["certified"], serde_json::json!(true), "{check}: {doc}");
+        }
+        let p = &doc["tight"]["p_segments"][0];
+        assert_ne!(p[0], p[1], "P_theta and P_q differ: {doc}");
+        assert_eq!(doc["loop"]["certified"], serde_json::json!(true), "{doc}");
+        let lp = &doc["loop"]["p"][0];
+        assert_ne!(lp[0], lp[1], "{doc}");
         let o = flexarm(&["certify", path.to_str().unwrap()], None);
-        assert_bad_input(&o, &["segment 0 has different theta and q gains"]);
+        assert!(o.status.success(), "{}", crate::cli::stderr(&o));
+        let text = String::from_utf8(o.stdout).unwrap();
+        assert!(text.contains("P/lambda_max = theta [["), "{text}");
     }
 }

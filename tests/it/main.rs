@@ -14,6 +14,7 @@ mod identify;
 mod integrators;
 mod kinematics;
 mod model;
+mod per_component;
 mod platform;
 mod review_attack;
 mod scenario;

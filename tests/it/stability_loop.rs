@@ -167,7 +167,7 @@ pub(crate) fn admissible(
 }
 
 /// Checks the bound under the configured h and every h of [`admissible`] from `starts`.
-fn assert_bound_holds<C: Controller + Clone>(
+pub(crate) fn assert_bound_holds<C: Controller + Clone>(
     cert: &LoopCertificate,
     arm: &Arm,
     h_model: &dyn HModel,
@@ -197,7 +197,7 @@ fn fig5_target() -> Vec<Vector2<f64>> {
     vec![Vector2::new(-PI / 14.0, -PI / 24.0); 2]
 }
 
-fn starts(n: usize) -> Vec<ArmState> {
+pub(crate) fn starts(n: usize) -> Vec<ArmState> {
     vec![
         ArmState::at_rest(n),
         ArmState::new(&vec![Vector2::new(0.4, -0.3); n], &vec![Vector2::new(-1.0, 2.0); n]).unwrap(),

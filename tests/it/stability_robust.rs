@@ -351,7 +351,7 @@ fn parameter_boxes_are_validated_naming_the_parameter() {
 }
 
 /// The cell of `r` holding the plant `x` (every segment at `x`), as a loop certificate.
-fn cell_of(r: &RobustCertificate, x: &[f64; 5]) -> Option<LoopCertificate> {
+pub(crate) fn cell_of(r: &RobustCertificate, x: &[f64; 5]) -> Option<LoopCertificate> {
     let k = |name: &str| PARAMETER_NAMES.iter().position(|n| *n == name).unwrap();
     let cell = r.cells.iter().find(|c| c.cell.iter().all(|(name, [lo, hi])| *lo <= x[k(name)] && x[k(name)] <= *hi))?;
     Some(LoopCertificate {

@@ -91,13 +91,18 @@ fn report_text(
         bound.eta2()
     );
     loop_text(&mut s, looped);
-    let _ = match printed.paper.filter(|_| printed.certified) {
-        Some(p) => writeln!(
+    let not_evaluated = match &printed.failure {
+        Some(flexarm::stability::Failure::NotApplicable { reason }) => Some(reason),
+        _ => None,
+    };
+    let _ = match (not_evaluated, printed.paper.filter(|_| printed.certified)) {
+        (Some(why), _) => writeln!(s, "  printed (16)-(18): not evaluated: {why}"),
+        (None, Some(p)) => writeln!(
             s,
             "  printed (16)-(18): hold with alpha = {:.6}, beta = {:.6}, gamma = {:.6} -- not a guarantee: as printed they hold for any gains (see flexarm::stability)",
             p.alpha, p.beta, p.gamma
         ),
-        None => writeln!(s, "  printed (16)-(18): no (alpha, beta, gamma) satisfies them"),
+        (None, None) => writeln!(s, "  printed (16)-(18): no (alpha, beta, gamma) satisfies them"),
     };
     let _ = writeln!(s, "    {}", scope_line(printed, "margin"));
     let groups = distinct_segments(certifier.arm(), &certifier.gains());
@@ -113,7 +118,7 @@ fn report_text(
         let ps = c.normalized_lyapunov();
         let _ = write!(s, "  {name}: certified, V(t) <= V(0) exp(-{:.6} t) ({:.6} /s on |x|)", c.rate, c.state_rate());
         if groups.len() == 1 {
-            let _ = writeln!(s, ", P/lambda_max = {}", matrix(ps.first().copied().unwrap_or_default()));
+            let _ = writeln!(s, ", P/lambda_max = {}", pair(ps.first().copied().unwrap_or_default()));
             let _ = writeln!(s, "    {scope}");
             continue;
         }
@@ -126,7 +131,7 @@ fn report_text(
         for group in &groups {
             let names: Vec<String> = group.iter().map(|i| format!("segment[{i}]")).collect();
             let p = ps.get(group[0]).copied().unwrap_or_default();
-            let _ = writeln!(s, "    {}: P/lambda_max = {}", names.join(", "), matrix(p));
+            let _ = writeln!(s, "    {}: P/lambda_max = {}", names.join(", "), pair(p));
         }
         let _ = writeln!(s, "    {scope}");
     }
@@ -185,7 +190,7 @@ fn loop_text(s: &mut String, c: &LoopCertificate) {
 /// first segment.
 fn distinct_segments(arm: &Arm, gains: &Gains) -> Vec<Vec<usize>> {
     let segments = arm.segments();
-    let same = |i: usize, j: usize| segments[i] == segments[j] && gains.segment(i) == gains.segment(j);
+    let same = |i: usize, j: usize| segments[i] == segments[j] && gains.components(i) == gains.components(j);
     let mut groups: Vec<Vec<usize>> = Vec::new();
     for i in 0..segments.len() {
         match groups.iter_mut().find(|g| same(g[0], i)) {
@@ -194,6 +199,11 @@ fn distinct_segments(arm: &Arm, gains: &Gains) -> Vec<Vec<usize>> {
         }
     }
     groups
+}
+
+/// A segment's `[P_θ, P_q]`: one matrix when the components share it, else both, named.
+fn pair(p: [[[f64; 2]; 2]; 2]) -> String {
+    if p[0] == p[1] { matrix(p[0]) } else { format!("theta {}, q {}", matrix(p[0]), matrix(p[1])) }
 }
 
 fn matrix(p: [[f64; 2]; 2]) -> String {
