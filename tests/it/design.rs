@@ -10,7 +10,7 @@ use flexarm::stability::design::DesignOptions;
 use flexarm::stability::robust::ROBUST_TOLERANCE;
 use flexarm::stability::{LoopUncertainty, RobustCertifier};
 
-use crate::cli::{flexarm, scratch, stderr};
+use crate::cli::{assert_bad_input, flexarm, scratch, stderr};
 
 /// The README box: ±20 % on EI and c, I_p in [0.04, 0.07].
 const README_BOX: &str = "inertia = [0.04, 0.07]\nelastic = [0.64, 0.96]\nstiffness = [1.6, 2.4]\n";
@@ -165,4 +165,17 @@ fn design_out_writes_rows_for_a_non_uniform_arm_and_certify_and_simulate_read_th
     assert_eq!(text.status.code(), Some(0), "{}", stderr(&text));
     let said = String::from_utf8_lossy(&text.stdout);
     assert!(said.contains("these gains certify rate") && said.contains("  segment 2: k1 = ["), "{said}");
+    // Beyond reach: exit 2 with the largest certifiable rate and its gains (at the limits
+    // for both segments here, so one number each), that rate within the search's tolerance
+    // of the lowest plant's own rate there.
+    let o = flexarm(&["design", path.to_str().unwrap(), "--rate", "500", "--k1-max", "50", "--k2-max", "5"], None);
+    assert_bad_input(&o, &["no gains with k1 <= 50 and k2 <= 5 certify rate 500", "(k1 = 50, k2 = 5.000000)"]);
+    let err = stderr(&o);
+    let best: f64 =
+        err.split("the largest certifiable rate is ").nth(1).unwrap().split(' ').next().unwrap().parse().unwrap();
+    let lowest = [0.4, 0.5]
+        .iter()
+        .map(|&length| readme_grid_min(SegmentParams { length, ..Default::default() }, 50.0, 5.0, 5))
+        .fold(f64::INFINITY, f64::min);
+    assert!(best <= lowest * (1.0 + 1e-9) && best >= (1.0 - ROBUST_TOLERANCE) * lowest, "{best} vs {lowest}");
 }
