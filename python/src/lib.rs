@@ -447,17 +447,21 @@ fn montecarlo<'py>(
 /// the V-rate `rate` for every plant of the scenario's `[uncertainty]` box (the scenario's
 /// own plant when it has no intervals).
 ///
+/// A non-uniform arm gets one pair per segment, minimising the largest `k1`;
+/// `per_component=True` asks for one per component (as `--per-component`).
+///
 /// Returns the CLI's document as a dict: `k1` and `k2` as `[θ, q]` per segment, `rate`, and
 /// `certificate` (the robust certificate). Raises `ValueError` when no gains within the
 /// limits reach `rate`, with the largest certifiable rate in the message.
 #[pyfunction]
-#[pyo3(signature = (scenario, *, rate, k1_max = 200.0, k2_max = 100.0))]
+#[pyo3(signature = (scenario, *, rate, k1_max = 200.0, k2_max = 100.0, per_component = false))]
 fn design<'py>(
     py: Python<'py>,
     scenario: &Bound<'py, PyAny>,
     rate: f64,
     k1_max: f64,
     k2_max: f64,
+    per_component: bool,
 ) -> PyResult<Bound<'py, PyAny>> {
     let loaded = load(scenario)?;
     for (name, v) in [("rate", rate), ("k1_max", k1_max), ("k2_max", k2_max)] {
@@ -466,7 +470,7 @@ fn design<'py>(
         }
     }
     let to_design = loaded.scenario.clone();
-    let options = DesignOptions::new(rate, k1_max, k2_max);
+    let options = DesignOptions::new(rate, k1_max, k2_max).per_component(per_component);
     let found = interruptible(py, false, move |_| to_design.design(&options))?.map_err(|e| invalid(&loaded, &e))?;
     let d = found.map_err(|refusal| failed(&loaded, refusal.message(&options)))?;
     let json = DesignReport::new(&d).to_json();
