@@ -141,8 +141,9 @@ fn main() -> Result<(), AnyError> {
         println!("| {name} | {t:.4} | {v:.4} | [{:.4}, {:.4}] |", r[0], r[1]);
     }
     println!(
-        "condition number {:.1}, effective sample count {:.1}; eta1 = {:.3e}, eta2 = {:.3e} (h units, visited range only)",
-        fit.condition_number, fit.effective_sample_count, fit.eta.eta1, fit.eta.eta2
+        "condition number {:.1}, effective sample count {:.1}; eta0 = {:.3e} (noise floor {:.3e}), eta1 = {:.3e}, \
+         eta2 = {:.3e} (h units, pointwise over the visited range only)",
+        fit.condition_number, fit.effective_sample_count, fit.eta.eta0, fit.eta.noise_floor, fit.eta.eta1, fit.eta.eta2
     );
 
     // 3. Design for the identified box (fig5's target, model feedforward on the estimates).

@@ -106,6 +106,7 @@
 
 mod excitation;
 mod quantile;
+mod residual;
 
 pub use excitation::{Excitation, Excited};
 
@@ -361,6 +362,12 @@ pub struct Options {
     pub window: f64,
     /// Largest accepted condition number of the column-scaled regressor matrix. Default 10⁴.
     pub max_condition: f64,
+    /// Width `W_r` of the kernel that forms the pointwise residual for [`Eta`], s. Default
+    /// 0.15 s: the fourth-order kernel then passes the residual's content below 4 Hz to
+    /// within 0.5 % and at 6 Hz (the top of a typical chirp) to within 2.2 %, while its
+    /// noise gain on the curvature, `σ_r/σ_κ`, is about 990 1/s² at 500 Hz (1/s² per 1/m;
+    /// it grows as `W_r^(−5/2)`).
+    pub residual_window: f64,
     /// `I_p` and `l` per segment (one entry for all, or one per segment); empty: only
     /// `p1, p2, p3`.
     pub known: Vec<Known>,
@@ -368,7 +375,7 @@ pub struct Options {
 
 impl Default for Options {
     fn default() -> Self {
-        Options { confidence: 0.95, window: 0.25, max_condition: 1e4, known: Vec::new() }
+        Options { confidence: 0.95, window: 0.25, max_condition: 1e4, residual_window: 0.15, known: Vec::new() }
     }
 }
 
@@ -437,11 +444,14 @@ pub struct SegmentFit {
     pub residual_rms: f64,
 }
 
-/// The uncertainty bound the fit leaves: class, `η1`, `η2` (see the module docs).
+/// The uncertainty bound the fit leaves: `|Δh| ≤ η0 + η1|e| + η2|ė|` per component at every
+/// sample of the run, with `e = κ − centre` (see the module docs).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Eta {
     /// Always [`UncertaintyClass::ComponentSum`].
     pub class: UncertaintyClass,
+    /// `η0`, the constant term (it holds the differentiator's noise allowance).
+    pub eta0: f64,
     /// `η1`, on `|e|`.
     pub eta1: f64,
     /// `η2`, on `|ė|`.
@@ -449,10 +459,18 @@ pub struct Eta {
     /// `h` when `I_p` and `l` are known; `acceleration` otherwise (the bound on
     /// `(2/(l I_p))Δh`).
     pub units: &'static str,
-    /// The visited range the bound describes: largest `|κ − mean κ|` (1/m).
+    /// Per component (flat layout `[θ1, q1, θ2, …]`), the curvature `e` is measured from: the
+    /// run's mean (1/m).
+    pub centre: Vec<f64>,
+    /// The visited range the bound describes: largest `|e|` (1/m).
     pub e_max: f64,
-    /// The visited range: largest `|κ̇|` (1/(m·s)).
+    /// The visited range: largest `|ė|` (1/(m·s)).
     pub de_max: f64,
+    /// The part of `η0` that allows for the differentiator's noise (the largest over the
+    /// components), in `units`.
+    pub noise_floor: f64,
+    /// The width of the residual kernel, s ([`Options::residual_window`]).
+    pub residual_window: f64,
     /// What the bound covers, in words.
     pub covers: &'static str,
 }
@@ -479,7 +497,7 @@ pub struct Identification {
     pub eta: Eta,
 }
 
-const COVERS: &str = "the largest window residual at the edge of the visited range (|e| = e_max, |de| = de_max); the data say nothing outside it";
+const COVERS: &str = "|dh| <= eta0 + eta1 |e| + eta2 |de| at every sample of the run, e about centre, for every plant in the box, up to the residual kernel's smoothing; the visited states only (|e| <= e_max, |de| <= de_max), nothing outside them";
 
 /// The `∫φ = W·B(5, 5) = W/630` of the modulating function, which turns each window
 /// equation into φ-weighted means (acceleration units).
@@ -509,37 +527,43 @@ fn windows(n_samples: usize, m: usize) -> Vec<(usize, usize)> {
 }
 
 fn equations(record: &Record, components: [usize; 2], spans: &[(usize, usize)]) -> Equations {
-    let t = &record.times;
     let mut eq = Equations { x: Vec::new(), y: Vec::new(), stream: Vec::new() };
     for (stream, &j) in components.iter().enumerate() {
-        let (kappa, tau) = (&record.kappa[j], &record.tau[j]);
         for &(start, end) in spans {
-            let (a, w) = (t[start], t[end] - t[start]);
-            let mut sums = [0.0; 4]; // ∫φτ, ∫φ̇κ, ∫φκ, ∫φ̈κ
-            for k in start..end {
-                let dt = t[k + 1] - t[k];
-                for (kk, weight) in [(k, 0.5 * dt), (k + 1, 0.5 * dt)] {
-                    let [phi, dphi, ddphi] = modulating((t[kk] - a) / w);
-                    sums[0] += weight * phi * tau[kk];
-                    sums[1] += weight * dphi / w * kappa[kk];
-                    sums[2] += weight * phi * kappa[kk];
-                    sums[3] += weight * ddphi / (w * w) * kappa[kk];
-                }
-            }
+            let w = record.times[end] - record.times[start];
             let norm = 1.0 / (w * PHI_INTEGRAL_PER_WINDOW);
-            eq.x.push([sums[0] * norm, sums[1] * norm, -sums[2] * norm]);
-            eq.y.push(sums[3] * norm);
+            let [tau, dphi_kappa, kappa, ddphi_kappa] = window_integrals(record, j, start, end, modulating);
+            eq.x.push([tau * norm, dphi_kappa * norm, -kappa * norm]);
+            eq.y.push(ddphi_kappa * norm);
             eq.stream.push(stream);
         }
     }
     eq
 }
 
+/// The trapezoidal `∫wτ, ∫ẇκ, ∫wκ, ∫ẅκ` of component `j` over the samples
+/// `start..=end`, for the weight `w(t) = weight(u)`, `u = (t − t_start)/W`, whose
+/// `weight` returns `w` and its first two derivatives in `u`. With `w` and `ẇ` zero at
+/// both ends the sums converge as `O(Δt⁴)` on smooth data (module docs).
+fn window_integrals(record: &Record, j: usize, start: usize, end: usize, weight: fn(f64) -> [f64; 3]) -> [f64; 4] {
+    let (t, kappa, tau) = (&record.times, &record.kappa[j], &record.tau[j]);
+    let (a, w) = (t[start], t[end] - t[start]);
+    let mut sums = [0.0; 4];
+    for k in start..=end {
+        let dt = 0.5 * (t[(k + 1).min(end)] - t[k.max(start + 1) - 1]);
+        let [g, dg, ddg] = weight((t[k] - a) / w);
+        sums[0] += dt * g * tau[k];
+        sums[1] += dt * dg / w * kappa[k];
+        sums[2] += dt * g * kappa[k];
+        sums[3] += dt * ddg / (w * w) * kappa[k];
+    }
+    sums
+}
+
 /// One segment's least-squares fit.
 struct Fit {
     theta: Vector3<f64>,
     covariance: Matrix3<f64>,
-    residuals: Vec<f64>,
     fit: SegmentFit,
 }
 
@@ -600,7 +624,7 @@ fn least_squares(eq: &Equations, segment: usize, max_condition: f64) -> Result<F
         residual_lag1_correlation: rho1,
         residual_rms: (gamma0 / n as f64).sqrt(),
     };
-    Ok(Fit { theta, covariance, residuals, fit })
+    Ok(Fit { theta, covariance, fit })
 }
 
 /// The physical parameters of `p` for a segment of known `I_p`, `l` (module docs).
@@ -652,6 +676,9 @@ fn check_options(options: &Options, n_segments: usize) -> Result<(), IdentifyErr
     }
     if !(options.window.is_finite() && options.window > 0.0) {
         return Err(invalid("window", options.window, "must be finite and > 0 s"));
+    }
+    if !(options.residual_window.is_finite() && options.residual_window > 0.0) {
+        return Err(invalid("residual_window", options.residual_window, "must be finite and > 0 s"));
     }
     if options.max_condition.is_nan() || options.max_condition < 1.0 {
         return Err(invalid("max_condition", options.max_condition, "must be >= 1"));
@@ -709,6 +736,22 @@ pub fn identify(record: &Record, options: &Options) -> Result<Identification, Id
             options.window * (MIN_WINDOWS as f64 + 1.0) / 2.0
         )));
     }
+    // The residual kernel spans `2·half` intervals, centred on a sample.
+    let kernel_half = (0.5 * options.residual_window / dt).round() as usize;
+    if 2 * kernel_half >= n {
+        return Err(IdentifyError::TooShort(format!(
+            "the run lasts {duration} s, no longer than the {} s residual window; record longer or shorten the residual window",
+            options.residual_window
+        )));
+    }
+    if 2 * kernel_half < MIN_SAMPLES_PER_WINDOW {
+        return Err(IdentifyError::TooShort(format!(
+            "a {} s residual window holds only {} sample intervals (sampling every {dt:.3e} s); sample at least every {:.3e} s or lengthen the residual window",
+            options.residual_window,
+            2 * kernel_half,
+            options.residual_window / MIN_SAMPLES_PER_WINDOW as f64
+        )));
+    }
     for (j, tau) in record.tau.iter().enumerate() {
         let (lo, hi) = tau.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| (lo.min(v), hi.max(v)));
         if hi - lo <= 1e-12 * hi.abs().max(lo.abs()).max(1.0) {
@@ -721,8 +764,7 @@ pub fn identify(record: &Record, options: &Options) -> Result<Identification, Id
     let coefficients = 3 * n_segments;
     let tail = (1.0 - options.confidence) / (2.0 * coefficients as f64);
     let known = |i: usize| options.known.get(i).or(options.known.first()).copied();
-    let (mut estimates, mut bounds) = (Vec::new(), Vec::new());
-    let (mut eta1, mut eta2, mut e_max, mut de_max) = (0.0_f64, 0.0_f64, 0.0_f64, 0.0_f64);
+    let (mut estimates, mut bounds, mut models) = (Vec::new(), Vec::new(), Vec::new());
     for (i, f) in fits.iter().enumerate() {
         let dof = (f.fit.effective_sample_count - 3.0).max(1.0);
         let quantile = student_t_quantile(1.0 - tail, dof);
@@ -737,24 +779,12 @@ pub fn identify(record: &Record, options: &Options) -> Result<Identification, Id
             p3: [lo[2], hi[2]],
             physical: known(i).map(|k| physical_box(lo, hi, k)),
         });
-        // The residual bound, in h units when l·I_p is known.
+        // The residual bound is in h units when l·I_p is known.
         let to_h = known(i).map_or(1.0, |k| 0.5 * k.length * k.inertia);
-        let worst = f.residuals.iter().fold(0.0_f64, |a, r| a.max(r.abs())) * to_h;
-        let (mut seg_e, mut seg_de) = (0.0_f64, 0.0_f64);
-        for j in [2 * i, 2 * i + 1] {
-            let mean = record.kappa[j].iter().sum::<f64>() / n as f64;
-            seg_e = record.kappa[j].iter().fold(seg_e, |a, v| a.max((v - mean).abs()));
-            seg_de = record.dkappa[j].iter().fold(seg_de, |a, v| a.max(v.abs()));
-        }
-        if seg_e > 0.0 {
-            eta1 = eta1.max(0.5 * worst / seg_e);
-        }
-        if seg_de > 0.0 {
-            eta2 = eta2.max(0.5 * worst / seg_de);
-        }
-        e_max = e_max.max(seg_e);
-        de_max = de_max.max(seg_de);
+        models.push(residual::SegmentModel { p, half, to_h });
     }
+    let units = if options.known.is_empty() { "acceleration" } else { "h" };
+    let eta = residual::pointwise_bound(record, &models, kernel_half, options.confidence, units);
     let segments: Vec<SegmentFit> = fits.iter().map(|f| f.fit).collect();
     Ok(Identification {
         confidence: options.confidence,
@@ -764,15 +794,7 @@ pub fn identify(record: &Record, options: &Options) -> Result<Identification, Id
         condition_number: segments.iter().map(|s| s.condition_number).fold(0.0, f64::max),
         effective_sample_count: segments.iter().map(|s| s.effective_sample_count).fold(f64::INFINITY, f64::min),
         segments,
-        eta: Eta {
-            class: UncertaintyClass::ComponentSum,
-            eta1,
-            eta2,
-            units: if options.known.is_empty() { "acceleration" } else { "h" },
-            e_max,
-            de_max,
-            covers: COVERS,
-        },
+        eta,
     })
 }
 

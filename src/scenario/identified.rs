@@ -2,7 +2,7 @@
 //! not remove, ready for [`Scenario::design`] and `certify`.
 
 use super::ScenarioError;
-use super::schema::{Scenario, SegmentSpec, UncertaintySpec};
+use super::schema::{HSpec, Scenario, SegmentSpec, UncertaintySpec};
 use crate::identify::{Identification, Physical};
 use crate::model::{Segment, SegmentParams, UncertaintyClass};
 
@@ -10,10 +10,13 @@ impl Scenario {
     /// `template` with `[plant]` (and `[[segment]]`) set to the physical estimates of
     /// `fit`, `[uncertainty]` set to the simultaneous box (the `damping`, `elastic` and
     /// `stiffness` intervals, each the hull over the segments; `inertia` and `length` are
-    /// the known values) and the residual bound `η` (class `component-sum`, which covers the
-    /// visited state range only), and no `[excitation]`: the experiment's test torque is not
-    /// part of the loop to design. The rest (target, controller, integrator, …) is the
-    /// template's.
+    /// the known values) and the residual bound `η` (class `component-sum`, `eta1`, `eta2`,
+    /// and `eta0` = the stacked norm over the components of `η0 + η1|κ_d − centre|`, the
+    /// bound re-centred from the run's mean curvature on the template's target; it covers
+    /// the visited state range only), no `[h]` (the identified model has no h-term: `η`
+    /// bounds all the linear model leaves, so a template's h-model would count it twice) and
+    /// no `[excitation]`: the experiment's test torque is not part of the loop to design.
+    /// The rest (target, controller, integrator, …) is the template's.
     ///
     /// # Errors
     /// [`ScenarioError`] naming `segments` when the template's segment count differs from
@@ -63,10 +66,22 @@ impl Scenario {
                 .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), r| (lo.min(r[0]), hi.max(r[1])));
             [lo, hi]
         };
+        // The fit's bound is about the run's mean curvature, the certificates' about the
+        // target: per component `|κ − κ̄| ≤ |κ − κ_d| + |κ_d − κ̄|`, so the constant part at
+        // the target is `η0 + η1|κ_d − κ̄|`, and `eta0` bounds its stacked norm.
+        let eta = &fit.eta;
+        let targets = scenario.target.kappa.iter().flat_map(|row| [row[0], row[1]]);
+        let eta0 = targets
+            .zip(&eta.centre)
+            .map(|(target, centre)| (eta.eta0 + eta.eta1 * (target - centre).abs()).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        scenario.h = HSpec::None;
         scenario.uncertainty = Some(UncertaintySpec {
             class: Some(UncertaintyClass::ComponentSum),
-            eta1: Some(fit.eta.eta1),
-            eta2: Some(fit.eta.eta2),
+            eta1: Some(eta.eta1),
+            eta2: Some(eta.eta2),
+            eta0: Some(eta0),
             damping: Some(hull(|p| p.damping)),
             elastic: Some(hull(|p| p.elastic)),
             stiffness: Some(hull(|p| p.stiffness)),

@@ -701,3 +701,120 @@ fn designed_from_the_identified_box_the_true_loop_obeys_its_certificate_in_95_pe
     );
     assert!((violated.len() + refused.len()) as f64 <= 0.05 * n as f64, "{violated:?} {refused:?}");
 }
+
+/// The bound `η0 + η1|e| + η2|ė|` of `fit` at component `j` of a state.
+fn eta_at(fit: &identify::Identification, j: usize, kappa: f64, dkappa: f64) -> f64 {
+    let eta = &fit.eta;
+    eta.eta0 + eta.eta1 * (kappa - eta.centre[j]).abs() + eta.eta2 * dkappa.abs()
+}
+
+/// At sample `k` of the true run, the largest `|Δh|` over the vertices of the identified
+/// box, per component: `Δh = (l I_p/2)(p_true − p)·(τ, −κ̇, −κ) + h(κ, κ̇)` is what the true
+/// plant's `κ̈` (eq. 2, exact) leaves beyond the model with coefficients `p`.
+fn true_residual(arm: &Arm, h: &dyn HModel, run: &Trajectory, fit: &identify::Identification, k: usize) -> Vec<f64> {
+    let n2 = 2 * arm.n_segments();
+    let y = run.state(k);
+    let h_true = h.eval(arm, &y[..n2], &y[n2..]);
+    (0..n2)
+        .map(|j| {
+            let s = arm.segments()[j / 2];
+            let (want, b) = (truth(&s), fit.bounds[j / 2]);
+            let x = [run.torques(k)[j], -y[n2 + j], -y[j]];
+            let mut worst = 0.0_f64;
+            for vertex in 0..8 {
+                let p: [f64; 3] = std::array::from_fn(|c| [b.p1, b.p2, b.p3][c][(vertex >> c) & 1]);
+                let linear: f64 = (0..3).map(|c| (want[c] - p[c]) * x[c]).sum();
+                worst = worst.max((0.5 * s.length() * s.inertia_density() * linear + h_true[j]).abs());
+            }
+            worst
+        })
+        .collect()
+}
+
+#[test]
+fn eta_covers_the_true_residual_of_a_known_h_at_every_visited_sample_for_every_plant_in_the_box() {
+    let arm = Arm::paper(1).unwrap();
+    let h = SineViscous::new(-2.0, -0.05).unwrap();
+    // The rig without sensor noise: what is left of the measurement error is quantisation.
+    let config = PlatformConfig { sensor_noise: 0.0, seed: 5, ..PlatformConfig::default() };
+    // Soft feedback and a large chirp swing the curvature far enough (|l·κ| up to ~1) for
+    // the sine's curvature to leave a residual well above the quantisation's.
+    let pd = PdFeedforward::linear(&arm, 2.0, 2.0, &[Vector2::new(0.3, -0.2)]).unwrap();
+    let chirp = Excitation::Chirp { amplitude: 40.0, band: [0.2, 6.0], sweep: 10.0, seed: 3 };
+    let experiment = Excited::new(pd, chirp).unwrap();
+    let mut rig = Rig::new(&arm, &experiment, config).unwrap();
+    let run = Simulation::new(&arm, &h, &mut rig)
+        .time_span(0.0, 10.0)
+        .output_interval(config.sample_period)
+        .run()
+        .unwrap()
+        .completed()
+        .unwrap();
+    let record = Record::from_rig(&run, rig.samples()).unwrap();
+    let s = arm.segments()[0];
+    let known = vec![Known { inertia: s.inertia_density(), length: s.length() }];
+    let fit = identify::identify(&record, &Options { known, ..Options::default() }).unwrap();
+    let eta = &fit.eta;
+    let edge = 0.5 * eta.residual_window;
+    let (mut worst_ratio, mut true_max, mut at_worst) = (0.0_f64, 0.0_f64, (0.0, 0));
+    for k in 0..run.len() {
+        let t = run.times()[k];
+        let y = run.state(k);
+        for (j, r) in true_residual(&arm, &h, &run, &fit, k).into_iter().enumerate() {
+            let inside = t >= edge && t <= 10.0 - edge;
+            if inside {
+                true_max = true_max.max(r);
+                let ratio = r / eta_at(&fit, j, y[j], y[2 + j]);
+                if ratio > worst_ratio {
+                    (worst_ratio, at_worst) = (ratio, (t, j));
+                }
+            }
+        }
+    }
+    let at_edge = eta.eta0 + eta.eta1 * eta.e_max + eta.eta2 * eta.de_max;
+    eprintln!(
+        "eta0 {:.4e} (noise floor {:.4e}), eta1 {:.4e}, eta2 {:.4e}, e_max {:.3}, de_max {:.3}; \
+         largest true |dh| / bound {worst_ratio:.3} at {at_worst:?}; bound at the edge {at_edge:.4e} = {:.2} x the true max {true_max:.4e}",
+        eta.eta0,
+        eta.noise_floor,
+        eta.eta1,
+        eta.eta2,
+        eta.e_max,
+        eta.de_max,
+        at_edge / true_max
+    );
+    assert!(worst_ratio <= 1.0, "{worst_ratio}");
+    // Not wildly loose: measured 2.98x, most of it the quantisation's noise floor.
+    assert!(at_edge <= 5.0 * true_max, "{at_edge} vs {true_max}");
+}
+
+#[test]
+fn eta_on_noise_free_exact_model_data_is_at_the_differentiators_rounding_level() {
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let arm = random_arm(&mut rng, 2);
+    let record = exact_run(&arm, 10.0, 1e-3);
+    let known: Vec<Known> =
+        arm.segments().iter().map(|s| Known { inertia: s.inertia_density(), length: s.length() }).collect();
+    let fit = identify::identify(&record, &Options { known, ..Options::default() }).unwrap();
+    let eta = &fit.eta;
+    let at_edge = eta.eta0 + eta.eta1 * eta.e_max + eta.eta2 * eta.de_max;
+    // The scale of the terms of eq. (2) in h units, (l I_p/2)·EI*/I_p·|κ|.
+    let scale = arm
+        .segments()
+        .iter()
+        .enumerate()
+        .map(|(i, s)| {
+            let kappa = (0..2).flat_map(|c| record.column(0, 2 * i + c).iter()).fold(0.0_f64, |m, v| m.max(v.abs()));
+            0.5 * s.length() * s.effective_stiffness() * kappa
+        })
+        .fold(0.0, f64::max);
+    eprintln!(
+        "noise-free exact model: eta0 {:.3e} (noise floor {:.3e}), eta1 {:.3e}, eta2 {:.3e}; at the edge {at_edge:.3e}, {:.2e} of the terms' scale {scale:.3e}",
+        eta.eta0,
+        eta.noise_floor,
+        eta.eta1,
+        eta.eta2,
+        at_edge / scale
+    );
+    assert!(at_edge <= 1e-6 * scale, "{at_edge} vs {scale}");
+}

@@ -137,8 +137,16 @@ fn report_text(origin: &str, fit: &Identification) -> String {
     let eta = &fit.eta;
     let _ = writeln!(
         s,
-        "uncertainty bound ({} units): class component-sum, eta1 = {:.6e}, eta2 = {:.6e}; covers {} (e_max = {:.4e}, de_max = {:.4e})",
-        eta.units, eta.eta1, eta.eta2, eta.covers, eta.e_max, eta.de_max
+        "uncertainty bound ({} units): class component-sum, eta0 = {:.6e} (noise floor {:.3e}), eta1 = {:.6e}, eta2 = {:.6e}; covers {} (e_max = {:.4e}, de_max = {:.4e}; residual window {} s)",
+        eta.units,
+        eta.eta0,
+        eta.noise_floor,
+        eta.eta1,
+        eta.eta2,
+        eta.covers,
+        eta.e_max,
+        eta.de_max,
+        eta.residual_window
     );
     s
 }
