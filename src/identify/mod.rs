@@ -56,13 +56,50 @@
 //! and a window sum close enough to normal for the t quantile (each equation averages
 //! hundreds of samples).
 //!
-//! **The uncertainty bound.** The window residuals, in units of `h` (times `l·I_p/2`),
-//! are what the fitted linear model leaves. [`Eta`] is a
-//! [`ComponentSum`](crate::model::UncertaintyClass::ComponentSum) bound
-//! `|Δh| ≤ η1|e| + η2|ė|` whose value on the edge of the visited range
-//! (`|e| = e_max`, `|ė| = ė_max`, with `e` about the run's mean curvature) is the largest
-//! window residual, split evenly between the two terms. It describes the states the data
-//! visited only, not all states, and it is an estimate, not a guarantee, near `e = 0`.
+//! **The uncertainty bound.** [`Eta`] bounds what the fitted model leaves at each instant,
+//! `Δh` in `(2/(l·I_p))Δh = κ̈ − p1·τ + p2·κ̇ + p3·κ`, at every sample `t` of every
+//! component at least `W_r/2` from the run's ends.
+//!
+//! - *The pointwise residual.* A short kernel `g` of width `W_r`
+//!   ([`Options::residual_window`]) centred on `t` forms, by the same integration by parts
+//!   as the window equations,
+//!   `r(t) = (∫g̈κ − p1∫gτ − p2∫ġκ + p3∫gκ)/∫g = ∫g·(κ̈ − p1τ + p2κ̇ + p3κ)/∫g`: the
+//!   residual of eq. (2) with `κ̈`, `κ̇`, `κ` and `τ` all smoothed by `g` (a smoothing
+//!   differentiator: `∫g̈κ/∫g` is the second derivative of the smoothed curvature). Because
+//!   every term is smoothed alike, the model part cancels exactly at any frequency and
+//!   `r(t)` is the smoothed `(2/(l·I_p))Δh` plus the measurement noise that passes `g̈`.
+//!   `g = u⁶(1 − u)⁶·(1 − (68/3)(u − ½)²)` is a fourth-order kernel (it reproduces cubics in
+//!   time), so `r(t)` equals `(2/(l·I_p))Δh(t)` up to `O(W_r⁴·d⁴Δh/dt⁴)`: the bound
+//!   assumes that `Δh` varies little over `W_r` (the default 0.15 s passes content below
+//!   4 Hz to within 0.5 %). The `u⁶` ends make the trapezoidal sums `O(Δt⁶)`, so exact
+//!   data give a residual at rounding level.
+//! - *What each sample must cover*, in units of `h` (times `l·I_p/2`): `|r(t)|` at the
+//!   estimate; plus `Σ_c half_c·|x_c(t)|`, the most `r` changes over the box (it is linear
+//!   in `(p1, p2, p3)`, so this is its largest value over the box's vertices), which makes
+//!   the bound hold for every plant in the box, the true one included with confidence `C`;
+//!   plus a noise allowance, `z·σ_κ·‖w‖`: `σ_κ` the curvature's noise level from its
+//!   fourth differences (which a smooth signal barely reaches), `‖w‖` the norm of `r`'s
+//!   weights on the curvature samples, and `z` the normal quantile at
+//!   `1 − (1 − C)/(2n)` over all `n` samples, so that with probability `C` no sample's
+//!   noise makes `r` understate `Δh` by more (reported as [`Eta::noise_floor`]).
+//! - *The bound* is a [`ComponentSum`](crate::model::UncertaintyClass::ComponentSum) bound
+//!   with a constant term, `|Δh| ≤ η0 + η1|e| + η2|ė|`, `e` the smoothed curvature minus
+//!   the run's mean ([`Eta::centre`]) and `ė` the smoothed rate: the `(η0, η1, η2) ≥ 0`
+//!   that cover every sample with the smallest mean over the samples (a three-variable
+//!   linear programme, solved exactly). Minimising its value at the edge of the visited
+//!   range instead would always return the constant `η0 = max`, `η1 = η2 = 0`, the loosest
+//!   choice inside the range.
+//!
+//! The bound describes the states the data visited (`|e| ≤ e_max`, `|ė| ≤ ė_max`) and says
+//! nothing outside them. The torque column is taken as exact. Measurement noise inflates
+//! `η0` twice, through the noise in `r` and through the allowance. The allowance assumes
+//! white noise, while the quantisation of a slowly moving angle is correlated; on the
+//! default emulated rig with `h = 0` the largest `|r|` was 3.6 to 4.2 times its noise
+//! level, inside the allowance's 4.7.
+//! [`Scenario::identified`](crate::scenario::Scenario::identified) hands the bound to the
+//! certificates: their class is about the target `κ_d`, so it writes `eta0` as the stacked
+//! norm of `η0 + η1|κ_d − centre|` (`|κ − centre| ≤ |κ − κ_d| + |κ_d − centre|`), the
+//! offset the loop certificate takes.
 //!
 //! # Data quality
 //!
@@ -83,7 +120,8 @@
 //! values `inertia, length, input_gain, damping, effective_stiffness, stiffness,
 //! elastic`), `box` (the same keys, each `[low, high]`), `condition_number` (the largest
 //! over segments), `effective_sample_count` (the smallest), `segments` (per segment
-//! [`SegmentFit`]) and `eta` ([`Eta`]).
+//! [`SegmentFit`]) and `eta` ([`Eta`]: `class`, `eta0`, `eta1`, `eta2`, `units`, `centre`,
+//! `e_max`, `de_max`, `noise_floor`, `residual_window`, `covers`).
 //!
 //! ```
 //! use flexarm::identify::{self, Excitation, Excited, Options, Record};
@@ -208,8 +246,8 @@ pub struct Record {
 
 impl Record {
     /// A record from columns: `kappa[j][k]` is component `j` at sample `k`, likewise
-    /// `dkappa` and `tau`. The rate only sets the visited range of [`Eta`]; the
-    /// estimator does not use it.
+    /// `dkappa` and `tau`. The rate column is checked but not used: the estimator and
+    /// [`Eta`] form what they need from the curvature (a logged rate estimate lags).
     ///
     /// # Errors
     /// [`IdentifyError::Shape`] for mismatched columns or no segment,
@@ -542,22 +580,53 @@ fn equations(record: &Record, components: [usize; 2], spans: &[(usize, usize)]) 
 }
 
 /// The trapezoidal `∫wτ, ∫ẇκ, ∫wκ, ∫ẅκ` of component `j` over the samples
-/// `start..=end`, for the weight `w(t) = weight(u)`, `u = (t − t_start)/W`, whose
-/// `weight` returns `w` and its first two derivatives in `u`. With `w` and `ẇ` zero at
-/// both ends the sums converge as `O(Δt⁴)` on smooth data (module docs).
+/// `start..=end`, for the weight `w(t) = weight(u)`, `u = (t − t_start)/W` (see
+/// [`WindowWeights`]).
 fn window_integrals(record: &Record, j: usize, start: usize, end: usize, weight: fn(f64) -> [f64; 3]) -> [f64; 4] {
-    let (t, kappa, tau) = (&record.times, &record.kappa[j], &record.tau[j]);
-    let (a, w) = (t[start], t[end] - t[start]);
-    let mut sums = [0.0; 4];
-    for k in start..=end {
-        let dt = 0.5 * (t[(k + 1).min(end)] - t[k.max(start + 1) - 1]);
-        let [g, dg, ddg] = weight((t[k] - a) / w);
-        sums[0] += dt * g * tau[k];
-        sums[1] += dt * dg / w * kappa[k];
-        sums[2] += dt * g * kappa[k];
-        sums[3] += dt * ddg / (w * w) * kappa[k];
+    WindowWeights::new(&record.times, start, end, weight).integrals(record, j, start)
+}
+
+/// The trapezoidal weights of `∫w·f`, `∫ẇ·f` and `∫ẅ·f` (derivatives in time) on the samples
+/// `start..=end`, for `w(t) = weight(u)`, `u = (t − t_start)/W`, whose `weight` returns `w`
+/// and its first two derivatives in `u`. With `w` and `ẇ` zero at both ends the sums
+/// converge as `O(Δt⁴)` on smooth data (module docs).
+struct WindowWeights {
+    /// `t_k − t_start` of each sample: windows of the same shape share their weights.
+    offsets: Vec<f64>,
+    w: Vec<f64>,
+    dw: Vec<f64>,
+    ddw: Vec<f64>,
+}
+
+impl WindowWeights {
+    fn new(t: &[f64], start: usize, end: usize, weight: fn(f64) -> [f64; 3]) -> Self {
+        let width = t[end] - t[start];
+        let mut weights = WindowWeights { offsets: Vec::new(), w: Vec::new(), dw: Vec::new(), ddw: Vec::new() };
+        for k in start..=end {
+            let dt = 0.5 * (t[(k + 1).min(end)] - t[k.max(start + 1) - 1]);
+            let [g, dg, ddg] = weight((t[k] - t[start]) / width);
+            weights.offsets.push(t[k] - t[start]);
+            weights.w.push(dt * g);
+            weights.dw.push(dt * dg / width);
+            weights.ddw.push(dt * ddg / (width * width));
+        }
+        weights
     }
-    sums
+
+    /// `true` when the samples from `start` sit at the same offsets (to `10⁻⁹` of the width).
+    fn fits(&self, t: &[f64], start: usize) -> bool {
+        let tolerance = 1e-9 * self.offsets.last().copied().unwrap_or(0.0);
+        t.get(start..start + self.offsets.len())
+            .is_some_and(|ts| ts.iter().zip(&self.offsets).all(|(tk, o)| (tk - ts[0] - o).abs() <= tolerance))
+    }
+
+    /// `∫wτ, ∫ẇκ, ∫wκ, ∫ẅκ` of component `j` for the window from `start`.
+    fn integrals(&self, record: &Record, j: usize, start: usize) -> [f64; 4] {
+        let range = start..start + self.w.len();
+        let (kappa, tau) = (&record.kappa[j][range.clone()], &record.tau[j][range]);
+        let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+        [dot(&self.w, tau), dot(&self.dw, kappa), dot(&self.w, kappa), dot(&self.ddw, kappa)]
+    }
 }
 
 /// One segment's least-squares fit.

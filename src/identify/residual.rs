@@ -4,7 +4,7 @@
 use nalgebra::{Matrix3, Vector3};
 
 use super::quantile::normal_quantile;
-use super::{Eta, Record, window_integrals};
+use super::{Eta, Record, WindowWeights};
 use crate::model::UncertaintyClass;
 
 /// `∫₀¹ g du` of [`residual_kernel`]: `B(7, 7)·(1 − (68/3)/60) = (1/12012)·(28/45)`.
@@ -83,22 +83,21 @@ pub(super) fn pointwise_bound(
         // samples (those of the first window; the grid is uniform to the estimator's
         // assumption).
         let t = record.times();
-        let w = t[2 * half] - t[0];
-        let norm = 1.0 / (w * KERNEL_INTEGRAL);
-        let gain = (0..=2 * half)
-            .map(|k| {
-                let dt = 0.5 * (t[(k + 1).min(2 * half)] - t[k.max(1) - 1]);
-                let [g, dg, ddg] = residual_kernel((t[k] - t[0]) / w);
-                (norm * dt * (ddg / (w * w) - p2 * dg / w + p3 * g)).powi(2)
-            })
+        let mut weights = WindowWeights::new(t, 0, 2 * half, residual_kernel);
+        let norm = 1.0 / ((t[2 * half] - t[0]) * KERNEL_INTEGRAL);
+        let gain = (0..weights.w.len())
+            .map(|k| (norm * (weights.ddw[k] - p2 * weights.dw[k] + p3 * weights.w[k])).powi(2))
             .sum::<f64>()
             .sqrt();
         let allowance = z * noise_level(kappa) * gain;
         noise_floor = noise_floor.max(allowance * model.to_h);
         for c in centres.clone() {
             let (start, end) = (c - half, c + half);
+            if !weights.fits(t, start) {
+                weights = WindowWeights::new(t, start, end, residual_kernel);
+            }
             let norm = 1.0 / ((t[end] - t[start]) * KERNEL_INTEGRAL);
-            let [tau, dg_kappa, g_kappa, ddg_kappa] = window_integrals(record, j, start, end, residual_kernel);
+            let [tau, dg_kappa, g_kappa, ddg_kappa] = weights.integrals(record, j, start);
             let x = [tau * norm, dg_kappa * norm, -g_kappa * norm];
             let residual = ddg_kappa * norm - p1 * x[0] - p2 * x[1] - p3 * x[2];
             // The largest |residual| over the box: it is linear in (p1, p2, p3).
@@ -135,38 +134,45 @@ pub(super) fn pointwise_bound(
 fn envelope(samples: &[Sample]) -> [f64; 3] {
     let mean = |f: fn(&Sample) -> f64| samples.iter().map(f).sum::<f64>() / samples.len().max(1) as f64;
     let scale = [1.0, mean(|s| s.e), mean(|s| s.de)];
-    let column = |s: &Sample| -> Vector3<f64> {
-        let unit = |v: f64, m: f64| if m > 0.0 { v / m } else { 0.0 };
-        Vector3::new(1.0, unit(s.e, scale[1]), unit(s.de, scale[2]))
+    let unit = |v: f64, m: f64| if m > 0.0 { v / m } else { 0.0 };
+    // Variable `v`: `v < 3` the slack of row `v`, else the sample `v − 3`.
+    let column = |v: usize| -> Vector3<f64> {
+        match v.checked_sub(3) {
+            None => Vector3::ith(v, 1.0),
+            Some(k) => Vector3::new(1.0, unit(samples[k].e, scale[1]), unit(samples[k].de, scale[2])),
+        }
     };
-    let need_max = samples.iter().map(|s| s.need).fold(0.0, f64::max);
-    // Basis columns: `Some(k)` the sample k, `None` at row i the slack of row i.
-    let mut basis: [Option<usize>; 3] = [None; 3];
+    let cost = |v: usize| v.checked_sub(3).map_or(0.0, |k| samples[k].need);
+    let columns: Vec<Vector3<f64>> = (3..samples.len() + 3).map(column).collect();
+    let tolerance = 1e-12 * samples.iter().map(|s| s.need).fold(0.0, f64::max);
+    let mut basis = [0, 1, 2];
     let mut eta = Vector3::zeros();
-    for _ in 0..500 {
-        let b = Matrix3::from_columns(&std::array::from_fn::<_, 3, _>(|i| match basis[i] {
-            Some(k) => column(&samples[k]),
-            None => Vector3::ith(i, 1.0),
-        }));
-        let Some(inverse) = b.try_inverse() else { break };
-        let cost = Vector3::from_fn(|i, _| basis[i].map_or(0.0, |k| samples[k].need));
-        eta = inverse.transpose() * cost;
-        let (mut best, mut entering) = (1e-12 * need_max, None);
-        for i in 0..3 {
-            if -eta[i] > best {
-                (best, entering) = (-eta[i], Some((None, Vector3::ith(i, 1.0))));
+    // Dantzig's rule (the largest reduced cost), and Bland's (the first) after a
+    // degenerate step, which rules out cycling.
+    let mut bland = false;
+    for _ in 0..1000 {
+        let Some(inverse) = Matrix3::from_columns(&basis.map(column)).try_inverse() else { break };
+        eta = inverse.transpose() * Vector3::from(basis.map(cost));
+        let reduced = |v: usize| cost(v) - eta.dot(&if v < 3 { column(v) } else { columns[v - 3] });
+        let mut entering = None;
+        let mut best = tolerance;
+        for v in 0..samples.len() + 3 {
+            let r = reduced(v);
+            if r > best && !basis.contains(&v) {
+                (best, entering) = (r, Some(v));
+                if bland {
+                    break;
+                }
             }
         }
-        for (k, s) in samples.iter().enumerate() {
-            let m = column(s);
-            if s.need - eta.dot(&m) > best {
-                (best, entering) = (s.need - eta.dot(&m), Some((Some(k), m)));
-            }
-        }
-        let Some((entering, m)) = entering else { break };
-        let (x, d) = (inverse * Vector3::new(1.0, 1.0, 1.0), inverse * m);
-        let leaving = (0..3).filter(|&i| d[i] > 1e-14).min_by(|&i, &l| (x[i] / d[i]).total_cmp(&(x[l] / d[l])));
+        let Some(entering) = entering else { break };
+        let (x, d) = (inverse * Vector3::new(1.0, 1.0, 1.0), inverse * column(entering));
+        let ratio = |i: usize| x[i].max(0.0) / d[i];
+        let leaving = (0..3)
+            .filter(|&i| d[i] > 1e-12)
+            .min_by(|&i, &l| ratio(i).total_cmp(&ratio(l)).then(basis[i].cmp(&basis[l])));
         let Some(leaving) = leaving else { break };
+        bland = ratio(leaving) <= 1e-15;
         basis[leaving] = entering;
     }
     let unscale = |v: f64, m: f64| if m > 0.0 { v.max(0.0) / m } else { 0.0 };
@@ -178,6 +184,8 @@ fn envelope(samples: &[Sample]) -> [f64; 3] {
 #[cfg(test)]
 mod tests {
     use super::{KERNEL_INTEGRAL, Sample, envelope, residual_kernel};
+    use nalgebra::{Matrix3, Vector3};
+    use rand::{Rng, SeedableRng};
 
     /// Midpoint sums of `∫ s^k g du`.
     fn moment(k: i32) -> f64 {
@@ -232,5 +240,60 @@ mod tests {
         let mean_bound = samples.iter().map(bound).sum::<f64>() / samples.len() as f64;
         let constant = samples.iter().map(|s| s.need).fold(0.0, f64::max);
         assert!(mean_bound <= constant + 1e-12, "{mean_bound} vs {constant}");
+    }
+
+    /// The LP's optimum by brute force: every vertex where three of the planes
+    /// `η0 + η1 e_k + η2 ė_k = need_k` and `η_i = 0` meet, kept when feasible.
+    fn brute_force_mean(samples: &[Sample]) -> f64 {
+        let planes: Vec<([f64; 3], f64)> = samples
+            .iter()
+            .map(|s| ([1.0, s.e, s.de], s.need))
+            .chain((0..3).map(|i| (std::array::from_fn(|c| if c == i { 1.0 } else { 0.0 }), 0.0)))
+            .collect();
+        let n = samples.len() as f64;
+        let weights =
+            [1.0, samples.iter().map(|s| s.e).sum::<f64>() / n, samples.iter().map(|s| s.de).sum::<f64>() / n];
+        let mut best = f64::INFINITY;
+        for a in 0..planes.len() {
+            for b in a + 1..planes.len() {
+                for c in b + 1..planes.len() {
+                    let m = Matrix3::from_fn(|r, k| [planes[a].0, planes[b].0, planes[c].0][r][k]);
+                    let Some(inverse) = m.try_inverse() else { continue };
+                    let eta = inverse * Vector3::new(planes[a].1, planes[b].1, planes[c].1);
+                    let feasible = eta.iter().all(|&v| v >= -1e-12)
+                        && samples.iter().all(|s| eta[0] + eta[1] * s.e + eta[2] * s.de >= s.need - 1e-9);
+                    if feasible {
+                        best = best.min((0..3).map(|i| weights[i] * eta[i]).sum());
+                    }
+                }
+            }
+        }
+        best
+    }
+
+    #[test]
+    fn envelope_reaches_the_optimum_of_brute_force_vertex_enumeration() {
+        for seed in 0..20 {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            let samples: Vec<Sample> = (0..25)
+                .map(|_| {
+                    let (e, de): (f64, f64) = (rng.random_range(0.0..1.0), rng.random_range(0.0..3.0));
+                    let need = match seed % 3 {
+                        0 => rng.random_range(0.0..1.0),
+                        1 => 0.2 + e * e + rng.random_range(0.0..0.1),
+                        _ => 0.5 * de + rng.random_range(0.0..0.3),
+                    };
+                    Sample { e, de, need }
+                })
+                .collect();
+            let [a, b, c] = envelope(&samples);
+            assert!(samples.iter().all(|s| a + b * s.e + c * s.de >= s.need - 1e-12), "seed {seed}");
+            let n = samples.len() as f64;
+            let mean = a
+                + b * samples.iter().map(|s| s.e).sum::<f64>() / n
+                + c * samples.iter().map(|s| s.de).sum::<f64>() / n;
+            let optimum = brute_force_mean(&samples);
+            assert!((mean - optimum).abs() <= 1e-9 * optimum.max(1.0), "seed {seed}: {mean} vs {optimum}");
+        }
     }
 }

@@ -70,14 +70,24 @@ fn random_arm(rng: &mut ChaCha8Rng, n: usize) -> Arm {
     Arm::new(segments).unwrap()
 }
 
-#[test]
-fn noise_free_exact_model_data_give_the_true_coefficients_to_1e6() {
+/// `I_p` and `l` of every segment of `arm`, as a user measures them.
+fn measured(arm: &Arm) -> Vec<Known> {
+    arm.segments().iter().map(|s| Known { inertia: s.inertia_density(), length: s.length() }).collect()
+}
+
+/// A random two-segment plant, an exact-model run of it sampled every 1 ms, and its
+/// identification with the measured `I_p` and `l`.
+fn exact_identification() -> (Arm, Record, identify::Identification) {
     let mut rng = ChaCha8Rng::seed_from_u64(3);
     let arm = random_arm(&mut rng, 2);
     let record = exact_run(&arm, 10.0, 1e-3);
-    let known: Vec<Known> =
-        arm.segments().iter().map(|s| Known { inertia: s.inertia_density(), length: s.length() }).collect();
-    let fit = identify::identify(&record, &Options { known, ..Options::default() }).unwrap();
+    let fit = identify::identify(&record, &Options { known: measured(&arm), ..Options::default() }).unwrap();
+    (arm, record, fit)
+}
+
+#[test]
+fn noise_free_exact_model_data_give_the_true_coefficients_to_1e6() {
+    let (arm, _, fit) = exact_identification();
     for (i, s) in arm.segments().iter().enumerate() {
         let e = fit.estimates[i];
         for (got, want) in [e.p1, e.p2, e.p3].into_iter().zip(truth(s)) {
@@ -592,8 +602,7 @@ enum EndToEnd {
 fn end_to_end(arm: &Arm, record: &Record, e: usize) -> EndToEnd {
     use flexarm::scenario::Scenario;
     let segment = arm.segments()[0];
-    let known = vec![Known { inertia: segment.inertia_density(), length: segment.length() }];
-    let fit = identify::identify(record, &Options { known, ..Options::default() }).unwrap();
+    let fit = identify::identify(record, &Options { known: measured(arm), ..Options::default() }).unwrap();
     let mut template = Scenario::built_in("fig5").unwrap();
     template.segments = 1;
     template.target.kappa.truncate(1);
@@ -751,9 +760,7 @@ fn eta_covers_the_true_residual_of_a_known_h_at_every_visited_sample_for_every_p
         .completed()
         .unwrap();
     let record = Record::from_rig(&run, rig.samples()).unwrap();
-    let s = arm.segments()[0];
-    let known = vec![Known { inertia: s.inertia_density(), length: s.length() }];
-    let fit = identify::identify(&record, &Options { known, ..Options::default() }).unwrap();
+    let fit = identify::identify(&record, &Options { known: measured(&arm), ..Options::default() }).unwrap();
     let eta = &fit.eta;
     let edge = 0.5 * eta.residual_window;
     let (mut worst_ratio, mut true_max, mut at_worst) = (0.0_f64, 0.0_f64, (0.0, 0));
@@ -790,12 +797,7 @@ fn eta_covers_the_true_residual_of_a_known_h_at_every_visited_sample_for_every_p
 
 #[test]
 fn eta_on_noise_free_exact_model_data_is_at_the_differentiators_rounding_level() {
-    let mut rng = ChaCha8Rng::seed_from_u64(3);
-    let arm = random_arm(&mut rng, 2);
-    let record = exact_run(&arm, 10.0, 1e-3);
-    let known: Vec<Known> =
-        arm.segments().iter().map(|s| Known { inertia: s.inertia_density(), length: s.length() }).collect();
-    let fit = identify::identify(&record, &Options { known, ..Options::default() }).unwrap();
+    let (arm, record, fit) = exact_identification();
     let eta = &fit.eta;
     let at_edge = eta.eta0 + eta.eta1 * eta.e_max + eta.eta2 * eta.de_max;
     // The scale of the terms of eq. (2) in h units, (l I_p/2)·EI*/I_p·|κ|.
