@@ -8,7 +8,7 @@
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use flexarm::control::LawDescription;
+use flexarm::control::{Gains, LawDescription};
 use flexarm::integrate::ExplicitRk;
 use flexarm::prelude::*;
 use flexarm::stability::{Assumption, LoopCertificate, LoopCertifier, LoopUncertainty};
@@ -476,6 +476,8 @@ struct Case {
     n: usize,
     k1: f64,
     k2: f64,
+    /// The q components' own `(k1, k2)` (per-component gains), in half of the cases.
+    q_gains: Option<(f64, f64)>,
     literal: bool,
     a: f64,
     mu: f64,
@@ -491,7 +493,7 @@ fn case() -> impl Strategy<Value = Case> {
     (
         (0.02f64..0.2, 0.05f64..1.0, 0.2f64..2.0, 0.5f64..5.0, 0.2f64..1.0),
         1usize..=2,
-        (2.0f64..40.0, 0.5f64..12.0, any::<bool>()),
+        (2.0f64..40.0, 0.5f64..12.0, any::<bool>(), prop::option::of((2.0f64..40.0, 0.5f64..12.0))),
         (-1.0f64..1.0, -0.3f64..0.3, 0.5f64..2.0, 0.0f64..0.3),
         prop::option::of(0.5f64..3.0),
         // Zero-order-hold periods from 5 to 80 ms (log-uniform), in half of the cases.
@@ -499,12 +501,13 @@ fn case() -> impl Strategy<Value = Case> {
         prop::collection::vec((-0.4f64..0.4, -0.4f64..0.4), 2),
         prop::collection::vec((-0.5f64..0.5, -0.5f64..0.5, -2.0f64..2.0, -2.0f64..2.0), 2),
     )
-        .prop_map(|((ip, b, c, ei, l), n, (k1, k2, literal), (a, mu, eta_scale, eta0), limit, period, t, s)| {
-            Case {
+        .prop_map(
+            |((ip, b, c, ei, l), n, (k1, k2, literal, q_gains), (a, mu, eta_scale, eta0), limit, period, t, s)| Case {
                 segment: SegmentParams { inertia_density: ip, damping: b, elastic: c, stiffness: ei, length: l },
                 n,
                 k1,
                 k2,
+                q_gains,
                 literal,
                 a,
                 mu,
@@ -514,17 +517,26 @@ fn case() -> impl Strategy<Value = Case> {
                 period,
                 target: t.into_iter().map(|(x, y)| [x, y]).take(n).collect(),
                 start: s.into_iter().map(|(a, b, c, d)| [a, b, c, d]).take(n).collect(),
-            }
-        })
+            },
+        )
 }
 
-/// The configured law of a case: literal PD or linear feedforward, sampled if it has a
+/// The configured law of a case: literal PD or linear feedforward (the feedforward of
+/// `h = 0`), with the q components' own gains when the case has them, sampled if it has a
 /// period, saturated if limited.
 fn law_of(c: &Case, arm: &Arm, target: &[Vector2<f64>]) -> Box<dyn Controller> {
-    let law: Box<dyn Controller> = if c.literal {
-        Box::new(Pd::new(c.k1, c.k2, target).unwrap())
-    } else {
-        Box::new(PdFeedforward::linear(arm, c.k1, c.k2, target).unwrap())
+    let law: Box<dyn Controller> = match (c.q_gains, c.literal) {
+        (None, true) => Box::new(Pd::new(c.k1, c.k2, target).unwrap()),
+        (None, false) => Box::new(PdFeedforward::linear(arm, c.k1, c.k2, target).unwrap()),
+        (Some((k1q, k2q)), literal) => {
+            let n = arm.n_segments();
+            let gains = Gains::per_component(&vec![[c.k1, k1q]; n], &vec![[c.k2, k2q]; n]).unwrap();
+            if literal {
+                Box::new(Pd::with_gains(gains, target).unwrap())
+            } else {
+                Box::new(PdFeedforward::with_gains(arm, gains, target, &NoH).unwrap())
+            }
+        }
     };
     let law: Box<dyn Controller> = match c.period {
         Some(t) => Box::new(Sampled::new(law, t).unwrap()),
@@ -540,6 +552,7 @@ fn law_of(c: &Case, arm: &Arm, target: &[Vector2<f64>]) -> Box<dyn Controller> {
 fn whenever_the_loop_certificate_certifies_the_simulated_configured_loop_satisfies_its_bound() {
     let certified = AtomicUsize::new(0);
     let sampled = AtomicUsize::new(0);
+    let per_component = AtomicUsize::new(0);
     let worst = std::sync::Mutex::new(0.0f64);
     let clock = std::time::Instant::now();
     runner(10)
@@ -564,6 +577,9 @@ fn whenever_the_loop_certificate_certifies_the_simulated_configured_loop_satisfi
             if c.period.is_some() {
                 sampled.fetch_add(1, Ordering::Relaxed);
             }
+            if c.q_gains.is_some() {
+                per_component.fetch_add(1, Ordering::Relaxed);
+            }
             let mut hs = admissible(&cert, &arm, &h, &target);
             // The configured h is driven only when it lies inside the stated bound (a bound
             // scaled below the model's own does not cover it, and says so in `violated`).
@@ -582,15 +598,17 @@ fn whenever_the_loop_certificate_certifies_the_simulated_configured_loop_satisfi
         })
         .unwrap();
     eprintln!(
-        "loop certificate: {} certified ({} sampled) of {} cases in {:.1} s; worst V/bound {}",
+        "loop certificate: {} certified ({} sampled, {} with per-component gains) of {} cases in {:.1} s; worst V/bound {}",
         certified.load(Ordering::Relaxed),
         sampled.load(Ordering::Relaxed),
+        per_component.load(Ordering::Relaxed),
         cases(),
         clock.elapsed().as_secs_f64(),
         worst.lock().unwrap()
     );
     assert!(certified.load(Ordering::Relaxed) > cases() as usize / 4);
     assert!(sampled.load(Ordering::Relaxed) > cases() as usize / 20, "too few sampled loops certified");
+    assert!(per_component.load(Ordering::Relaxed) > cases() as usize / 16, "too few per-component loops certified");
 }
 
 #[test]
