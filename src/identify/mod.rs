@@ -32,7 +32,12 @@
 //! use of a rate estimate (a filtered difference lags, which biases). The integrals are
 //! trapezoidal sums; because `φ`'s first derivatives vanish at the window ends the sums
 //! converge as `O(Δt⁴)` on smooth data (Euler–Maclaurin), which is what makes noise-free
-//! data give the exact coefficients.
+//! data give the exact coefficients. The torque, too, is integrated as linear between
+//! samples. A torque that jumps (a PRBS applied without motor lag) is not: held between
+//! samples, the trapezoid shifts it by half a sample, and between them it misses the
+//! instant of the jump. The log says neither whether nor when the torque was held, so the
+//! estimator does not guess: identify from the applied torque after the motor lag (the rig
+//! logs it), or log well above the bit rate, or use the chirp.
 //!
 //! **Errors in variables.** Measurement noise enters the regressors `∫φ̇κ`, `∫φκ` as
 //! well as the output. Integrating against the smooth `φ` is the "filter regressors and
