@@ -626,7 +626,7 @@ impl<'a> LoopCertifier<'a> {
             Some(limit) => {
                 let need = tau_c.iter().fold(0.0f64, |m, t| m.max(t.abs()));
                 if !(need < limit) {
-                    let reason = format!("target needs |tau_d| = {need:.3} > torque_limit {limit}");
+                    let reason = format!("the rest point needs |tau_c| = {need:.3} > torque_limit {limit}");
                     return Ok((LoopCertificate::refused(reason, &base), None));
                 }
                 Some(tau_c.iter().map(|t| limit - t.abs()).collect())

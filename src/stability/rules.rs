@@ -5,9 +5,10 @@
 //! # What they cover
 //!
 //! The **continuous, unsaturated** PD loop (eq. 15) on every plant of the box, every
-//! admissible `h`: the claim of the robust certificate's `rate` (offsets add the
-//! input-to-state floor of [theory §8.2](crate::theory#82-offsets-an-input-to-state-bound)
-//! as there). A zero-order hold or a torque limit is not covered: a sampled or saturated
+//! admissible `h`: the claim of the robust certificate's `rate`. With offsets the decay is
+//! towards the input-to-state floor of
+//! [theory §8.2](crate::theory#82-offsets-an-input-to-state-bound), which the rules do not
+//! compute: the robust certificate (`v_inf` of each cell) reports it. A zero-order hold or a torque limit is not covered: a sampled or saturated
 //! loop with exact parameters goes through [`design`](super::design), whose certificate is
 //! then the loop certificate itself; over a box with intervals such loops are refused.
 //!

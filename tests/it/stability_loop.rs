@@ -310,7 +310,10 @@ fn a_target_that_needs_more_torque_than_the_limit_is_refused_with_the_number() {
     assert!(!cert.certified);
     // τ_d = EI* κ_d / c* = 3.8·(π/14)/0.2.
     let need = 3.8 * PI / 14.0 / 0.2;
-    assert_eq!(cert.reason.as_deref(), Some(format!("target needs |tau_d| = {need:.3} > torque_limit 3").as_str()));
+    assert_eq!(
+        cert.reason.as_deref(),
+        Some(format!("the rest point needs |tau_c| = {need:.3} > torque_limit 3").as_str())
+    );
     assert_eq!(cert.margin, 0.0);
 }
 
