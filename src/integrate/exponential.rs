@@ -445,15 +445,11 @@ impl Integrator for Exponential {
                 let y = lin(lin(lin(apply(&e, y), dl, apply(&p1, p)), d2, apply(&p2, dp)), d3, apply(&p3, ddp));
                 let p = lin(lin(p, dl, dp), 0.5 * d2, ddp);
                 let dp = lin(dp, dl, ddp);
-                if r == 0.0 {
-                    set_pair(&mut dense.y, n, k, y);
-                    set_pair(&mut dense.p, n, k, p);
-                    set_pair(&mut dense.dp, n, k, dp);
-                } else {
-                    set_pair(&mut dense.y, n, k, lin(y, r, lin(apply(&x.blocks[b], y), 1.0, p)));
-                    set_pair(&mut dense.p, n, k, lin(p, r, dp));
-                    set_pair(&mut dense.dp, n, k, lin(dp, r, ddp));
-                }
+                // The first-order correction for the spacing's difference `r` (0 when the
+                // φ-functions were just computed for this spacing).
+                set_pair(&mut dense.y, n, k, lin(y, r, lin(apply(&x.blocks[b], y), 1.0, p)));
+                set_pair(&mut dense.p, n, k, lin(p, r, dp));
+                set_pair(&mut dense.dp, n, k, lin(dp, r, ddp));
             }
             dense.s = t;
             out.copy_from_slice(&dense.y);

@@ -66,9 +66,7 @@ fn certify_json_carries_the_robust_object_and_text_says_it() {
         ..Default::default()
     })
     .unwrap();
-    let (a0, a1) = (corner.closed_loop_stiffness(20.0) / 0.04, corner.closed_loop_damping(8.0) / 0.04);
-    let disc = a1 * a1 - 4.0 * a0;
-    let decay = if disc > 0.0 { 0.5 * (a1 - disc.sqrt()) } else { 0.5 * a1 };
+    let decay = crate::common::loop_decay(&corner, 20.0, 8.0);
     assert!(
         rate <= 2.0 * decay * (1.0 + 1e-9) && rate >= (1.0 - ROBUST_TOLERANCE) * 2.0 * decay,
         "{rate} vs {}",

@@ -4,6 +4,16 @@
 use flexarm::integrate::OdeSystem;
 use flexarm::prelude::*;
 
+/// The slowest decay `−max Re λ` of one segment's own PD loop with `h = 0`, the roots of
+/// `s² + a1 s + a0` with `a0 = (EI* + c*k1)/I_p`, `a1 = (b + c*k2)/I_p` (eqs. 2, 15): half the
+/// V-rate a quadratic certificate of that loop can reach.
+pub fn loop_decay(s: &Segment, k1: f64, k2: f64) -> f64 {
+    let ip = s.inertia_density();
+    let (a0, a1) = (s.closed_loop_stiffness(k1) / ip, s.closed_loop_damping(k2) / ip);
+    let disc = 0.25 * a1 * a1 - a0;
+    if disc > 0.0 { 0.5 * a1 - disc.sqrt() } else { 0.5 * a1 }
+}
+
 /// Closed-form solution of `e'' + a1 e' + a0 e = 0`, `e(0) = e0`, `e'(0) = v0`:
 /// returns `(e(t), e'(t))`.
 pub fn second_order(a0: f64, a1: f64, e0: f64, v0: f64, t: f64) -> (f64, f64) {

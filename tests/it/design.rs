@@ -18,10 +18,7 @@ const README_BOX: &str = "inertia = [0.04, 0.07]\nelastic = [0.64, 0.96]\nstiffn
 /// The V-rate of one segment's loop with `h = 0` (the per-plant tight rate there):
 /// `2·(−max Re λ)` of `[[0, 1], [−a0, −a1]]`, `a0 = (EI* + c*k1)/I_p`, `a1 = (b + c*k2)/I_p`.
 fn decay_rate(p: SegmentParams, k1: f64, k2: f64) -> f64 {
-    let s = Segment::new(p).unwrap();
-    let (a0, a1) = (s.closed_loop_stiffness(k1) / p.inertia_density, s.closed_loop_damping(k2) / p.inertia_density);
-    let disc = a1 * a1 - 4.0 * a0;
-    2.0 * if disc > 0.0 { 0.5 * (a1 - disc.sqrt()) } else { 0.5 * a1 }
+    2.0 * crate::common::loop_decay(&Segment::new(p).unwrap(), k1, k2)
 }
 
 /// The lowest [`decay_rate`] over a grid of `steps` points per interval of the README box

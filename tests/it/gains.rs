@@ -182,14 +182,7 @@ mod certificates {
         // Independent: the slowest pole of each segment's own loop, −max Re λ, bounds rate/2
         // from above, and the tight check comes within 0.1 % of it without uncertainty.
         for (i, &(k1, k2)) in pairs.iter().enumerate() {
-            let s = arm.segments()[i];
-            let (a0, a1) = (
-                (s.effective_stiffness() + s.input_gain() * k1) / s.inertia_density(),
-                (s.damping() + s.input_gain() * k2) / s.inertia_density(),
-            );
-            let disc = 0.25 * a1 * a1 - a0;
-            let decay = if disc > 0.0 { 0.5 * a1 - disc.sqrt() } else { 0.5 * a1 };
-            let (rate, bound) = (alone[i], 2.0 * decay);
+            let (rate, bound) = (alone[i], 2.0 * crate::common::loop_decay(&arm.segments()[i], k1, k2));
             assert!(rate <= bound * (1.0 + 1e-12) && rate >= 0.999 * bound, "segment {i}: {rate} vs {bound}");
         }
         // Segment 1 at segment 0's gains is another loop: the joint check must see it.

@@ -11,19 +11,10 @@ use flexarm::stability::{
     Adversary, Certifier, Failure, LoopCertificate, LoopCertifier, LoopUncertainty, RobustCertifier,
 };
 
-use crate::common::spectral_radius;
+use crate::common::{loop_decay as decay, spectral_radius};
 use crate::stability_loop::{admissible, assert_bound_holds, starts, worst_ratio};
 use crate::stability_robust::cell_of;
 use crate::stability_sampled::independent_phi;
-
-/// `−max Re λ` of `I_p ë + (b + c*k2) ė + (EI* + c*k1) e = 0` (eq. 12 with Δh = 0), in
-/// closed form from the roots of `s² + a1 s + a0`.
-fn decay(s: &Segment, k1: f64, k2: f64) -> f64 {
-    let a0 = (s.effective_stiffness() + s.input_gain() * k1) / s.inertia_density();
-    let a1 = (s.damping() + s.input_gain() * k2) / s.inertia_density();
-    let disc = 0.25 * a1 * a1 - a0;
-    if disc > 0.0 { 0.5 * a1 - disc.sqrt() } else { 0.5 * a1 }
-}
 
 /// Two segments, θ and q gains differing on both: `[[20, 12], [15, 18]]`, `[[8, 3], [6, 7]]`.
 fn split_gains() -> Gains {
