@@ -428,15 +428,19 @@ pub fn design_segment_gains(
         let u = bounds(&pattern.gains(k1, k2)?)?;
         Ok((0..classes).map(|c| u[pattern.first(c)]).collect())
     };
-    // Class `c`'s k2 of largest own bound at `k1`, and that bound (the other classes'
-    // k2 do not change it).
-    let steer_one = |k1: &[f64], c: usize| -> Result<(f64, f64)> {
-        let at = |x: f64| -> Result<f64> { Ok(own(k1, &vec![x; classes])?[c]) };
-        let u: Vec<f64> = (0..K2_GRID).map(|j| at(k2s.at(j))).collect::<Result<_>>()?;
-        k2s.maximise(&u, &at)
+    // Every class's own bound on the k2 grid at `k1`. A class's bound depends only on its
+    // own k2, so one evaluation per grid point serves every class.
+    let grid =
+        |k1: &[f64]| -> Result<Vec<Vec<f64>>> { (0..K2_GRID).map(|j| own(k1, &vec![k2s.at(j); classes])).collect() };
+    // Class `c`'s k2 of largest own bound at `k1`, and that bound, from the grid `u`.
+    let best_k2 = |k1: &[f64], c: usize, u: &[Vec<f64>]| -> Result<(f64, f64)> {
+        let column: Vec<f64> = u.iter().map(|g| g[c]).collect();
+        k2s.maximise(&column, &|x: f64| -> Result<f64> { Ok(own(k1, &vec![x; classes])?[c]) })
     };
+    let steer_one = |k1: &[f64], c: usize| -> Result<(f64, f64)> { best_k2(k1, c, &grid(k1)?) };
     let steer = |k1: &[f64]| -> Result<(Vec<f64>, Vec<f64>)> {
-        let best: Vec<(f64, f64)> = (0..classes).map(|c| steer_one(k1, c)).collect::<Result<_>>()?;
+        let u = grid(k1)?;
+        let best: Vec<(f64, f64)> = (0..classes).map(|c| best_k2(k1, c, &u)).collect::<Result<_>>()?;
         Ok(best.into_iter().unzip())
     };
     let certifies = |k1: &[f64], k2: &[f64], required: f64| -> Result<RobustCertificate> {
