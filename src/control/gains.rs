@@ -77,8 +77,13 @@ impl Gains {
         let flat = |name: &str, rows: &[[f64; 2]]| -> Result<Vec<f64>> {
             let mut out = Vec::with_capacity(2 * rows.len());
             for (i, row) in rows.iter().enumerate() {
-                for (c, v) in row.iter().enumerate() {
-                    out.push(require_non_negative(&format!("{name}[{i}].{}", COMPONENTS[c]), *v)?);
+                for (c, &v) in row.iter().enumerate() {
+                    // The field's name is formatted only for an error: this runs for every
+                    // Monte Carlo draw.
+                    if !(v.is_finite() && v >= 0.0) {
+                        require_non_negative(&format!("{name}[{i}].{}", COMPONENTS[c]), v)?;
+                    }
+                    out.push(v);
                 }
             }
             Ok(out)
