@@ -437,19 +437,23 @@ impl Integrator for Exponential {
             }
             let dl = dense.delta;
             let (d2, d3) = (dl * dl, dl * dl * dl);
+            // Every vector cut to its length once, so the loop carries no bounds checks.
+            let Dense { y: ys, p: ps, dp: dps, ddp: ddps, phis, .. } = dense;
+            let (ys, ps, dps, ddps) = (&mut ys[..2 * n], &mut ps[..2 * n], &mut dps[..2 * n], &ddps[..2 * n]);
+            let (phis, blocks) = (&phis[..], &x.blocks[..]);
+            let which = if x.which.is_empty() { None } else { Some(&x.which[..n]) };
             for k in 0..n {
-                let b = at(&x.which, k);
-                let Phi([e, p1, p2, p3]) = dense.phis[b];
-                let (y, p, dp, ddp) =
-                    (pair(&dense.y, n, k), pair(&dense.p, n, k), pair(&dense.dp, n, k), pair(&dense.ddp, n, k));
+                let b = which.map_or(0, |w| w[k] as usize);
+                let (Phi([e, p1, p2, p3]), block) = (phis[b], &blocks[b]);
+                let (y, p, dp, ddp) = (pair(ys, n, k), pair(ps, n, k), pair(dps, n, k), pair(ddps, n, k));
                 let y = lin(lin(lin(apply(&e, y), dl, apply(&p1, p)), d2, apply(&p2, dp)), d3, apply(&p3, ddp));
                 let p = lin(lin(p, dl, dp), 0.5 * d2, ddp);
                 let dp = lin(dp, dl, ddp);
                 // The first-order correction for the spacing's difference `r` (0 when the
                 // φ-functions were just computed for this spacing).
-                set_pair(&mut dense.y, n, k, lin(y, r, lin(apply(&x.blocks[b], y), 1.0, p)));
-                set_pair(&mut dense.p, n, k, lin(p, r, dp));
-                set_pair(&mut dense.dp, n, k, lin(dp, r, ddp));
+                set_pair(ys, n, k, lin(y, r, lin(apply(block, y), 1.0, p)));
+                set_pair(ps, n, k, lin(p, r, dp));
+                set_pair(dps, n, k, lin(dp, r, ddp));
             }
             dense.s = t;
             out.copy_from_slice(&dense.y);
