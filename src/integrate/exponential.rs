@@ -103,8 +103,10 @@ struct Dense {
     step: u64,
     /// The time the state describes.
     s: f64,
-    /// At time `s`, in the state's layout: the solution, and the step's forcing polynomial
-    /// `p` with its first two derivatives.
+    /// At time `s`: the solution, and the step's forcing polynomial `p` with its first two
+    /// derivatives, each in the state's layout with both halves zero-padded to a whole
+    /// number of [`LANES`] groups (`x` at `[0, n)`, `v` at `[m, m + n)`, `m` the padded
+    /// count), so [`propagate`] reads and writes whole groups only.
     y: Vec<f64>,
     p: Vec<f64>,
     dp: Vec<f64>,
@@ -114,6 +116,122 @@ struct Dense {
     delta: f64,
     generation: u64,
     phis: Vec<Phi>,
+    /// The same φ-functions and blocks laid out for [`propagate`]: per group of
+    /// [`LANES`] pairs, each matrix entry across the group's pairs (zero beyond `n`).
+    lanes: Vec<PairLanes>,
+}
+
+/// How many pairs [`propagate`] advances side by side.
+const LANES: usize = 4;
+
+/// One value per pair of a group of [`LANES`] pairs. Its arithmetic is lane by lane, IEEE
+/// and never fused, so a lane's result has the bits of the same expression on that pair
+/// alone; the compiler maps it onto vector registers.
+#[derive(Debug, Clone, Copy, Default)]
+struct Lanes([f64; LANES]);
+
+impl std::ops::Add for Lanes {
+    type Output = Lanes;
+    #[inline(always)]
+    fn add(self, b: Lanes) -> Lanes {
+        Lanes(std::array::from_fn(|i| self.0[i] + b.0[i]))
+    }
+}
+
+impl std::ops::Mul for Lanes {
+    type Output = Lanes;
+    #[inline(always)]
+    fn mul(self, b: Lanes) -> Lanes {
+        Lanes(std::array::from_fn(|i| self.0[i] * b.0[i]))
+    }
+}
+
+impl Lanes {
+    #[inline(always)]
+    fn splat(v: f64) -> Lanes {
+        Lanes([v; LANES])
+    }
+
+    /// `s[at..at + LANES]`.
+    #[inline(always)]
+    fn load(s: &[f64], at: usize) -> Lanes {
+        let group: &[f64; LANES] = s[at..at + LANES].try_into().expect("a whole group");
+        Lanes(*group)
+    }
+
+    /// Writes the lanes to `s[at..at + LANES]`.
+    #[inline(always)]
+    fn store(self, s: &mut [f64], at: usize) {
+        s[at..at + LANES].copy_from_slice(&self.0);
+    }
+}
+
+/// A 2×2 matrix per lane, entries `[m00, m01, m10, m11]`.
+type MatLanes = [Lanes; 4];
+
+/// For one group of pairs: `φ0 … φ3` of `δL` and the block `L` itself.
+type PairLanes = [MatLanes; 5];
+
+/// `M·v` lane by lane, as [`apply`].
+#[inline(always)]
+fn apply_lanes(m: &MatLanes, v: [Lanes; 2]) -> [Lanes; 2] {
+    [m[0] * v[0] + m[1] * v[1], m[2] * v[0] + m[3] * v[1]]
+}
+
+/// `a + c·b` lane by lane, as [`lin`].
+#[inline(always)]
+fn lin_lanes(a: [Lanes; 2], c: Lanes, b: [Lanes; 2]) -> [Lanes; 2] {
+    [a[0] + c * b[0], a[1] + c * b[1]]
+}
+
+/// The arguments of one output spacing of [`Exponential::interpolate`]'s propagation, to
+/// run it under the widest instruction set the CPU has (as the explicit methods' kernels).
+struct Propagate<'a> {
+    lanes: &'a [PairLanes],
+    /// `δ`, `δ²`, `δ³`, `δ²/2` and the spacing's difference `r`.
+    powers: [f64; 5],
+    y: &'a mut [f64],
+    p: &'a mut [f64],
+    dp: &'a mut [f64],
+    ddp: &'a [f64],
+}
+
+impl pulp::WithSimd for Propagate<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _: S) {
+        propagate(self.lanes, self.powers, self.y, self.p, self.dp, self.ddp);
+    }
+}
+
+/// Advances the dense output's state `(y, p, p′)` (given `p″`) by one output spacing `δ`
+/// for every pair, [`LANES`] pairs at a time: per pair,
+/// `y ← φ0 y + δ φ1 p + δ² φ2 p′ + δ³ φ3 p″`, `p ← p + δ p′ + (δ²/2) p″`, `p′ ← p′ + δ p″`,
+/// then the first-order correction `r·(L y + p)`, `r p′`, `r p″` for the spacing's
+/// difference `r`, in the order the pair-by-pair loop used (so the same bits).
+#[inline(always)]
+fn propagate(lanes: &[PairLanes], powers: [f64; 5], y: &mut [f64], p: &mut [f64], dp: &mut [f64], ddp: &[f64]) {
+    let m = y.len() / 2;
+    let [dl, d2, d3, half_d2, r] = powers.map(Lanes::splat);
+    for (q, [e, p1, p2, p3, block]) in lanes.iter().enumerate() {
+        let k = q * LANES;
+        let pair = |s: &[f64]| [Lanes::load(s, k), Lanes::load(s, m + k)];
+        let (yv, pv, dpv, ddpv) = (pair(y), pair(p), pair(dp), pair(ddp));
+        let yv = lin_lanes(
+            lin_lanes(lin_lanes(apply_lanes(e, yv), dl, apply_lanes(p1, pv)), d2, apply_lanes(p2, dpv)),
+            d3,
+            apply_lanes(p3, ddpv),
+        );
+        let pv = lin_lanes(lin_lanes(pv, dl, dpv), half_d2, ddpv);
+        let dpv = lin_lanes(dpv, dl, ddpv);
+        let ly = apply_lanes(block, yv);
+        let yv = lin_lanes(yv, r, [ly[0] + pv[0], ly[1] + pv[1]]);
+        let (pv, dpv) = (lin_lanes(pv, r, dpv), lin_lanes(dpv, r, ddpv));
+        for (s, v) in [(&mut *y, yv), (&mut *p, pv), (&mut *dp, dpv)] {
+            v[0].store(s, k);
+            v[1].store(s, m + k);
+        }
+    }
 }
 
 impl Exponential {
@@ -270,10 +388,13 @@ impl Stages for ExpStages {
         self.step += 1;
         self.generation += 1;
         let dense = self.dense.get_mut();
+        let groups = pairs.div_ceil(LANES);
         for v in [&mut dense.y, &mut dense.p, &mut dense.dp, &mut dense.ddp] {
-            v.resize(n, 0.0);
+            v.clear();
+            v.resize(2 * groups * LANES, 0.0);
         }
         dense.phis.reserve(pairs);
+        dense.lanes.reserve(groups);
         self.jac.resize(pairs, [[0.0; 2]; 2]);
         for v in self.g.iter_mut().chain([&mut self.u, &mut self.f]) {
             v.resize(n, 0.0);
@@ -431,32 +552,33 @@ impl Integrator for Exponential {
             if !(dense.generation == x.generation && r.abs() <= 1e-8 * dense.delta) {
                 dense.phis.clear();
                 dense.phis.extend(x.blocks.iter().map(|m| phi(&scaled(delta, m))));
+                let entries = |m: &Block| [m[0][0], m[0][1], m[1][0], m[1][1]];
+                dense.lanes.clear();
+                dense.lanes.extend((0..n.div_ceil(LANES)).map(|q| {
+                    let mut group = [[Lanes::default(); 4]; 5];
+                    for k in (q * LANES..n).take(LANES) {
+                        let b = at(&x.which, k);
+                        let Phi(phis) = &dense.phis[b];
+                        for (g, m) in group.iter_mut().zip(phis.iter().chain([&x.blocks[b]])) {
+                            for (entry, v) in g.iter_mut().zip(entries(m)) {
+                                entry.0[k - q * LANES] = v;
+                            }
+                        }
+                    }
+                    group
+                }));
                 dense.delta = delta;
                 dense.generation = x.generation;
                 r = 0.0;
             }
             let dl = dense.delta;
-            let (d2, d3) = (dl * dl, dl * dl * dl);
-            // Every vector cut to its length once, so the loop carries no bounds checks.
-            let Dense { y: ys, p: ps, dp: dps, ddp: ddps, phis, .. } = dense;
-            let (ys, ps, dps, ddps) = (&mut ys[..2 * n], &mut ps[..2 * n], &mut dps[..2 * n], &ddps[..2 * n]);
-            let (phis, blocks) = (&phis[..], &x.blocks[..]);
-            let which = if x.which.is_empty() { None } else { Some(&x.which[..n]) };
-            for k in 0..n {
-                let b = which.map_or(0, |w| w[k] as usize);
-                let (Phi([e, p1, p2, p3]), block) = (phis[b], &blocks[b]);
-                let (y, p, dp, ddp) = (pair(ys, n, k), pair(ps, n, k), pair(dps, n, k), pair(ddps, n, k));
-                let y = lin(lin(lin(apply(&e, y), dl, apply(&p1, p)), d2, apply(&p2, dp)), d3, apply(&p3, ddp));
-                let p = lin(lin(p, dl, dp), 0.5 * d2, ddp);
-                let dp = lin(dp, dl, ddp);
-                // The first-order correction for the spacing's difference `r` (0 when the
-                // φ-functions were just computed for this spacing).
-                set_pair(ys, n, k, lin(y, r, lin(apply(block, y), 1.0, p)));
-                set_pair(ps, n, k, lin(p, r, dp));
-                set_pair(dps, n, k, lin(dp, r, ddp));
-            }
+            let powers = [dl, dl * dl, dl * dl * dl, 0.5 * (dl * dl), r];
+            let Dense { y, p, dp, ddp, lanes, .. } = dense;
+            pulp::Arch::new().dispatch(Propagate { lanes, powers, y, p, dp, ddp });
             dense.s = t;
-            out.copy_from_slice(&dense.y);
+            let m = dense.y.len() / 2;
+            out[..n].copy_from_slice(&dense.y[..n]);
+            out[n..].copy_from_slice(&dense.y[m..m + n]);
             return;
         }
         let theta = (t - d.t0) / h;
@@ -494,11 +616,14 @@ impl Integrator for Exponential {
             set_pair(out, n, k, lin(apply(&e, pair(&d.y0, n, k)), th, w));
             // The forcing polynomial and its derivatives at s = θh, for the next output time.
             let (c2, c3) = ([b1 * c2[0], b1 * c2[1]], [b2 * c3[0], b2 * c3[1]]);
-            set_pair(&mut dense.p, n, k, lin(lin(a1, th, c2), 0.5 * th * th, c3));
-            set_pair(&mut dense.dp, n, k, lin(c2, th, c3));
-            set_pair(&mut dense.ddp, n, k, c3);
+            let m = dense.y.len() / 2;
+            set_pair(&mut dense.p, m, k, lin(lin(a1, th, c2), 0.5 * th * th, c3));
+            set_pair(&mut dense.dp, m, k, lin(c2, th, c3));
+            set_pair(&mut dense.ddp, m, k, c3);
         }
-        dense.y.copy_from_slice(out);
+        let m = dense.y.len() / 2;
+        dense.y[..n].copy_from_slice(&out[..n]);
+        dense.y[m..m + n].copy_from_slice(&out[n..]);
         dense.s = t;
         dense.step = x.step;
     }
