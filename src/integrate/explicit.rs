@@ -124,7 +124,7 @@ impl<const R: usize> pulp::WithSimd for DenseSample<'_, R> {
             let mut ks: [&[f64]; R] = [&[]; R];
             let mut hw = [0.0; R];
             let mut used = 0;
-            for r in (0..R).filter(|&r| weight[r] != 0.0) {
+            for r in (0..R.min(self.dense.stage.len())).filter(|&r| weight[r] != 0.0) {
                 (ks[used], hw[used]) = (stage(r), h * weight[r]);
                 used += 1;
             }

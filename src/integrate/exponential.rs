@@ -432,29 +432,38 @@ impl Stages for ExpStages {
             let u = lin(apply(&e, pair(y, n, k)), 0.5 * h, apply(&p1, pair(g1, n, k)));
             set_pair(&mut self.u, n, k, u);
         }
+        // Each remainder `g = f − L u` is formed in the pass that uses it, pair by pair
+        // (the same operations as a separate pass, so the same bits): at large N a step is
+        // memory-bound, and this saves re-reading `u` and `g` once per stage.
         sys.rhs(t + 0.5 * h, &self.u, &mut self.f);
-        remainder(&self.blocks, &self.which, &self.u, &self.f, g2);
         for k in 0..n {
-            let Phi([_, _, p2, _]) = self.phis[at(&self.which, k)].0;
-            let (a, b) = (pair(g2, n, k), pair(g1, n, k));
-            let u = lin(pair(&self.u, n, k), h, apply(&p2, [a[0] - b[0], a[1] - b[1]]));
-            set_pair(&mut self.u, n, k, u);
+            let b = at(&self.which, k);
+            let Phi([_, _, p2, _]) = self.phis[b].0;
+            let u = pair(&self.u, n, k);
+            let a = sub_linear(&self.blocks[b], u, pair(&self.f, n, k));
+            set_pair(g2, n, k, a);
+            let g = pair(g1, n, k);
+            set_pair(&mut self.u, n, k, lin(u, h, apply(&p2, [a[0] - g[0], a[1] - g[1]])));
         }
         sys.rhs(t + 0.5 * h, &self.u, &mut self.f);
-        remainder(&self.blocks, &self.which, &self.u, &self.f, g3);
         // Stage 4 at t + h.
         for k in 0..n {
-            let Phi([e, p1, p2, _]) = self.phis[at(&self.which, k)].1;
-            let (a1, a3) = (pair(g1, n, k), pair(g3, n, k));
+            let b = at(&self.which, k);
+            let Phi([e, p1, p2, _]) = self.phis[b].1;
+            let a3 = sub_linear(&self.blocks[b], pair(&self.u, n, k), pair(&self.f, n, k));
+            set_pair(g3, n, k, a3);
+            let a1 = pair(g1, n, k);
             let w = lin(apply(&p1, a1), 2.0, apply(&p2, [a3[0] - a1[0], a3[1] - a1[1]]));
             set_pair(&mut self.u, n, k, lin(apply(&e, pair(y, n, k)), h, w));
         }
         sys.rhs(t + h, &self.u, &mut self.f);
-        remainder(&self.blocks, &self.which, &self.u, &self.f, g4);
         // The solution, then its slope (the next step's first, and g5 of the estimate).
         for k in 0..n {
-            let Phi([e, p1, p2, p3]) = self.phis[at(&self.which, k)].1;
-            let (a1, a2, a3, a4) = (pair(g1, n, k), pair(g2, n, k), pair(g3, n, k), pair(g4, n, k));
+            let b = at(&self.which, k);
+            let Phi([e, p1, p2, p3]) = self.phis[b].1;
+            let a4 = sub_linear(&self.blocks[b], pair(&self.u, n, k), pair(&self.f, n, k));
+            set_pair(g4, n, k, a4);
+            let (a1, a2, a3) = (pair(g1, n, k), pair(g2, n, k), pair(g3, n, k));
             let c2 = std::array::from_fn(|i| -3.0 * a1[i] + 2.0 * a2[i] + 2.0 * a3[i] - a4[i]);
             let c3 = std::array::from_fn(|i| 4.0 * (a1[i] - a2[i] - a3[i] + a4[i]));
             let w = lin(lin(apply(&p1, a1), 1.0, apply(&p2, c2)), 1.0, apply(&p3, c3));
@@ -469,9 +478,7 @@ impl Stages for ExpStages {
             let b = &self.blocks[at(&self.which, k)];
             let Phi([_, _, p2, p3]) = self.phis[at(&self.which, k)].1;
             let (a1, a2, a3, a4) = (pair(g1, n, k), pair(g2, n, k), pair(g3, n, k), pair(g4, n, k));
-            let ly = apply(b, pair(&state.y_new, n, k));
-            let f5 = pair(&self.f, n, k);
-            let a5 = [f5[0] - ly[0], f5[1] - ly[1]];
+            let a5 = sub_linear(b, pair(&state.y_new, n, k), pair(&self.f, n, k));
             let c2 = std::array::from_fn(|i| -2.0 * a1[i] + 2.0 * a2[i] + 2.0 * a3[i] - a4[i] - a5[i]);
             let c3 = std::array::from_fn(|i| 4.0 * (a1[i] - a2[i] - a3[i] + a4[i]));
             let e = lin(apply(&p2, c2), 1.0, apply(&p3, c3));
@@ -502,10 +509,15 @@ fn at(which: &[u32], k: usize) -> usize {
 fn remainder(blocks: &[Block], which: &[u32], y: &[f64], f: &[f64], out: &mut [f64]) {
     let n = y.len() / 2;
     for k in 0..n {
-        let ly = apply(&blocks[at(which, k)], pair(y, n, k));
-        let fk = pair(f, n, k);
-        set_pair(out, n, k, [fk[0] - ly[0], fk[1] - ly[1]]);
+        set_pair(out, n, k, sub_linear(&blocks[at(which, k)], pair(y, n, k), pair(f, n, k)));
     }
+}
+
+/// `f − M y` for one pair: the remainder of the slope `f` after the linear part.
+#[inline(always)]
+fn sub_linear(m: &Block, y: [f64; 2], f: [f64; 2]) -> [f64; 2] {
+    let ly = apply(m, y);
+    [f[0] - ly[0], f[1] - ly[1]]
 }
 
 impl Integrator for Exponential {
