@@ -411,7 +411,6 @@ impl Stages for ExpStages {
             }
             self.jac = jac;
         }
-        remainder(&self.blocks, &self.which, &d.y1, &d.f1, &mut self.g[0]);
     }
 
     fn attempt(
@@ -426,15 +425,18 @@ impl Stages for ExpStages {
         let (t, y) = (d.t1, &d.y1);
         let n = y.len() / 2;
         let [g1, g2, g3, g4] = &mut self.g;
-        // Stage 2 and 3 at t + h/2.
+        // Each remainder `g = f − L u` of the slope after the linear part is formed in the
+        // pass that first uses it, pair by pair (the same operations as a pass of its own,
+        // so the same bits): at large N a step is memory-bound, and this saves re-reading
+        // the state and `g` once per stage. Stage 2 and 3 at t + h/2.
         for k in 0..n {
-            let Phi([e, p1, ..]) = self.phis[at(&self.which, k)].0;
-            let u = lin(apply(&e, pair(y, n, k)), 0.5 * h, apply(&p1, pair(g1, n, k)));
-            set_pair(&mut self.u, n, k, u);
+            let b = at(&self.which, k);
+            let Phi([e, p1, ..]) = self.phis[b].0;
+            let yk = pair(y, n, k);
+            let a1 = sub_linear(&self.blocks[b], yk, pair(&d.f1, n, k));
+            set_pair(g1, n, k, a1);
+            set_pair(&mut self.u, n, k, lin(apply(&e, yk), 0.5 * h, apply(&p1, a1)));
         }
-        // Each remainder `g = f − L u` is formed in the pass that uses it, pair by pair
-        // (the same operations as a separate pass, so the same bits): at large N a step is
-        // memory-bound, and this saves re-reading `u` and `g` once per stage.
         sys.rhs(t + 0.5 * h, &self.u, &mut self.f);
         for k in 0..n {
             let b = at(&self.which, k);
@@ -503,14 +505,6 @@ fn scaled(c: f64, m: &Block) -> Block {
 #[inline(always)]
 fn at(which: &[u32], k: usize) -> usize {
     if which.is_empty() { 0 } else { which[k] as usize }
-}
-
-/// `out = f − L y` for the linear part (`blocks`, `which`).
-fn remainder(blocks: &[Block], which: &[u32], y: &[f64], f: &[f64], out: &mut [f64]) {
-    let n = y.len() / 2;
-    for k in 0..n {
-        set_pair(out, n, k, sub_linear(&blocks[at(which, k)], pair(y, n, k), pair(f, n, k)));
-    }
 }
 
 /// `f − M y` for one pair: the remainder of the slope `f` after the linear part.
