@@ -634,3 +634,92 @@ impl Integrator for Exponential {
         dense.step = x.step;
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ClosedLoop;
+    use crate::paper::Fig5Bench;
+
+    /// A pair's state of the dense output: `y`, `p`, `p′`, `p″`.
+    type PairState = [[f64; 2]; 4];
+
+    #[test]
+    fn dense_output_in_lanes_gives_the_bits_of_the_pair_by_pair_propagation() {
+        // The reference is the propagation written pair by pair, as it stood before the
+        // lanes: the φ-functions of the spacing per pair's block, recomputed at the first
+        // spacing of a step and reused (with the first-order correction for the difference
+        // r) while the spacing stays within 1e-8 of it. 1, 3 and 5 segments give 2, 6 and
+        // 10 pairs: one whole group, and groups zero-padded at the end; the start differs
+        // per component, so the pairs have distinct blocks.
+        for segments in [1, 3, 5] {
+            let bench = Fig5Bench::new(segments).unwrap();
+            let mut sys = ClosedLoop::new(bench.arm(), bench.h_model(), bench.controller()).unwrap();
+            let dim = bench.arm().state_dim();
+            let n = dim / 2;
+            let y0: Vec<f64> = (0..dim).map(|i| 0.05 * (i as f64 - 2.0)).collect();
+            let mut integ = Exponential::new(1e-6, 1e-9).unwrap();
+            integ.init(&mut sys, 0.0, &y0).unwrap();
+            let (dt, mut k_out, mut checked) = (0.01, 1usize, 0);
+            while integ.t() < 2.0 {
+                integ.step(&mut sys, 2.0).unwrap();
+                let x = &integ.exp;
+                let mut reference: Option<(f64, Vec<PairState>)> = None;
+                let (mut ref_delta, mut ref_phis) = (f64::NAN, Vec::new());
+                while (k_out as f64) * dt < integ.t() {
+                    let t = k_out as f64 * dt;
+                    let mut out = vec![0.0; dim];
+                    integ.interpolate(t, &mut out);
+                    match &mut reference {
+                        None => {
+                            // The step's first output comes from the step's start, in both.
+                            let d = x.dense.borrow();
+                            let m = d.y.len() / 2;
+                            let at_pair = |v: &[f64], k: usize| [v[k], v[m + k]];
+                            let state = (0..n)
+                                .map(|k| {
+                                    [[out[k], out[n + k]], at_pair(&d.p, k), at_pair(&d.dp, k), at_pair(&d.ddp, k)]
+                                })
+                                .collect();
+                            reference = Some((t, state));
+                        }
+                        Some((s, state)) => {
+                            let delta = t - *s;
+                            let mut r = delta - ref_delta;
+                            if r.is_nan() || r.abs() > 1e-8 * ref_delta {
+                                ref_phis = x.blocks.iter().map(|m| phi(&scaled(delta, m))).collect();
+                                ref_delta = delta;
+                                r = 0.0;
+                            }
+                            let dl = ref_delta;
+                            let (d2, d3) = (dl * dl, dl * dl * dl);
+                            for (k, [y, p, dp, ddp]) in state.iter_mut().enumerate() {
+                                let b = at(&x.which, k);
+                                let Phi([e, p1, p2, p3]) = ref_phis[b];
+                                let yn = lin(
+                                    lin(lin(apply(&e, *y), dl, apply(&p1, *p)), d2, apply(&p2, *dp)),
+                                    d3,
+                                    apply(&p3, *ddp),
+                                );
+                                let pn = lin(lin(*p, dl, *dp), 0.5 * d2, *ddp);
+                                let dpn = lin(*dp, dl, *ddp);
+                                *y = lin(yn, r, lin(apply(&x.blocks[b], yn), 1.0, pn));
+                                *p = lin(pn, r, dpn);
+                                *dp = lin(dpn, r, *ddp);
+                                assert_eq!(
+                                    [out[k].to_bits(), out[n + k].to_bits()],
+                                    [y[0].to_bits(), y[1].to_bits()],
+                                    "{segments} segments, pair {k}, t = {t}"
+                                );
+                            }
+                            *s = t;
+                            checked += 1;
+                        }
+                    }
+                    k_out += 1;
+                }
+            }
+            assert!(checked > 100, "{segments} segments: only {checked} propagated outputs");
+        }
+    }
+}
