@@ -4,7 +4,7 @@ use std::ops::ControlFlow;
 
 use crate::control::{Controller, LinearLaw, pd_torque};
 use crate::error::{Error, IntegrationError, Result, require_finite, require_positive};
-use crate::integrate::{Block, ExplicitRk, Integrator, OdeSystem};
+use crate::integrate::{Block, ExplicitRk, Integrator, OdeSystem, PairLocal};
 use crate::model::{Arm, ArmState, Componentwise, HModel, SIN_BLOCK, Segment, sin_block, sine_viscous};
 use crate::observe::{Observer, Sample, TrajectoryRecorder};
 use crate::trajectory::Trajectory;
@@ -150,6 +150,7 @@ fn fused_rhs<'c>(
     f: &Fused<'_>,
     y: &[f64],
     dy: &mut [f64],
+    pairs: std::ops::Range<usize>,
 ) {
     const B: usize = SIN_BLOCK;
     // Monomorphised per (h form, feedforward) pair: h (by blocks of B components, as
@@ -163,21 +164,28 @@ fn fused_rhs<'c>(
         law: &LinearLaw<'_>,
         y: &[f64],
         dy: &mut [f64],
+        pairs: std::ops::Range<usize>,
         h_block: impl Fn(&[f64; B], &[f64; B], usize) -> [f64; B],
         h_one: impl Fn(f64, f64, f64) -> f64,
         torque: impl Fn(f64, usize) -> f64,
     ) {
+        // Components `k0..k0 + m`; `k` below counts from `k0`, which is a multiple of `B`
+        // (so are the blocks of the whole vector), and only the last range has a tail.
         let n2 = law.target.len();
+        let (k0, m) = (pairs.start, pairs.len());
         let (kappa, dkappa) = y.split_at(n2);
         let (dpos, dvel) = dy.split_at_mut(n2);
-        let (kappa, dkappa, dpos, dvel) = (&kappa[..n2], &dkappa[..n2], &mut dpos[..n2], &mut dvel[..n2]);
-        let target = law.target;
+        let (kappa, dkappa) = (&kappa[pairs.clone()], &dkappa[pairs.clone()]);
+        let (dpos, dvel) = (&mut dpos[pairs.clone()], &mut dvel[pairs]);
+        let target = &law.target[k0..k0 + m];
+        let (seg, gain) = (|k: usize| seg(k0 + k), |k: usize| gain(k0 + k));
+        let torque = |pd: f64, k: usize| torque(pd, k0 + k);
         let component = |k: usize, kap: f64, dk: f64, h: f64| {
             let (k1, k2) = gain(k);
             let tau = torque(pd_torque(k1, k2, kap, target[k], dk), k);
             (dk, seg(k).acceleration(kap, dk, h, tau))
         };
-        let blocks = n2 / B * B;
+        let blocks = m / B * B;
         let (kh, kt) = kappa.split_at(blocks);
         let (dh, dt) = dkappa.split_at(blocks);
         let (ph, pt) = dpos.split_at_mut(blocks);
@@ -185,7 +193,7 @@ fn fused_rhs<'c>(
         let rows = kh.chunks_exact(B).zip(dh.chunks_exact(B)).zip(ph.chunks_exact_mut(B)).zip(vh.chunks_exact_mut(B));
         for (i, (((kb, db), pb), vb)) in rows.enumerate() {
             let (kb, db): ([f64; B], [f64; B]) = (std::array::from_fn(|j| kb[j]), std::array::from_fn(|j| db[j]));
-            let h = h_block(&kb, &db, i * B);
+            let h = h_block(&kb, &db, k0 + i * B);
             for j in 0..B {
                 (pb[j], vb[j]) = component(i * B + j, kb[j], db[j], h[j]);
             }
@@ -206,17 +214,58 @@ fn fused_rhs<'c>(
     let zero_block = |_: &[f64; B], _: &[f64; B], _: usize| [0.0; B];
     let zero_one = |_: f64, _: f64, _: f64| 0.0;
     match (f.h, law.feedforward) {
-        (Componentwise::Zero, None) => pass(&seg, &gain, law, y, dy, zero_block, zero_one, |pd, _| pd),
+        (Componentwise::Zero, None) => pass(&seg, &gain, law, y, dy, pairs, zero_block, zero_one, |pd, _| pd),
         (Componentwise::Zero, Some(tau_d)) => {
-            pass(&seg, &gain, law, y, dy, zero_block, zero_one, |pd, k| pd + tau_d[k])
+            pass(&seg, &gain, law, y, dy, pairs, zero_block, zero_one, |pd, k| pd + tau_d[k])
         }
         (Componentwise::SineViscous { a, mu }, None) => {
             let one = |l, kap, dk| sine_viscous(a, mu, l, kap, dk);
-            pass(&seg, &gain, law, y, dy, sv_block(a, mu), one, |pd, _| pd)
+            pass(&seg, &gain, law, y, dy, pairs, sv_block(a, mu), one, |pd, _| pd)
         }
         (Componentwise::SineViscous { a, mu }, Some(tau_d)) => {
             let one = |l, kap, dk| sine_viscous(a, mu, l, kap, dk);
-            pass(&seg, &gain, law, y, dy, sv_block(a, mu), one, |pd, k| pd + tau_d[k])
+            pass(&seg, &gain, law, y, dy, pairs, sv_block(a, mu), one, |pd, k| pd + tau_d[k])
+        }
+    }
+}
+
+/// Components per block when an explicit method steps the fused loop block by block
+/// ([`PairLocal`]): a multiple of [`SIN_BLOCK`], so the blocks of the sine kernel fall where
+/// they fall for the whole vector, and small enough that a block's stages (2 × 256 doubles
+/// each, about 100 KB for Dormand–Prince's working set) stay in the 2 MiB L2.
+const PAIR_BLOCK: usize = 32 * SIN_BLOCK;
+
+impl ClosedLoop<'_> {
+    /// The fused pass over components `pairs` (whole [`PAIR_BLOCK`]s, the last one possibly
+    /// ending at `n2`). Gains are held in registers when uniform (every paper
+    /// scenario), loaded per component otherwise; the arithmetic is the same.
+    #[inline(always)]
+    fn fused_pairs(&self, y: &[f64], dy: &mut [f64], pairs: std::ops::Range<usize>) {
+        let Some(f) = &self.fused else { return };
+        let per_component = |k: usize| (f.law.gains.k1()[k], f.law.gains.k2()[k]);
+        match (&self.coef[..], f.uniform) {
+            ([c], Some(g)) => fused_rhs(|_| c, |_| g, f, y, dy, pairs),
+            (coef, Some(g)) => fused_rhs(|k| &coef[k / 2], |_| g, f, y, dy, pairs),
+            ([c], None) => fused_rhs(|_| c, per_component, f, y, dy, pairs),
+            (coef, None) => fused_rhs(|k| &coef[k / 2], per_component, f, y, dy, pairs),
+        }
+    }
+}
+
+/// Local to pairs under a linear law and a componentwise h without controller states (the
+/// fused pass, which [`OdeSystem::pair_local`] offers), in blocks of 256 components.
+impl PairLocal for ClosedLoop<'_> {
+    fn block(&self) -> usize {
+        PAIR_BLOCK
+    }
+
+    /// The fused pass over `pairs`; a loop without it (which `pair_local` does not offer)
+    /// evaluates every pair.
+    fn rhs_pairs(&mut self, t: f64, y: &[f64], dy: &mut [f64], pairs: std::ops::Range<usize>) {
+        if self.fused.is_some() && self.n_states == 0 {
+            self.fused_pairs(y, dy, pairs);
+        } else {
+            self.rhs(t, y, dy);
         }
     }
 }
@@ -228,16 +277,8 @@ impl OdeSystem for ClosedLoop<'_> {
 
     fn rhs(&mut self, t: f64, y: &[f64], dy: &mut [f64]) {
         let n2 = self.tau.len();
-        if let Some(f) = &self.fused {
-            // Gains held in registers when uniform (every paper scenario), loaded per
-            // component otherwise; the arithmetic is the same.
-            let per_component = |k: usize| (f.law.gains.k1()[k], f.law.gains.k2()[k]);
-            match (&self.coef[..], f.uniform) {
-                ([c], Some(g)) => fused_rhs(|_| c, |_| g, f, y, dy),
-                (coef, Some(g)) => fused_rhs(|k| &coef[k / 2], |_| g, f, y, dy),
-                ([c], None) => fused_rhs(|_| c, per_component, f, y, dy),
-                (coef, None) => fused_rhs(|k| &coef[k / 2], per_component, f, y, dy),
-            }
+        if self.fused.is_some() {
+            self.fused_pairs(y, dy, 0..n2);
             return;
         }
         let (kappa, rest) = y.split_at(n2);
@@ -283,6 +324,12 @@ impl OdeSystem for ClosedLoop<'_> {
     /// stay in the remainder. `None` when the controller has no linear law.
     fn linear_part(&self) -> Option<&[Block]> {
         self.linear.as_deref()
+    }
+
+    /// Local to pairs under a linear law and a componentwise h with no controller states
+    /// (the fused pass), in blocks of 256 components.
+    fn pair_local(&mut self) -> Option<&mut dyn PairLocal> {
+        (self.fused.is_some() && self.n_states == 0).then_some(self as &mut dyn PairLocal)
     }
 
     /// With a componentwise h, the Jacobian is block diagonal: the linear part plus

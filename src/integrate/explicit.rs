@@ -253,6 +253,51 @@ impl Default for ExplicitRk {
 }
 
 impl RkStages {
+    /// Stages `1 … s−1`, then the solution and (with `estimate`) the error estimates, over
+    /// one block of pairs: the component ranges `halves` (the block's `x` and `v` parts),
+    /// `rhs` evaluating exactly those pairs. The same kernels as whole-vector stages, on
+    /// the block's slices, so every component gets the same operations in the same order.
+    fn block_step(
+        &mut self,
+        state: &mut StepState,
+        h: f64,
+        halves: &[std::ops::Range<usize>; 2],
+        estimate: bool,
+        mut rhs: impl FnMut(f64, &[f64], &mut [f64]),
+    ) {
+        let s = self.tableau.stages();
+        let d = &state.dense;
+        // The block's part of stages 1 … s−1 (at most MAX_STAGES − 1 of them).
+        fn cut<'a>(stages: &'a [Vec<f64>], r: &std::ops::Range<usize>) -> [&'a [f64]; MAX_STAGES] {
+            let mut parts: [&[f64]; MAX_STAGES] = [&[]; MAX_STAGES];
+            for (p, k) in parts.iter_mut().zip(stages) {
+                *p = &k[r.clone()];
+            }
+            parts
+        }
+        for i in 1..s {
+            for r in halves {
+                let rest = cut(&self.stages[1..i], r);
+                let a = self.tableau.a[i];
+                combine(&mut self.y_stage[r.clone()], &d.y1[r.clone()], h, a, &d.f1[r.clone()], &rest[..i - 1]);
+            }
+            rhs(d.t1 + self.tableau.c[i] * h, &self.y_stage, &mut self.stages[i]);
+        }
+        let b = self.tableau.b;
+        for r in halves {
+            let rest = cut(&self.stages[1..s], r);
+            let (rest, f1, y) = (&rest[..s - 1], &d.f1[r.clone()], &d.y1[r.clone()]);
+            let y_new = &mut state.y_new[r.clone()];
+            match self.tableau.e.filter(|_| estimate) {
+                Some(e) => combine_with_error(y_new, &mut self.err[r.clone()], y, h, b, e, f1, rest),
+                None => combine(y_new, y, h, b, f1, rest),
+            }
+            if let Some(e3) = self.tableau.e3.filter(|_| estimate) {
+                scaled_sum(&mut self.err3[r.clone()], h, e3, f1, rest);
+            }
+        }
+    }
+
     /// The scaled error of the attempted step from `y0` to `y1`.
     fn error_norm(&self, tolerance: &Tolerance, y0: &[f64], y1: &[f64]) -> f64 {
         match self.tableau.e3 {
@@ -289,9 +334,25 @@ impl Stages for RkStages {
         h: f64,
         tolerance: Option<&Tolerance>,
     ) -> Option<f64> {
+        let s = self.tableau.stages();
+        let n = state.dense.y1.len();
+        if let Some(local) = sys.pair_local().filter(|l| n % 2 == 0 && l.block() < n / 2 && s <= MAX_STAGES) {
+            // Block by block through all stages (see `PairLocal`); the error norm below is
+            // over the whole step, as for whole-vector stages.
+            let (pairs, block) = (n / 2, local.block().max(1));
+            for start in (0..pairs).step_by(block) {
+                let end = (start + block).min(pairs);
+                let halves = [start..end, pairs + start..pairs + end];
+                self.block_step(state, h, &halves, tolerance.is_some(), |t, y, dy| {
+                    local.rhs_pairs(t, y, dy, start..end)
+                });
+            }
+            state.stats.rhs_evals += s as u64 - 1;
+            let Some(tolerance) = tolerance else { return Some(0.0) };
+            return Some(self.error_norm(tolerance, &state.dense.y1, &state.y_new));
+        }
         let d = &state.dense;
         let t = d.t1;
-        let s = self.tableau.stages();
         for i in 1..s {
             combine(&mut self.y_stage, &d.y1, h, self.tableau.a[i], &d.f1, &self.stages[1..i]);
             sys.rhs(t + self.tableau.c[i] * h, &self.y_stage, &mut self.stages[i]);
@@ -387,26 +448,27 @@ fn simd() -> pulp::Arch {
 
 /// The arguments of [`combine_k`], to run it under [`simd`]'s instruction set: pulp compiles
 /// an inlined `with_simd` inside a function with those target features (a closure would
-/// stay a separate function compiled for the baseline).
-struct Combine<'a, const K: usize> {
+/// stay a separate function compiled for the baseline). The stages `R` are whole stage
+/// vectors (`Vec<f64>`) or one block's slices of them (`&[f64]`, [`PairLocal`](crate::integrate::PairLocal)).
+struct Combine<'a, R, const K: usize> {
     out: &'a mut [f64],
     y: &'a [f64],
     h: f64,
     coef: &'a [f64],
     first: &'a [f64],
-    rest: &'a [Vec<f64>],
+    rest: &'a [R],
 }
 
-impl<const K: usize> pulp::WithSimd for Combine<'_, K> {
+impl<R: std::ops::Deref<Target = [f64]>, const K: usize> pulp::WithSimd for Combine<'_, R, K> {
     type Output = ();
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _: S) {
-        combine_k::<K>(self.out, self.y, self.h, self.coef, self.first, self.rest)
+        combine_k::<R, K>(self.out, self.y, self.h, self.coef, self.first, self.rest)
     }
 }
 
 /// The arguments of [`combine_with_error_k`], as [`Combine`].
-struct CombineWithError<'a, const K: usize> {
+struct CombineWithError<'a, R, const K: usize> {
     y_new: &'a mut [f64],
     err: &'a mut [f64],
     y: &'a [f64],
@@ -414,31 +476,31 @@ struct CombineWithError<'a, const K: usize> {
     b: &'a [f64],
     e: &'a [f64],
     first: &'a [f64],
-    rest: &'a [Vec<f64>],
+    rest: &'a [R],
 }
 
-impl<const K: usize> pulp::WithSimd for CombineWithError<'_, K> {
+impl<R: std::ops::Deref<Target = [f64]>, const K: usize> pulp::WithSimd for CombineWithError<'_, R, K> {
     type Output = ();
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _: S) {
-        combine_with_error_k::<K>(self.y_new, self.err, self.y, self.h, self.b, self.e, self.first, self.rest)
+        combine_with_error_k::<R, K>(self.y_new, self.err, self.y, self.h, self.b, self.e, self.first, self.rest)
     }
 }
 
 /// The arguments of [`scaled_sum_k`], as [`Combine`].
-struct ScaledSum<'a, const K: usize> {
+struct ScaledSum<'a, R, const K: usize> {
     out: &'a mut [f64],
     h: f64,
     coef: &'a [f64],
     first: &'a [f64],
-    rest: &'a [Vec<f64>],
+    rest: &'a [R],
 }
 
-impl<const K: usize> pulp::WithSimd for ScaledSum<'_, K> {
+impl<R: std::ops::Deref<Target = [f64]>, const K: usize> pulp::WithSimd for ScaledSum<'_, R, K> {
     type Output = ();
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _: S) {
-        scaled_sum_k::<K>(self.out, self.h, self.coef, self.first, self.rest)
+        scaled_sum_k::<R, K>(self.out, self.h, self.coef, self.first, self.rest)
     }
 }
 
@@ -452,22 +514,29 @@ impl<const K: usize> pulp::WithSimd for ScaledSum<'_, K> {
 /// wide as [`simd`] allows;
 /// with the other changes this more than halves the instruction count of a fig5-bench
 /// step against the generic `stages[j][m]` loop.
-fn combine(out: &mut [f64], y: &[f64], h: f64, coef: &[f64], first: &[f64], rest: &[Vec<f64>]) {
+fn combine<R: std::ops::Deref<Target = [f64]>>(
+    out: &mut [f64],
+    y: &[f64],
+    h: f64,
+    coef: &[f64],
+    first: &[f64],
+    rest: &[R],
+) {
     let simd = simd();
     match coef.len() {
-        1 => simd.dispatch(Combine::<1> { out, y, h, coef, first, rest }),
-        2 => simd.dispatch(Combine::<2> { out, y, h, coef, first, rest }),
-        3 => simd.dispatch(Combine::<3> { out, y, h, coef, first, rest }),
-        4 => simd.dispatch(Combine::<4> { out, y, h, coef, first, rest }),
-        5 => simd.dispatch(Combine::<5> { out, y, h, coef, first, rest }),
-        6 => simd.dispatch(Combine::<6> { out, y, h, coef, first, rest }),
-        7 => simd.dispatch(Combine::<7> { out, y, h, coef, first, rest }),
-        8 => simd.dispatch(Combine::<8> { out, y, h, coef, first, rest }),
-        9 => simd.dispatch(Combine::<9> { out, y, h, coef, first, rest }),
-        10 => simd.dispatch(Combine::<10> { out, y, h, coef, first, rest }),
-        11 => simd.dispatch(Combine::<11> { out, y, h, coef, first, rest }),
-        12 => simd.dispatch(Combine::<12> { out, y, h, coef, first, rest }),
-        13 => simd.dispatch(Combine::<13> { out, y, h, coef, first, rest }),
+        1 => simd.dispatch(Combine::<R, 1> { out, y, h, coef, first, rest }),
+        2 => simd.dispatch(Combine::<R, 2> { out, y, h, coef, first, rest }),
+        3 => simd.dispatch(Combine::<R, 3> { out, y, h, coef, first, rest }),
+        4 => simd.dispatch(Combine::<R, 4> { out, y, h, coef, first, rest }),
+        5 => simd.dispatch(Combine::<R, 5> { out, y, h, coef, first, rest }),
+        6 => simd.dispatch(Combine::<R, 6> { out, y, h, coef, first, rest }),
+        7 => simd.dispatch(Combine::<R, 7> { out, y, h, coef, first, rest }),
+        8 => simd.dispatch(Combine::<R, 8> { out, y, h, coef, first, rest }),
+        9 => simd.dispatch(Combine::<R, 9> { out, y, h, coef, first, rest }),
+        10 => simd.dispatch(Combine::<R, 10> { out, y, h, coef, first, rest }),
+        11 => simd.dispatch(Combine::<R, 11> { out, y, h, coef, first, rest }),
+        12 => simd.dispatch(Combine::<R, 12> { out, y, h, coef, first, rest }),
+        13 => simd.dispatch(Combine::<R, 13> { out, y, h, coef, first, rest }),
         _ => {
             // Tableaus with more stages than the kernels cover: the generic loop.
             for m in 0..out.len() {
@@ -479,11 +548,11 @@ fn combine(out: &mut [f64], y: &[f64], h: f64, coef: &[f64], first: &[f64], rest
 
 /// `out = h·Σ_j coef_j k_j` (a second error estimate, DOP853's `err3`), through the same
 /// unrolled kernels as [`combine`].
-fn scaled_sum(out: &mut [f64], h: f64, coef: &[f64], first: &[f64], rest: &[Vec<f64>]) {
+fn scaled_sum<R: std::ops::Deref<Target = [f64]>>(out: &mut [f64], h: f64, coef: &[f64], first: &[f64], rest: &[R]) {
     let simd = simd();
     match coef.len() {
-        12 => simd.dispatch(ScaledSum::<12> { out, h, coef, first, rest }),
-        13 => simd.dispatch(ScaledSum::<13> { out, h, coef, first, rest }),
+        12 => simd.dispatch(ScaledSum::<R, 12> { out, h, coef, first, rest }),
+        13 => simd.dispatch(ScaledSum::<R, 13> { out, h, coef, first, rest }),
         _ => {
             for m in 0..out.len() {
                 out[m] = h * dot(coef, first, rest, m);
@@ -493,7 +562,13 @@ fn scaled_sum(out: &mut [f64], h: f64, coef: &[f64], first: &[f64], rest: &[Vec<
 }
 
 #[inline(always)]
-fn scaled_sum_k<const K: usize>(out: &mut [f64], h: f64, coef: &[f64], first: &[f64], rest: &[Vec<f64>]) {
+fn scaled_sum_k<R: std::ops::Deref<Target = [f64]>, const K: usize>(
+    out: &mut [f64],
+    h: f64,
+    coef: &[f64],
+    first: &[f64],
+    rest: &[R],
+) {
     let n = out.len();
     let ks: [&[f64]; K] = std::array::from_fn(|j| if j == 0 { &first[..n] } else { &rest[j - 1][..n] });
     let c: [f64; K] = std::array::from_fn(|j| coef[j]);
@@ -507,7 +582,7 @@ fn scaled_sum_k<const K: usize>(out: &mut [f64], h: f64, coef: &[f64], first: &[
 }
 
 /// `Σ_j coef_j k_j[m]` in order, for the generic fallbacks.
-fn dot(coef: &[f64], first: &[f64], rest: &[Vec<f64>], m: usize) -> f64 {
+fn dot<R: std::ops::Deref<Target = [f64]>>(coef: &[f64], first: &[f64], rest: &[R], m: usize) -> f64 {
     let mut acc = coef[0] * first[m];
     for (j, &a) in coef.iter().enumerate().skip(1) {
         acc += a * rest[j - 1][m];
@@ -516,9 +591,18 @@ fn dot(coef: &[f64], first: &[f64], rest: &[Vec<f64>], m: usize) -> f64 {
 }
 
 #[inline(always)]
-fn combine_k<const K: usize>(out: &mut [f64], y: &[f64], h: f64, coef: &[f64], first: &[f64], rest: &[Vec<f64>]) {
+fn combine_k<R: std::ops::Deref<Target = [f64]>, const K: usize>(
+    out: &mut [f64],
+    y: &[f64],
+    h: f64,
+    coef: &[f64],
+    first: &[f64],
+    rest: &[R],
+) {
     let n = out.len();
     let y = &y[..n];
+    // Built here, not by a shared helper returning the array: that cost ≈ 95 instructions
+    // more per call on 8-component vectors.
     let ks: [&[f64]; K] = std::array::from_fn(|j| if j == 0 { &first[..n] } else { &rest[j - 1][..n] });
     let c: [f64; K] = std::array::from_fn(|j| coef[j]);
     for m in 0..n {
@@ -573,7 +657,7 @@ fn add_scaled_k<S: pulp::Simd, const K: usize>(simd: S, out: &mut [f64], y: &[f6
 /// operations and order as two [`combine`]-style passes): at large N a step is
 /// memory-bound, and this saves reading every stage vector a second time.
 #[allow(clippy::too_many_arguments)]
-fn combine_with_error(
+fn combine_with_error<R: std::ops::Deref<Target = [f64]>>(
     y_new: &mut [f64],
     err: &mut [f64],
     y: &[f64],
@@ -581,20 +665,20 @@ fn combine_with_error(
     b: &[f64],
     e: &[f64],
     first: &[f64],
-    rest: &[Vec<f64>],
+    rest: &[R],
 ) {
     let simd = simd();
     match b.len().max(e.len()) {
-        4 => simd.dispatch(CombineWithError::<4> { y_new, err, y, h, b, e, first, rest }),
-        5 => simd.dispatch(CombineWithError::<5> { y_new, err, y, h, b, e, first, rest }),
-        6 => simd.dispatch(CombineWithError::<6> { y_new, err, y, h, b, e, first, rest }),
-        7 => simd.dispatch(CombineWithError::<7> { y_new, err, y, h, b, e, first, rest }),
-        8 => simd.dispatch(CombineWithError::<8> { y_new, err, y, h, b, e, first, rest }),
-        9 => simd.dispatch(CombineWithError::<9> { y_new, err, y, h, b, e, first, rest }),
-        10 => simd.dispatch(CombineWithError::<10> { y_new, err, y, h, b, e, first, rest }),
-        11 => simd.dispatch(CombineWithError::<11> { y_new, err, y, h, b, e, first, rest }),
-        12 => simd.dispatch(CombineWithError::<12> { y_new, err, y, h, b, e, first, rest }),
-        13 => simd.dispatch(CombineWithError::<13> { y_new, err, y, h, b, e, first, rest }),
+        4 => simd.dispatch(CombineWithError::<R, 4> { y_new, err, y, h, b, e, first, rest }),
+        5 => simd.dispatch(CombineWithError::<R, 5> { y_new, err, y, h, b, e, first, rest }),
+        6 => simd.dispatch(CombineWithError::<R, 6> { y_new, err, y, h, b, e, first, rest }),
+        7 => simd.dispatch(CombineWithError::<R, 7> { y_new, err, y, h, b, e, first, rest }),
+        8 => simd.dispatch(CombineWithError::<R, 8> { y_new, err, y, h, b, e, first, rest }),
+        9 => simd.dispatch(CombineWithError::<R, 9> { y_new, err, y, h, b, e, first, rest }),
+        10 => simd.dispatch(CombineWithError::<R, 10> { y_new, err, y, h, b, e, first, rest }),
+        11 => simd.dispatch(CombineWithError::<R, 11> { y_new, err, y, h, b, e, first, rest }),
+        12 => simd.dispatch(CombineWithError::<R, 12> { y_new, err, y, h, b, e, first, rest }),
+        13 => simd.dispatch(CombineWithError::<R, 13> { y_new, err, y, h, b, e, first, rest }),
         _ => {
             for m in 0..y_new.len() {
                 y_new[m] = y[m] + h * dot(b, first, rest, m);
@@ -606,7 +690,7 @@ fn combine_with_error(
 
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn combine_with_error_k<const K: usize>(
+fn combine_with_error_k<R: std::ops::Deref<Target = [f64]>, const K: usize>(
     y_new: &mut [f64],
     err: &mut [f64],
     y: &[f64],
@@ -614,7 +698,7 @@ fn combine_with_error_k<const K: usize>(
     b: &[f64],
     e: &[f64],
     first: &[f64],
-    rest: &[Vec<f64>],
+    rest: &[R],
 ) {
     let n = y_new.len();
     let (y, err) = (&y[..n], &mut err[..n]);

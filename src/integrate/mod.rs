@@ -78,6 +78,34 @@ pub trait OdeSystem {
     fn jacobian_blocks(&mut self, _t: f64, _y: &[f64], _jac: &mut [Block]) -> bool {
         false
     }
+
+    /// The system as [`PairLocal`] when its right-hand side is local to pairs, so an
+    /// explicit Runge–Kutta method can take a cache-sized block of pairs through all its
+    /// stages before the next block. `None`, the default: the method works on whole vectors.
+    fn pair_local(&mut self) -> Option<&mut dyn PairLocal> {
+        None
+    }
+}
+
+/// A right-hand side local to pairs: with `n = dim/2`, the rates of pair `k`,
+/// `(dy[k], dy[n + k])`, depend only on `t` and `(y[k], y[n + k])`.
+///
+/// [`ExplicitRk`] then evaluates each block of [`block`](PairLocal::block) pairs through
+/// all its stages, then the solution and error estimate of those pairs, before moving to
+/// the next block: at large N the stage vectors of one block stay in cache instead of
+/// every stage streaming every vector through memory. Every component sees the same
+/// operations in the same order as with whole-vector stages, so results are bit-identical
+/// (tested); the error norm is taken over the whole step afterwards, as before.
+pub trait PairLocal {
+    /// The block size in pairs (> 0). Blocks start at multiples of it; the last one ends
+    /// at `n`.
+    fn block(&self) -> usize;
+
+    /// Writes the rates of pairs `pairs` only, `dy[k]` and `dy[n + k]` for `k` in
+    /// `pairs`, reading only those pairs of `y` (`pairs.start` is a multiple of
+    /// [`block`](PairLocal::block); `pairs.end` is one, or `n`). Equal, component for
+    /// component, to [`OdeSystem::rhs`].
+    fn rhs_pairs(&mut self, t: f64, y: &[f64], dy: &mut [f64], pairs: std::ops::Range<usize>);
 }
 
 /// A 2×2 block of a linear part, row major: `[[∂ẋ/∂x, ∂ẋ/∂v], [∂v̇/∂x, ∂v̇/∂v]]` for one
@@ -99,6 +127,9 @@ impl<S: OdeSystem + ?Sized> OdeSystem for &mut S {
     }
     fn jacobian_blocks(&mut self, t: f64, y: &[f64], jac: &mut [Block]) -> bool {
         (**self).jacobian_blocks(t, y, jac)
+    }
+    fn pair_local(&mut self) -> Option<&mut dyn PairLocal> {
+        (**self).pair_local()
     }
 }
 

@@ -232,3 +232,60 @@ fn an_observer_interrupts_a_run_which_keeps_the_samples_of_the_full_run_up_to_th
         assert!(matches!(run.completed(), Err(Error::Interrupted { t: s }) if s == t));
     }
 }
+
+/// A system seen only through `dim` and `rhs`: it hides every structure (here, that the
+/// closed loop is local to pairs), so an explicit method takes whole-vector stages.
+struct Opaque<S>(S);
+
+impl<S: flexarm::integrate::OdeSystem> flexarm::integrate::OdeSystem for Opaque<S> {
+    fn dim(&self) -> usize {
+        self.0.dim()
+    }
+    fn rhs(&mut self, t: f64, y: &[f64], dy: &mut [f64]) {
+        self.0.rhs(t, y, dy)
+    }
+}
+
+#[test]
+fn blocks_of_pairs_through_all_stages_give_the_bits_of_whole_vector_stages() {
+    // 300 segments are 600 components: two whole blocks of 256 and a partial one of 88,
+    // whose last 4 components are the sine kernel's scalar tail. The targets grow along
+    // the arm so that some arguments pass π/4 (libm's sine in their kernel block), the
+    // start differs per component, and the arm is graded; adaptive Dormand–Prince 5 and
+    // 8 (with its second error estimate) and fixed-step RK4 must end on the same bits,
+    // with the same step counts, whether the stages run block by block or whole.
+    let n = 300;
+    let segs = (0..n).map(|i| {
+        let f = 1.0 + 0.002 * i as f64;
+        Segment::new(SegmentParams { inertia_density: 0.05 / f, length: 0.5 * f, ..Default::default() }).unwrap()
+    });
+    let arm = Arm::new(segs.collect()).unwrap();
+    let target: Vec<Vector2<f64>> =
+        (0..n).map(|i| Vector2::new(-PI / 14.0 + 0.01 * i as f64, -PI / 24.0 - 0.01 * i as f64)).collect();
+    let sv = SineViscous::new(-0.3, -0.1).unwrap();
+    let ctrl = PdFeedforward::linear(&arm, 20.0, 8.0, &target).unwrap();
+    let y0: Vec<f64> = (0..arm.state_dim()).map(|i| 0.01 * ((i % 17) as f64 - 8.0)).collect();
+    let integrators = [
+        ExplicitRk::dopri5(1e-6, 1e-9).unwrap(),
+        ExplicitRk::dop853(1e-6, 1e-9).unwrap(),
+        ExplicitRk::rk4(1e-2).unwrap(),
+    ];
+    for proto in &integrators {
+        let run = |blocked: bool| {
+            let mut integ = proto.clone();
+            let mut sys = ClosedLoop::new(&arm, &sv, &ctrl).unwrap();
+            let mut opaque = Opaque(ClosedLoop::new(&arm, &sv, &ctrl).unwrap());
+            let sys: &mut dyn flexarm::integrate::OdeSystem = if blocked { &mut sys } else { &mut opaque };
+            integ.init(sys, 0.0, &y0).unwrap();
+            while integ.t() < 1.0 {
+                integ.step(sys, 1.0).unwrap();
+            }
+            let bits: Vec<u64> = integ.y().iter().map(|v| v.to_bits()).collect();
+            (bits, integ.stats())
+        };
+        let (blocked, whole) = (run(true), run(false));
+        assert!(blocked.1.accepted_steps > 10, "{}", proto.name());
+        assert_eq!(blocked.1, whole.1, "{}: step counts", proto.name());
+        assert!(blocked.0 == whole.0, "{}: final state differs", proto.name());
+    }
+}
