@@ -236,6 +236,11 @@ fn fused_rhs<'c>(
 const PAIR_BLOCK: usize = 32 * SIN_BLOCK;
 
 impl ClosedLoop<'_> {
+    /// Whether the loop is local to pairs: the fused pass, with no controller states.
+    fn is_pair_local(&self) -> bool {
+        self.fused.is_some() && self.n_states == 0
+    }
+
     /// The fused pass over components `pairs` (whole [`PAIR_BLOCK`]s, the last one possibly
     /// ending at `n2`). Gains are held in registers when uniform (every paper
     /// scenario), loaded per component otherwise; the arithmetic is the same.
@@ -262,7 +267,7 @@ impl PairLocal for ClosedLoop<'_> {
     /// The fused pass over `pairs`; a loop without it (which `pair_local` does not offer)
     /// evaluates every pair.
     fn rhs_pairs(&mut self, t: f64, y: &[f64], dy: &mut [f64], pairs: std::ops::Range<usize>) {
-        if self.fused.is_some() && self.n_states == 0 {
+        if self.is_pair_local() {
             self.fused_pairs(y, dy, pairs);
         } else {
             self.rhs(t, y, dy);
@@ -329,7 +334,7 @@ impl OdeSystem for ClosedLoop<'_> {
     /// Local to pairs under a linear law and a componentwise h with no controller states
     /// (the fused pass), in blocks of 256 components.
     fn pair_local(&mut self) -> Option<&mut dyn PairLocal> {
-        (self.fused.is_some() && self.n_states == 0).then_some(self as &mut dyn PairLocal)
+        self.is_pair_local().then_some(self as &mut dyn PairLocal)
     }
 
     /// With a componentwise h, the Jacobian is block diagonal: the linear part plus

@@ -2,7 +2,7 @@
 
 use crate::error::{IntegrationError, Result};
 use crate::integrate::stepper::{Mode, Stages, StepState, Stepper, forward_to_stepper};
-use crate::integrate::{Integrator, OdeSystem, StepControl, Tableau, Tolerance};
+use crate::integrate::{HermiteStep, Integrator, OdeSystem, StepControl, Tableau, Tolerance};
 
 /// Most stages a tableau with a continuous extension may have.
 const MAX_STAGES: usize = 16;
@@ -283,18 +283,10 @@ impl RkStages {
             }
             rhs(d.t1 + self.tableau.c[i] * h, &self.y_stage, &mut self.stages[i]);
         }
-        let b = self.tableau.b;
         for r in halves {
             let rest = cut(&self.stages[1..s], r);
-            let (rest, f1, y) = (&rest[..s - 1], &d.f1[r.clone()], &d.y1[r.clone()]);
-            let y_new = &mut state.y_new[r.clone()];
-            match self.tableau.e.filter(|_| estimate) {
-                Some(e) => combine_with_error(y_new, &mut self.err[r.clone()], y, h, b, e, f1, rest),
-                None => combine(y_new, y, h, b, f1, rest),
-            }
-            if let Some(e3) = self.tableau.e3.filter(|_| estimate) {
-                scaled_sum(&mut self.err3[r.clone()], h, e3, f1, rest);
-            }
+            let (y_new, err, err3) = (&mut state.y_new, &mut self.err, &mut self.err3);
+            solution(&self.tableau, d, [y_new, err, err3], h, r.clone(), &rest[..s - 1], estimate);
         }
     }
 
@@ -308,6 +300,30 @@ impl RkStages {
                 if e5 == 0.0 { 0.0 } else { e5 * e5 / (e5 * e5 + 0.01 * e3 * e3).sqrt() }
             }
         }
+    }
+}
+
+/// The step's solution `y + h Σ b_j k_j` over components `r` into `y_new` and, for an
+/// adaptive step (`estimate`), its error estimates into `err` (and `err3` for a tableau that
+/// has one). `rest` holds the stages `k_1 … k_{s−1}` over `r` (whole stage vectors when `r`
+/// is everything); `out` is `[y_new, err, err3]` as whole vectors.
+fn solution<R: std::ops::Deref<Target = [f64]>>(
+    tableau: &Tableau,
+    d: &HermiteStep,
+    out: [&mut Vec<f64>; 3],
+    h: f64,
+    r: std::ops::Range<usize>,
+    rest: &[R],
+    estimate: bool,
+) {
+    let [y_new, err, err3] = out;
+    let (y, f1, y_new, b) = (&d.y1[r.clone()], &d.f1[r.clone()], &mut y_new[r.clone()], tableau.b);
+    match tableau.e.filter(|_| estimate) {
+        Some(e) => combine_with_error(y_new, &mut err[r.clone()], y, h, b, e, f1, rest),
+        None => combine(y_new, y, h, b, f1, rest),
+    }
+    if let Some(e3) = tableau.e3.filter(|_| estimate) {
+        scaled_sum(&mut err3[r], h, e3, f1, rest);
     }
 }
 
@@ -347,30 +363,18 @@ impl Stages for RkStages {
                     local.rhs_pairs(t, y, dy, start..end)
                 });
             }
-            state.stats.rhs_evals += s as u64 - 1;
-            let Some(tolerance) = tolerance else { return Some(0.0) };
-            return Some(self.error_norm(tolerance, &state.dense.y1, &state.y_new));
-        }
-        let d = &state.dense;
-        let t = d.t1;
-        for i in 1..s {
-            combine(&mut self.y_stage, &d.y1, h, self.tableau.a[i], &d.f1, &self.stages[1..i]);
-            sys.rhs(t + self.tableau.c[i] * h, &self.y_stage, &mut self.stages[i]);
+        } else {
+            let d = &state.dense;
+            for i in 1..s {
+                combine(&mut self.y_stage, &d.y1, h, self.tableau.a[i], &d.f1, &self.stages[1..i]);
+                sys.rhs(d.t1 + self.tableau.c[i] * h, &self.y_stage, &mut self.stages[i]);
+            }
+            let (y_new, err, err3) = (&mut state.y_new, &mut self.err, &mut self.err3);
+            solution(&self.tableau, d, [y_new, err, err3], h, 0..n, &self.stages[1..s], tolerance.is_some());
         }
         state.stats.rhs_evals += s as u64 - 1;
-        let (y, f1, rest) = (&d.y1, &d.f1, &self.stages[1..s]);
-        let Some(tolerance) = tolerance else {
-            combine(&mut state.y_new, y, h, self.tableau.b, f1, rest);
-            return Some(0.0);
-        };
-        match self.tableau.e {
-            Some(e) => combine_with_error(&mut state.y_new, &mut self.err, y, h, self.tableau.b, e, f1, rest),
-            None => combine(&mut state.y_new, y, h, self.tableau.b, f1, rest),
-        }
-        if let Some(e3) = self.tableau.e3 {
-            scaled_sum(&mut self.err3, h, e3, f1, rest);
-        }
-        Some(self.error_norm(tolerance, y, &state.y_new))
+        let Some(tolerance) = tolerance else { return Some(0.0) };
+        Some(self.error_norm(tolerance, &state.dense.y1, &state.y_new))
     }
 
     fn end_slope(&mut self, sys: &mut dyn OdeSystem, state: &mut StepState) {
