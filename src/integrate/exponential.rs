@@ -111,12 +111,14 @@ struct Dense {
     p: Vec<f64>,
     dp: Vec<f64>,
     ddp: Vec<f64>,
-    /// The spacing `δ` whose φ-functions `phis` (per distinct block) are cached, and the
-    /// `ExpStages::generation` of the blocks they belong to (0: none yet).
+    /// The spacing `δ` whose φ-functions `lanes` holds, and the `ExpStages::generation` of
+    /// the blocks they belong to (0: none yet).
     delta: f64,
     generation: u64,
+    /// The φ-functions of `δL`, once per distinct block: the scratch `lanes` is laid out
+    /// from (kept so that refreshing it allocates nothing).
     phis: Vec<Phi>,
-    /// The same φ-functions and blocks laid out for [`propagate`]: per group of
+    /// `φ0 … φ3` of `δL` and the block `L` laid out for [`propagate`]: per group of
     /// [`LANES`] pairs, each matrix entry across the group's pairs (zero beyond `n`).
     lanes: Vec<PairLanes>,
 }
