@@ -5,7 +5,7 @@ use std::ops::ControlFlow;
 use crate::control::{Controller, LinearLaw, pd_torque};
 use crate::error::{Error, IntegrationError, Result, require_finite, require_positive};
 use crate::integrate::{Block, ExplicitRk, Integrator, OdeSystem, PairLocal};
-use crate::model::{Arm, ArmState, Componentwise, HModel, SIN_BLOCK, Segment, sin_block, sine_viscous};
+use crate::model::{Arm, ArmState, Componentwise, HModel, SIN_BLOCK, Segment, sin_block, sin_each, sine_viscous};
 use crate::observe::{Observer, Sample, TrajectoryRecorder};
 use crate::trajectory::Trajectory;
 
@@ -153,6 +153,7 @@ fn fused_rhs<'c>(
     pairs: std::ops::Range<usize>,
 ) {
     const B: usize = SIN_BLOCK;
+    const Q: usize = SIN_BLOCK / 2;
     // Monomorphised per (h form, feedforward) pair: h (by blocks of B components, as
     // `SineViscous` evaluates it, and one by one for the tail) and `torque(pd, k)` (which
     // adds τ_d,k to the PD part, or not) inline into loops the compiler vectorises.
@@ -166,6 +167,7 @@ fn fused_rhs<'c>(
         dy: &mut [f64],
         pairs: std::ops::Range<usize>,
         h_block: impl Fn(&[f64; B], &[f64; B], usize) -> [f64; B],
+        h_group: impl Fn(&[f64; Q], &[f64; Q], usize) -> [f64; Q],
         h_one: impl Fn(f64, f64, f64) -> f64,
         torque: impl Fn(f64, usize) -> f64,
     ) {
@@ -198,8 +200,23 @@ fn fused_rhs<'c>(
                 (pb[j], vb[j]) = component(i * B + j, kb[j], db[j], h[j]);
             }
         }
+        // The tail: a group of Q components if there is one (every tail of a 2-segment
+        // arm), then one by one, each component with its own sine choice either way.
+        let (kq, kt) = kt.split_at(kt.len() / Q * Q);
+        let (dq, dt) = dt.split_at(kq.len());
+        let (pq, pt) = pt.split_at_mut(kq.len());
+        let (vq, vt) = vt.split_at_mut(kq.len());
+        let group = kq.chunks_exact(Q).zip(dq.chunks_exact(Q)).zip(pq.chunks_exact_mut(Q)).zip(vq.chunks_exact_mut(Q));
+        for (((kb, db), pb), vb) in group {
+            let (kb, db): ([f64; Q], [f64; Q]) = (std::array::from_fn(|j| kb[j]), std::array::from_fn(|j| db[j]));
+            let h = h_group(&kb, &db, k0 + blocks);
+            for j in 0..Q {
+                (pb[j], vb[j]) = component(blocks + j, kb[j], db[j], h[j]);
+            }
+        }
+        let rest = blocks + kq.len();
         for (j, (((kap, dk), p), v)) in kt.iter().zip(dt).zip(pt).zip(vt).enumerate() {
-            let k = blocks + j;
+            let k = rest + j;
             (*p, *v) = component(k, *kap, *dk, h_one(seg(k).length(), *kap, *dk));
         }
     }
@@ -211,20 +228,31 @@ fn fused_rhs<'c>(
             std::array::from_fn(|j| a * s[j] + mu * db[j])
         }
     };
+    // The tail group: each component's own choice, as `sine_viscous` makes it.
+    let sv_group = |a: f64, mu: f64| {
+        let seg = &seg;
+        move |kb: &[f64; Q], db: &[f64; Q], k0: usize| {
+            let s = sin_each::<Q>(&std::array::from_fn(|j| seg(k0 + j).length() * kb[j]));
+            std::array::from_fn(|j| a * s[j] + mu * db[j])
+        }
+    };
     let zero_block = |_: &[f64; B], _: &[f64; B], _: usize| [0.0; B];
+    let zero_group = |_: &[f64; Q], _: &[f64; Q], _: usize| [0.0; Q];
     let zero_one = |_: f64, _: f64, _: f64| 0.0;
     match (f.h, law.feedforward) {
-        (Componentwise::Zero, None) => pass(&seg, &gain, law, y, dy, pairs, zero_block, zero_one, |pd, _| pd),
+        (Componentwise::Zero, None) => {
+            pass(&seg, &gain, law, y, dy, pairs, zero_block, zero_group, zero_one, |pd, _| pd)
+        }
         (Componentwise::Zero, Some(tau_d)) => {
-            pass(&seg, &gain, law, y, dy, pairs, zero_block, zero_one, |pd, k| pd + tau_d[k])
+            pass(&seg, &gain, law, y, dy, pairs, zero_block, zero_group, zero_one, |pd, k| pd + tau_d[k])
         }
         (Componentwise::SineViscous { a, mu }, None) => {
             let one = |l, kap, dk| sine_viscous(a, mu, l, kap, dk);
-            pass(&seg, &gain, law, y, dy, pairs, sv_block(a, mu), one, |pd, _| pd)
+            pass(&seg, &gain, law, y, dy, pairs, sv_block(a, mu), sv_group(a, mu), one, |pd, _| pd)
         }
         (Componentwise::SineViscous { a, mu }, Some(tau_d)) => {
             let one = |l, kap, dk| sine_viscous(a, mu, l, kap, dk);
-            pass(&seg, &gain, law, y, dy, pairs, sv_block(a, mu), one, |pd, k| pd + tau_d[k])
+            pass(&seg, &gain, law, y, dy, pairs, sv_block(a, mu), sv_group(a, mu), one, |pd, k| pd + tau_d[k])
         }
     }
 }

@@ -296,6 +296,20 @@ pub(crate) fn sin_block(x: &[f64; SIN_BLOCK]) -> [f64; SIN_BLOCK] {
     }
 }
 
+/// `sin x` per element with each element's own choice, as [`sine_viscous`] makes it
+/// (`kernel_sin` where |x| ≤ π/4, libm otherwise), so the bits are those of the one-by-one
+/// loop; when every element is in range (the normal case) the kernel runs branch-free, so
+/// the group vectorises. For the partial block that [`sin_block`]'s blocks leave.
+#[inline(always)]
+pub(crate) fn sin_each<const M: usize>(x: &[f64; M]) -> [f64; M] {
+    let in_range = |v: f64| v.abs() <= std::f64::consts::FRAC_PI_4;
+    if x.iter().fold(true, |ok, &v| ok & in_range(v)) {
+        x.map(kernel_sin)
+    } else {
+        x.map(|v| if in_range(v) { kernel_sin(v) } else { libm_sin(v) })
+    }
+}
+
 /// `sin x` for `|x| ≤ π/4`: the minimax polynomial of fdlibm's `__kernel_sin` (error below
 /// 1 ulp on that interval). Straight-line code, so a loop over it vectorises.
 #[inline(always)]
