@@ -119,7 +119,12 @@ pub(crate) fn flatten_finite(field: &str, per_segment: &[Vector2<f64>]) -> Resul
     let mut flat = Vec::with_capacity(2 * per_segment.len());
     for (i, v) in per_segment.iter().enumerate() {
         for (c, name) in ["theta", "q"].iter().enumerate() {
-            flat.push(require_finite(&format!("{field}[{i}].{name}"), v[c])?);
+            // The name is formatted only for an error (a Monte Carlo run builds its
+            // controllers' targets through here).
+            if !v[c].is_finite() {
+                require_finite(&format!("{field}[{i}].{name}"), v[c])?;
+            }
+            flat.push(v[c]);
         }
     }
     Ok(flat)

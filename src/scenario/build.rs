@@ -317,18 +317,19 @@ impl Scenario {
         let c = &self.controller;
         let mut rows = Vec::with_capacity(2);
         for (name, spec) in [("k1", &c.k1), ("k2", &c.k2)] {
-            let key = format!("controller.{name}");
+            // The key is formatted only for an error (every Monte Carlo run passes here).
+            let key = || format!("controller.{name}");
             let r = spec.rows(n);
             if r.len() != n {
                 let what = format!("has {} rows, expected {n} (one [theta, q] row per segment)", r.len());
-                return Err(ScenarioError::new(if r.len() > n { format!("{key}[{n}]") } else { key }, what));
+                return Err(ScenarioError::new(if r.len() > n { format!("{}[{n}]", key()) } else { key() }, what));
             }
             for (i, row) in r.iter().enumerate() {
                 for (j, v) in row.iter().enumerate() {
                     if !(v.is_finite() && *v >= 0.0) {
                         let at = match spec {
-                            GainSpec::Uniform(_) => key.clone(),
-                            GainSpec::Rows(_) => format!("{key}[{i}][{j}]"),
+                            GainSpec::Uniform(_) => key(),
+                            GainSpec::Rows(_) => format!("{}[{i}][{j}]", key()),
                         };
                         return Err(ScenarioError::new(at, format!("must be finite and >= 0 (got {v})")));
                     }
