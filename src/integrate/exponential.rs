@@ -153,19 +153,6 @@ impl Lanes {
     fn splat(v: f64) -> Lanes {
         Lanes([v; LANES])
     }
-
-    /// `s[at..at + LANES]`.
-    #[inline(always)]
-    fn load(s: &[f64], at: usize) -> Lanes {
-        let group: &[f64; LANES] = s[at..at + LANES].try_into().expect("a whole group");
-        Lanes(*group)
-    }
-
-    /// Writes the lanes to `s[at..at + LANES]`.
-    #[inline(always)]
-    fn store(self, s: &mut [f64], at: usize) {
-        s[at..at + LANES].copy_from_slice(&self.0);
-    }
 }
 
 /// A 2×2 matrix per lane, entries `[m00, m01, m10, m11]`.
@@ -211,14 +198,24 @@ impl pulp::WithSimd for Propagate<'_> {
 /// `y ← φ0 y + δ φ1 p + δ² φ2 p′ + δ³ φ3 p″`, `p ← p + δ p′ + (δ²/2) p″`, `p′ ← p′ + δ p″`,
 /// then the first-order correction `r·(L y + p)`, `r p′`, `r p″` for the spacing's
 /// difference `r`, in the order the pair-by-pair loop used (so the same bits).
+///
+/// The groups are walked as whole chunks of each half (no index arithmetic or bounds check
+/// per load: at 4 pairs, those cost about as much as the arithmetic).
 #[inline(always)]
 fn propagate(lanes: &[PairLanes], powers: [f64; 5], y: &mut [f64], p: &mut [f64], dp: &mut [f64], ddp: &[f64]) {
     let m = y.len() / 2;
     let [dl, d2, d3, half_d2, r] = powers.map(Lanes::splat);
-    for (q, [e, p1, p2, p3, block]) in lanes.iter().enumerate() {
-        let k = q * LANES;
-        let pair = |s: &[f64]| [Lanes::load(s, k), Lanes::load(s, m + k)];
-        let (yv, pv, dpv, ddpv) = (pair(y), pair(p), pair(dp), pair(ddp));
+    fn halves(s: &mut [f64], m: usize) -> impl Iterator<Item = (&mut [f64], &mut [f64])> {
+        let (x, v) = s.split_at_mut(m);
+        x.chunks_exact_mut(LANES).zip(v.chunks_exact_mut(LANES))
+    }
+    let (ddx, ddv) = ddp.split_at(m);
+    let groups = halves(y, m).zip(halves(p, m)).zip(halves(dp, m));
+    let groups = groups.zip(ddx.chunks_exact(LANES).zip(ddv.chunks_exact(LANES)));
+    for ((((y, p), dp), ddp), [e, p1, p2, p3, block]) in groups.zip(lanes) {
+        let load = |s: &[f64]| Lanes(std::array::from_fn(|i| s[i]));
+        let (yv, pv, dpv, ddpv) =
+            ([load(y.0), load(y.1)], [load(p.0), load(p.1)], [load(dp.0), load(dp.1)], [load(ddp.0), load(ddp.1)]);
         let yv = lin_lanes(
             lin_lanes(lin_lanes(apply_lanes(e, yv), dl, apply_lanes(p1, pv)), d2, apply_lanes(p2, dpv)),
             d3,
@@ -229,9 +226,9 @@ fn propagate(lanes: &[PairLanes], powers: [f64; 5], y: &mut [f64], p: &mut [f64]
         let ly = apply_lanes(block, yv);
         let yv = lin_lanes(yv, r, [ly[0] + pv[0], ly[1] + pv[1]]);
         let (pv, dpv) = (lin_lanes(pv, r, dpv), lin_lanes(dpv, r, ddpv));
-        for (s, v) in [(&mut *y, yv), (&mut *p, pv), (&mut *dp, dpv)] {
-            v[0].store(s, k);
-            v[1].store(s, m + k);
+        for ((x, v), w) in [y, p, dp].into_iter().zip([yv, pv, dpv]) {
+            x.copy_from_slice(&w[0].0);
+            v.copy_from_slice(&w[1].0);
         }
     }
 }
