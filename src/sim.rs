@@ -154,9 +154,43 @@ fn fused_rhs<'c>(
 ) {
     const B: usize = SIN_BLOCK;
     const Q: usize = SIN_BLOCK / 2;
-    // Monomorphised per (h form, feedforward) pair: h (by blocks of B components, as
-    // `SineViscous` evaluates it, and one by one for the tail) and `torque(pd, k)` (which
-    // adds τ_d,k to the PD part, or not) inline into loops the compiler vectorises.
+    /// The components `k .. k + M` (absolute indices) whose h is `h`: τ, then eq. (2),
+    /// lane by lane as arrays, so that the compiler vectorises them (one component at a
+    /// time with its own bounds checks, they stayed scalar). `x`, `v`, `target`, `tau_d`,
+    /// `dx`, `dv` are the components' slices, each of length `M`.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn lanes<'c, const M: usize>(
+        seg: &impl Fn(usize) -> &'c Segment,
+        gain: &impl Fn(usize) -> (f64, f64),
+        k: usize,
+        [x, v, target]: [&[f64]; 3],
+        tau_d: Option<&[f64]>,
+        h: [f64; M],
+        dx: &mut [f64],
+        dv: &mut [f64],
+    ) {
+        let load = |s: &[f64]| -> [f64; M] { std::array::from_fn(|j| s[j]) };
+        let (x, v, target) = (load(x), load(v), load(target));
+        let pd: [f64; M] = std::array::from_fn(|j| {
+            let (k1, k2) = gain(k + j);
+            pd_torque(k1, k2, x[j], target[j], v[j])
+        });
+        // τ = PD + τ_d, or the PD part alone (not `+ 0`, which would turn −0 into +0).
+        let tau = match tau_d {
+            Some(t) => {
+                let t = load(t);
+                std::array::from_fn(|j| pd[j] + t[j])
+            }
+            None => pd,
+        };
+        let acc: [f64; M] = std::array::from_fn(|j| seg(k + j).acceleration(x[j], v[j], h[j], tau[j]));
+        dx[..M].copy_from_slice(&v);
+        dv[..M].copy_from_slice(&acc);
+    }
+    // Monomorphised per h form: h by blocks of B components (as `SineViscous` evaluates
+    // it), then for the tail a group of Q and one by one, each tail component with its
+    // own sine choice.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     fn pass<'c>(
@@ -169,55 +203,38 @@ fn fused_rhs<'c>(
         h_block: impl Fn(&[f64; B], &[f64; B], usize) -> [f64; B],
         h_group: impl Fn(&[f64; Q], &[f64; Q], usize) -> [f64; Q],
         h_one: impl Fn(f64, f64, f64) -> f64,
-        torque: impl Fn(f64, usize) -> f64,
     ) {
-        // Components `k0..k0 + m`; `k` below counts from `k0`, which is a multiple of `B`
-        // (so are the blocks of the whole vector), and only the last range has a tail.
+        // Components `k0..k0 + m`, `k0` a multiple of `B` (so the blocks fall where they
+        // fall for the whole vector); only the last range has a tail.
         let n2 = law.target.len();
         let (k0, m) = (pairs.start, pairs.len());
         let (kappa, dkappa) = y.split_at(n2);
         let (dpos, dvel) = dy.split_at_mut(n2);
         let (kappa, dkappa) = (&kappa[pairs.clone()], &dkappa[pairs.clone()]);
-        let (dpos, dvel) = (&mut dpos[pairs.clone()], &mut dvel[pairs]);
-        let target = &law.target[k0..k0 + m];
-        let (seg, gain) = (|k: usize| seg(k0 + k), |k: usize| gain(k0 + k));
-        let torque = |pd: f64, k: usize| torque(pd, k0 + k);
-        let component = |k: usize, kap: f64, dk: f64, h: f64| {
-            let (k1, k2) = gain(k);
-            let tau = torque(pd_torque(k1, k2, kap, target[k], dk), k);
-            (dk, seg(k).acceleration(kap, dk, h, tau))
-        };
-        let blocks = m / B * B;
-        let (kh, kt) = kappa.split_at(blocks);
-        let (dh, dt) = dkappa.split_at(blocks);
-        let (ph, pt) = dpos.split_at_mut(blocks);
-        let (vh, vt) = dvel.split_at_mut(blocks);
-        let rows = kh.chunks_exact(B).zip(dh.chunks_exact(B)).zip(ph.chunks_exact_mut(B)).zip(vh.chunks_exact_mut(B));
-        for (i, (((kb, db), pb), vb)) in rows.enumerate() {
-            let (kb, db): ([f64; B], [f64; B]) = (std::array::from_fn(|j| kb[j]), std::array::from_fn(|j| db[j]));
-            let h = h_block(&kb, &db, k0 + i * B);
-            for j in 0..B {
-                (pb[j], vb[j]) = component(i * B + j, kb[j], db[j], h[j]);
-            }
+        let (dpos, dvel) = (&mut dpos[pairs.clone()], &mut dvel[pairs.clone()]);
+        let target = &law.target[pairs.clone()];
+        let tau_d = law.feedforward.map(|f| &f[pairs]);
+        let cut = |r: std::ops::Range<usize>| [&kappa[r.clone()], &dkappa[r.clone()], &target[r]];
+        let load = |s: &[f64]| -> [f64; B] { std::array::from_fn(|j| s[j]) };
+        let (blocks, group) = (m / B * B, (m % B) / Q * Q);
+        for i in (0..blocks).step_by(B) {
+            let r = i..i + B;
+            let h = h_block(&load(&kappa[r.clone()]), &load(&dkappa[r.clone()]), k0 + i);
+            let tau_d = tau_d.map(|t| &t[r.clone()]);
+            lanes::<B>(seg, gain, k0 + i, cut(r.clone()), tau_d, h, &mut dpos[r.clone()], &mut dvel[r]);
         }
-        // The tail: a group of Q components if there is one (every tail of a 2-segment
-        // arm), then one by one, each component with its own sine choice either way.
-        let (kq, kt) = kt.split_at(kt.len() / Q * Q);
-        let (dq, dt) = dt.split_at(kq.len());
-        let (pq, pt) = pt.split_at_mut(kq.len());
-        let (vq, vt) = vt.split_at_mut(kq.len());
-        let group = kq.chunks_exact(Q).zip(dq.chunks_exact(Q)).zip(pq.chunks_exact_mut(Q)).zip(vq.chunks_exact_mut(Q));
-        for (((kb, db), pb), vb) in group {
-            let (kb, db): ([f64; Q], [f64; Q]) = (std::array::from_fn(|j| kb[j]), std::array::from_fn(|j| db[j]));
-            let h = h_group(&kb, &db, k0 + blocks);
-            for j in 0..Q {
-                (pb[j], vb[j]) = component(blocks + j, kb[j], db[j], h[j]);
-            }
+        if group > 0 {
+            let r = blocks..blocks + Q;
+            let load = |s: &[f64]| -> [f64; Q] { std::array::from_fn(|j| s[j]) };
+            let h = h_group(&load(&kappa[r.clone()]), &load(&dkappa[r.clone()]), k0 + blocks);
+            let tau_d = tau_d.map(|t| &t[r.clone()]);
+            lanes::<Q>(seg, gain, k0 + blocks, cut(r.clone()), tau_d, h, &mut dpos[r.clone()], &mut dvel[r]);
         }
-        let rest = blocks + kq.len();
-        for (j, (((kap, dk), p), v)) in kt.iter().zip(dt).zip(pt).zip(vt).enumerate() {
-            let k = rest + j;
-            (*p, *v) = component(k, *kap, *dk, h_one(seg(k).length(), *kap, *dk));
+        for i in blocks + group..m {
+            let r = i..i + 1;
+            let h = [h_one(seg(k0 + i).length(), kappa[i], dkappa[i])];
+            let tau_d = tau_d.map(|t| &t[r.clone()]);
+            lanes::<1>(seg, gain, k0 + i, cut(r.clone()), tau_d, h, &mut dpos[r.clone()], &mut dvel[r]);
         }
     }
     let law = &f.law;
@@ -239,20 +256,11 @@ fn fused_rhs<'c>(
     let zero_block = |_: &[f64; B], _: &[f64; B], _: usize| [0.0; B];
     let zero_group = |_: &[f64; Q], _: &[f64; Q], _: usize| [0.0; Q];
     let zero_one = |_: f64, _: f64, _: f64| 0.0;
-    match (f.h, law.feedforward) {
-        (Componentwise::Zero, None) => {
-            pass(&seg, &gain, law, y, dy, pairs, zero_block, zero_group, zero_one, |pd, _| pd)
-        }
-        (Componentwise::Zero, Some(tau_d)) => {
-            pass(&seg, &gain, law, y, dy, pairs, zero_block, zero_group, zero_one, |pd, k| pd + tau_d[k])
-        }
-        (Componentwise::SineViscous { a, mu }, None) => {
+    match f.h {
+        Componentwise::Zero => pass(&seg, &gain, law, y, dy, pairs, zero_block, zero_group, zero_one),
+        Componentwise::SineViscous { a, mu } => {
             let one = |l, kap, dk| sine_viscous(a, mu, l, kap, dk);
-            pass(&seg, &gain, law, y, dy, pairs, sv_block(a, mu), sv_group(a, mu), one, |pd, _| pd)
-        }
-        (Componentwise::SineViscous { a, mu }, Some(tau_d)) => {
-            let one = |l, kap, dk| sine_viscous(a, mu, l, kap, dk);
-            pass(&seg, &gain, law, y, dy, pairs, sv_block(a, mu), sv_group(a, mu), one, |pd, k| pd + tau_d[k])
+            pass(&seg, &gain, law, y, dy, pairs, sv_block(a, mu), sv_group(a, mu), one)
         }
     }
 }

@@ -290,7 +290,7 @@ pub(crate) const SIN_BLOCK: usize = 8;
 #[inline(always)]
 pub(crate) fn sin_block(x: &[f64; SIN_BLOCK]) -> [f64; SIN_BLOCK] {
     if x.iter().fold(true, |ok, v| ok & (v.abs() <= std::f64::consts::FRAC_PI_4)) {
-        x.map(kernel_sin)
+        std::array::from_fn(|j| kernel_sin(x[j]))
     } else {
         x.map(f64::sin)
     }
@@ -304,7 +304,7 @@ pub(crate) fn sin_block(x: &[f64; SIN_BLOCK]) -> [f64; SIN_BLOCK] {
 pub(crate) fn sin_each<const M: usize>(x: &[f64; M]) -> [f64; M] {
     let in_range = |v: f64| v.abs() <= std::f64::consts::FRAC_PI_4;
     if x.iter().fold(true, |ok, &v| ok & in_range(v)) {
-        x.map(kernel_sin)
+        std::array::from_fn(|j| kernel_sin(x[j]))
     } else {
         x.map(|v| if in_range(v) { kernel_sin(v) } else { libm_sin(v) })
     }
