@@ -5,7 +5,7 @@ use std::ops::ControlFlow;
 use crate::control::{Controller, LinearLaw, pd_torque};
 use crate::error::{Error, IntegrationError, Result, require_finite, require_positive};
 use crate::integrate::{Block, ExplicitRk, Integrator, OdeSystem, PairLocal};
-use crate::model::{Arm, ArmState, Componentwise, HModel, SIN_BLOCK, Segment, sin_block, sin_each, sine_viscous};
+use crate::model::{Arm, ArmState, Componentwise, HModel, SIN_BLOCK, Segment, sin_block, sin_each};
 use crate::observe::{Observer, Sample, TrajectoryRecorder};
 use crate::trajectory::Trajectory;
 
@@ -139,10 +139,10 @@ impl<'a> ClosedLoop<'a> {
 /// The closed loop under a linear law and a componentwise h in one pass (every
 /// evaluation of fig5-bench and of Monte Carlo studies): per component, h, then τ, then
 /// eq. (2), with exactly the operations and order of the general path (the h buffer it
-/// skips starts at 0, and `0 + x = x`) and the same per-block sine choice, so results agree
-/// bit for bit. `seg(k)` gives the coefficients of component `k`'s segment (one entry for a
-/// uniform arm). The general path makes five passes over buffers of length `2N` and three
-/// dynamic calls.
+/// skips starts at 0, and `0 + x = x`) and the same sine choices (one per block of
+/// [`SIN_BLOCK`] components, one per component in the tail), so results agree bit for bit.
+/// `seg(k)` gives the coefficients of component `k`'s segment (one entry for a uniform arm).
+/// The general path makes five passes over buffers of length `2N` and three dynamic calls.
 #[inline(always)]
 fn fused_rhs<'c>(
     seg: impl Fn(usize) -> &'c Segment,
@@ -154,24 +154,35 @@ fn fused_rhs<'c>(
 ) {
     const B: usize = SIN_BLOCK;
     const Q: usize = SIN_BLOCK / 2;
-    /// The components `k .. k + M` (absolute indices) whose h is `h`: τ, then eq. (2),
-    /// lane by lane as arrays, so that the compiler vectorises them (one component at a
-    /// time with its own bounds checks, they stayed scalar). `x`, `v`, `target`, `tau_d`,
-    /// `dx`, `dv` are the components' slices, each of length `M`.
+    /// Components `i .. i + M` of the range that starts at component `k0`: h, τ, then eq.
+    /// (2), lane by lane as arrays, so that the compiler vectorises them (one component at
+    /// a time with its own bounds checks, they stayed scalar). The sine takes one choice
+    /// for all `M` lanes (`sin_block`, a whole block of [`SIN_BLOCK`]), or one per lane
+    /// (`each`, the tail, as `SineViscous` chooses for the tail of its blocks). The slices
+    /// are the range's `κ`, `κ̇`, target and `τ_d`, and its `κ̇` and `κ̈` rates.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     fn lanes<'c, const M: usize>(
         seg: &impl Fn(usize) -> &'c Segment,
         gain: &impl Fn(usize) -> (f64, f64),
-        k: usize,
+        f: &Fused<'_>,
+        (k0, i): (usize, usize),
+        each: bool,
         [x, v, target]: [&[f64]; 3],
         tau_d: Option<&[f64]>,
-        h: [f64; M],
-        dx: &mut [f64],
-        dv: &mut [f64],
+        [dx, dv]: [&mut [f64]; 2],
     ) {
+        let (k, r) = (k0 + i, i..i + M);
         let load = |s: &[f64]| -> [f64; M] { std::array::from_fn(|j| s[j]) };
-        let (x, v, target) = (load(x), load(v), load(target));
+        let (x, v, target) = (load(&x[r.clone()]), load(&v[r.clone()]), load(&target[r.clone()]));
+        let h: [f64; M] = match f.h {
+            Componentwise::Zero => [0.0; M],
+            Componentwise::SineViscous { a, mu } => {
+                let arg: [f64; M] = std::array::from_fn(|j| seg(k + j).length() * x[j]);
+                let s = if each { sin_each(&arg) } else { sin_block(&arg) };
+                std::array::from_fn(|j| a * s[j] + mu * v[j])
+            }
+        };
         let pd: [f64; M] = std::array::from_fn(|j| {
             let (k1, k2) = gain(k + j);
             pd_torque(k1, k2, x[j], target[j], v[j])
@@ -179,89 +190,36 @@ fn fused_rhs<'c>(
         // τ = PD + τ_d, or the PD part alone (not `+ 0`, which would turn −0 into +0).
         let tau = match tau_d {
             Some(t) => {
-                let t = load(t);
+                let t = load(&t[r.clone()]);
                 std::array::from_fn(|j| pd[j] + t[j])
             }
             None => pd,
         };
         let acc: [f64; M] = std::array::from_fn(|j| seg(k + j).acceleration(x[j], v[j], h[j], tau[j]));
-        dx[..M].copy_from_slice(&v);
-        dv[..M].copy_from_slice(&acc);
+        dx[r.clone()].copy_from_slice(&v);
+        dv[r].copy_from_slice(&acc);
     }
-    // Monomorphised per h form: h by blocks of B components (as `SineViscous` evaluates
-    // it), then for the tail a group of Q and one by one, each tail component with its
-    // own sine choice.
-    #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
-    fn pass<'c>(
-        seg: &impl Fn(usize) -> &'c Segment,
-        gain: &impl Fn(usize) -> (f64, f64),
-        law: &LinearLaw<'_>,
-        y: &[f64],
-        dy: &mut [f64],
-        pairs: std::ops::Range<usize>,
-        h_block: impl Fn(&[f64; B], &[f64; B], usize) -> [f64; B],
-        h_group: impl Fn(&[f64; Q], &[f64; Q], usize) -> [f64; Q],
-        h_one: impl Fn(f64, f64, f64) -> f64,
-    ) {
-        // Components `k0..k0 + m`, `k0` a multiple of `B` (so the blocks fall where they
-        // fall for the whole vector); only the last range has a tail.
-        let n2 = law.target.len();
-        let (k0, m) = (pairs.start, pairs.len());
-        let (kappa, dkappa) = y.split_at(n2);
-        let (dpos, dvel) = dy.split_at_mut(n2);
-        let (kappa, dkappa) = (&kappa[pairs.clone()], &dkappa[pairs.clone()]);
-        let (dpos, dvel) = (&mut dpos[pairs.clone()], &mut dvel[pairs.clone()]);
-        let target = &law.target[pairs.clone()];
-        let tau_d = law.feedforward.map(|f| &f[pairs]);
-        let cut = |r: std::ops::Range<usize>| [&kappa[r.clone()], &dkappa[r.clone()], &target[r]];
-        let load = |s: &[f64]| -> [f64; B] { std::array::from_fn(|j| s[j]) };
-        let (blocks, group) = (m / B * B, (m % B) / Q * Q);
-        for i in (0..blocks).step_by(B) {
-            let r = i..i + B;
-            let h = h_block(&load(&kappa[r.clone()]), &load(&dkappa[r.clone()]), k0 + i);
-            let tau_d = tau_d.map(|t| &t[r.clone()]);
-            lanes::<B>(seg, gain, k0 + i, cut(r.clone()), tau_d, h, &mut dpos[r.clone()], &mut dvel[r]);
-        }
-        if group > 0 {
-            let r = blocks..blocks + Q;
-            let load = |s: &[f64]| -> [f64; Q] { std::array::from_fn(|j| s[j]) };
-            let h = h_group(&load(&kappa[r.clone()]), &load(&dkappa[r.clone()]), k0 + blocks);
-            let tau_d = tau_d.map(|t| &t[r.clone()]);
-            lanes::<Q>(seg, gain, k0 + blocks, cut(r.clone()), tau_d, h, &mut dpos[r.clone()], &mut dvel[r]);
-        }
-        for i in blocks + group..m {
-            let r = i..i + 1;
-            let h = [h_one(seg(k0 + i).length(), kappa[i], dkappa[i])];
-            let tau_d = tau_d.map(|t| &t[r.clone()]);
-            lanes::<1>(seg, gain, k0 + i, cut(r.clone()), tau_d, h, &mut dpos[r.clone()], &mut dvel[r]);
-        }
-    }
+    // Components `k0..k0 + m`, `k0` a multiple of `B` (so the blocks fall where they fall
+    // for the whole vector); only the last range has a tail: a group of Q, then one by one.
     let law = &f.law;
-    let sv_block = |a: f64, mu: f64| {
-        let seg = &seg;
-        move |kb: &[f64; B], db: &[f64; B], k0: usize| {
-            let s = sin_block(&std::array::from_fn(|j| seg(k0 + j).length() * kb[j]));
-            std::array::from_fn(|j| a * s[j] + mu * db[j])
-        }
-    };
-    // The tail group: each component's own choice, as `sine_viscous` makes it.
-    let sv_group = |a: f64, mu: f64| {
-        let seg = &seg;
-        move |kb: &[f64; Q], db: &[f64; Q], k0: usize| {
-            let s = sin_each::<Q>(&std::array::from_fn(|j| seg(k0 + j).length() * kb[j]));
-            std::array::from_fn(|j| a * s[j] + mu * db[j])
-        }
-    };
-    let zero_block = |_: &[f64; B], _: &[f64; B], _: usize| [0.0; B];
-    let zero_group = |_: &[f64; Q], _: &[f64; Q], _: usize| [0.0; Q];
-    let zero_one = |_: f64, _: f64, _: f64| 0.0;
-    match f.h {
-        Componentwise::Zero => pass(&seg, &gain, law, y, dy, pairs, zero_block, zero_group, zero_one),
-        Componentwise::SineViscous { a, mu } => {
-            let one = |l, kap, dk| sine_viscous(a, mu, l, kap, dk);
-            pass(&seg, &gain, law, y, dy, pairs, sv_block(a, mu), sv_group(a, mu), one)
-        }
+    let n2 = law.target.len();
+    let (k0, m) = (pairs.start, pairs.len());
+    let (kappa, dkappa) = y.split_at(n2);
+    let (dpos, dvel) = dy.split_at_mut(n2);
+    let (kappa, dkappa) = (&kappa[pairs.clone()], &dkappa[pairs.clone()]);
+    let (dpos, dvel) = (&mut dpos[pairs.clone()], &mut dvel[pairs.clone()]);
+    let target = &law.target[pairs.clone()];
+    let tau_d = law.feedforward.map(|t| &t[pairs]);
+    let (blocks, group) = (m / B * B, (m % B) / Q * Q);
+    let inputs = [kappa, dkappa, target];
+    for i in (0..blocks).step_by(B) {
+        lanes::<B>(&seg, &gain, f, (k0, i), false, inputs, tau_d, [&mut *dpos, &mut *dvel]);
+    }
+    if group > 0 {
+        lanes::<Q>(&seg, &gain, f, (k0, blocks), true, inputs, tau_d, [&mut *dpos, &mut *dvel]);
+    }
+    for i in blocks + group..m {
+        lanes::<1>(&seg, &gain, f, (k0, i), true, inputs, tau_d, [&mut *dpos, &mut *dvel]);
     }
 }
 

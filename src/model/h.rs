@@ -288,9 +288,9 @@ pub(crate) const SIN_BLOCK: usize = 8;
 /// per block is what both [`SineViscous::accumulate`] and the fused right-hand side of
 /// [`ClosedLoop`](crate::ClosedLoop) make, so they agree bit for bit.
 #[inline(always)]
-pub(crate) fn sin_block(x: &[f64; SIN_BLOCK]) -> [f64; SIN_BLOCK] {
+pub(crate) fn sin_block<const M: usize>(x: &[f64; M]) -> [f64; M] {
     if x.iter().fold(true, |ok, v| ok & (v.abs() <= std::f64::consts::FRAC_PI_4)) {
-        std::array::from_fn(|j| kernel_sin(x[j]))
+        kernel_sin_lanes(x)
     } else {
         x.map(f64::sin)
     }
@@ -304,10 +304,21 @@ pub(crate) fn sin_block(x: &[f64; SIN_BLOCK]) -> [f64; SIN_BLOCK] {
 pub(crate) fn sin_each<const M: usize>(x: &[f64; M]) -> [f64; M] {
     let in_range = |v: f64| v.abs() <= std::f64::consts::FRAC_PI_4;
     if x.iter().fold(true, |ok, &v| ok & in_range(v)) {
-        std::array::from_fn(|j| kernel_sin(x[j]))
+        kernel_sin_lanes(x)
     } else {
         x.map(|v| if in_range(v) { kernel_sin(v) } else { libm_sin(v) })
     }
+}
+
+/// [`kernel_sin`] of every element, as a plain loop: it inlines and vectorises where
+/// `array::map` and `array::from_fn` stayed out-of-line calls.
+#[inline(always)]
+fn kernel_sin_lanes<const M: usize>(x: &[f64; M]) -> [f64; M] {
+    let mut s = [0.0; M];
+    for j in 0..M {
+        s[j] = kernel_sin(x[j]);
+    }
+    s
 }
 
 /// `sin x` for `|x| ≤ π/4`: the minimax polynomial of fdlibm's `__kernel_sin` (error below

@@ -10,7 +10,7 @@ mod segment;
 pub use arm::{Arm, ArmState};
 pub use bound::{UncertaintyBound, UncertaintyClass};
 pub use h::{Componentwise, Gravity, HModel, HSum, NoH, RandomAdmissible, SineViscous};
-pub(crate) use h::{SIN_BLOCK, sin_block, sin_each, sine_viscous};
+pub(crate) use h::{SIN_BLOCK, sin_block, sin_each};
 pub use parameter_box::{PARAMETER_NAMES, ParameterBox, SegmentBox, params_array, params_from_array};
 pub use segment::{Segment, SegmentParams};
 
