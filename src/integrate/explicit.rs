@@ -633,7 +633,7 @@ fn add_scaled_plain(out: &mut [f64], y: &[f64], w: &[f64], ks: &[&[f64]]) {
 /// in `simd`'s vectors: the same lane-wise multiplications and additions in the same order,
 /// so the same bits. Written with explicit vectors because the compiler left the plain loop
 /// scalar once inlined into [`DenseSample`]. With [`DenseRows`], a fig5-bench dense output
-/// sample (8 components) costs about 330 instructions, against 760 for one pass per stage.
+/// sample (8 components) costs about 300 instructions, against 760 for one pass per stage.
 #[inline(always)]
 fn add_scaled_k<S: pulp::Simd, const K: usize>(simd: S, out: &mut [f64], y: &[f64], w: &[f64; K], ks: &[&[f64]; K]) {
     let n = out.len();
