@@ -39,9 +39,13 @@ def assert_sigint_interrupts(setup, call):
     import sys
     import time
 
+    # The child restores Python's own SIGINT handler: a shell that starts a job in the
+    # background (nohup, `&` without job control) passes SIGINT on as ignored, and Python
+    # then installs no KeyboardInterrupt handler at all, which is not what is under test.
     code = "\n".join(
         [
-            "import sys, time, flexarm",
+            "import signal, sys, time, flexarm",
+            "signal.signal(signal.SIGINT, signal.default_int_handler)",
             setup,
             'print("start", flush=True)',
             "t0 = time.perf_counter()",

@@ -250,11 +250,11 @@ impl<S: flexarm::integrate::OdeSystem> flexarm::integrate::OdeSystem for Opaque<
 fn blocks_of_pairs_through_all_stages_give_the_bits_of_whole_vector_stages() {
     // 303 segments are 606 components: two whole blocks of 256 and a partial one of 94,
     // whose last 6 components are the sine kernel's tail (a group of 4, then 2 one by
-    // one). The targets grow along
-    // the arm so that some arguments pass π/4 (libm's sine in their kernel block), the
-    // start differs per component, and the arm is graded; adaptive Dormand–Prince 5 and
-    // 8 (with its second error estimate) and fixed-step RK4 must end on the same bits,
-    // with the same step counts, whether the stages run block by block or whole.
+    // one). The targets grow along the arm so that some arguments pass π/4 (libm's sine
+    // in their kernel block), the start differs per component, and the arm is graded;
+    // adaptive Dormand–Prince 5 and 8 (with its second error estimate) and fixed-step RK4
+    // must end on the same bits, with the same step counts, whether the stages run block
+    // by block or whole.
     let n = 303;
     let segs = (0..n).map(|i| {
         let f = 1.0 + 0.002 * i as f64;
