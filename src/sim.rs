@@ -143,6 +143,8 @@ impl<'a> ClosedLoop<'a> {
 /// [`SIN_BLOCK`] components, one per component in the tail), so results agree bit for bit.
 /// `seg(k)` gives the coefficients of component `k`'s segment (one entry for a uniform arm).
 /// The general path makes five passes over buffers of length `2N` and three dynamic calls.
+/// It runs under the widest instruction set the CPU has ([`FusedPass`]: AVX2 lanes of 4
+/// where there are, bit-identical to the baseline build since nothing is fused into FMA).
 #[inline(always)]
 fn fused_rhs<'c>(
     seg: impl Fn(usize) -> &'c Segment,
@@ -223,6 +225,34 @@ fn fused_rhs<'c>(
     }
 }
 
+/// The arguments of the fused pass, to run it under the widest instruction set the CPU
+/// has, detected at run time (as the explicit methods' stage kernels): pulp compiles the
+/// inlined `with_simd` inside a function with those target features, so the pass's lane
+/// arrays map onto AVX2 vectors. Same operations in the same order, never contracted into
+/// FMA, so the same bits (`fused_pass_gives_the_same_bits_on_every_instruction_set`).
+struct FusedPass<'a, 'f> {
+    coef: &'a [Segment],
+    f: &'a Fused<'f>,
+    y: &'a [f64],
+    dy: &'a mut [f64],
+    pairs: std::ops::Range<usize>,
+}
+
+impl pulp::WithSimd for FusedPass<'_, '_> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _: S) {
+        let FusedPass { coef, f, y, dy, pairs } = self;
+        let per_component = |k: usize| (f.law.gains.k1()[k], f.law.gains.k2()[k]);
+        match (coef, f.uniform) {
+            ([c], Some(g)) => fused_rhs(|_| c, |_| g, f, y, dy, pairs),
+            (coef, Some(g)) => fused_rhs(|k| &coef[k / 2], |_| g, f, y, dy, pairs),
+            ([c], None) => fused_rhs(|_| c, per_component, f, y, dy, pairs),
+            (coef, None) => fused_rhs(|k| &coef[k / 2], per_component, f, y, dy, pairs),
+        }
+    }
+}
+
 /// Components per block when an explicit method steps the fused loop block by block
 /// ([`PairLocal`]): a multiple of [`SIN_BLOCK`], so the blocks of the sine kernel fall where
 /// they fall for the whole vector, and small enough that a block's stages (2 × 256 doubles
@@ -241,13 +271,7 @@ impl ClosedLoop<'_> {
     #[inline(always)]
     fn fused_pairs(&self, y: &[f64], dy: &mut [f64], pairs: std::ops::Range<usize>) {
         let Some(f) = &self.fused else { return };
-        let per_component = |k: usize| (f.law.gains.k1()[k], f.law.gains.k2()[k]);
-        match (&self.coef[..], f.uniform) {
-            ([c], Some(g)) => fused_rhs(|_| c, |_| g, f, y, dy, pairs),
-            (coef, Some(g)) => fused_rhs(|k| &coef[k / 2], |_| g, f, y, dy, pairs),
-            ([c], None) => fused_rhs(|_| c, per_component, f, y, dy, pairs),
-            (coef, None) => fused_rhs(|k| &coef[k / 2], per_component, f, y, dy, pairs),
-        }
+        pulp::Arch::new().dispatch(FusedPass { coef: &self.coef, f, y, dy, pairs });
     }
 }
 
@@ -752,6 +776,66 @@ impl Driver<'_, '_> {
                 return Ok(ControlFlow::Continue(()));
             }
             y.copy_from_slice(self.integrator.y());
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::{Gains, Pd, PdFeedforward};
+    use crate::model::{NoH, SegmentParams, SineViscous};
+    use nalgebra::Vector2;
+    use pulp::WithSimd;
+    use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn fused_pass_gives_the_same_bits_on_every_instruction_set() {
+        // The fused pass as dispatched (AVX2 on a CPU that has it) against the same code
+        // compiled for the baseline target (pulp's scalar back end), on arms whose
+        // component counts leave every tail (a group of 4, then 0 to 3 one by one) after
+        // whole blocks of 8, uniform and graded, with uniform and per-component gains,
+        // with and without feedforward and h, and states whose `lκ` passes π/4 in some
+        // blocks (libm's sine there).
+        eprintln!("fused pass dispatched to {:?}", pulp::Arch::new());
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let sv = SineViscous::new(-0.3, -0.1).unwrap();
+        for n in (1..=13).chain([300]) {
+            for graded in [false, true] {
+                let segs = (0..n).map(|i| {
+                    let f = if graded { 1.0 + 0.05 * i as f64 } else { 1.0 };
+                    Segment::new(SegmentParams { inertia_density: 0.05 / f, length: 0.5 * f, ..Default::default() })
+                });
+                let arm = Arm::new(segs.collect::<Result<_>>().unwrap()).unwrap();
+                let target: Vec<Vector2<f64>> =
+                    (0..n).map(|_| Vector2::new(rng.random_range(-2.0..2.0), rng.random_range(-2.0..2.0))).collect();
+                let rows = |rng: &mut rand_chacha::ChaCha8Rng| -> Vec<[f64; 2]> {
+                    (0..n).map(|_| [rng.random_range(1.0..30.0), rng.random_range(1.0..30.0)]).collect()
+                };
+                let gains = Gains::per_component(&rows(&mut rng), &rows(&mut rng)).unwrap();
+                let laws: [Box<dyn Controller>; 3] = [
+                    Box::new(Pd::new(20.0, 8.0, &target).unwrap()),
+                    Box::new(PdFeedforward::linear(&arm, 20.0, 8.0, &target).unwrap()),
+                    Box::new(PdFeedforward::with_gains(&arm, gains, &target, &NoH).unwrap()),
+                ];
+                for law in &laws {
+                    for h in [&sv as &dyn HModel, &NoH] {
+                        let sys = ClosedLoop::new(&arm, h, &**law).unwrap();
+                        let f = sys.fused.as_ref().expect("a linear law with a componentwise h is fused");
+                        // Small and large curvatures: about one block in four has an
+                        // argument past π/4.
+                        let y: Vec<f64> = (0..arm.state_dim())
+                            .map(|k| rng.random_range(-1.0..1.0) * if k % 29 == 0 { 4.0 } else { 0.5 })
+                            .collect();
+                        let (mut fast, mut base) = (vec![0.0; y.len()], vec![0.0; y.len()]);
+                        sys.fused_pairs(&y, &mut fast, 0..2 * n);
+                        FusedPass { coef: &sys.coef, f, y: &y, dy: &mut base, pairs: 0..2 * n }
+                            .with_simd(pulp::Scalar::new());
+                        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                        assert_eq!(bits(&fast), bits(&base), "n = {n}, graded = {graded}");
+                    }
+                }
+            }
         }
     }
 }
