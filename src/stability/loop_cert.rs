@@ -865,8 +865,9 @@ fn sampled(problem: &LoopProblem, period: f64) -> std::result::Result<LoopBound,
 /// One line for an uncertified idealised certificate.
 fn refusal_of(c: &Certificate) -> String {
     match &c.failure {
-        Some(Failure::NominalUnstable { segment, slowest_decay }) => {
-            format!("nominal loop unstable: segment {segment} decays at {slowest_decay:.4} <= 0")
+        Some(Failure::NominalUnstable { segment, component, slowest_decay }) => {
+            let which = component.as_ref().map_or(String::new(), |c| format!(" {c}"));
+            format!("nominal loop unstable: segment {segment}{which} decays at {slowest_decay:.4} <= 0")
         }
         Some(Failure::UncertaintyTooLarge { max_eta_scale: Some(s) }) => {
             format!("uncertainty too large: (eta1, eta2) certify only up to {s:.4} times the bound")

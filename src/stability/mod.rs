@@ -278,6 +278,10 @@ pub enum Failure {
     NominalUnstable {
         /// 0-based segment index.
         segment: usize,
+        /// The component (`"theta"` or `"q"`) when the segment's two components have
+        /// different gains, so that each is its own loop; absent when they share one.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        component: Option<String>,
         /// `−max Re λ(A)` (≤ 0).
         slowest_decay: f64,
     },
@@ -680,7 +684,11 @@ impl Certifier {
     pub(crate) fn nominal_failure(&self) -> Option<Failure> {
         self.loops().find_map(|(l, s)| {
             let d = s.slowest_decay();
-            (d <= 0.0).then_some(Failure::NominalUnstable { segment: l.segment, slowest_decay: d })
+            (d <= 0.0).then(|| Failure::NominalUnstable {
+                segment: l.segment,
+                component: l.component.map(|c| COMPONENT_NAMES[c].to_owned()),
+                slowest_decay: d,
+            })
         })
     }
 }

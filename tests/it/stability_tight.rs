@@ -1,6 +1,7 @@
 //! The tight certificate (theory.md §5) and the H∞ routines it rests on, against closed forms
 //! and the sanity figures of theory.md §5.5.
 
+use flexarm::control::Gains;
 use flexarm::integrate::ExplicitRk;
 use flexarm::prelude::*;
 use flexarm::stability::hinf::{
@@ -163,13 +164,38 @@ fn nominally_unstable_loop_is_reported_with_its_segment() {
     let t = c.tight().unwrap();
     assert!(!t.certified);
     match t.failure {
-        Some(Failure::NominalUnstable { segment, slowest_decay }) => {
+        Some(Failure::NominalUnstable { segment, component, slowest_decay }) => {
             assert_eq!(segment, 1);
+            assert_eq!(component, None, "both components share the loop");
             assert!(slowest_decay < 0.0);
         }
         f => panic!("expected NominalUnstable, got {f:?}"),
     }
     assert_eq!(c.max_uncertainty_scale(), None);
+}
+
+#[test]
+fn a_nominally_unstable_component_is_reported_with_its_segment_and_component() {
+    // Segment 1 has EI* = 0.1/1 − 0.5·1·0.8 = −0.3: with k1 = 5 its θ loop
+    // I_p s² + (b + c*k2) s + (EI* + c*k1) has positive coefficients (stable), with k1 = 0
+    // its q loop keeps a negative constant term, so one real pole is positive. The two
+    // components are separate loops, and the failure must name the unstable one.
+    let soft = Segment::new(SegmentParams { stiffness: 0.1, length: 1.0, ..SegmentParams::default() }).unwrap();
+    let arm = Arm::new(vec![Segment::default(), soft]).unwrap();
+    let stiff_q = soft.effective_stiffness() + soft.input_gain() * 0.0;
+    let stiff_theta = soft.effective_stiffness() + soft.input_gain() * 5.0;
+    assert!(stiff_q < 0.0 && stiff_theta > 0.0, "{stiff_q}, {stiff_theta}");
+    let gains = Gains::per_component(&[[5.0, 5.0], [5.0, 0.0]], &[[1.0, 1.0], [1.0, 1.0]]).unwrap();
+    let c = Certifier::with_gains(&arm, &gains, UncertaintyBound::both(0.1, 0.1).unwrap()).unwrap();
+    let t = c.tight().unwrap();
+    assert!(!t.certified);
+    match t.failure {
+        Some(Failure::NominalUnstable { segment, component, slowest_decay }) => {
+            assert_eq!((segment, component.as_deref()), (1, Some("q")));
+            assert!(slowest_decay < 0.0);
+        }
+        f => panic!("expected NominalUnstable, got {f:?}"),
+    }
 }
 
 /// When the uncertainty is too large the reported scale is the boundary: 0.999× certifies,
