@@ -152,9 +152,19 @@ fn design_out_writes_rows_for_a_non_uniform_arm_and_certify_and_simulate_read_th
     let cv: serde_json::Value = serde_json::from_slice(&c.stdout).unwrap();
     let gains: Gains = serde_json::from_value(cv["gains"].clone()).unwrap();
     assert_eq!((gains.k1_rows(), gains.k2_rows()), (k1, k2));
-    // `certify` searches to its tolerance, design until the rate it was asked for.
+    // `certify` searches to its tolerance, design until the rate it was asked for; with
+    // `--rate`, certify asks as design does and confirms the rate itself.
     let robust = &cv["robust"];
     assert!(robust["certified"] == true && robust["rate"].as_f64().unwrap() >= (1.0 - ROBUST_TOLERANCE) * 20.0);
+    let c = flexarm(&["certify", out.to_str().unwrap(), "--json", "--rate", "20"], None);
+    assert_eq!(c.status.code(), Some(0), "{}", stderr(&c));
+    let cv: serde_json::Value = serde_json::from_slice(&c.stdout).unwrap();
+    assert!(cv["robust"]["certified"] == true && cv["robust"]["rate"].as_f64().unwrap() >= 20.0, "{}", cv["robust"]);
+    let c = flexarm(&["certify", out.to_str().unwrap(), "--rate", "500"], None);
+    assert_eq!(c.status.code(), Some(0), "{}", stderr(&c));
+    let said = String::from_utf8_lossy(&c.stdout);
+    assert!(said.contains("required rate 500: NOT certified"), "{said}");
+    assert_bad_input(&flexarm(&["certify", out.to_str().unwrap(), "--rate", "0"], None), &["--rate", "got 0"]);
     let s = flexarm(&["simulate", out.to_str().unwrap(), "--quiet"], None);
     assert_eq!(s.status.code(), Some(0), "{}", stderr(&s));
     assert!(s.stdout.len() > 1000);

@@ -17,14 +17,22 @@ pub(crate) fn certifier(loaded: &Loaded) -> Result<(Certifier, Prepared), Failur
     Ok((certifier, prepared))
 }
 
-pub(crate) fn certify(spec: &str, json: bool) -> Result<(), Failure> {
+/// `rate`: the V-rate the robust certificate must reach (`--rate`), which also asks for
+/// it on a scenario without a parameter box (a box of one plant).
+pub(crate) fn certify(spec: &str, json: bool, rate: Option<f64>) -> Result<(), Failure> {
     let loaded = load(spec)?;
+    if let Some(r) = rate.filter(|r| !(r.is_finite() && *r > 0.0)) {
+        return Err(bad(format!("{}: --rate: must be finite and > 0 (got {r})", loaded.origin)));
+    }
     let (certifier, prepared) = certifier(&loaded)?;
     let failed = |e: flexarm::Error| bad(format!("{}: {e}", loaded.origin));
     let loop_certifier = prepared.loop_certifier().map_err(failed)?;
     let looped = loop_certifier.certify().map_err(failed)?;
     let checks = loop_certifier.idealised().map_err(failed)?;
-    let robust = prepared.robust_certificate().map_err(failed)?;
+    let robust = match rate {
+        Some(r) => Some(prepared.robust_certifier().and_then(|c| c.required_rate(r).certify()).map_err(failed)?),
+        None => prepared.robust_certificate().map_err(failed)?,
+    };
     if json {
         let mut report = CertifyReport::new(&certifier, &checks).with_loop(&looped);
         if let Some(r) = &robust {
@@ -35,6 +43,10 @@ pub(crate) fn certify(spec: &str, json: bool) -> Result<(), Failure> {
     let mut text = report_text(&loaded.origin, &certifier, &looped, &checks);
     if let Some(r) = &robust {
         robust_text(&mut text, r);
+    }
+    if let (Some(required), Some(r)) = (rate, &robust) {
+        let verdict = if r.certified { "certified over the box" } else { "NOT certified" };
+        let _ = writeln!(text, "  required rate {required}: {verdict}");
     }
     to_stdout(|out| out.write_all(text.as_bytes()))
 }

@@ -66,6 +66,12 @@ enum Command {
         /// Print JSON instead of text.
         #[arg(long)]
         json: bool,
+        /// Ask whether the parameter box certifies this V-rate, 1/s, as `design --rate`
+        /// does: the robust search refines until every cell certifies it or finds a plant
+        /// below it (without it, the search stops at its 2 % tolerance, so it may report a
+        /// rate just below one `design` proved).
+        #[arg(long)]
+        rate: Option<f64>,
     },
     /// Find the smallest k1 (within 2 %) and, at it, the k2 of largest rate that certify a
     /// V-rate over the scenario's parameter box (the [uncertainty] intervals).
@@ -229,7 +235,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
             let outputs = simulate::Outputs { csv: out, summary: !quiet, stats, plots, backbone };
             simulate::simulate(&scenario, &outputs)
         }
-        Command::Certify { scenario, json } => certify::certify(&scenario, json),
+        Command::Certify { scenario, json, rate } => certify::certify(&scenario, json, rate),
         Command::Design { scenario, rate, k1_max, k2_max, json, out, per_component } => {
             let request = design::Request { rate, k1_max, k2_max, json, out: out.as_deref(), per_component };
             design::design(&scenario, &request)
