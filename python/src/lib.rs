@@ -277,9 +277,11 @@ fn certifier(loaded: &Source) -> PyResult<(Certifier, flexarm::scenario::Prepare
 }
 
 /// Checks the scenario's gains (as `flexarm certify --json`) and returns the same document
-/// as a dict: `printed`, `corrected`, `tight`, `k1`, `k2`, `bound`.
+/// as a dict: `printed`, `corrected`, `tight`, `k1`, `k2`, `bound`. With `rate`, the robust
+/// certificate asks whether the parameter box certifies that V-rate (`certify --rate`).
 #[pyfunction]
-fn certify<'py>(py: Python<'py>, scenario: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+#[pyo3(signature = (scenario, *, rate = None))]
+fn certify<'py>(py: Python<'py>, scenario: &Bound<'py, PyAny>, rate: Option<f64>) -> PyResult<Bound<'py, PyAny>> {
     let loaded = load(scenario)?;
     let (certifier, prepared) = certifier(&loaded)?;
     // The same calls as `flexarm certify --json`: the loop certificate, then the idealised
@@ -287,7 +289,7 @@ fn certify<'py>(py: Python<'py>, scenario: &Bound<'py, PyAny>) -> PyResult<Bound
     let loop_certifier = prepared.loop_certifier().map_err(|e| failed(&loaded, e))?;
     let looped = loop_certifier.certify().map_err(|e| failed(&loaded, e))?;
     let checks = loop_certifier.idealised().map_err(|e| failed(&loaded, e))?;
-    let robust = prepared.robust_certificate().map_err(|e| failed(&loaded, e))?;
+    let robust = prepared.robust_certificate_for(rate).map_err(|e| failed(&loaded, e))?;
     let mut report = CertifyReport::new(&certifier, &checks).with_loop(&looped);
     if let Some(r) = &robust {
         report = report.with_robust(r);

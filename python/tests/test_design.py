@@ -27,8 +27,14 @@ def test_design_is_the_cli_document_and_its_gains_certify_the_rate(cli, tmp_path
     s["controller"]["k1"], s["controller"]["k2"] = d["k1"][0][0], d["k2"][0][0]
     cert = flexarm.certify(s)
     assert cert["robust"]["certified"], cert["robust"]["reason"]
-    # certify refines to its 2 % tolerance, design until the rate asked for.
+    # certify refines to its 2 % tolerance, design until the rate asked for; with `rate`,
+    # certify asks as design does (the CLI's `certify --rate`).
     assert cert["robust"]["rate"] >= 0.98 * 10.0
+    asked = flexarm.certify(s, rate=10.0)["robust"]
+    assert asked["certified"] and asked["rate"] >= 10.0, asked
+    assert not flexarm.certify(s, rate=500.0)["robust"]["certified"]
+    with pytest.raises(ValueError, match="rate"):
+        flexarm.certify(s, rate=-1.0)
 
 
 def test_a_non_uniform_arm_gets_rows_per_segment_as_the_cli_gives_them(cli, tmp_path):

@@ -7,7 +7,7 @@ use super::schema::{
     Feedforward, GainSpec, HSpec, IntegratorKind, Law, MAX_FIXED_STEPS, MAX_SEGMENTS, Scenario, Signal,
 };
 use crate::control::{Controller, Gains, Pd, PdFeedforward, Sampled, Saturated};
-use crate::error::Error;
+use crate::error::{Error, require_positive};
 use crate::identify::Excited;
 use crate::integrate::{ExplicitRk, Exponential, Integrator, OdeSolversDopri5, Sdirk4, SemiImplicitEuler};
 use crate::model::{Arm, ArmState, Gravity, HModel, NoH, ParameterBox, Segment, SineViscous, UncertaintyBound};
@@ -144,6 +144,23 @@ impl Prepared {
             return Ok(None);
         }
         self.robust_certifier()?.certify().map(Some)
+    }
+
+    /// The robust certificate as `certify --rate` asks for it: with `Some(rate)`, whether
+    /// the parameter box (one plant when every parameter is exact) certifies that V-rate
+    /// ([`RobustCertifier::required_rate`]); with `None`, [`Prepared::robust_certificate`].
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] naming `rate` unless it is finite and > 0; otherwise as
+    /// [`Prepared::robust_certificate`].
+    pub fn robust_certificate_for(&self, rate: Option<f64>) -> Result<Option<RobustCertificate>, Error> {
+        match rate {
+            None => self.robust_certificate(),
+            Some(r) => {
+                require_positive("rate", r)?;
+                self.robust_certifier()?.required_rate(r).certify().map(Some)
+            }
+        }
     }
 
     /// Runs the prepared scenario.

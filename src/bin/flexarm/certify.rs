@@ -29,10 +29,7 @@ pub(crate) fn certify(spec: &str, json: bool, rate: Option<f64>) -> Result<(), F
     let loop_certifier = prepared.loop_certifier().map_err(failed)?;
     let looped = loop_certifier.certify().map_err(failed)?;
     let checks = loop_certifier.idealised().map_err(failed)?;
-    let robust = match rate {
-        Some(r) => Some(prepared.robust_certifier().and_then(|c| c.required_rate(r).certify()).map_err(failed)?),
-        None => prepared.robust_certificate().map_err(failed)?,
-    };
+    let robust = prepared.robust_certificate_for(rate).map_err(failed)?;
     if json {
         let mut report = CertifyReport::new(&certifier, &checks).with_loop(&looped);
         if let Some(r) = &robust {
