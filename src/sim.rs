@@ -138,8 +138,8 @@ impl<'a> ClosedLoop<'a> {
 
 /// The closed loop under a linear law and a componentwise h in one pass (every
 /// evaluation of fig5-bench and of Monte Carlo studies): per component, h, then τ, then
-/// eq. (2), with exactly the operations and order of the general path (the h buffer it
-/// skips starts at 0, and `0 + x = x`) and the same sine choices (one per block of
+/// eq. (2), with exactly the operations and order of the general path (including the
+/// addition of h to the zero its buffer starts at) and the same sine choices (one per block of
 /// [`SIN_BLOCK`] components, one per component in the tail), so results agree bit for bit.
 /// `seg(k)` gives the coefficients of component `k`'s segment (one entry for a uniform arm).
 /// The general path makes five passes over buffers of length `2N` and three dynamic calls.
@@ -182,7 +182,9 @@ fn fused_rhs<'c>(
             Componentwise::SineViscous { a, mu } => {
                 let arg: [f64; M] = std::array::from_fn(|j| seg(k + j).length() * x[j]);
                 let s = if each { sin_each(&arg) } else { sin_block(&arg) };
-                std::array::from_fn(|j| a * s[j] + mu * v[j])
+                // Added to 0, as the general path adds it to its zeroed h buffer: the same
+                // value, except that an h of −0 becomes +0 there too.
+                std::array::from_fn(|j| 0.0 + (a * s[j] + mu * v[j]))
             }
         };
         let pd: [f64; M] = std::array::from_fn(|j| {

@@ -1,7 +1,7 @@
 //! The simulation loop: output grid, observers, serialisation.
 
 use flexarm::ClosedLoop;
-use flexarm::integrate::{Integrator, Stats};
+use flexarm::integrate::{Integrator, OdeSystem, Stats};
 use flexarm::observe::{Observer, Sample};
 use flexarm::prelude::*;
 
@@ -125,6 +125,27 @@ fn fused_right_hand_side_matches_the_general_path() {
                 assert_eq!(fused, general, "n = {n}");
             }
         }
+    }
+}
+
+#[test]
+fn fused_and_general_right_hand_sides_agree_to_the_sign_of_zero_at_an_exact_equilibrium() {
+    // At rest on a zero target every term of eq. (2) is a zero: h = a·sin(0) + μ·0 is −0
+    // for a, μ < 0, and the general path's h buffer turns it into 0 + (−0) = +0. The fused
+    // pass must add its h to the same zero, or the acceleration's zero has the other sign.
+    let sv = SineViscous::new(-0.3, -0.1).unwrap();
+    for n in [1, 2, 5] {
+        let arm = Arm::paper(n).unwrap();
+        let pd = Pd::new(20.0, 8.0, &vec![Vector2::new(0.0, 0.0); n]).unwrap();
+        let general_h = HSum(sv, NoH);
+        let mut fused = ClosedLoop::new(&arm, &sv, &pd).unwrap();
+        let mut general = ClosedLoop::new(&arm, &general_h, &pd).unwrap();
+        let y = vec![0.0; arm.state_dim()];
+        let (mut a, mut b) = (vec![1.0; y.len()], vec![1.0; y.len()]);
+        fused.rhs(0.0, &y, &mut a);
+        general.rhs(0.0, &y, &mut b);
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&a), bits(&b), "n = {n}: {a:?} vs {b:?}");
     }
 }
 
