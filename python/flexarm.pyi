@@ -52,11 +52,13 @@ def simulate(scenario: Scenario) -> Trajectory:
     Raises `ValueError` for bad input and `DivergedError` when the run fails part-way.
     """
 
-def certify(scenario: Scenario) -> Dict[str, Any]:
+def certify(scenario: Scenario, *, rate: Optional[float] = None) -> Dict[str, Any]:
     """Check the scenario's gains against its uncertainty bound, as `flexarm certify --json`.
 
     Returns the CLI's document: `printed` (conditions (16)-(18) as printed, never sound),
     `corrected` and `tight` (`certified`, `rate`, `p`, `failure`), `k1`, `k2`, `bound`.
+    With `rate`, the robust certificate asks whether the parameter box certifies that
+    V-rate, as `flexarm certify --rate` (and `design`) do.
     """
 
 def gain_map(scenario: Scenario, *, k1: Grid, k2: Grid) -> Dict[str, npt.NDArray[Any]]:
