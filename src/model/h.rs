@@ -262,17 +262,32 @@ fn sine_viscous_scalar(
     }
 }
 
-/// One component of [`SineViscous`], `a·sin(l·κ) + μ·κ̇` (`kernel_sin` where |lκ| ≤ π/4,
-/// libm otherwise).
+/// One component of [`SineViscous`], `a·sin(l·κ) + μ·κ̇` (the sine as [`sin_one`] takes it).
 #[inline(always)]
 pub(crate) fn sine_viscous(a: f64, mu: f64, l: f64, kappa: f64, dkappa: f64) -> f64 {
-    let x = l * kappa;
-    let sx = if x.abs() <= std::f64::consts::FRAC_PI_4 { kernel_sin(x) } else { libm_sin(x) };
-    a * sx + mu * dkappa
+    a * sin_one(l * kappa) + mu * dkappa
+}
+
+/// Whether [`kernel_sin`] serves `x`: `|x| ≤ π/4`.
+#[inline(always)]
+fn in_kernel_range(x: f64) -> bool {
+    x.abs() <= std::f64::consts::FRAC_PI_4
+}
+
+/// Whether every element is [`in_kernel_range`] (without branching per element).
+#[inline(always)]
+fn all_in_kernel_range<const M: usize>(x: &[f64; M]) -> bool {
+    x.iter().fold(true, |ok, &v| ok & in_kernel_range(v))
+}
+
+/// `sin x` with its own choice: `kernel_sin` in range, libm otherwise.
+#[inline(always)]
+fn sin_one(x: f64) -> f64 {
+    if in_kernel_range(x) { kernel_sin(x) } else { libm_sin(x) }
 }
 
 /// `f64::sin` behind a call LLVM cannot speculate: inlined, the `sin` intrinsic is
-/// "speculatable", and LLVM turned the range test of [`sine_viscous`] into computing both
+/// "speculatable", and LLVM turned the range test of [`sin_one`] into computing both
 /// branches and selecting, a libm call on every component (a third of fig5-bench's time).
 #[cold]
 #[inline(never)]
@@ -289,25 +304,15 @@ pub(crate) const SIN_BLOCK: usize = 8;
 /// [`ClosedLoop`](crate::ClosedLoop) make, so they agree bit for bit.
 #[inline(always)]
 pub(crate) fn sin_block<const M: usize>(x: &[f64; M]) -> [f64; M] {
-    if x.iter().fold(true, |ok, v| ok & (v.abs() <= std::f64::consts::FRAC_PI_4)) {
-        kernel_sin_lanes(x)
-    } else {
-        x.map(f64::sin)
-    }
+    if all_in_kernel_range(x) { kernel_sin_lanes(x) } else { x.map(f64::sin) }
 }
 
-/// `sin x` per element with each element's own choice, as [`sine_viscous`] makes it
-/// (`kernel_sin` where |x| ≤ π/4, libm otherwise), so the bits are those of the one-by-one
-/// loop; when every element is in range (the normal case) the kernel runs branch-free, so
-/// the group vectorises. For the partial block that [`sin_block`]'s blocks leave.
+/// [`sin_one`] of every element (each its own choice, so the bits of the one-by-one loop);
+/// when every element is in range (the normal case) the kernel runs branch-free, so the
+/// group vectorises. For the partial block that [`sin_block`]'s blocks leave.
 #[inline(always)]
 pub(crate) fn sin_each<const M: usize>(x: &[f64; M]) -> [f64; M] {
-    let in_range = |v: f64| v.abs() <= std::f64::consts::FRAC_PI_4;
-    if x.iter().fold(true, |ok, &v| ok & in_range(v)) {
-        kernel_sin_lanes(x)
-    } else {
-        x.map(|v| if in_range(v) { kernel_sin(v) } else { libm_sin(v) })
-    }
+    if all_in_kernel_range(x) { kernel_sin_lanes(x) } else { x.map(sin_one) }
 }
 
 /// [`kernel_sin`] of every element, as a plain loop: it inlines and vectorises where
