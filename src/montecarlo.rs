@@ -26,7 +26,7 @@ use crate::control::Controller;
 use crate::error::Error;
 use crate::model::SegmentParams;
 use crate::observe::{Observer, Sample};
-use crate::paper::{Fig5Bench, StepResponse};
+use crate::paper::{Fig5Bench, StepResponse, larger};
 use crate::scenario::{Prepared, Scenario, ScenarioError};
 use crate::sim::Simulation;
 use crate::study::{self, Shard, StudyError, item_seed};
@@ -189,7 +189,7 @@ impl Observer for RowFigures<'_> {
             Some(Ok(response)) => response.push(s.t, s.kappa),
             Some(Err(_)) => {}
         }
-        self.peak_torque = s.torque.iter().map(|t| t.abs()).fold(self.peak_torque, f64::max);
+        self.peak_torque = s.torque.iter().map(|t| t.abs()).fold(self.peak_torque, larger);
     }
 }
 

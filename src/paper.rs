@@ -379,6 +379,16 @@ impl StepMetrics {
     }
 }
 
+/// `b` if it exceeds `a`, else `a`: the value of `a.max(b)` for an `a` that is not NaN (a
+/// NaN `b` leaves `a`), as one compare-and-select where `f64::max` also tests `a` for NaN.
+/// The running maxima of the step-response figures start at 0 and so never hold a NaN.
+/// Where `f64::max` may return either zero (`+0` against `−0`), this keeps `a`, as the
+/// `f64::max` these maxima used before did on x86-64 (the Monte Carlo rows kept their bits).
+#[inline(always)]
+pub(crate) fn larger(a: f64, b: f64) -> f64 {
+    if b > a { b } else { a }
+}
+
 /// [`StepMetrics`] of one component, built sample by sample in time order (the one
 /// definition of the figures: [`StepMetrics::new`] and the streaming [`StepResponse`]
 /// both fold their samples through it).
@@ -418,7 +428,7 @@ impl StepTracker {
 
     fn push(&mut self, t: f64, x: f64) {
         let beyond = if self.direction != 0.0 { (x - self.target) * self.direction } else { (x - self.target).abs() };
-        self.excursion = self.excursion.max(beyond);
+        self.excursion = larger(self.excursion, beyond);
         if (x - self.target).abs() > self.band {
             self.inside_since = None;
         } else if self.inside_since.is_none() {
@@ -493,5 +503,36 @@ impl StepResponse {
     /// `[κ_θ, κ_q]` metrics per segment, over the samples so far.
     pub(crate) fn metrics(&self) -> Vec<[StepMetrics; 2]> {
         self.components.chunks_exact(2).map(|c| [c[0].metrics(), c[1].metrics()]).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::larger;
+    use proptest::prelude::*;
+    use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
+
+    #[test]
+    fn larger_equals_f64_max_whenever_the_first_operand_is_a_number() {
+        // Every kind of b (numbers, both zeros, infinities, NaN) against numbers a; a tie of
+        // opposite zeros, where f64::max may return either, compares as values.
+        let special = prop_oneof![Just(0.0), Just(-0.0), Just(f64::INFINITY), Just(f64::NEG_INFINITY), Just(f64::NAN)];
+        let b = prop_oneof![any::<f64>(), special.clone(), -10.0..10.0f64];
+        let a = prop_oneof![-10.0..10.0f64, special.prop_filter("a number", |x: &f64| !x.is_nan())];
+        let config = Config { cases: 2000, failure_persistence: None, ..Config::default() };
+        let mut runner = TestRunner::new_with_rng(config, TestRng::from_seed(RngAlgorithm::ChaCha, &[11; 32]));
+        runner
+            .run(&(a, b), |(a, b)| {
+                let (ours, max) = (larger(a, b), a.max(b));
+                if a == 0.0 && b == 0.0 {
+                    prop_assert_eq!(ours.to_bits(), a.to_bits(), "a tie of zeros keeps a");
+                } else {
+                    prop_assert_eq!(ours.to_bits(), max.to_bits(), "a = {}, b = {}", a, b);
+                }
+                Ok(())
+            })
+            .unwrap();
+        assert_eq!(larger(0.0, -0.0).to_bits(), 0.0f64.to_bits());
+        assert_eq!(larger(1.0, f64::NAN), 1.0);
     }
 }
