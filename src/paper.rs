@@ -514,8 +514,8 @@ mod tests {
 
     #[test]
     fn larger_equals_f64_max_whenever_the_first_operand_is_a_number() {
-        // Every kind of b (numbers, both zeros, infinities, NaN) against numbers a; a tie of
-        // opposite zeros, where f64::max may return either, compares as values.
+        // Every kind of b (numbers, both zeros, infinities, NaN) against numbers a, bit for
+        // bit; on a tie of zeros, where f64::max may return either, larger must keep a.
         let special = prop_oneof![Just(0.0), Just(-0.0), Just(f64::INFINITY), Just(f64::NEG_INFINITY), Just(f64::NAN)];
         let b = prop_oneof![any::<f64>(), special.clone(), -10.0..10.0f64];
         let a = prop_oneof![-10.0..10.0f64, special.prop_filter("a number", |x: &f64| !x.is_nan())];
