@@ -381,9 +381,9 @@ impl StepMetrics {
 
 /// `b` if it exceeds `a`, else `a`: the value of `a.max(b)` for an `a` that is not NaN (a
 /// NaN `b` leaves `a`), as one compare-and-select where `f64::max` also tests `a` for NaN.
-/// The running maxima of the step-response figures start at 0 and so never hold a NaN.
-/// Where `f64::max` may return either zero (`+0` against `−0`), this keeps `a`, as the
-/// `f64::max` these maxima used before did on x86-64 (the Monte Carlo rows kept their bits).
+/// The running maxima of the step-response figures start at +0 and are replaced only by a
+/// larger value, so they never hold a NaN or −0. On a tie of zeros (`+0` against `−0`),
+/// where `f64::max` may return either, this keeps `a`.
 #[inline(always)]
 pub(crate) fn larger(a: f64, b: f64) -> f64 {
     if b > a { b } else { a }
