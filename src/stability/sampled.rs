@@ -551,11 +551,60 @@ fn finish(
     })
 }
 
+/// One step `h` of the Riccati flow through its Hamiltonian: the blocks of
+/// `e^{−H h} = [[Ψ11, Ψ12], [Ψ21, Ψ22]]` for `H = [[F, GGᵀ], [−Q̂₄, −Fᵀ]]`, which map `P` to
+/// `Y X⁻¹` with `X = Ψ11 + Ψ12 P`, `Y = Ψ21 + Ψ22 P`.
+struct RiccatiStep {
+    psi: [Matrix4<f64>; 4],
+}
+
+impl RiccatiStep {
+    fn new(hold: &Hold, qhat: &Matrix4<f64>, h: f64) -> Self {
+        let g = Vector4::new(0.0, hold.bw, 0.0, 0.0);
+        let mut ham = Mat8::zeros();
+        ham.fixed_view_mut::<4, 4>(0, 0).copy_from(&hold.f);
+        ham.fixed_view_mut::<4, 4>(0, 4).copy_from(&(g * g.transpose()));
+        ham.fixed_view_mut::<4, 4>(4, 0).copy_from(&(-qhat));
+        ham.fixed_view_mut::<4, 4>(4, 4).copy_from(&(-hold.f.transpose()));
+        let e = (ham * (-h)).exp();
+        RiccatiStep { psi: [(0, 0), (0, 4), (4, 0), (4, 4)].map(|(i, j)| e.fixed_view::<4, 4>(i, j).into_owned()) }
+    }
+
+    fn is_finite(&self) -> bool {
+        self.psi.iter().flatten().all(|v| v.is_finite())
+    }
+
+    /// `P` one step on, symmetrised; `None` unless `det X > 0`. `det X(t)` starts at 1 and
+    /// vanishes at an escape, so a sign change means `P` went through infinity. Only the
+    /// sign is used, so it is taken by cofactors ([`det4`]): the generic LU of `nalgebra`'s
+    /// `determinant` cost a third of a sampled-data certificate.
+    fn advance(&self, p: &Matrix4<f64>) -> Option<Matrix4<f64>> {
+        let [a, b, c, d] = &self.psi;
+        let x = a + b * p;
+        let y = c + d * p;
+        if !(det4(&x) > 0.0) {
+            return None;
+        }
+        let next = y * x.try_inverse()?;
+        Some((next + next.transpose()) * 0.5)
+    }
+}
+
+/// The determinant of a 4×4 matrix by Laplace expansion in the 2×2 minors of its first two
+/// rows and their complements.
+fn det4(m: &Matrix4<f64>) -> f64 {
+    let minor = |r: usize, i: usize, j: usize| m[(r, i)] * m[(r + 1, j)] - m[(r, j)] * m[(r + 1, i)];
+    let (top, bottom) = (|i, j| minor(0, i, j), |i, j| minor(2, i, j));
+    top(0, 1) * bottom(2, 3) - top(0, 2) * bottom(1, 3) + top(0, 3) * bottom(1, 2) + top(1, 2) * bottom(0, 3)
+        - top(1, 3) * bottom(0, 2)
+        + top(2, 3) * bottom(0, 1)
+}
+
 /// The one-period game of the module docs for one segment and one `Q̂`, `c_d` weighting.
 struct Game<'h> {
     hold: &'h Hold,
     /// `e^{−H T/n}` for `n` and for `2n` sub-intervals.
-    psi: [(Mat8, usize); 2],
+    psi: [(RiccatiStep, usize); 2],
     qhat: Matrix4<f64>,
     g: Vector4<f64>,
 }
@@ -569,36 +618,18 @@ impl<'h> Game<'h> {
         // Sub-intervals short against the Hamiltonian's time scale (its balanced size).
         let scale = hold.f.abs().max() + (hold.bw * hold.bw * q.0.max(q.1)).sqrt() + hold.bw;
         let n = ((hold.period * scale / 0.5).ceil() as usize).clamp(1, 4096);
-        let psi = [n, 2 * n].map(|m| (Game::hamiltonian_step(hold, &qhat, hold.period / m as f64), m));
-        psi.iter().all(|(p, _)| p.iter().all(|v| v.is_finite())).then_some(Game { hold, psi, qhat, g })
+        let psi = [n, 2 * n].map(|m| (RiccatiStep::new(hold, &qhat, hold.period / m as f64), m));
+        psi.iter().all(|(p, _)| p.is_finite()).then_some(Game { hold, psi, qhat, g })
     }
 
-    /// `e^{−H h}` for `H = [[F, GGᵀ], [−Q̂₄, −Fᵀ]]`.
-    fn hamiltonian_step(hold: &Hold, qhat: &Matrix4<f64>, h: f64) -> Mat8 {
-        let g = Vector4::new(0.0, hold.bw, 0.0, 0.0);
-        let mut ham = Mat8::zeros();
-        ham.fixed_view_mut::<4, 4>(0, 0).copy_from(&hold.f);
-        ham.fixed_view_mut::<4, 4>(0, 4).copy_from(&(g * g.transpose()));
-        ham.fixed_view_mut::<4, 4>(4, 0).copy_from(&(-qhat));
-        ham.fixed_view_mut::<4, 4>(4, 4).copy_from(&(-hold.f.transpose()));
-        (ham * (-h)).exp()
-    }
-
-    /// `S′ = [I I] P(0) [I; I]` by `n` steps of `psi`, or `None` on (numerical) escape.
-    fn map_with(psi: &Mat8, n: usize, s: &Matrix2<f64>) -> Option<Matrix2<f64>> {
+    /// `S′ = [I I] P(0) [I; I]` by `n` steps of `psi`, or `None` on (numerical) escape
+    /// (the search must not score a solution past its escape; the final check proves there
+    /// is none).
+    fn map_with(psi: &RiccatiStep, n: usize, s: &Matrix2<f64>) -> Option<Matrix2<f64>> {
         let mut p = Matrix4::zeros();
         p.fixed_view_mut::<2, 2>(0, 0).copy_from(s);
         for _ in 0..n {
-            let x = psi.fixed_view::<4, 4>(0, 0) + psi.fixed_view::<4, 4>(0, 4) * p;
-            let y = psi.fixed_view::<4, 4>(4, 0) + psi.fixed_view::<4, 4>(4, 4) * p;
-            // det X(t) starts at 1 and vanishes at an escape: a sign change means P went
-            // through infinity (the search must not score a solution past its escape; the
-            // final check proves there is none).
-            if !(x.determinant() > 0.0) {
-                return None;
-            }
-            let next = y * x.try_inverse()?;
-            p = (next + next.transpose()) * 0.5;
+            p = psi.advance(&p)?;
         }
         let j = nalgebra::Matrix4x2::new(1.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 1.0);
         let out = j.transpose() * p * j;
@@ -627,20 +658,16 @@ impl<'h> Game<'h> {
         let rhs = |p: &Matrix4<f64>| p * f + f.transpose() * p + self.qhat + p * gg * p;
         for (gamma, n) in [(0.05, 64usize), (0.05, 512), (0.2, 4096)] {
             let slack = Matrix4::identity() * (gamma * top);
-            let inflated = Game::hamiltonian_step(self.hold, &(self.qhat * (1.0 + gamma) + slack), t / n as f64);
+            let inflated = RiccatiStep::new(self.hold, &(self.qhat * (1.0 + gamma) + slack), t / n as f64);
             let mut pi = Matrix4::zeros();
             pi.fixed_view_mut::<2, 2>(0, 0).copy_from(s);
             pi += slack;
             let mut ok = true;
             for _ in 0..n {
-                let x = inflated.fixed_view::<4, 4>(0, 0) + inflated.fixed_view::<4, 4>(0, 4) * pi;
-                let y = inflated.fixed_view::<4, 4>(4, 0) + inflated.fixed_view::<4, 4>(4, 4) * pi;
-                let Some(xi) = (x.determinant() > 0.0).then(|| x.try_inverse()).flatten() else {
+                let Some(next) = inflated.advance(&pi) else {
                     ok = false;
                     break;
                 };
-                let next = y * xi;
-                let next = (next + next.transpose()) * 0.5;
                 let slope = (next - pi) * (n as f64 / t);
                 let fits = [next, pi].iter().all(|p| {
                     let d = slope - rhs(p);
@@ -898,4 +925,36 @@ fn verify_game(
     let g2 = (a + b) * (a + b);
     let v_inf = g2 * c_d * period / (1.0 - r) + (1.0 + b / a) * (2.0 * mu * period).exp() * c_d * period;
     finish(holds, ps.to_vec(), r, g2, v_inf, multiplier)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::det4;
+    use nalgebra::Matrix4;
+    use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn det4_equals_the_lu_determinant_and_the_exact_value_of_structured_matrices() {
+        // Against nalgebra's LU determinant on random matrices (seeded), to rounding.
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        for _ in 0..2000 {
+            let m = Matrix4::from_fn(|_, _| rng.random_range(-3.0..3.0));
+            let (ours, lu) = (det4(&m), m.determinant());
+            let size = m.iter().map(|v| v.abs()).fold(0.0, f64::max).powi(4);
+            assert!((ours - lu).abs() <= 1e-13 * size, "{ours} vs {lu}");
+        }
+        // Exact values: a triangular matrix (the product of its diagonal), each of the
+        // odd permutations of the rows of the identity (−1) and a rank-deficient one (0).
+        let tri = Matrix4::new(2.0, 1.0, 7.0, -3.0, 0.0, -3.0, 5.0, 1.0, 0.0, 0.0, 0.5, 9.0, 0.0, 0.0, 0.0, 4.0);
+        assert_eq!(det4(&tri), -12.0);
+        assert_eq!(det4(&tri.transpose()), -12.0);
+        for (a, b) in [(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)] {
+            let mut m = Matrix4::<f64>::identity();
+            m.swap_rows(a, b);
+            assert_eq!(det4(&m), -1.0, "rows {a} and {b} swapped");
+        }
+        let mut singular = Matrix4::from_fn(|i, j| (i * 4 + j) as f64);
+        singular[(3, 3)] = 15.0;
+        assert_eq!(det4(&singular), 0.0);
+    }
 }
