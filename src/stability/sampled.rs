@@ -580,14 +580,22 @@ impl RiccatiStep {
     /// `determinant` cost a third of a sampled-data certificate.
     fn advance(&self, p: &Matrix4<f64>) -> Option<Matrix4<f64>> {
         let [a, b, c, d] = &self.psi;
-        let x = a + b * p;
-        let y = c + d * p;
+        let x = a + mul4(b, p);
+        let y = c + mul4(d, p);
         if !(det4(&x) > 0.0) {
             return None;
         }
-        let next = y * x.try_inverse()?;
+        let next = mul4(&y, &x.try_inverse()?);
         Some((next + next.transpose()) * 0.5)
     }
+}
+
+/// `A B` for 4×4 matrices, each entry summed in the order `nalgebra`'s product sums it
+/// (`((a₀b₀ + a₁b₁) + a₂b₂) + a₃b₃`, so the same bits), without its generic
+/// matrix-vector loop, which cost a quarter of a sampled-data certificate.
+#[inline(always)]
+fn mul4(a: &Matrix4<f64>, b: &Matrix4<f64>) -> Matrix4<f64> {
+    Matrix4::from_fn(|i, j| (1..4).fold(a[(i, 0)] * b[(0, j)], |s, k| s + a[(i, k)] * b[(k, j)]))
 }
 
 /// The determinant of a 4×4 matrix by Laplace expansion in the 2×2 minors of its first two
