@@ -33,6 +33,16 @@ impl UncertaintyClass {
     pub fn is_componentwise(self) -> bool {
         matches!(self, UncertaintyClass::ComponentBoth | UncertaintyClass::ComponentSum)
     }
+
+    /// The class as scenario files and JSON spell it (`[uncertainty] class`).
+    pub fn key(self) -> &'static str {
+        match self {
+            UncertaintyClass::Both => "both",
+            UncertaintyClass::Sum => "sum",
+            UncertaintyClass::ComponentBoth => "component-both",
+            UncertaintyClass::ComponentSum => "component-sum",
+        }
+    }
 }
 
 /// The bound an h-model satisfies: a class and its constants `η1, η2 ≥ 0`.

@@ -131,7 +131,8 @@ impl Prepared {
     /// As [`RobustCertifier::new`].
     pub fn robust_certifier(&self) -> Result<RobustCertifier<'_>, Error> {
         let plants = self.parameter_box.unwrap_or_default();
-        RobustCertifier::new(&self.arm, &*self.h, &*self.controller, self.loop_uncertainty, plants)
+        RobustCertifier::new(&self.arm, &*self.h, &*self.controller, self.loop_uncertainty, plants)?
+            .initial_state(self.initial.clone())
     }
 
     /// The robust certificate over the scenario's parameter box when it has intervals

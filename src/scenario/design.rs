@@ -59,11 +59,12 @@ impl Scenario {
         let prepared = self.prepare()?;
         // A loop no gains can be certified for is refused with its reason, not with a
         // "largest certifiable rate" of 0.
-        if let Some(reason) = prepared.robust_certifier().ok().and_then(|c| c.refusal_for_any_gains()) {
-            return Err(ScenarioError {
-                key: "controller".into(),
-                message: format!("no gains can be designed: {reason}"),
-            });
+        if let Ok(certifier) = prepared.robust_certifier() {
+            let refusals =
+                [("uncertainty", certifier.h_outside_bound()), ("controller", certifier.refusal_for_any_gains())];
+            if let Some((key, Some(reason))) = refusals.into_iter().find(|(_, r)| r.is_some()) {
+                return Err(ScenarioError { key: key.into(), message: format!("no gains can be designed: {reason}") });
+            }
         }
         let fail = |e: crate::Error| match e {
             crate::Error::InvalidParameter { field, value, reason } => {

@@ -130,6 +130,15 @@
 //! "initial state inside region" in `violated`; the numbers of the local certificate are
 //! kept for information.
 //!
+//! # The configured h
+//!
+//! The run drives the configured h-model, so it must be admissible: its own bound must fit
+//! inside the effective one. When an explicit `[uncertainty]` bound leaves it out, or a
+//! `scale` below 1 shrinks the model's own bound, the proof covers other h and the loop that
+//! runs is not among them: `certified = false` with the reason (both bounds),
+//! `applies_to_configured_loop = false` and "h within the stated bound" in `violated`; the
+//! numbers are kept for information (they hold for every h of the stated bound).
+//!
 //! # Refusals
 //!
 //! `certified = false` with a one-line `reason` naming the effect: a law the certifier cannot
@@ -231,6 +240,21 @@ fn scaled(b: UncertaintyBound, s: f64) -> UncertaintyBound {
 }
 
 /// `true` when every `Δh` of class `inner` is also of class `outer` (sufficient test).
+/// The refusal of a loop whose configured h-model (own bound `own`) is outside the stated
+/// bound `stated`.
+pub(crate) fn h_outside_reason(stated: &UncertaintyBound, own: &UncertaintyBound) -> String {
+    format!(
+        "the configured h-model is outside the stated uncertainty bound (its own: {} eta1 = {} eta2 = {}; \
+         stated: {} eta1 = {} eta2 = {}): the proof covers other h, not the loop that runs",
+        own.class().key(),
+        own.eta1(),
+        own.eta2(),
+        stated.class().key(),
+        stated.eta1(),
+        stated.eta2()
+    )
+}
+
 pub(crate) fn bound_covers(outer: &UncertaintyBound, inner: &UncertaintyBound) -> bool {
     if inner.is_zero() {
         return true;
@@ -574,13 +598,23 @@ impl<'a> LoopCertifier<'a> {
             Some(_) => self.margin_by_bisection(cert.certified),
         };
         if cert.certified {
-            let (bound, _) = self.effective_bound();
-            if !bound_covers(&bound, &self.h.bound(self.arm)) {
+            if let Some(reason) = self.h_outside_bound() {
+                // The proof covers the h of the stated bound; the run drives the configured
+                // h, which is not among them, so it is not a certificate of that run.
+                cert.certified = false;
+                cert.reason = Some(reason);
                 cert.violated.push(Assumption::H_IN_BOUND.to_owned());
             }
             cert.applies_to_configured_loop = cert.violated.is_empty();
         }
         Ok(cert)
+    }
+
+    /// Why the configured h-model is not an admissible h (its own bound does not fit inside
+    /// the effective one: an explicit `[uncertainty]` bound or a `scale` below 1), or `None`.
+    pub(crate) fn h_outside_bound(&self) -> Option<String> {
+        let (stated, own) = (self.effective_bound().0, self.h.bound(self.arm));
+        (!bound_covers(&stated, &own)).then(|| h_outside_reason(&stated, &own))
     }
 
     /// The certificate at `s` times the effective uncertainty, and the problem it reduced

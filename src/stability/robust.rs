@@ -119,9 +119,11 @@ use serde::{Deserialize, Serialize};
 
 use crate::control::{Controller, Gains};
 use crate::error::{Error, Result};
-use crate::model::{Arm, HModel, PARAMETER_NAMES, ParameterBox, Segment, SegmentBox, SegmentParams, params_from_array};
+use crate::model::{
+    Arm, ArmState, HModel, PARAMETER_NAMES, ParameterBox, Segment, SegmentBox, SegmentParams, params_from_array,
+};
 use crate::stability::hinf::sym2_eigenvalues;
-use crate::stability::loop_cert::{configured, optimise_shape};
+use crate::stability::loop_cert::{bound_covers, configured, h_outside_reason, optimise_shape};
 use crate::stability::rules::{TuningRules, WorstCase};
 use crate::stability::tight::{Mat2, Weights, lyapunov_candidate, sigma_at_unit_multiplier};
 use crate::stability::{Assumption, Certifier, LoopCertifier, LoopUncertainty, golden_section};
@@ -175,7 +177,8 @@ pub struct RobustCell {
     pub gain: f64,
     /// The floor.
     pub v_inf: f64,
-    /// Always `None` here: every initial state.
+    /// `None`: every initial state. `Some(r)` only for the one cell of a saturated loop
+    /// whose loop certificate is local: the bound holds for `V(0) ≤ r`.
     pub region: Option<f64>,
 }
 
@@ -284,6 +287,18 @@ impl<'a> RobustCertifier<'a> {
         Ok(RobustCertifier { nominal, plants, max_cells: MAX_CELLS, tolerance: ROBUST_TOLERANCE, required: 0.0 })
     }
 
+    /// The configured start ([`LoopCertifier::initial_state`]). It matters only for a box
+    /// that is one point on a saturated loop: its loop certificate may be local, and covers
+    /// the run only if its region holds the start. The branch and bound over a box certifies
+    /// every initial state.
+    ///
+    /// # Errors
+    /// As [`LoopCertifier::initial_state`].
+    pub fn initial_state(mut self, initial: ArmState) -> Result<Self> {
+        self.nominal = self.nominal.initial_state(initial)?;
+        Ok(self)
+    }
+
     /// The cell budget (default [`MAX_CELLS`]).
     pub fn max_cells(mut self, cells: usize) -> Self {
         self.max_cells = cells.max(1);
@@ -356,11 +371,15 @@ impl<'a> RobustCertifier<'a> {
     /// They cover the continuous, unsaturated loop whatever the configured one is.
     ///
     /// # Errors
-    /// [`Error::Unsupported`] when the law is not a PD law the certifiers see into, or the
-    /// h-model cannot bound itself over an uncertain length; as [`TuningRules::new`].
+    /// [`Error::Unsupported`] when the law is not a PD law the certifiers see into, the
+    /// h-model cannot bound itself over an uncertain length, or it lies outside the stated
+    /// bound (gains that satisfy the rules would certify other h); as [`TuningRules::new`].
     pub fn tuning_rules(&self, rate: f64, k2_limit: f64) -> Result<TuningRules> {
         let description = self.nominal.controller().describe();
         let c = configured(&description).map_err(|r| Error::Unsupported(format!("law not certifiable: {r}")))?;
+        if let Some(reason) = self.h_outside_bound() {
+            return Err(Error::Unsupported(reason));
+        }
         let (bound, _) = self
             .effective_bound(c.law.target)
             .ok_or_else(|| Error::Unsupported("the h-model cannot bound itself over the uncertain length".into()))?;
@@ -467,11 +486,43 @@ impl<'a> RobustCertifier<'a> {
                  (e^(AT) is not affine in the plant coefficients)"
             ));
         }
-        c.limit.map(|_| {
-            "torque saturation: the robust certificate covers the unsaturated loop only \
-             (the sector region is not affine in the plant coefficients)"
-                .to_owned()
-        })
+        if c.limit.is_some() {
+            return Some(
+                "torque saturation: the robust certificate covers the unsaturated loop only \
+                 (the sector region is not affine in the plant coefficients)"
+                    .to_owned(),
+            );
+        }
+        self.h_outside_bound()
+    }
+
+    /// Why the configured h-model is not an admissible h on every plant of the box (its own
+    /// bound, over the box's lengths when the length is uncertain, does not fit inside the
+    /// effective one: an explicit `[uncertainty]` bound or a `scale` below 1), or `None`.
+    /// The box's plants run the configured h, so a proof for other h is not theirs. Gain
+    /// design refuses it before any search, naming `[uncertainty]`; a law the certifier
+    /// cannot read has no target to check at, and is refused for that.
+    pub(crate) fn h_outside_bound(&self) -> Option<String> {
+        let description = self.nominal.controller().describe();
+        let target = configured(&description).ok()?.law.target;
+        let (arm, h) = (self.nominal.arm(), self.nominal.h());
+        let own = match self.plants.intervals()[4].filter(|[lo, hi]| hi > lo) {
+            None => h.bound(arm),
+            Some(lengths) => match h.over_lengths(arm, lengths, target) {
+                Some((own, _)) => own,
+                // Without an explicit bound, `effective_bound` refuses this model anyway.
+                None if self.nominal.uncertainty().bound().is_none() => return None,
+                None => {
+                    return Some(
+                        "the h-model cannot bound itself over the uncertain segment length \
+                         (HModel::over_lengths), so the stated bound cannot be checked against it"
+                            .to_owned(),
+                    );
+                }
+            },
+        };
+        let (stated, _) = self.effective_bound(target)?;
+        (!bound_covers(&stated, &own)).then(|| h_outside_reason(&stated, &own))
     }
 
     /// Whether the configured law is sampled or saturated.

@@ -573,7 +573,11 @@ fn whenever_the_loop_certificate_certifies_the_simulated_configured_loop_satisfi
             let law = law_of(&c, &arm, &target);
             let certifier = LoopCertifier::new(&arm, &h, &*law, u).unwrap().initial_state(start.clone()).unwrap();
             let cert = certifier.certify().unwrap();
-            if !cert.certified || cert.region.is_some_and(|r| v_of(&cert, start.as_slice()) > r) {
+            // A bound scaled below the model's own does not cover the configured h: that is
+            // no certificate of the configured run, but its numbers still claim the bound for
+            // every admissible h, and those are driven below.
+            let h_outside = cert.violated == [Assumption::H_IN_BOUND.to_owned()];
+            if !(cert.certified || h_outside) || cert.region.is_some_and(|r| v_of(&cert, start.as_slice()) > r) {
                 return Ok(());
             }
             certified.fetch_add(1, Ordering::Relaxed);
@@ -584,9 +588,8 @@ fn whenever_the_loop_certificate_certifies_the_simulated_configured_loop_satisfi
                 per_component.fetch_add(1, Ordering::Relaxed);
             }
             let mut hs = admissible(&cert, &arm, &h, &target);
-            // The configured h is driven only when it lies inside the stated bound (a bound
-            // scaled below the model's own does not cover it, and says so in `violated`).
-            if !cert.violated.contains(&Assumption::H_IN_BOUND.to_owned()) {
+            // The configured h is driven only when it lies inside the stated bound.
+            if !h_outside {
                 hs.push(Box::new(h));
             }
             for hh in &hs {
@@ -673,12 +676,14 @@ fn uncertainty_eta0_and_scale_keys_scale_the_models_own_bound_and_incomplete_cla
     let neg = Scenario::built_in("fig5-bench").unwrap().to_toml() + "\n[uncertainty]\nscale = -1.0\n";
     let err = Scenario::parse(&neg, Format::Toml).unwrap().prepare().unwrap_err();
     assert_eq!(err.key, "uncertainty.scale");
-    // A smaller explicit bound than the model's own: the configured h is not covered.
+    // A smaller bound than the model's own: the configured h is not covered, so the
+    // configured loop is not certified, and the reason says why.
     let small = Scenario::built_in("fig5-bench").unwrap().to_toml() + "\n[uncertainty]\nscale = 0.5\n";
     let c =
         Scenario::parse(&small, Format::Toml).unwrap().prepare().unwrap().loop_certifier().unwrap().certify().unwrap();
-    assert!(c.certified && !c.applies_to_configured_loop);
+    assert!(!c.certified && !c.applies_to_configured_loop);
     assert_eq!(c.violated, vec![Assumption::H_IN_BOUND.to_owned()]);
+    assert!(c.reason.as_deref().is_some_and(|r| r.contains("outside the stated uncertainty bound")), "{:?}", c.reason);
     // The stacked Sum with the same constants holds the per-component class; the stacked
     // Both does not (it says nothing where e = 0 and the friction acts).
     for (class, covered) in [("sum", true), ("both", false)] {

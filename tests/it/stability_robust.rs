@@ -74,10 +74,13 @@ fn a_box_of_width_1e9_gives_the_point_certificate_to_1e6() {
             Box::new(PdFeedforward::new(&arm, 20.0, 8.0, &target, &h).unwrap())
         };
         // The robust certificate verifies a per-component class through the stacked class it
-        // implies: compare with the point certificate of that stacked class.
-        let stacked = LoopUncertainty::new(Some(h.bound(&arm).stacked()), 0.0, 1.0).unwrap();
-        let point = LoopCertifier::new(&arm, &h, &*law, stacked).unwrap().certify().unwrap();
+        // implies: compare with the point certificate of that stacked class, taken over the
+        // box's lengths (the stated bound must cover the configured h on every plant).
         let w = 1e-9;
+        let flat: Vec<f64> = target.iter().flat_map(|v| [v.x, v.y]).collect();
+        let own = h.over_lengths(&arm, [0.5, 0.5 + w], &flat).unwrap().0;
+        let stacked = LoopUncertainty::new(Some(own.stacked()), 0.0, 1.0).unwrap();
+        let point = LoopCertifier::new(&arm, &h, &*law, stacked).unwrap().certify().unwrap();
         let b = ParameterBox::new(
             Some([0.05, 0.05 + w]),
             Some([0.5 - w, 0.5]),
@@ -224,18 +227,18 @@ fn sampled_and_saturated_loops_and_uncertifiable_plants_are_refused_with_the_rea
     assert!(!r.certified && r.reason.as_deref().unwrap().contains("saturation"), "{:?}", r.reason);
     // Gains too low for the softest corner with a large bound: the plant's own check fails.
     let weak = PdFeedforward::new(&arm, 1.0, 0.5, &target, &h).unwrap();
-    let big = LoopUncertainty::new(Some(UncertaintyBound::both(3.0, 1.0).unwrap()), 0.0, 1.0).unwrap();
+    let big = LoopUncertainty::new(Some(UncertaintyBound::sum(3.0, 1.0).unwrap()), 0.0, 1.0).unwrap();
     let point = LoopCertifier::new(&arm, &h, &weak, big).unwrap().certify().unwrap();
     let r = robust(&arm, &h, &weak, big, readme_box());
     assert!(!r.certified && r.rate == 0.0);
     let worst = r.worst_plant.expect("the uncertifiable plant is reported");
     let x = [worst.inertia, worst.damping, worst.elastic, worst.stiffness, worst.length];
-    assert_eq!(plant_rate(1, x, 1.0, 0.5, UncertaintyBound::both(3.0, 1.0).unwrap()), 0.0, "{worst:?} {point:?}");
+    assert_eq!(plant_rate(1, x, 1.0, 0.5, UncertaintyBound::sum(3.0, 1.0).unwrap()), 0.0, "{worst:?} {point:?}");
     // A budget of one cell on a wide box whose single cell does not verify (its corners and
     // centre do): undecided, never a pass.
-    let h2 = SineViscous::new(-0.3, -0.1).unwrap();
+    let h2 = SineViscous::new(-0.06, -0.02).unwrap();
     let law = PdFeedforward::new(&arm, 20.0, 2.0, &target, &h2).unwrap();
-    let small = LoopUncertainty::new(None, 0.0, 0.2).unwrap();
+    let small = LoopUncertainty::model();
     let wide =
         ParameterBox::new(Some([0.01, 0.2]), Some([0.05, 1.0]), Some([0.3, 1.2]), Some([1.0, 4.0]), None).unwrap();
     let certifier = |cells| RobustCertifier::new(&arm, &h2, &law, small, wide).unwrap().max_cells(cells);
@@ -474,4 +477,95 @@ fn simulated_plants_of_the_box_satisfy_the_bound_of_their_cell_at_every_sample()
         worst.lock().unwrap()
     );
     assert!(checked.load(Ordering::Relaxed) > cases() as usize / 4);
+}
+
+/// The largest `|κ − κ_d|` of the scenario's own run at its last sample (a run that
+/// diverges counts as infinitely far).
+fn final_distance(scenario: &flexarm::scenario::Scenario) -> f64 {
+    let target = scenario.prepare().unwrap().target;
+    let run = scenario.run().unwrap();
+    let Ok(traj) = run.completed() else { return f64::INFINITY };
+    let last = traj.len() - 1;
+    (0..target.len()).map(|i| (traj.kappa(last, i) - target[i]).amax()).fold(0.0, f64::max)
+}
+
+#[test]
+fn a_saturated_loop_whose_start_lies_outside_every_region_is_certified_neither_by_the_box_nor_by_design() {
+    // From a review: open-loop unstable segments (EI* = -1), a torque limit of 1 and a
+    // start far from the target. Only a local (region) certificate exists, and the start is
+    // outside it. The robust path behind `certify --rate` and `design` used to drop the
+    // start and report "certified" for the gains below, whose run falls away.
+    use flexarm::scenario::{Format, Scenario};
+    use flexarm::stability::design::DesignOptions;
+    let text = |k1: f64, k2: f64| {
+        format!(
+            "segments = 2\nt_end = 5.0\n[plant]\nlength = 2.0\nelastic = 2.0\nstiffness = 2.0\n\
+             [target]\nkappa = [[-0.2, -0.1], [-0.2, -0.1]]\n[initial]\nkappa = [[3.0, 3.0], [3.0, 3.0]]\n\
+             [controller]\nlaw = \"pd-feedforward\"\nk1 = {k1}\nk2 = {k2}\ntorque_limit = 1.0\n"
+        )
+    };
+    let designed_before = Scenario::parse(&text(0.622321152868073, 0.0), Format::Toml).unwrap();
+    assert!(final_distance(&designed_before) > 100.0, "the run the old verdict covered does fall away");
+    for scenario in [designed_before, Scenario::parse(&text(5.0, 2.0), Format::Toml).unwrap()] {
+        let prepared = scenario.prepare().unwrap();
+        let looped = prepared.loop_certifier().unwrap().certify().unwrap();
+        let robust = prepared.robust_certificate_for(Some(1.0)).unwrap().unwrap();
+        for (name, certified, reason) in
+            [("loop", looped.certified, &looped.reason), ("robust", robust.certified, &robust.reason)]
+        {
+            assert!(!certified, "{name}");
+            assert!(
+                reason.as_deref().is_some_and(|r| r.contains("outside the certified region")),
+                "{name}: {reason:?}"
+            );
+        }
+    }
+    let designed =
+        Scenario::parse(&text(5.0, 2.0), Format::Toml).unwrap().design(&DesignOptions::new(1.0, 200.0, 100.0));
+    match designed.unwrap() {
+        Err(_refused) => {}
+        // Any gains design returns must give a run that settles.
+        Ok(d) => panic!("design claimed gains {:?} for a start no certificate covers", d.gains),
+    }
+}
+
+#[test]
+fn a_configured_h_outside_the_stated_bound_is_refused_by_the_loop_the_box_and_design() {
+    // From a review: gravity (its own bound eta1 = 8.09) with a stated bound that leaves it
+    // out (scale = 0, or an explicit eta1 = 0.1). The loop certificate said "certified" with
+    // the violation only in `violated`, and over a box nothing was checked; the arm falls over.
+    use flexarm::scenario::{Format, Scenario};
+    use flexarm::stability::design::DesignOptions;
+    let base = "segments = 2\nt_end = 5.0\n[target]\nkappa = [[-0.2, -0.1], [-0.2, -0.1]]\n\
+                [controller]\nlaw = \"pd-feedforward\"\nk1 = 2.0\nk2 = 1.0\n[h]\nmodel = \"gravity\"\ng = 10.0\n";
+    let stated = ["[uncertainty]\nscale = 0.0\n", "[uncertainty]\nclass = \"sum\"\neta1 = 0.1\neta2 = 0.0\n"];
+    for (k, uncertainty) in stated.iter().enumerate() {
+        for interval in ["", "stiffness = [1.9, 2.1]\n"] {
+            let scenario = Scenario::parse(&format!("{base}{uncertainty}{interval}"), Format::Toml).unwrap();
+            let case = format!("bound {k}, interval {interval:?}");
+            if k == 0 && interval.is_empty() {
+                assert!(final_distance(&scenario) > 1.0, "the arm falls over: the old verdict was false");
+            }
+            let prepared = scenario.prepare().unwrap();
+            let looped = prepared.loop_certifier().unwrap().certify().unwrap();
+            let robust = prepared.robust_certificate_for(Some(5.0)).unwrap().unwrap();
+            for (name, certified, reason) in
+                [("loop", looped.certified, &looped.reason), ("robust", robust.certified, &robust.reason)]
+            {
+                assert!(!certified, "{case}: {name}");
+                let says = reason.as_deref().is_some_and(|r| r.contains("outside the stated uncertainty bound"));
+                assert!(says, "{case}: {name}: {reason:?}");
+            }
+            let err = scenario.design(&DesignOptions::new(5.0, 200.0, 100.0)).unwrap_err();
+            assert_eq!(err.key, "uncertainty", "{case}: {err}");
+        }
+    }
+    // The model's own bound, and a scale >= 1 of it, cover it: certified as before (with
+    // gains strong enough for gravity's bound).
+    let strong = base.replace("k1 = 2.0\nk2 = 1.0", "k1 = 300.0\nk2 = 30.0");
+    for uncertainty in ["", "[uncertainty]\nscale = 1.3\n"] {
+        let scenario = Scenario::parse(&format!("{strong}{uncertainty}"), Format::Toml).unwrap();
+        let looped = scenario.prepare().unwrap().loop_certifier().unwrap().certify().unwrap();
+        assert!(looped.certified && looped.applies_to_configured_loop, "{uncertainty:?}: {:?}", looped.reason);
+    }
 }

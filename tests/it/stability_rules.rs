@@ -85,8 +85,14 @@ fn gains_satisfying_the_tuning_rules_always_certify_the_rate_robustly() {
                 Some((a, mu)) => Box::new(SineViscous::new(a, mu).unwrap()),
                 None => Box::new(NoH),
             };
-            // The stacked reading of the model's class, or the class itself.
-            let own = h.bound(&arm);
+            // The stacked reading of the model's class (over the box's lengths, which the
+            // stated bound must cover), or the class itself.
+            let own = match iv[4] {
+                Some(lengths) => {
+                    h.over_lengths(&arm, lengths, &t.iter().flat_map(|v| [v.x, v.y]).collect::<Vec<_>>()).unwrap().0
+                }
+                None => h.bound(&arm),
+            };
             let u_spec = if stacked {
                 LoopUncertainty::new(Some(own.stacked()), 0.0, 1.0).unwrap()
             } else {

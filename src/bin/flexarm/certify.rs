@@ -57,9 +57,12 @@ pub(crate) fn robust_text(s: &mut String, r: &RobustCertificate) {
         )
     });
     if r.certified {
+        // A saturated loop's one cell may be a local certificate.
+        let region =
+            r.cells.iter().find_map(|c| c.region).map_or_else(String::new, |g| format!(" for V(0) <= {g:.6e}"));
         let _ = writeln!(
             s,
-            "  robust (every plant in the parameter box): certified, V(t) <= {} exp(-{:.6} t) V(0) + {:.6e} over {} cells{worst}",
+            "  robust (every plant in the parameter box): certified, V(t) <= {} exp(-{:.6} t) V(0) + {:.6e}{region} over {} cells{worst}",
             gain_text(r.gain),
             r.rate,
             r.v_inf,
@@ -82,12 +85,7 @@ fn report_text(
 ) -> String {
     let mut s = String::new();
     let bound = certifier.bound();
-    let class = match bound.class() {
-        flexarm::model::UncertaintyClass::Both => "both",
-        flexarm::model::UncertaintyClass::Sum => "sum",
-        flexarm::model::UncertaintyClass::ComponentBoth => "component-both",
-        flexarm::model::UncertaintyClass::ComponentSum => "component-sum",
-    };
+    let class = bound.class().key();
     let gains = certifier.gains();
     let (k1, k2) = match gains.as_uniform() {
         Some((k1, k2)) => (k1.to_string(), k2.to_string()),
