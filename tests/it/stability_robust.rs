@@ -489,6 +489,20 @@ fn final_distance(scenario: &flexarm::scenario::Scenario) -> f64 {
     (0..target.len()).map(|i| (traj.kappa(last, i) - target[i]).amax()).fold(0.0, f64::max)
 }
 
+/// Neither the loop certificate nor the robust one asked for `rate` (`certify --rate`)
+/// certifies `scenario`, and both give a reason containing `why`.
+fn assert_loop_and_box_refuse(scenario: &flexarm::scenario::Scenario, rate: f64, why: &str, case: &str) {
+    let prepared = scenario.prepare().unwrap();
+    let looped = prepared.loop_certifier().unwrap().certify().unwrap();
+    let robust = prepared.robust_certificate_for(Some(rate)).unwrap().unwrap();
+    for (name, certified, reason) in
+        [("loop", looped.certified, &looped.reason), ("robust", robust.certified, &robust.reason)]
+    {
+        assert!(!certified, "{case}: {name}");
+        assert!(reason.as_deref().is_some_and(|r| r.contains(why)), "{case}: {name}: {reason:?}");
+    }
+}
+
 #[test]
 fn a_saturated_loop_whose_start_lies_outside_every_region_is_certified_neither_by_the_box_nor_by_design() {
     // From a review: open-loop unstable segments (EI* = -1), a torque limit of 1 and a
@@ -507,18 +521,7 @@ fn a_saturated_loop_whose_start_lies_outside_every_region_is_certified_neither_b
     let designed_before = Scenario::parse(&text(0.622321152868073, 0.0), Format::Toml).unwrap();
     assert!(final_distance(&designed_before) > 100.0, "the run the old verdict covered does fall away");
     for scenario in [designed_before, Scenario::parse(&text(5.0, 2.0), Format::Toml).unwrap()] {
-        let prepared = scenario.prepare().unwrap();
-        let looped = prepared.loop_certifier().unwrap().certify().unwrap();
-        let robust = prepared.robust_certificate_for(Some(1.0)).unwrap().unwrap();
-        for (name, certified, reason) in
-            [("loop", looped.certified, &looped.reason), ("robust", robust.certified, &robust.reason)]
-        {
-            assert!(!certified, "{name}");
-            assert!(
-                reason.as_deref().is_some_and(|r| r.contains("outside the certified region")),
-                "{name}: {reason:?}"
-            );
-        }
+        assert_loop_and_box_refuse(&scenario, 1.0, "outside the certified region", "");
     }
     let designed =
         Scenario::parse(&text(5.0, 2.0), Format::Toml).unwrap().design(&DesignOptions::new(1.0, 200.0, 100.0));
@@ -546,16 +549,7 @@ fn a_configured_h_outside_the_stated_bound_is_refused_by_the_loop_the_box_and_de
             if k == 0 && interval.is_empty() {
                 assert!(final_distance(&scenario) > 1.0, "the arm falls over: the old verdict was false");
             }
-            let prepared = scenario.prepare().unwrap();
-            let looped = prepared.loop_certifier().unwrap().certify().unwrap();
-            let robust = prepared.robust_certificate_for(Some(5.0)).unwrap().unwrap();
-            for (name, certified, reason) in
-                [("loop", looped.certified, &looped.reason), ("robust", robust.certified, &robust.reason)]
-            {
-                assert!(!certified, "{case}: {name}");
-                let says = reason.as_deref().is_some_and(|r| r.contains("outside the stated uncertainty bound"));
-                assert!(says, "{case}: {name}: {reason:?}");
-            }
+            assert_loop_and_box_refuse(&scenario, 5.0, "outside the stated uncertainty bound", &case);
             let err = scenario.design(&DesignOptions::new(5.0, 200.0, 100.0)).unwrap_err();
             assert_eq!(err.key, "uncertainty", "{case}: {err}");
         }
