@@ -239,7 +239,6 @@ fn scaled(b: UncertaintyBound, s: f64) -> UncertaintyBound {
         .unwrap_or(b)
 }
 
-/// `true` when every `Δh` of class `inner` is also of class `outer` (sufficient test).
 /// The refusal of a loop whose configured h-model (own bound `own`) is outside the stated
 /// bound `stated`.
 pub(crate) fn h_outside_reason(stated: &UncertaintyBound, own: &UncertaintyBound) -> String {
@@ -255,11 +254,15 @@ pub(crate) fn h_outside_reason(stated: &UncertaintyBound, own: &UncertaintyBound
     )
 }
 
+/// `true` when every `Δh` of class `inner` is also of class `outer` (sufficient test), to
+/// rounding: a constant may fall short by `10⁻¹²` relative, so that a stated `η1 = g·l`
+/// covers a model whose own bound computes the same product as `1.0000000000000002·g·l`
+/// (the certificates' own rounding allowances are of that order).
 pub(crate) fn bound_covers(outer: &UncertaintyBound, inner: &UncertaintyBound) -> bool {
     if inner.is_zero() {
         return true;
     }
-    let ge = |a: f64, b: f64| a >= b;
+    let ge = |a: f64, b: f64| a >= b * (1.0 - 1e-12);
     if outer.class() == inner.class() && ge(outer.eta1(), inner.eta1()) && ge(outer.eta2(), inner.eta2()) {
         return true;
     }

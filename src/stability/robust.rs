@@ -26,13 +26,14 @@
 //!
 //! An h-model that reads the lengths (`SineViscous` through `sin(lκ)`, `Gravity` through
 //! `θ = Σ l κ_θ`; both bounds scale with `max l`) is, on a plant of another length, a
-//! different function. With the model's own bound (no explicit `[uncertainty]` bound) and
-//! an uncertain length `[lo, hi]`, the class and `η0` are therefore widened over every
-//! length in the box ([`HModel::over_lengths`]): the class is the model's bound with
-//! `max l = hi`, and `η0` grows by the largest `‖h(arm′; κ_d, 0) − h(arm; κ_d, 0)‖` (both
-//! times `scale`), so the plant's own `h` on its own lengths is admissible. A model that
-//! cannot bound itself over lengths is refused with that reason. An explicit bound is the
-//! user's statement about the true `h` and is used as given.
+//! different function. With an uncertain length `[lo, hi]` the model is therefore bounded
+//! over every length in the box ([`HModel::over_lengths`]): its class with `max l = hi`,
+//! and the largest shift `‖h(arm′; κ_d, 0) − h(arm; κ_d, 0)‖` of its value at the target.
+//! With the model's own bound, that class (times `scale`) is the one certified; an explicit
+//! `[uncertainty]` bound must cover it, or the loop is refused (the plants run the
+//! configured h, so a proof for other h is not theirs). Either way `η0` grows by the shift
+//! (times `scale`), so that the plant's own `h` on its own lengths is admissible. A model
+//! that cannot bound itself over lengths is refused with that reason.
 //!
 //! # Why vertices suffice
 //!
@@ -160,6 +161,10 @@ impl From<SegmentParams> for PlantPoint {
         }
     }
 }
+
+/// The refusal of an h-model that cannot bound itself over an uncertain length.
+const CANNOT_BOUND_OVER_LENGTHS: &str = "the h-model cannot bound itself over the uncertain segment length \
+     (HModel::over_lengths), so no bound can be checked on every plant of the box; make the length exact";
 
 /// One cell of the partition and its certificate (see the [module docs](self)).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -506,23 +511,20 @@ impl<'a> RobustCertifier<'a> {
         let description = self.nominal.controller().describe();
         let target = configured(&description).ok()?.law.target;
         let (arm, h) = (self.nominal.arm(), self.nominal.h());
-        let own = match self.plants.intervals()[4].filter(|[lo, hi]| hi > lo) {
+        let own = match self.uncertain_length() {
             None => h.bound(arm),
             Some(lengths) => match h.over_lengths(arm, lengths, target) {
                 Some((own, _)) => own,
-                // Without an explicit bound, `effective_bound` refuses this model anyway.
-                None if self.nominal.uncertainty().bound().is_none() => return None,
-                None => {
-                    return Some(
-                        "the h-model cannot bound itself over the uncertain segment length \
-                         (HModel::over_lengths), so the stated bound cannot be checked against it"
-                            .to_owned(),
-                    );
-                }
+                None => return Some(CANNOT_BOUND_OVER_LENGTHS.to_owned()),
             },
         };
         let (stated, _) = self.effective_bound(target)?;
         (!bound_covers(&stated, &own)).then(|| h_outside_reason(&stated, &own))
+    }
+
+    /// The segment length's interval when it is uncertain (wider than a point).
+    fn uncertain_length(&self) -> Option<[f64; 2]> {
+        self.plants.intervals()[4].filter(|[lo, hi]| hi > lo)
     }
 
     /// Whether the configured law is sampled or saturated.
@@ -588,10 +590,7 @@ impl<'a> RobustCertifier<'a> {
             }
         };
         let Some((bound, eta0)) = self.effective_bound(c.law.target) else {
-            let reason = "the h-model cannot bound itself over the uncertain segment length (HModel::over_lengths); \
-                          give [uncertainty] an explicit bound or make the length exact"
-                .to_owned();
-            return Err(Box::new(self.refused(reason, None, 0)));
+            return Err(Box::new(self.refused(CANNOT_BOUND_OVER_LENGTHS.to_owned(), None, 0)));
         };
         Ok(self.setup(&c.law, center, bound, eta0))
     }
@@ -600,14 +599,15 @@ impl<'a> RobustCertifier<'a> {
     /// [module docs](self#uncertain-lengths)); `None` when the length is uncertain and the
     /// h-model cannot bound itself over it.
     fn effective_bound(&self, target: &[f64]) -> Option<(crate::model::UncertaintyBound, f64)> {
-        let length = self.plants.intervals()[4].filter(|[lo, hi]| hi > lo);
-        match (length, self.nominal.uncertainty().bound()) {
-            (Some(lengths), None) => {
+        match self.uncertain_length() {
+            Some(lengths) => {
                 let (own, shift) = self.nominal.h().over_lengths(self.nominal.arm(), lengths, target)?;
+                // An explicit bound replaces `own` here (and must cover it: `h_outside_bound`);
+                // the shift of the value at the target is the plants' either way.
                 let (bound, eta0) = self.nominal.uncertainty().effective(own);
                 Some((bound, eta0 + self.nominal.uncertainty().scale() * shift))
             }
-            _ => Some(self.nominal.effective_bound()),
+            None => Some(self.nominal.effective_bound()),
         }
     }
 

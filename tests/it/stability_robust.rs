@@ -563,3 +563,58 @@ fn a_configured_h_outside_the_stated_bound_is_refused_by_the_loop_the_box_and_de
         assert!(looped.certified && looped.applies_to_configured_loop, "{uncertainty:?}: {:?}", looped.reason);
     }
 }
+
+#[test]
+fn with_an_explicit_bound_and_an_uncertain_length_the_plants_of_other_lengths_obey_their_cells_bound() {
+    // From a review: an explicit bound covering gravity's class over the lengths, but η0 not
+    // widened by the shift of h at the target on the other lengths, certified a floor
+    // v_inf that the plant of length 0.4 exceeded 27 times. The literal PD law does not
+    // depend on the arm, so the scenario run at another length is that plant of the box.
+    use flexarm::scenario::{Format, Scenario};
+    let text = |length: &str, interval: &str| {
+        format!(
+            "segments = 1\nt_end = 10.0\n[plant]\ninertia = 0.05\ndamping = 0.5\nelastic = 0.8\nstiffness = 2.0\n\
+             length = {length}\n[target]\nkappa = [[1.0, 0.0]]\n[controller]\nlaw = \"pd\"\nk1 = 100.0\nk2 = 10.0\n\
+             [h]\nmodel = \"gravity\"\ng = 2.0\n[uncertainty]\nclass = \"sum\"\neta1 = 1.2001\neta2 = 0.0\n{interval}"
+        )
+    };
+    let boxed = Scenario::parse(&text("0.5", "length = [0.4, 0.6]\n"), Format::Toml).unwrap();
+    let cert = boxed.prepare().unwrap().robust_certificate().unwrap().unwrap();
+    assert!(cert.certified, "{:?}", cert.reason);
+    let mut worst = 0.0f64;
+    for length in [0.4, 0.6] {
+        let cell = cert.cells.iter().find(|c| c.cell["length"][0] <= length && length <= c.cell["length"][1]).unwrap();
+        let run = Scenario::parse(&text(&length.to_string(), ""), Format::Toml).unwrap().run().unwrap();
+        let traj = run.completed().unwrap();
+        let v = |k: usize| -> f64 {
+            let (kappa, dkappa) = (traj.kappa(k, 0), traj.dkappa(k, 0));
+            (0..2)
+                .map(|c| {
+                    let z = [kappa[c] - cell.center[0][c], dkappa[c]];
+                    let p = cell.p[0][c];
+                    z[0] * (p[0][0] * z[0] + p[0][1] * z[1]) + z[1] * (p[1][0] * z[0] + p[1][1] * z[1])
+                })
+                .sum()
+        };
+        for k in 0..traj.len() {
+            let bound = cell.gain * (-cell.rate * traj.times()[k]).exp() * v(0) + cell.v_inf;
+            worst = worst.max(v(k) / bound);
+        }
+    }
+    assert!(worst <= 1.0 + 1e-6, "V exceeded its cell's bound {worst} times");
+}
+
+#[test]
+fn a_stated_bound_equal_to_the_models_own_up_to_rounding_covers_it() {
+    // From a review: gravity on one segment reports eta1 = 1.0000000000000002 g l, so a
+    // stated eta1 = g l = 1 was refused as "outside the stated bound".
+    use flexarm::scenario::{Format, Scenario};
+    let text = "segments = 1\nt_end = 10.0\n[plant]\nlength = 0.5\n[target]\nkappa = [[0.5, 0.0]]\n\
+                [controller]\nlaw = \"pd-feedforward\"\nk1 = 20.0\nk2 = 8.0\n[h]\nmodel = \"gravity\"\ng = 2.0\n\
+                [uncertainty]\nclass = \"sum\"\neta1 = 1.0\neta2 = 0.0\n";
+    let prepared = Scenario::parse(text, Format::Toml).unwrap().prepare().unwrap();
+    let own = prepared.h.bound(&prepared.arm);
+    assert!(own.eta1() > 1.0 && own.eta1() < 1.0 + 1e-15, "the rounding this test is about: {}", own.eta1());
+    let c = prepared.loop_certifier().unwrap().certify().unwrap();
+    assert!(c.certified && c.violated.is_empty(), "{:?} {:?}", c.reason, c.violated);
+}
