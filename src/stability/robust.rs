@@ -385,9 +385,8 @@ impl<'a> RobustCertifier<'a> {
         if let Some(reason) = self.h_outside_bound() {
             return Err(Error::Unsupported(reason));
         }
-        let (bound, _) = self
-            .effective_bound(c.law.target)
-            .ok_or_else(|| Error::Unsupported("the h-model cannot bound itself over the uncertain length".into()))?;
+        let (bound, _) =
+            self.effective_bound(c.law.target).ok_or_else(|| Error::Unsupported(CANNOT_BOUND_OVER_LENGTHS.into()))?;
         let boxes = self.segment_boxes();
         let (k1, k2) = c.law.gains.as_uniform().ok_or_else(|| {
             Error::Unsupported("per-segment or per-component gains: the tuning rules are for one (k1, k2)".into())
