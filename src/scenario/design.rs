@@ -107,6 +107,12 @@ impl Scenario {
             };
             design_segment_gains(rate, k1_max, k2_max, &pattern, certify, bounds).map_err(fail)?
         };
+        if let Err(refusal) = &mut found {
+            // Nothing certified at all: say why at the best gains, not only "rate 0".
+            if refusal.best_rate == 0.0 {
+                refusal.why = self.with_gain_rows(&refusal.best_gains).robust_certificate_at_least(rate)?.reason;
+            }
+        }
         if let Ok(d) = &mut found {
             // The tuning rules are for one (k1, k2).
             if d.gains.as_uniform().is_some() {

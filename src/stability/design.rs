@@ -135,6 +135,10 @@ pub struct Refusal {
     pub best_rate: f64,
     /// The gains of that rate.
     pub best_gains: Gains,
+    /// When no gains within the limits certified any rate: why the certificate at
+    /// `best_gains` refused (a start outside every region of a saturated loop, say), so the
+    /// message need not leave the user with "the largest certifiable rate is 0".
+    pub why: Option<String>,
 }
 
 impl Refusal {
@@ -146,8 +150,9 @@ impl Refusal {
             Some((k1, k2)) => format!("k1 = {k1}, k2 = {k2:.6}"),
             None => format!("k1 = {:?}, k2 = {:?}", self.best_gains.k1_rows(), self.best_gains.k2_rows()),
         };
+        let why = self.why.as_deref().map_or_else(String::new, |w| format!("; at those gains: {w}"));
         format!(
-            "no gains with k1 <= {} and k2 <= {} certify rate {}; the largest certifiable rate is {:.6} ({gains})",
+            "no gains with k1 <= {} and k2 <= {} certify rate {}; the largest certifiable rate is {:.6} ({gains}){why}",
             options.k1_max, options.k2_max, options.rate, self.best_rate
         )
     }
@@ -321,7 +326,7 @@ pub fn design_gains(
     let Some(k1) = smallest_k1(k1_max, &reaches)? else {
         let top = best_k2(k1_max, false, &bounds(k1_max)?)?;
         let best_gains = Gains::uniform(segments, k1_max, top.0)?;
-        return Ok(Err(Refusal { best_rate: top.1.max(0.0), best_gains }));
+        return Ok(Err(Refusal { best_rate: top.1.max(0.0), best_gains, why: None }));
     };
     let u = bounds(k1)?;
     let best = best_k2(k1, false, &u)?.0;
@@ -461,7 +466,7 @@ pub fn design_segment_gains(
         let (k2, _) = steer(&k1)?;
         let c = certifies(&k1, &k2, 0.0)?;
         let best_rate = if c.certified { c.rate } else { 0.0 };
-        return Ok(Err(Refusal { best_rate, best_gains: pattern.gains(&k1, &k2)? }));
+        return Ok(Err(Refusal { best_rate, best_gains: pattern.gains(&k1, &k2)?, why: None }));
     };
     let mut k1 = level(top_k1);
     let (mut k2, _) = steer(&k1)?;

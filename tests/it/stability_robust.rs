@@ -526,7 +526,11 @@ fn a_saturated_loop_whose_start_lies_outside_every_region_is_certified_neither_b
     let designed =
         Scenario::parse(&text(5.0, 2.0), Format::Toml).unwrap().design(&DesignOptions::new(1.0, 200.0, 100.0));
     match designed.unwrap() {
-        Err(_refused) => {}
+        // The refusal says why nothing certifies, not only "the largest rate is 0".
+        Err(refused) => {
+            let why = refused.why.as_deref().unwrap_or_default();
+            assert!(refused.best_rate == 0.0 && why.contains("outside the certified region"), "{refused:?}");
+        }
         // Any gains design returns must give a run that settles.
         Ok(d) => panic!("design claimed gains {:?} for a start no certificate covers", d.gains),
     }
