@@ -60,9 +60,9 @@ impl Scenario {
         // A loop no gains can be certified for is refused with its reason, not with a
         // "largest certifiable rate" of 0.
         if let Ok(certifier) = prepared.robust_certifier() {
-            let refusals =
-                [("uncertainty", certifier.h_outside_bound()), ("controller", certifier.refusal_for_any_gains())];
-            if let Some((key, Some(reason))) = refusals.into_iter().find(|(_, r)| r.is_some()) {
+            let refusal = (certifier.h_outside_bound().map(|r| ("uncertainty", r)))
+                .or_else(|| certifier.refusal_for_any_gains().map(|r| ("controller", r)));
+            if let Some((key, reason)) = refusal {
                 return Err(ScenarioError { key: key.into(), message: format!("no gains can be designed: {reason}") });
             }
         }

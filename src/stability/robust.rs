@@ -509,15 +509,13 @@ impl<'a> RobustCertifier<'a> {
     pub(crate) fn h_outside_bound(&self) -> Option<String> {
         let description = self.nominal.controller().describe();
         let target = configured(&description).ok()?.law.target;
-        let (arm, h) = (self.nominal.arm(), self.nominal.h());
-        let own = match self.uncertain_length() {
-            None => h.bound(arm),
-            Some(lengths) => match h.over_lengths(arm, lengths, target) {
-                Some((own, _)) => own,
-                None => return Some(CANNOT_BOUND_OVER_LENGTHS.to_owned()),
-            },
+        // With an exact length the plants run the nominal model: the loop certificate's check.
+        let Some(lengths) = self.uncertain_length() else { return self.nominal.h_outside_bound() };
+        let Some((own, _)) = self.nominal.h().over_lengths(self.nominal.arm(), lengths, target) else {
+            return Some(CANNOT_BOUND_OVER_LENGTHS.to_owned());
         };
-        let (stated, _) = self.effective_bound(target)?;
+        // The class `effective_bound` certifies over these lengths.
+        let (stated, _) = self.nominal.uncertainty().effective(own);
         (!bound_covers(&stated, &own)).then(|| h_outside_reason(&stated, &own))
     }
 
