@@ -25,7 +25,7 @@ use serde::Serialize;
 use crate::control::Controller;
 use crate::error::Error;
 use crate::model::SegmentParams;
-use crate::observe::{Observer, Sample};
+use crate::observe::{Observer, Sample, Samples};
 use crate::paper::{Fig5Bench, StepResponse, larger};
 use crate::scenario::{Prepared, Scenario, ScenarioError};
 use crate::sim::Simulation;
@@ -190,6 +190,26 @@ impl Observer for RowFigures<'_> {
             Some(Err(_)) => {}
         }
         self.peak_torque = s.torque.iter().map(|t| t.abs()).fold(self.peak_torque, larger);
+    }
+
+    /// The samples of a step together: the same figures as [`on_sample`](Observer::on_sample)
+    /// on each in turn (each component's response takes its samples in time order; the
+    /// largest `|τ|` does not depend on the order, since `larger` keeps the first of equal
+    /// values and |τ| has no −0).
+    fn on_samples(&mut self, samples: &Samples<'_>) {
+        let from = match self.response {
+            None if !samples.is_empty() => {
+                self.on_sample(&samples.get(0));
+                1
+            }
+            _ => 0,
+        };
+        let times = &samples.times()[from..];
+        if let Some(Ok(response)) = &mut self.response {
+            response.push_rows(times, &samples.states()[from * samples.dim()..]);
+        }
+        let torques = &samples.torques()[from * samples.components()..];
+        self.peak_torque = torques.iter().map(|t| t.abs()).fold(self.peak_torque, larger);
     }
 }
 

@@ -23,6 +23,84 @@ pub struct Sample<'a> {
     pub torque: &'a [f64],
 }
 
+/// Consecutive output samples, in time order: what [`Observer::on_samples`] receives. The
+/// simulation delivers the output times that fall inside one integrator step this way.
+#[derive(Debug, Clone, Copy)]
+pub struct Samples<'a> {
+    times: &'a [f64],
+    /// One state `(κ, κ̇, z)` per time, back to back.
+    states: &'a [f64],
+    /// One torque (`2N` values) per time, back to back.
+    torques: &'a [f64],
+    /// `2N`.
+    n2: usize,
+}
+
+impl<'a> Samples<'a> {
+    /// The samples at `times` with states `states` and torques `torques` (rows of the
+    /// state's and of `n2` values, one per time).
+    pub(crate) fn new(times: &'a [f64], states: &'a [f64], torques: &'a [f64], n2: usize) -> Self {
+        debug_assert!(torques.len() == times.len() * n2 && states.len() % times.len().max(1) == 0);
+        Samples { times, states, torques, n2 }
+    }
+
+    /// How many samples there are.
+    pub fn len(&self) -> usize {
+        self.times.len()
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.times.is_empty()
+    }
+
+    /// The sample times.
+    pub fn times(&self) -> &'a [f64] {
+        self.times
+    }
+
+    /// Sample `j`.
+    ///
+    /// # Panics
+    /// For `j ≥ len()`.
+    pub fn get(&self, j: usize) -> Sample<'a> {
+        let (n2, dim) = (self.n2, self.dim());
+        let y = &self.states[j * dim..(j + 1) * dim];
+        Sample {
+            t: self.times[j],
+            kappa: &y[..n2],
+            dkappa: &y[n2..2 * n2],
+            controller_state: &y[2 * n2..],
+            torque: &self.torques[j * n2..(j + 1) * n2],
+        }
+    }
+
+    /// The samples one by one.
+    pub fn iter(&self) -> impl Iterator<Item = Sample<'a>> + '_ {
+        (0..self.len()).map(|j| self.get(j))
+    }
+
+    /// The state's length, `2N + m` (`m` controller states).
+    pub(crate) fn dim(&self) -> usize {
+        self.states.len() / self.times.len().max(1)
+    }
+
+    /// The states, one row of [`dim`](Samples::dim) values per time.
+    pub(crate) fn states(&self) -> &'a [f64] {
+        self.states
+    }
+
+    /// The torques, one row of [`components`](Samples::components) values per time.
+    pub(crate) fn torques(&self) -> &'a [f64] {
+        self.torques
+    }
+
+    /// `2N`, the number of curvature components (and of torques).
+    pub(crate) fn components(&self) -> usize {
+        self.n2
+    }
+}
+
 /// Receives a run's samples as they are produced (argmin's observer pattern).
 pub trait Observer {
     /// Called once before the first sample.
@@ -32,6 +110,16 @@ pub trait Observer {
 
     /// Called for every output sample, in time order.
     fn on_sample(&mut self, sample: &Sample<'_>);
+
+    /// Called, instead of [`on_sample`](Observer::on_sample) for each, with consecutive
+    /// output samples that the simulation has at once (those inside one integrator step).
+    /// The default hands them to `on_sample` one by one; an observer that folds its
+    /// samples may do them together, to the same effect.
+    fn on_samples(&mut self, samples: &Samples<'_>) {
+        for s in samples.iter() {
+            self.on_sample(&s);
+        }
+    }
 
     /// Called after every integrator step, which reached time `t` (every output sample
     /// before `t` has been delivered). Returning [`ControlFlow::Break`] stops the run there: it

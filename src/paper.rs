@@ -500,9 +500,75 @@ impl StepResponse {
         }
     }
 
+    /// The next samples: `κ` at `times[j]` is the first entries of row `j` of `states`
+    /// (rows of `states.len() / times.len()` values). Each component takes its samples
+    /// in time order, as from [`push`](StepResponse::push) one by one, so the same bits.
+    pub(crate) fn push_rows(&mut self, times: &[f64], states: &[f64]) {
+        let Some(dim) = states.len().checked_div(times.len()) else { return };
+        let n = self.components.len().min(dim);
+        pulp::Arch::new().dispatch(PushRows { components: &mut self.components[..n], times, states, dim });
+    }
+
     /// `[κ_θ, κ_q]` metrics per segment, over the samples so far.
     pub(crate) fn metrics(&self) -> Vec<[StepMetrics; 2]> {
         self.components.chunks_exact(2).map(|c| [c[0].metrics(), c[1].metrics()]).collect()
+    }
+}
+
+/// How many components [`PushRows`] folds side by side.
+const GROUP: usize = 4;
+
+/// The arguments of [`StepResponse::push_rows`], to run it under the widest instruction set
+/// the CPU has: whole groups of [`GROUP`] components side by side (each lane the same
+/// operations as [`StepTracker::push`] on its component, with its branches as selects:
+/// the same bits), the rest one by one.
+struct PushRows<'a> {
+    components: &'a mut [StepTracker],
+    times: &'a [f64],
+    states: &'a [f64],
+    dim: usize,
+}
+
+impl pulp::WithSimd for PushRows<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _: S) {
+        let PushRows { components, times, states, dim } = self;
+        let rows = || times.iter().zip(states.chunks_exact(dim));
+        let whole = components.len() / GROUP * GROUP;
+        let (grouped, rest) = components.split_at_mut(whole);
+        for (g, trackers) in grouped.chunks_exact_mut(GROUP).enumerate() {
+            let c0 = g * GROUP;
+            let field = |f: fn(&StepTracker) -> f64| -> [f64; GROUP] { std::array::from_fn(|i| f(&trackers[i])) };
+            let (target, direction, band) = (field(|s| s.target), field(|s| s.direction), field(|s| s.band));
+            let (mut excursion, mut last) = (field(|s| s.excursion), field(|s| s.last));
+            // `None` as NaN (a sample time is finite).
+            let mut inside = field(|s| s.inside_since.unwrap_or(f64::NAN));
+            for (&t, y) in rows() {
+                let x: &[f64; GROUP] = y[c0..c0 + GROUP].try_into().expect("a whole group");
+                for i in 0..GROUP {
+                    let deviation = x[i] - target[i];
+                    let magnitude = deviation.abs();
+                    let beyond = if direction[i] != 0.0 { deviation * direction[i] } else { magnitude };
+                    excursion[i] = larger(excursion[i], beyond);
+                    let entered = if inside[i].is_nan() { t } else { inside[i] };
+                    inside[i] = if magnitude > band[i] { f64::NAN } else { entered };
+                }
+                last = *x;
+            }
+            for (i, s) in trackers.iter_mut().enumerate() {
+                (s.excursion, s.last) = (excursion[i], last[i]);
+                s.inside_since = (!inside[i].is_nan()).then_some(inside[i]);
+            }
+        }
+        for (c, tracker) in rest.iter_mut().enumerate() {
+            // The tracker stays in registers over the rows.
+            let mut local = *tracker;
+            for (&t, y) in rows() {
+                local.push(t, y[whole + c]);
+            }
+            *tracker = local;
+        }
     }
 }
 

@@ -6,7 +6,7 @@ use crate::control::{Controller, LinearLaw, pd_torque};
 use crate::error::{Error, IntegrationError, Result, require_finite, require_positive};
 use crate::integrate::{Block, ExplicitRk, Integrator, OdeSystem, PairLocal};
 use crate::model::{Arm, ArmState, Componentwise, HModel, SIN_BLOCK, Segment, sin_block, sin_each};
-use crate::observe::{Observer, Sample, TrajectoryRecorder};
+use crate::observe::{Observer, Sample, Samples, TrajectoryRecorder};
 use crate::trajectory::Trajectory;
 
 /// The closed loop `I_p κ̈ + b κ̇ + EI* κ − (2/l) h(κ, κ̇) = c* τ` (eq. 2) as a first-order
@@ -25,6 +25,9 @@ pub struct ClosedLoop<'a> {
     /// The segments whose eq. (2) the right-hand side evaluates; one entry when every
     /// segment is the same, so the uniform loop needs no per-segment loads.
     coef: Vec<Segment>,
+    /// The controller's linear law, when it is a continuous one without states: the
+    /// torque at an output sample is then evaluated here, without a dynamic call.
+    law: Option<LinearLaw<'a>>,
     /// Set when the h-model is componentwise and the controller a linear law: the
     /// right-hand side is then one pass over the components.
     fused: Option<Fused<'a>>,
@@ -84,13 +87,11 @@ impl<'a> ClosedLoop<'a> {
         let fits = |law: &LinearLaw<'_>| {
             law.target.len() == n2 && law.gains.k1().len() == n2 && law.feedforward.is_none_or(|f| f.len() == n2)
         };
-        let fused = match (&controller, h.componentwise()) {
-            (Law::Shared(c), Some(h)) if n_states == 0 => match c.linear_law() {
-                Some(law) if fits(&law) => Some(Fused { h, law, uniform: law.gains.as_uniform() }),
-                _ => None,
-            },
+        let law = match &controller {
+            Law::Shared(c) if n_states == 0 => c.linear_law().filter(fits),
             _ => None,
         };
+        let fused = law.zip(h.componentwise()).map(|(law, h)| Fused { h, law, uniform: law.gains.as_uniform() });
         // The linear part: the law's gains for a linear law; none (a torque held between
         // samples) for a sampled law; unknown with controller states.
         let gains = match &controller {
@@ -105,7 +106,7 @@ impl<'a> ClosedLoop<'a> {
             let shared = coef.len() == 1 && [k1, k2].iter().all(|g| g.iter().all(|&v| v == gain(g, 0)));
             (0..if shared { 1 } else { n2 }).map(block).collect::<Vec<_>>()
         });
-        ClosedLoop { arm, h, controller, n_states, h_buf: vec![0.0; n2], tau: vec![0.0; n2], coef, fused, linear }
+        ClosedLoop { arm, h, controller, n_states, h_buf: vec![0.0; n2], tau: vec![0.0; n2], coef, law, fused, linear }
     }
 
     /// The initial state `(κ, κ̇, z)` of the loop from the arm's: the controller's states
@@ -123,6 +124,20 @@ impl<'a> ClosedLoop<'a> {
     pub fn torque(&self, t: f64, y: &[f64], tau: &mut [f64]) {
         let n2 = self.tau.len();
         self.controller.get().torque(t, &y[..n2], &y[n2..2 * n2], &y[2 * n2..], tau);
+    }
+
+    /// [`torque`](ClosedLoop::torque) at each of `times`, from the states `states` (one
+    /// row per time) into `tau` (one row of `2N` per time). A linear law is evaluated
+    /// here, without a dynamic call per time ([`Controller::linear_law`] computes what
+    /// the controller's `torque` does, bit for bit).
+    fn torques(&self, times: &[f64], states: &[f64], tau: &mut [f64]) {
+        let n2 = self.tau.len();
+        let dim = states.len() / times.len().max(1);
+        let rows = times.iter().zip(states.chunks_exact(dim)).zip(tau.chunks_exact_mut(n2));
+        match &self.law {
+            Some(law) => rows.for_each(|((_, y), tau)| law.write_torque(&y[..n2], &y[n2..2 * n2], tau)),
+            None => rows.for_each(|((&t, y), tau)| self.torque(t, y, tau)),
+        }
     }
 
     /// A sample instant of a discrete-time law: the controller updates what it holds and
@@ -591,7 +606,18 @@ impl<'a> Simulation<'a> {
             o.on_start(arm, t0);
         }
         let grid = Grid::new(t0, t_end, output_interval);
-        let mut run = Driver { arm, integrator: &mut *integrator, recorder, record, observers, grid, next_out: 0 };
+        // Room for a chunk of output states, so that no step allocates.
+        let chunk = (OUTPUT_CHUNK_VALUES / arm.state_dim().max(1)).clamp(1, OUTPUT_CHUNK);
+        let mut run = Driver {
+            arm,
+            integrator: &mut *integrator,
+            sinks: Sinks { recorder, record, observers },
+            grid,
+            next_out: 0,
+            times: [0.0; OUTPUT_CHUNK],
+            states: vec![0.0; chunk * arm.state_dim()],
+            torques: vec![0.0; chunk * 2 * arm.n_segments()],
+        };
         // A continuous law is shared for the whole run (and may take the fused path); a
         // sampled one is updated at every sample instant.
         let (law, clock) = match period {
@@ -612,11 +638,11 @@ impl<'a> Simulation<'a> {
             Outcome::Diverged(e) => e.t,
             Outcome::Interrupted { t } => t,
         };
-        run.recorder.on_finish(t_reached, &stats);
-        for o in run.observers.iter_mut() {
+        run.sinks.recorder.on_finish(t_reached, &stats);
+        for o in run.sinks.observers.iter_mut() {
             o.on_finish(t_reached, &stats);
         }
-        Ok(Run { trajectory: run.recorder.into_trajectory(), outcome })
+        Ok(Run { trajectory: run.sinks.recorder.into_trajectory(), outcome })
     }
 }
 
@@ -691,17 +717,35 @@ type Flow = std::result::Result<ControlFlow<()>, IntegrationError>;
 struct Driver<'r, 'a> {
     arm: &'a Arm,
     integrator: &'r mut (dyn Integrator + 'a),
+    sinks: Sinks<'a>,
+    grid: Grid,
+    next_out: usize,
+    /// Scratch for the output times inside a step that are interpolated together, and
+    /// their states: as many rows as fit (see [`OUTPUT_CHUNK`]).
+    times: [f64; OUTPUT_CHUNK],
+    states: Vec<f64>,
+    /// Their torques, `2N` per time.
+    torques: Vec<f64>,
+}
+
+/// At most this many output times are interpolated together ([`Integrator::interpolate_many`]):
+/// a step of the exponential method spans dozens of them.
+const OUTPUT_CHUNK: usize = 64;
+
+/// …and at most this many values of their states (32 KiB), so that a long arm takes them
+/// one at a time and its scratch stays in cache.
+const OUTPUT_CHUNK_VALUES: usize = 4096;
+
+/// Where the samples go: the recorder (if it records) and the observers.
+struct Sinks<'a> {
     recorder: TrajectoryRecorder,
     /// Whether `recorder` takes the samples (it always takes the work counters).
     record: bool,
     observers: Vec<&'a mut dyn Observer>,
-    grid: Grid,
-    next_out: usize,
 }
 
-impl Driver<'_, '_> {
-    fn emit(&mut self, t: f64, y: &[f64], torque: &[f64]) {
-        let n2 = 2 * self.arm.n_segments();
+impl Sinks<'_> {
+    fn emit(&mut self, n2: usize, t: f64, y: &[f64], torque: &[f64]) {
         let sample = Sample { t, kappa: &y[..n2], dkappa: &y[n2..2 * n2], controller_state: &y[2 * n2..], torque };
         if self.record {
             self.recorder.on_sample(&sample);
@@ -711,28 +755,56 @@ impl Driver<'_, '_> {
         }
     }
 
-    /// Emits every output time `≤ t_limit` inside the last step.
+    fn emit_many(&mut self, samples: &Samples<'_>) {
+        if self.record {
+            self.recorder.on_samples(samples);
+        }
+        for o in self.observers.iter_mut() {
+            o.on_samples(samples);
+        }
+    }
+}
+
+impl Driver<'_, '_> {
+    /// Emits every output time `≤ t_limit` inside the last step: those before its end
+    /// interpolated together (as many as `states` holds at a time), then any at (or,
+    /// within the sample tolerance, just past) its end with the state there.
     fn emit_until(&mut self, sys: &ClosedLoop<'_>, t_limit: f64, y: &mut [f64], tau: &mut [f64]) {
         let t_now = self.integrator.t();
+        let (dim, n2) = (y.len(), 2 * self.arm.n_segments());
+        let chunk = self.states.len() / dim;
+        loop {
+            let mut m = 0;
+            while let Some(t) = self.grid.time(self.next_out + m) {
+                if m == chunk || t > t_limit || t >= t_now {
+                    break;
+                }
+                self.times[m] = t;
+                m += 1;
+            }
+            if m == 0 {
+                break;
+            }
+            let (times, states, torques) = (&self.times[..m], &mut self.states[..m * dim], &mut self.torques[..m * n2]);
+            self.integrator.interpolate_many(times, states);
+            sys.torques(times, states, torques);
+            self.sinks.emit_many(&Samples::new(times, states, torques, n2));
+            self.next_out += m;
+        }
         while let Some(t) = self.grid.time(self.next_out) {
             if t > t_limit {
                 break;
             }
-            if t >= t_now {
-                // At (or, within the sample tolerance, just past) the current time.
-                y.copy_from_slice(self.integrator.y());
-            } else {
-                self.integrator.interpolate(t, y);
-            }
+            y.copy_from_slice(self.integrator.y());
             sys.torque(t, y, tau);
-            self.emit(t, y, tau);
+            self.sinks.emit(n2, t, y, tau);
             self.next_out += 1;
         }
     }
 
     /// Asks every observer whether to go on after a step reaching `t`.
     fn on_step(&mut self, t: f64) -> ControlFlow<()> {
-        for o in self.observers.iter_mut() {
+        for o in self.sinks.observers.iter_mut() {
             o.on_step(t)?;
         }
         ControlFlow::Continue(())
@@ -790,6 +862,42 @@ mod tests {
     use nalgebra::Vector2;
     use pulp::WithSimd;
     use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn torques_of_a_linear_law_give_the_bits_of_the_controllers_own_torque() {
+        // The output samples' torques are evaluated from the law's `LinearLaw` in one loop;
+        // the reference is each controller's `torque`, sample by sample, on random states,
+        // for uniform and per-component gains, with and without feedforward.
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        for n in [1, 2, 5] {
+            let arm = Arm::uniform(n, Segment::new(SegmentParams::default()).unwrap()).unwrap();
+            let target: Vec<Vector2<f64>> =
+                (0..n).map(|_| Vector2::new(rng.random_range(-2.0..2.0), rng.random_range(-2.0..2.0))).collect();
+            let rows: Vec<[f64; 2]> =
+                (0..n).map(|_| [rng.random_range(1.0..30.0), rng.random_range(1.0..30.0)]).collect();
+            let gains = Gains::per_component(&rows, &rows).unwrap();
+            let laws: [Box<dyn Controller>; 3] = [
+                Box::new(Pd::new(20.0, 8.0, &target).unwrap()),
+                Box::new(PdFeedforward::linear(&arm, 20.0, 8.0, &target).unwrap()),
+                Box::new(PdFeedforward::with_gains(&arm, gains, &target, &NoH).unwrap()),
+            ];
+            for law in &laws {
+                let sys = ClosedLoop::new(&arm, &NoH, &**law).unwrap();
+                assert!(sys.law.is_some(), "a continuous linear law is evaluated by the loop");
+                let (dim, n2, count) = (arm.state_dim(), 2 * n, 7);
+                let times: Vec<f64> = (0..count).map(|j| 0.1 * j as f64).collect();
+                let states: Vec<f64> = (0..count * dim).map(|_| rng.random_range(-3.0..3.0)).collect();
+                let mut together = vec![0.0; count * n2];
+                sys.torques(&times, &states, &mut together);
+                for (j, y) in states.chunks_exact(dim).enumerate() {
+                    let mut one = vec![0.0; n2];
+                    law.torque(times[j], &y[..n2], &y[n2..], &[], &mut one);
+                    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                    assert_eq!(bits(&together[j * n2..(j + 1) * n2]), bits(&one), "{n} segments, sample {j}");
+                }
+            }
+        }
+    }
 
     #[test]
     fn fused_pass_gives_the_same_bits_on_every_instruction_set() {

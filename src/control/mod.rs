@@ -174,6 +174,29 @@ impl LinearLaw<'_> {
         self.feedforward.map_or(pd, |f| pd + f[k])
     }
 
+    /// Every component's [`torque`](LinearLaw::torque) at `kappa`, `dkappa`, into `tau`
+    /// (the law's length): what the law's [`Controller::torque`] writes, bit for bit.
+    #[inline]
+    pub(crate) fn write_torque(&self, kappa: &[f64], dkappa: &[f64], tau: &mut [f64]) {
+        // Cut to one length first, so that the loop indexes without bounds checks.
+        let n = self.target.len();
+        let (kappa, dkappa, tau, target) = (&kappa[..n], &dkappa[..n], &mut tau[..n], &self.target[..n]);
+        let (k1, k2) = (&self.gains.k1()[..n], &self.gains.k2()[..n]);
+        match self.feedforward {
+            Some(f) => {
+                let f = &f[..n];
+                for k in 0..n {
+                    tau[k] = pd_torque(k1[k], k2[k], kappa[k], target[k], dkappa[k]) + f[k];
+                }
+            }
+            None => {
+                for k in 0..n {
+                    tau[k] = pd_torque(k1[k], k2[k], kappa[k], target[k], dkappa[k]);
+                }
+            }
+        }
+    }
+
     /// Where a rest-point search on `arm` starts: `κ_d` with a feedforward; without one, the
     /// literal law's linear offset equilibrium `c*k1 κ_d / (EI* + c*k1)` per component
     /// (exact when h = 0, [theory §3](crate::theory#3-control)).

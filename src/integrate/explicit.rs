@@ -90,12 +90,12 @@ impl DenseRows {
     }
 }
 
-/// One dense output sample of [`ExplicitRk`] with `R` rows, under [`simd`]'s instruction
-/// set.
+/// Dense output samples of [`ExplicitRk`] with `R` rows, at each of `times` in turn into
+/// the rows of `out`, under [`simd`]'s instruction set.
 struct DenseSample<'a, const R: usize> {
     rk: &'a ExplicitRk,
     dense: &'a DenseRows,
-    t: f64,
+    times: &'a [f64],
     out: &'a mut [f64],
 }
 
@@ -105,7 +105,6 @@ impl<const R: usize> pulp::WithSimd for DenseSample<'_, R> {
     fn with_simd<S: pulp::Simd>(self, simd: S) {
         let d = &self.rk.core.state.dense;
         let h = d.t1 - d.t0;
-        let weight = self.dense.weights::<R>((self.t - d.t0) / h);
         // The last accepted step's stages: k_0 = f0 and, for FSAL, k_{s-1} = f1 (moved
         // there on acceptance); the others are still in place.
         let stage = |r: usize| -> &[f64] {
@@ -115,20 +114,27 @@ impl<const R: usize> pulp::WithSimd for DenseSample<'_, R> {
                 StageSlot::Stage(j) => &self.rk.rk.stages[j],
             }
         };
-        if weight.iter().all(|&w| w != 0.0) {
-            let ks: [&[f64]; R] = std::array::from_fn(stage);
-            let hw: [f64; R] = std::array::from_fn(|r| h * weight[r]);
-            add_scaled_k(simd, self.out, &d.y0, &hw, &ks);
-        } else {
-            // A weight that is exactly zero (θ = 0, or a root of b_r) is skipped.
-            let mut ks: [&[f64]; R] = [&[]; R];
-            let mut hw = [0.0; R];
-            let mut used = 0;
-            for r in (0..R.min(self.dense.stage.len())).filter(|&r| weight[r] != 0.0) {
-                (ks[used], hw[used]) = (stage(r), h * weight[r]);
-                used += 1;
+        for (&t, out) in self.times.iter().zip(self.out.chunks_exact_mut(d.y1.len())) {
+            if h == 0.0 {
+                out.copy_from_slice(&d.y1);
+                continue;
             }
-            add_scaled_plain(self.out, &d.y0, &hw[..used], &ks[..used]);
+            let weight = self.dense.weights::<R>((t - d.t0) / h);
+            if weight.iter().all(|&w| w != 0.0) {
+                let ks: [&[f64]; R] = std::array::from_fn(stage);
+                let hw: [f64; R] = std::array::from_fn(|r| h * weight[r]);
+                add_scaled_k(simd, out, &d.y0, &hw, &ks);
+            } else {
+                // A weight that is exactly zero (θ = 0, or a root of b_r) is skipped.
+                let mut ks: [&[f64]; R] = [&[]; R];
+                let mut hw = [0.0; R];
+                let mut used = 0;
+                for r in (0..R.min(self.dense.stage.len())).filter(|&r| weight[r] != 0.0) {
+                    (ks[used], hw[used]) = (stage(r), h * weight[r]);
+                    used += 1;
+                }
+                add_scaled_plain(out, &d.y0, &hw[..used], &ks[..used]);
+            }
         }
     }
 }
@@ -405,28 +411,31 @@ impl Integrator for ExplicitRk {
     forward_to_stepper!(rk);
 
     fn interpolate(&self, t: f64, out: &mut [f64]) {
+        self.interpolate_many(std::slice::from_ref(&t), out);
+    }
+
+    /// All of `times` under one dispatch to the stage kernels' instruction set.
+    fn interpolate_many(&self, times: &[f64], out: &mut [f64]) {
         let d = &self.core.state.dense;
         let Some(dense) = &self.dense else {
-            d.eval(t, out);
+            for (&t, out) in times.iter().zip(out.chunks_exact_mut(d.y1.len())) {
+                d.eval(t, out);
+            }
             return;
         };
-        if d.t1 == d.t0 {
-            out.copy_from_slice(&d.y1);
-            return;
-        }
         // y(t0 + θh) = y0 + Σ_j (h·b_j(θ)) k_j with b_j(θ) = Σ_m p_jm θ^m, the terms added
         // to y0 in stage order and a zero weight skipped (not added as ±0): the rows'
         // count is dispatched to an unrolled kernel (Dormand–Prince 5 has six).
         let simd = simd();
         match dense.stage.len() {
-            1 => simd.dispatch(DenseSample::<1> { rk: self, dense, t, out }),
-            2 => simd.dispatch(DenseSample::<2> { rk: self, dense, t, out }),
-            3 => simd.dispatch(DenseSample::<3> { rk: self, dense, t, out }),
-            4 => simd.dispatch(DenseSample::<4> { rk: self, dense, t, out }),
-            5 => simd.dispatch(DenseSample::<5> { rk: self, dense, t, out }),
-            6 => simd.dispatch(DenseSample::<6> { rk: self, dense, t, out }),
-            7 => simd.dispatch(DenseSample::<7> { rk: self, dense, t, out }),
-            _ => simd.dispatch(DenseSample::<MAX_STAGES> { rk: self, dense, t, out }),
+            1 => simd.dispatch(DenseSample::<1> { rk: self, dense, times, out }),
+            2 => simd.dispatch(DenseSample::<2> { rk: self, dense, times, out }),
+            3 => simd.dispatch(DenseSample::<3> { rk: self, dense, times, out }),
+            4 => simd.dispatch(DenseSample::<4> { rk: self, dense, times, out }),
+            5 => simd.dispatch(DenseSample::<5> { rk: self, dense, times, out }),
+            6 => simd.dispatch(DenseSample::<6> { rk: self, dense, times, out }),
+            7 => simd.dispatch(DenseSample::<7> { rk: self, dense, times, out }),
+            _ => simd.dispatch(DenseSample::<MAX_STAGES> { rk: self, dense, times, out }),
         }
     }
 

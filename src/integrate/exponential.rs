@@ -93,6 +93,8 @@ struct ExpStages {
     generation: u64,
     /// The dense output's running state ([`Exponential::interpolate`] takes `&self`).
     dense: RefCell<Dense>,
+    /// The widest instruction set the CPU has, detected once.
+    simd: pulp::Arch,
 }
 
 /// The dense output's state between output times of one step (see
@@ -103,14 +105,9 @@ struct Dense {
     step: u64,
     /// The time the state describes.
     s: f64,
-    /// At time `s`: the solution, and the step's forcing polynomial `p` with its first two
-    /// derivatives, each in the state's layout with both halves zero-padded to a whole
-    /// number of [`LANES`] groups (`x` at `[0, n)`, `v` at `[m, m + n)`, `m` the padded
-    /// count), so [`propagate`] reads and writes whole groups only.
-    y: Vec<f64>,
-    p: Vec<f64>,
-    dp: Vec<f64>,
-    ddp: Vec<f64>,
+    /// At time `s`, per group of [`LANES`] pairs (zero beyond `n`): the solution, and the
+    /// step's forcing polynomial with its first two derivatives.
+    groups: Vec<GroupState>,
     /// The spacing `δ` whose φ-functions `lanes` holds, and the `ExpStages::generation` of
     /// the blocks they belong to (0: none yet).
     delta: f64,
@@ -155,6 +152,26 @@ impl Lanes {
     }
 }
 
+/// The dense output's state of one group of [`LANES`] pairs: each a pair `(x, v)` across
+/// the group.
+#[derive(Debug, Clone, Copy, Default)]
+struct GroupState {
+    /// The solution.
+    y: [Lanes; 2],
+    /// The forcing polynomial `p`, `p′` and `p″`.
+    p: [Lanes; 2],
+    dp: [Lanes; 2],
+    ddp: [Lanes; 2],
+}
+
+impl GroupState {
+    /// Pair `k`'s entries of `self.y`, `p`, `p′`, `p″` (`k` a lane).
+    #[cfg(test)]
+    fn pair(&self, k: usize) -> [[f64; 2]; 4] {
+        [self.y, self.p, self.dp, self.ddp].map(|v| [v[0].0[k], v[1].0[k]])
+    }
+}
+
 /// A 2×2 matrix per lane, entries `[m00, m01, m10, m11]`.
 type MatLanes = [Lanes; 4];
 
@@ -173,62 +190,37 @@ fn lin_lanes(a: [Lanes; 2], c: Lanes, b: [Lanes; 2]) -> [Lanes; 2] {
     [a[0] + c * b[0], a[1] + c * b[1]]
 }
 
-/// The arguments of one output spacing of [`Exponential::interpolate`]'s propagation, to
-/// run it under the widest instruction set the CPU has (as the explicit methods' kernels).
-struct Propagate<'a> {
-    lanes: &'a [PairLanes],
-    /// `δ`, `δ²`, `δ³`, `δ²/2` and the spacing's difference `r`.
-    powers: [f64; 5],
-    y: &'a mut [f64],
-    p: &'a mut [f64],
-    dp: &'a mut [f64],
-    ddp: &'a [f64],
-}
-
-impl pulp::WithSimd for Propagate<'_> {
-    type Output = ();
-    #[inline(always)]
-    fn with_simd<S: pulp::Simd>(self, _: S) {
-        propagate(self.lanes, self.powers, self.y, self.p, self.dp, self.ddp);
-    }
-}
-
 /// Advances the dense output's state `(y, p, p′)` (given `p″`) by one output spacing `δ`
 /// for every pair, [`LANES`] pairs at a time: per pair,
 /// `y ← φ0 y + δ φ1 p + δ² φ2 p′ + δ³ φ3 p″`, `p ← p + δ p′ + (δ²/2) p″`, `p′ ← p′ + δ p″`,
 /// then the first-order correction `r·(L y + p)`, `r p′`, `r p″` for the spacing's
-/// difference `r`, in the order the pair-by-pair loop used (so the same bits).
-///
-/// The groups are walked as whole chunks of each half (no index arithmetic or bounds check
-/// per load: at 4 pairs, those cost about as much as the arithmetic).
+/// difference `r`, in the order the pair-by-pair loop used (so the same bits). The new `y`
+/// is also written to `out` (layout `(x, v)`, `n` pairs, no padding).
 #[inline(always)]
-fn propagate(lanes: &[PairLanes], powers: [f64; 5], y: &mut [f64], p: &mut [f64], dp: &mut [f64], ddp: &[f64]) {
-    let m = y.len() / 2;
+fn propagate(lanes: &[PairLanes], powers: [f64; 5], groups: &mut [GroupState], out: &mut [f64]) {
+    let n = out.len() / 2;
+    let (out_x, out_v) = out.split_at_mut(n);
     let [dl, d2, d3, half_d2, r] = powers.map(Lanes::splat);
-    fn halves(s: &mut [f64], m: usize) -> impl Iterator<Item = (&mut [f64], &mut [f64])> {
-        let (x, v) = s.split_at_mut(m);
-        x.chunks_exact_mut(LANES).zip(v.chunks_exact_mut(LANES))
-    }
-    let (ddx, ddv) = ddp.split_at(m);
-    let groups = halves(y, m).zip(halves(p, m)).zip(halves(dp, m));
-    let groups = groups.zip(ddx.chunks_exact(LANES).zip(ddv.chunks_exact(LANES)));
-    for ((((y, p), dp), ddp), [e, p1, p2, p3, block]) in groups.zip(lanes) {
-        let load = |s: &[f64]| Lanes(std::array::from_fn(|i| s[i]));
-        let (yv, pv, dpv, ddpv) =
-            ([load(y.0), load(y.1)], [load(p.0), load(p.1)], [load(dp.0), load(dp.1)], [load(ddp.0), load(ddp.1)]);
+    for (q, (g, [e, p1, p2, p3, block])) in groups.iter_mut().zip(lanes).enumerate() {
+        let GroupState { y, p, dp, ddp } = *g;
         let yv = lin_lanes(
-            lin_lanes(lin_lanes(apply_lanes(e, yv), dl, apply_lanes(p1, pv)), d2, apply_lanes(p2, dpv)),
+            lin_lanes(lin_lanes(apply_lanes(e, y), dl, apply_lanes(p1, p)), d2, apply_lanes(p2, dp)),
             d3,
-            apply_lanes(p3, ddpv),
+            apply_lanes(p3, ddp),
         );
-        let pv = lin_lanes(lin_lanes(pv, dl, dpv), half_d2, ddpv);
-        let dpv = lin_lanes(dpv, dl, ddpv);
+        let pv = lin_lanes(lin_lanes(p, dl, dp), half_d2, ddp);
+        let dpv = lin_lanes(dp, dl, ddp);
         let ly = apply_lanes(block, yv);
         let yv = lin_lanes(yv, r, [ly[0] + pv[0], ly[1] + pv[1]]);
-        let (pv, dpv) = (lin_lanes(pv, r, dpv), lin_lanes(dpv, r, ddpv));
-        for ((x, v), w) in [y, p, dp].into_iter().zip([yv, pv, dpv]) {
-            x.copy_from_slice(&w[0].0);
-            v.copy_from_slice(&w[1].0);
+        let (pv, dpv) = (lin_lanes(pv, r, dpv), lin_lanes(dpv, r, ddp));
+        *g = GroupState { y: yv, p: pv, dp: dpv, ddp };
+        let lo = q * LANES;
+        if n - lo >= LANES {
+            out_x[lo..lo + LANES].copy_from_slice(&yv[0].0);
+            out_v[lo..lo + LANES].copy_from_slice(&yv[1].0);
+        } else {
+            out_x[lo..].copy_from_slice(&yv[0].0[..n - lo]);
+            out_v[lo..].copy_from_slice(&yv[1].0[..n - lo]);
         }
     }
 }
@@ -284,6 +276,7 @@ impl Exponential {
                 step: 0,
                 generation: 0,
                 dense: RefCell::new(Dense::default()),
+                simd: pulp::Arch::new(),
             },
         }
     }
@@ -388,10 +381,8 @@ impl Stages for ExpStages {
         self.generation += 1;
         let dense = self.dense.get_mut();
         let groups = pairs.div_ceil(LANES);
-        for v in [&mut dense.y, &mut dense.p, &mut dense.dp, &mut dense.ddp] {
-            v.clear();
-            v.resize(2 * groups * LANES, 0.0);
-        }
+        dense.groups.clear();
+        dense.groups.resize(groups, GroupState::default());
         dense.phis.reserve(pairs);
         dense.lanes.reserve(groups);
         self.jac.resize(pairs, [[0.0; 2]; 2]);
@@ -541,69 +532,112 @@ impl Integrator for Exponential {
     /// φ-functions and adds the first-order correction `r·ẏ = r (L y + p)` for the
     /// difference `r`, whose error `r²|ÿ|/2` is far below rounding.
     fn interpolate(&self, t: f64, out: &mut [f64]) {
-        let d = &self.core.state.dense;
+        self.interpolate_many(std::slice::from_ref(&t), out);
+    }
+
+    /// All of `times` in one pass under the CPU's widest instruction set: per time, the
+    /// checks and the propagation of [`interpolate`](Integrator::interpolate) without a
+    /// call, a dispatch or a borrow of its own (a step spans dozens of output times).
+    fn interpolate_many(&self, times: &[f64], out: &mut [f64]) {
+        let mut dense = self.exp.dense.borrow_mut();
+        self.exp.simd.dispatch(Outputs { stepper: self, dense: &mut dense, times, out });
+    }
+}
+
+/// The arguments of [`Exponential::interpolate_many`], to run it under the widest
+/// instruction set the CPU has (as the explicit methods' kernels).
+struct Outputs<'a> {
+    stepper: &'a Exponential,
+    dense: &'a mut Dense,
+    times: &'a [f64],
+    out: &'a mut [f64],
+}
+
+impl pulp::WithSimd for Outputs<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _: S) {
+        let Outputs { stepper, dense, times, out } = self;
+        let d = &stepper.core.state.dense;
+        let x = &stepper.exp;
         let h = d.t1 - d.t0;
-        if h == 0.0 || t == d.t1 {
-            out.copy_from_slice(&d.y1);
-            return;
-        }
-        let x = &self.exp;
-        let n = out.len() / 2;
-        let mut dense = x.dense.borrow_mut();
-        let dense = &mut *dense;
-        if dense.step == x.step && t > dense.s {
+        let dim = d.y1.len();
+        for (&t, out) in times.iter().zip(out.chunks_exact_mut(dim)) {
+            if h == 0.0 || t == d.t1 {
+                out.copy_from_slice(&d.y1);
+                continue;
+            }
+            if !(dense.step == x.step && t > dense.s) {
+                x.dense_from_step_start(dense, d.t0, &d.y0, h, t, out);
+                continue;
+            }
+            // Every output time after a step's first: most of them. The rare paths are
+            // out of line, so that this one stays small.
             let delta = t - dense.s;
             let mut r = delta - dense.delta;
             if !(dense.generation == x.generation && r.abs() <= 1e-8 * dense.delta) {
-                dense.phis.clear();
-                dense.phis.extend(x.blocks.iter().map(|m| phi(&scaled(delta, m))));
-                let entries = |m: &Block| [m[0][0], m[0][1], m[1][0], m[1][1]];
-                dense.lanes.clear();
-                dense.lanes.extend((0..n.div_ceil(LANES)).map(|q| {
-                    let mut group = [[Lanes::default(); 4]; 5];
-                    for k in (q * LANES..n).take(LANES) {
-                        let b = at(&x.which, k);
-                        let Phi(phis) = &dense.phis[b];
-                        for (g, m) in group.iter_mut().zip(phis.iter().chain([&x.blocks[b]])) {
-                            for (entry, v) in g.iter_mut().zip(entries(m)) {
-                                entry.0[k - q * LANES] = v;
-                            }
-                        }
-                    }
-                    group
-                }));
-                dense.delta = delta;
-                dense.generation = x.generation;
+                x.refresh_dense_phis(dense, delta, dim / 2);
                 r = 0.0;
             }
             let dl = dense.delta;
             let powers = [dl, dl * dl, dl * dl * dl, 0.5 * (dl * dl), r];
-            let Dense { y, p, dp, ddp, lanes, .. } = dense;
-            pulp::Arch::new().dispatch(Propagate { lanes, powers, y, p, dp, ddp });
+            propagate(&dense.lanes, powers, &mut dense.groups, out);
             dense.s = t;
-            let m = dense.y.len() / 2;
-            out[..n].copy_from_slice(&dense.y[..n]);
-            out[n..].copy_from_slice(&dense.y[m..m + n]);
-            return;
         }
-        let theta = (t - d.t0) / h;
+    }
+}
+
+impl ExpStages {
+    /// The dense output's φ-functions of `δL` for spacing `delta`, laid out in lanes for
+    /// [`propagate`], when the spacing or the linear part changed.
+    #[cold]
+    #[inline(never)]
+    fn refresh_dense_phis(&self, dense: &mut Dense, delta: f64, n: usize) {
+        dense.phis.clear();
+        dense.phis.extend(self.blocks.iter().map(|m| phi(&scaled(delta, m))));
+        let entries = |m: &Block| [m[0][0], m[0][1], m[1][0], m[1][1]];
+        dense.lanes.clear();
+        dense.lanes.extend((0..n.div_ceil(LANES)).map(|q| {
+            let mut group = [[Lanes::default(); 4]; 5];
+            for k in (q * LANES..n).take(LANES) {
+                let b = at(&self.which, k);
+                let Phi(phis) = &dense.phis[b];
+                for (g, m) in group.iter_mut().zip(phis.iter().chain([&self.blocks[b]])) {
+                    for (entry, v) in g.iter_mut().zip(entries(m)) {
+                        entry.0[k - q * LANES] = v;
+                    }
+                }
+            }
+            group
+        }));
+        dense.delta = delta;
+        dense.generation = self.generation;
+    }
+
+    /// The continuous extension at `t` evaluated from the step's start `(t0, y0)` (step
+    /// `h`), which also sets the dense output's running state there: the first output
+    /// time of a step, or one asked for out of order.
+    #[inline(never)]
+    fn dense_from_step_start(&self, dense: &mut Dense, t0: f64, y0: &[f64], h: f64, t: f64, out: &mut [f64]) {
+        let n = out.len() / 2;
+        let theta = (t - t0) / h;
         let th = theta * h;
-        let [g1, g2, g3, g4] = &x.g;
-        let phi_of = |b: usize| phi(&scaled(th, &x.blocks[b]));
+        let [g1, g2, g3, g4] = &self.g;
+        let phi_of = |b: usize| phi(&scaled(th, &self.blocks[b]));
         // The φ-functions of θhL once per distinct block (up to `FEW`; beyond, per pair with
         // the last one kept).
         const FEW: usize = 8;
-        let few = x.blocks.len() <= FEW;
+        let few = self.blocks.len() <= FEW;
         let mut phis = [Phi::default(); FEW];
         if few {
-            for (b, p) in phis.iter_mut().enumerate().take(x.blocks.len()) {
+            for (b, p) in phis.iter_mut().enumerate().take(self.blocks.len()) {
                 *p = phi_of(b);
             }
         }
         let mut cached: Option<(usize, Phi)> = None;
         let (b1, b2) = (1.0 / h, 1.0 / (h * h));
         for k in 0..n {
-            let b = at(&x.which, k);
+            let b = at(&self.which, k);
             let p = match cached {
                 _ if few => phis[b],
                 Some((i, p)) if i == b => p,
@@ -618,19 +652,24 @@ impl Integrator for Exponential {
             let c2 = std::array::from_fn(|i| -3.0 * a1[i] + 2.0 * a2[i] + 2.0 * a3[i] - a4[i]);
             let c3 = std::array::from_fn(|i| 4.0 * (a1[i] - a2[i] - a3[i] + a4[i]));
             let w = lin(lin(apply(&p1, a1), theta, apply(&p2, c2)), theta * theta, apply(&p3, c3));
-            set_pair(out, n, k, lin(apply(&e, pair(&d.y0, n, k)), th, w));
+            let y = lin(apply(&e, pair(y0, n, k)), th, w);
+            set_pair(out, n, k, y);
             // The forcing polynomial and its derivatives at s = θh, for the next output time.
             let (c2, c3) = ([b1 * c2[0], b1 * c2[1]], [b2 * c3[0], b2 * c3[1]]);
-            let m = dense.y.len() / 2;
-            set_pair(&mut dense.p, m, k, lin(lin(a1, th, c2), 0.5 * th * th, c3));
-            set_pair(&mut dense.dp, m, k, lin(c2, th, c3));
-            set_pair(&mut dense.ddp, m, k, c3);
+            let g = &mut dense.groups[k / LANES];
+            let lane = k % LANES;
+            for (v, value) in [&mut g.y, &mut g.p, &mut g.dp, &mut g.ddp].into_iter().zip([
+                y,
+                lin(lin(a1, th, c2), 0.5 * th * th, c3),
+                lin(c2, th, c3),
+                c3,
+            ]) {
+                v[0].0[lane] = value[0];
+                v[1].0[lane] = value[1];
+            }
         }
-        let m = dense.y.len() / 2;
-        dense.y[..n].copy_from_slice(&out[..n]);
-        dense.y[m..m + n].copy_from_slice(&out[n..]);
         dense.s = t;
-        dense.step = x.step;
+        dense.step = self.step;
     }
 }
 
@@ -673,11 +712,11 @@ mod tests {
                         None => {
                             // The step's first output comes from the step's start, in both.
                             let d = x.dense.borrow();
-                            let m = d.y.len() / 2;
-                            let at_pair = |v: &[f64], k: usize| [v[k], v[m + k]];
                             let state = (0..n)
                                 .map(|k| {
-                                    [[out[k], out[n + k]], at_pair(&d.p, k), at_pair(&d.dp, k), at_pair(&d.ddp, k)]
+                                    let [y, p, dp, ddp] = d.groups[k / LANES].pair(k % LANES);
+                                    assert_eq!(y, [out[k], out[n + k]]);
+                                    [y, p, dp, ddp]
                                 })
                                 .collect();
                             reference = Some((t, state));

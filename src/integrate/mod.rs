@@ -198,6 +198,18 @@ pub trait Integrator {
     /// step's own for the tolerances used).
     fn interpolate(&self, t: f64, out: &mut [f64]);
 
+    /// [`interpolate`](Integrator::interpolate) at each of `times` (increasing, all in the
+    /// last step) in turn, the states one after another in `out` (`times.len()` rows of
+    /// the state's length), with the same bits. A method whose successive output times
+    /// share work overrides it to do them in one pass (the exponential method's
+    /// propagation); the simulation asks for a step's output times this way.
+    fn interpolate_many(&self, times: &[f64], out: &mut [f64]) {
+        let dim = self.y().len();
+        for (&t, o) in times.iter().zip(out.chunks_exact_mut(dim)) {
+            self.interpolate(t, o);
+        }
+    }
+
     /// `false` for integrators without dense output: the simulation then makes every
     /// output time a step end (`t_stop`).
     fn has_dense_output(&self) -> bool {
@@ -226,6 +238,9 @@ impl<I: Integrator + ?Sized> Integrator for Box<I> {
     }
     fn interpolate(&self, t: f64, out: &mut [f64]) {
         (**self).interpolate(t, out)
+    }
+    fn interpolate_many(&self, times: &[f64], out: &mut [f64]) {
+        (**self).interpolate_many(times, out)
     }
     fn has_dense_output(&self) -> bool {
         (**self).has_dense_output()

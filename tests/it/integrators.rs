@@ -728,3 +728,48 @@ fn exponential_gives_each_segment_of_a_decoupled_arm_the_bits_of_that_segment_al
         }
     }
 }
+
+#[test]
+fn interpolate_many_gives_the_bits_of_interpolate_at_each_time_in_turn() {
+    // The simulation asks for a step's output times together; every method must give what
+    // its one-time dense output gives at those times, asked in the same order. The
+    // reference asks the same integrator again, one time at a time: the exponential
+    // method's dense output keeps a running state between the times of a step, and a time
+    // not after the last one asked restarts it from the step's start, as the first time
+    // of the step did.
+    let bench = Fig5Bench::new(3).unwrap();
+    let (arm, h, pd) = (bench.arm(), bench.h_model(), bench.controller());
+    let y0: Vec<f64> = (0..arm.state_dim()).map(|i| 0.05 * (i as f64 - 2.0)).collect();
+    let methods: Vec<Box<dyn Integrator>> = vec![
+        Box::new(ExplicitRk::dopri5(1e-6, 1e-9).unwrap()),
+        Box::new(ExplicitRk::rk4(0.05).unwrap()),
+        Box::new(Sdirk4::new(1e-6, 1e-9).unwrap()),
+        Box::new(OdeSolversDopri5::new(1e-6, 1e-9).unwrap()),
+        Box::new(Exponential::new(1e-6, 1e-9).unwrap()),
+    ];
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    for mut integ in methods {
+        let name = integ.name().to_string();
+        let mut sys = ClosedLoop::new(arm, h, pd).unwrap();
+        integ.init(&mut sys, 0.0, &y0).unwrap();
+        let (dt, dim, mut k, mut compared) = (0.01, y0.len(), 1usize, 0);
+        while integ.t() < 3.0 {
+            integ.step(&mut sys, 3.0).unwrap();
+            let times: Vec<f64> = (k..).map(|j| j as f64 * dt).take_while(|&t| t < integ.t()).collect();
+            k += times.len();
+            // The step's times in two calls, as a caller with a bounded buffer makes them.
+            let split = times.len() / 2;
+            let mut together = vec![0.0; times.len() * dim];
+            let (first, second) = together.split_at_mut(split * dim);
+            integ.interpolate_many(&times[..split], first);
+            integ.interpolate_many(&times[split..], second);
+            let mut one = vec![0.0; dim];
+            for (&t, many) in times.iter().zip(together.chunks_exact(dim)) {
+                integ.interpolate(t, &mut one);
+                assert_eq!(bits(many), bits(&one), "{name}: t = {t}");
+                compared += 1;
+            }
+        }
+        assert!(compared > 200, "{name}: only {compared} output times compared");
+    }
+}
