@@ -662,7 +662,9 @@ impl Grid {
     }
 
     fn time(&self, k: usize) -> Option<f64> {
-        (k < self.count).then(|| if k + 1 == self.count { self.t_end } else { self.t0 + k as f64 * self.dt })
+        // `k as i64 as f64` is `k as f64` for any index (at most [`MAX_SAMPLES`]), in one
+        // instruction where the unsigned conversion takes several.
+        (k < self.count).then(|| if k + 1 == self.count { self.t_end } else { self.t0 + k as i64 as f64 * self.dt })
     }
 
     /// Where a step of an integrator without dense output must end at the latest on its way

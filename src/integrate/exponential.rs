@@ -197,10 +197,11 @@ fn lin_lanes(a: [Lanes; 2], c: Lanes, b: [Lanes; 2]) -> [Lanes; 2] {
 /// difference `r`, in the order the pair-by-pair loop used (so the same bits). The new `y`
 /// is also written to `out` (layout `(x, v)`, `n` pairs, no padding).
 #[inline(always)]
-fn propagate(lanes: &[PairLanes], powers: [f64; 5], groups: &mut [GroupState], out: &mut [f64]) {
+fn propagate(lanes: &[PairLanes], powers: &[Lanes; 4], r: f64, groups: &mut [GroupState], out: &mut [f64]) {
     let n = out.len() / 2;
     let (out_x, out_v) = out.split_at_mut(n);
-    let [dl, d2, d3, half_d2, r] = powers.map(Lanes::splat);
+    let [dl, d2, d3, half_d2] = *powers;
+    let r = Lanes::splat(r);
     for (q, (g, [e, p1, p2, p3, block])) in groups.iter_mut().zip(lanes).enumerate() {
         let GroupState { y, p, dp, ddp } = *g;
         let yv = lin_lanes(
@@ -562,7 +563,8 @@ impl pulp::WithSimd for Outputs<'_> {
         let x = &stepper.exp;
         let h = d.t1 - d.t0;
         let dim = d.y1.len();
-        for (&t, out) in times.iter().zip(out.chunks_exact_mut(dim)) {
+        let mut rows = times.iter().zip(out.chunks_exact_mut(dim)).peekable();
+        while let Some((&t, out)) = rows.next() {
             if h == 0.0 || t == d.t1 {
                 out.copy_from_slice(&d.y1);
                 continue;
@@ -580,9 +582,21 @@ impl pulp::WithSimd for Outputs<'_> {
                 r = 0.0;
             }
             let dl = dense.delta;
-            let powers = [dl, dl * dl, dl * dl * dl, 0.5 * (dl * dl), r];
-            propagate(&dense.lanes, powers, &mut dense.groups, out);
+            let powers = [dl, dl * dl, dl * dl * dl, 0.5 * (dl * dl)].map(Lanes::splat);
+            propagate(&dense.lanes, &powers, r, &mut dense.groups, out);
             dense.s = t;
+            // The following times with the same spacing (within 1e-8) reuse the powers: the
+            // same steps as above without their checks.
+            while let Some((t, _)) = rows.peek() {
+                let t = **t;
+                let r = (t - dense.s) - dl;
+                if t == d.t1 || !(t > dense.s && r.abs() <= 1e-8 * dl) {
+                    break;
+                }
+                let (_, out) = rows.next().expect("peeked");
+                propagate(&dense.lanes, &powers, r, &mut dense.groups, out);
+                dense.s = t;
+            }
         }
     }
 }
