@@ -190,40 +190,64 @@ fn lin_lanes(a: [Lanes; 2], c: Lanes, b: [Lanes; 2]) -> [Lanes; 2] {
     [a[0] + c * b[0], a[1] + c * b[1]]
 }
 
+/// How many output times of one spacing [`propagate`] advances together.
+const RUN: usize = 64;
+
 /// Advances the dense output's state `(y, p, p′)` (given `p″`) by one output spacing `δ`
-/// for every pair, [`LANES`] pairs at a time: per pair,
+/// per entry of `rs`, for every pair, [`LANES`] pairs at a time: per pair,
 /// `y ← φ0 y + δ φ1 p + δ² φ2 p′ + δ³ φ3 p″`, `p ← p + δ p′ + (δ²/2) p″`, `p′ ← p′ + δ p″`,
 /// then the first-order correction `r·(L y + p)`, `r p′`, `r p″` for the spacing's
-/// difference `r`, in the order the pair-by-pair loop used (so the same bits). The new `y`
-/// is also written to `out` (layout `(x, v)`, `n` pairs, no padding).
+/// difference `r` (`rs[j]` at time `j`), in the order the pair-by-pair loop used (so the
+/// same bits). The new `y` of time `j` is written to row `j` of `out` (rows of `dim`
+/// values, layout `(x, v)`, `dim/2` pairs, no padding). Each group of pairs goes through
+/// all the times before the next (the groups are independent), so its state stays in
+/// registers.
 #[inline(always)]
-fn propagate(lanes: &[PairLanes], powers: &[Lanes; 4], r: f64, groups: &mut [GroupState], out: &mut [f64]) {
-    let n = out.len() / 2;
-    let (out_x, out_v) = out.split_at_mut(n);
-    let [dl, d2, d3, half_d2] = *powers;
-    let r = Lanes::splat(r);
-    for (q, (g, [e, p1, p2, p3, block])) in groups.iter_mut().zip(lanes).enumerate() {
-        let GroupState { y, p, dp, ddp } = *g;
-        let yv = lin_lanes(
-            lin_lanes(lin_lanes(apply_lanes(e, y), dl, apply_lanes(p1, p)), d2, apply_lanes(p2, dp)),
-            d3,
-            apply_lanes(p3, ddp),
-        );
-        let pv = lin_lanes(lin_lanes(p, dl, dp), half_d2, ddp);
-        let dpv = lin_lanes(dp, dl, ddp);
-        let ly = apply_lanes(block, yv);
-        let yv = lin_lanes(yv, r, [ly[0] + pv[0], ly[1] + pv[1]]);
-        let (pv, dpv) = (lin_lanes(pv, r, dpv), lin_lanes(dpv, r, ddp));
-        *g = GroupState { y: yv, p: pv, dp: dpv, ddp };
+fn propagate(lanes: &[PairLanes], powers: &[Lanes; 4], rs: &[f64], groups: &mut [GroupState], out: &mut [f64]) {
+    let dim = out.len() / rs.len().max(1);
+    let n = dim / 2;
+    for (q, (g, m)) in groups.iter_mut().zip(lanes).enumerate() {
+        let mut state = *g;
         let lo = q * LANES;
+        let rows = rs.iter().zip(out.chunks_exact_mut(dim));
+        // A whole group writes four values per half (fixed-size copies), the last one the
+        // pairs it has.
         if n - lo >= LANES {
-            out_x[lo..lo + LANES].copy_from_slice(&yv[0].0);
-            out_v[lo..lo + LANES].copy_from_slice(&yv[1].0);
+            for (&r, row) in rows {
+                state = advance(m, powers, r, state);
+                let (x, v) = row.split_at_mut(n);
+                x[lo..lo + LANES].copy_from_slice(&state.y[0].0);
+                v[lo..lo + LANES].copy_from_slice(&state.y[1].0);
+            }
         } else {
-            out_x[lo..].copy_from_slice(&yv[0].0[..n - lo]);
-            out_v[lo..].copy_from_slice(&yv[1].0[..n - lo]);
+            let width = n - lo;
+            for (&r, row) in rows {
+                state = advance(m, powers, r, state);
+                let (x, v) = row.split_at_mut(n);
+                x[lo..].copy_from_slice(&state.y[0].0[..width]);
+                v[lo..].copy_from_slice(&state.y[1].0[..width]);
+            }
         }
+        *g = state;
     }
+}
+
+/// One group's state advanced by one spacing (see [`propagate`]).
+#[inline(always)]
+fn advance([e, p1, p2, p3, block]: &PairLanes, powers: &[Lanes; 4], r: f64, s: GroupState) -> GroupState {
+    let [dl, d2, d3, half_d2] = *powers;
+    let GroupState { y, p, dp, ddp } = s;
+    let r = Lanes::splat(r);
+    let yv = lin_lanes(
+        lin_lanes(lin_lanes(apply_lanes(e, y), dl, apply_lanes(p1, p)), d2, apply_lanes(p2, dp)),
+        d3,
+        apply_lanes(p3, ddp),
+    );
+    let pv = lin_lanes(lin_lanes(p, dl, dp), half_d2, ddp);
+    let dpv = lin_lanes(dp, dl, ddp);
+    let ly = apply_lanes(block, yv);
+    let y = lin_lanes(yv, r, [ly[0] + pv[0], ly[1] + pv[1]]);
+    GroupState { y, p: lin_lanes(pv, r, dpv), dp: lin_lanes(dpv, r, ddp), ddp }
 }
 
 impl Exponential {
@@ -563,14 +587,16 @@ impl pulp::WithSimd for Outputs<'_> {
         let x = &stepper.exp;
         let h = d.t1 - d.t0;
         let dim = d.y1.len();
-        let mut rows = times.iter().zip(out.chunks_exact_mut(dim)).peekable();
-        while let Some((&t, out)) = rows.next() {
+        let mut j = 0;
+        while j < times.len() {
+            let (t, row) = (times[j], &mut out[j * dim..(j + 1) * dim]);
+            j += 1;
             if h == 0.0 || t == d.t1 {
-                out.copy_from_slice(&d.y1);
+                row.copy_from_slice(&d.y1);
                 continue;
             }
             if !(dense.step == x.step && t > dense.s) {
-                x.dense_from_step_start(dense, d.t0, &d.y0, h, t, out);
+                x.dense_from_step_start(dense, d.t0, &d.y0, h, t, row);
                 continue;
             }
             // Every output time after a step's first: most of them. The rare paths are
@@ -581,22 +607,22 @@ impl pulp::WithSimd for Outputs<'_> {
                 x.refresh_dense_phis(dense, delta, dim / 2);
                 r = 0.0;
             }
+            // This time and the following ones at the same spacing (within 1e-8, with the
+            // checks above) advance together, up to `RUN` of them.
             let dl = dense.delta;
-            let powers = [dl, dl * dl, dl * dl * dl, 0.5 * (dl * dl)].map(Lanes::splat);
-            propagate(&dense.lanes, &powers, r, &mut dense.groups, out);
-            dense.s = t;
-            // The following times with the same spacing (within 1e-8) reuse the powers: the
-            // same steps as above without their checks.
-            while let Some((t, _)) = rows.peek() {
-                let t = **t;
-                let r = (t - dense.s) - dl;
-                if t == d.t1 || !(t > dense.s && r.abs() <= 1e-8 * dl) {
+            let (first, mut s, mut rs, mut m) = (j - 1, t, [0.0; RUN], 1);
+            rs[0] = r;
+            while m < RUN && j < times.len() {
+                let t = times[j];
+                let r = (t - s) - dl;
+                if t == d.t1 || !(t > s && r.abs() <= 1e-8 * dl) {
                     break;
                 }
-                let (_, out) = rows.next().expect("peeked");
-                propagate(&dense.lanes, &powers, r, &mut dense.groups, out);
-                dense.s = t;
+                (rs[m], s, m, j) = (r, t, m + 1, j + 1);
             }
+            let powers = [dl, dl * dl, dl * dl * dl, 0.5 * (dl * dl)].map(Lanes::splat);
+            propagate(&dense.lanes, &powers, &rs[..m], &mut dense.groups, &mut out[first * dim..j * dim]);
+            dense.s = s;
         }
     }
 }
