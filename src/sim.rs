@@ -606,8 +606,6 @@ impl<'a> Simulation<'a> {
             o.on_start(arm, t0);
         }
         let grid = Grid::new(t0, t_end, output_interval);
-        // Room for a chunk of output states, so that no step allocates.
-        let chunk = (OUTPUT_CHUNK_VALUES / arm.state_dim().max(1)).clamp(1, OUTPUT_CHUNK);
         let mut run = Driver {
             arm,
             integrator: &mut *integrator,
@@ -615,8 +613,8 @@ impl<'a> Simulation<'a> {
             grid,
             next_out: 0,
             times: [0.0; OUTPUT_CHUNK],
-            states: vec![0.0; chunk * arm.state_dim()],
-            torques: vec![0.0; chunk * 2 * arm.n_segments()],
+            states: Vec::new(),
+            torques: Vec::new(),
         };
         // A continuous law is shared for the whole run (and may take the fused path); a
         // sampled one is updated at every sample instant.
@@ -774,6 +772,7 @@ impl Driver<'_, '_> {
     fn emit_until(&mut self, sys: &ClosedLoop<'_>, t_limit: f64, y: &mut [f64], tau: &mut [f64]) {
         let t_now = self.integrator.t();
         let (dim, n2) = (y.len(), 2 * self.arm.n_segments());
+        // At least one (`drive` sizes `states` for the loop's state).
         let chunk = self.states.len() / dim;
         loop {
             let mut m = 0;
@@ -828,6 +827,11 @@ impl Driver<'_, '_> {
         let (t0, t_end) = (self.grid.t0, self.grid.t_end);
         let eps = clock.map_or(0.0, |c| c.eps);
         let mut tau = vec![0.0; self.arm.state_dim() / 2];
+        // Room for a chunk of output states of the loop's state (the arm's and the
+        // controller's), so that no step allocates.
+        let chunk = (OUTPUT_CHUNK_VALUES / y.len().max(1)).clamp(1, OUTPUT_CHUNK);
+        self.states = vec![0.0; chunk * y.len()];
+        self.torques = vec![0.0; chunk * tau.len()];
         let mut k = 0u64;
         loop {
             let t_sample = clock.map_or(t0, |c| c.instant(k));

@@ -311,3 +311,43 @@ fn blocks_of_pairs_through_all_stages_give_the_bits_of_whole_vector_stages() {
         assert!(blocked.0 == whole.0, "{}: final state differs", proto.name());
     }
 }
+
+#[test]
+fn output_times_inside_a_step_get_the_dense_output_when_the_loop_state_outgrows_the_arms() {
+    // A PID law adds controller states, so the loop's state is longer than the arm's, and on
+    // a long arm one chunk of the simulation's output scratch holds a single state. Every
+    // output time inside a step must still get the dense output there. The reference
+    // integrates to each output time as a step end (no interpolation); the step's end state
+    // given at an earlier output time would be off by the arm's motion over the step.
+    use flexarm::control::Pid;
+    let n = 700;
+    let arm = Arm::paper(n).unwrap();
+    let target = vec![Vector2::new(-0.2, 0.1); n];
+    let (t_end, dt) = (0.3, 0.002);
+    let mut pid = Pid::new(20.0, 8.0, 5.0, &target).unwrap();
+    let traj = Simulation::new(&arm, &NoH, &mut pid)
+        .integrator(ExplicitRk::dopri5(1e-6, 1e-9).unwrap())
+        .time_span(0.0, t_end)
+        .output_interval(dt)
+        .run()
+        .unwrap()
+        .completed()
+        .unwrap();
+    assert!(traj.stats().accepted_steps < traj.len() as u64, "some steps span several output times");
+    let pid = Pid::new(20.0, 8.0, 5.0, &target).unwrap();
+    let mut sys = ClosedLoop::new(&arm, &NoH, &pid).unwrap();
+    let y0 = sys.initial_state(&ArmState::at_rest(n));
+    let mut integ = ExplicitRk::dopri5(1e-6, 1e-9).unwrap();
+    integ.init(&mut sys, 0.0, &y0).unwrap();
+    let mut worst = 0.0f64;
+    for (k, &t) in traj.times().iter().enumerate().skip(1) {
+        while integ.t() < t {
+            integ.step(&mut sys, t).unwrap();
+        }
+        let reference = &integ.y()[..4 * n];
+        let diff = traj.state(k).iter().zip(reference).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        worst = worst.max(diff);
+    }
+    // Both at rtol 1e-6 on different steps; over one step the rates move by ≈ 1e-1.
+    assert!(worst < 1e-4, "an output state is off the reference by {worst:e}");
+}
