@@ -193,9 +193,8 @@ impl Observer for RowFigures<'_> {
     }
 
     /// The samples of a step together: the same figures as [`on_sample`](Observer::on_sample)
-    /// on each in turn (each component's response takes its samples in time order; the
-    /// largest `|τ|` does not depend on the order, since `larger` keeps the first of equal
-    /// values and |τ| has no −0).
+    /// on each in turn (each component's response takes its samples in time order, and the
+    /// largest `|τ|` folds the torques in the same order).
     fn on_samples(&mut self, samples: &Samples<'_>) {
         let from = match self.response {
             None if !samples.is_empty() => {

@@ -2,6 +2,7 @@
 
 use std::ops::ControlFlow;
 
+use crate::error::{Error, Result};
 use crate::integrate::Stats;
 use crate::model::Arm;
 use crate::trajectory::Trajectory;
@@ -37,11 +38,39 @@ pub struct Samples<'a> {
 }
 
 impl<'a> Samples<'a> {
-    /// The samples at `times` with states `states` and torques `torques` (rows of the
-    /// state's and of `n2` values, one per time).
-    pub(crate) fn new(times: &'a [f64], states: &'a [f64], torques: &'a [f64], n2: usize) -> Self {
-        debug_assert!(torques.len() == times.len() * n2 && states.len() % times.len().max(1) == 0);
-        Samples { times, states, torques, n2 }
+    /// The samples at `times` with states `states` (one row per time, each `κ`, `κ̇` and
+    /// the controller's states: at least `2·components` values) and torques `torques` (one
+    /// row of `components` values per time), `components = 2N`. For testing an observer's
+    /// [`on_samples`](Observer::on_samples); the simulation builds its own.
+    ///
+    /// # Errors
+    /// [`Error::DimensionMismatch`] when `torques` does not hold `components` values per
+    /// time, or `states` not the same whole number of values (at least `2·components`)
+    /// per time.
+    pub fn new(times: &'a [f64], states: &'a [f64], torques: &'a [f64], components: usize) -> Result<Self> {
+        let count = times.len();
+        if torques.len() != count * components {
+            return Err(Error::DimensionMismatch {
+                field: "torques".into(),
+                expected: count * components,
+                found: torques.len(),
+            });
+        }
+        let dim = states.len().checked_div(count).unwrap_or(2 * components);
+        if states.len() != count * dim || dim < 2 * components {
+            return Err(Error::DimensionMismatch {
+                field: "states".into(),
+                expected: count * dim.max(2 * components),
+                found: states.len(),
+            });
+        }
+        Ok(Self::from_parts(times, states, torques, components))
+    }
+
+    /// [`Samples::new`] for rows the simulation laid out itself.
+    pub(crate) fn from_parts(times: &'a [f64], states: &'a [f64], torques: &'a [f64], components: usize) -> Self {
+        debug_assert!(torques.len() == times.len() * components && states.len() % times.len().max(1) == 0);
+        Samples { times, states, torques, n2: components }
     }
 
     /// How many samples there are.
@@ -81,22 +110,22 @@ impl<'a> Samples<'a> {
     }
 
     /// The state's length, `2N + m` (`m` controller states).
-    pub(crate) fn dim(&self) -> usize {
+    pub fn dim(&self) -> usize {
         self.states.len() / self.times.len().max(1)
     }
 
     /// The states, one row of [`dim`](Samples::dim) values per time.
-    pub(crate) fn states(&self) -> &'a [f64] {
+    pub fn states(&self) -> &'a [f64] {
         self.states
     }
 
     /// The torques, one row of [`components`](Samples::components) values per time.
-    pub(crate) fn torques(&self) -> &'a [f64] {
+    pub fn torques(&self) -> &'a [f64] {
         self.torques
     }
 
     /// `2N`, the number of curvature components (and of torques).
-    pub(crate) fn components(&self) -> usize {
+    pub fn components(&self) -> usize {
         self.n2
     }
 }
@@ -112,9 +141,11 @@ pub trait Observer {
     fn on_sample(&mut self, sample: &Sample<'_>);
 
     /// Called, instead of [`on_sample`](Observer::on_sample) for each, with consecutive
-    /// output samples that the simulation has at once (those inside one integrator step).
-    /// The default hands them to `on_sample` one by one; an observer that folds its
-    /// samples may do them together, to the same effect.
+    /// output samples that the simulation has at once (those inside one integrator step,
+    /// up to 64, fewer on a long arm). The default hands them to `on_sample` one by one; an
+    /// observer that folds its samples may do them together, to the same effect. Each
+    /// observer receives a batch in turn, so observers that share state see all of one
+    /// observer's samples of a step before the next one's (each still in time order).
     fn on_samples(&mut self, samples: &Samples<'_>) {
         for s in samples.iter() {
             self.on_sample(&s);
@@ -171,5 +202,27 @@ impl Observer for TrajectoryRecorder {
 
     fn on_finish(&mut self, _t: f64, stats: &Stats) {
         self.trajectory.set_stats(*stats);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn samples_are_refused_unless_each_time_has_a_state_and_a_torque_row() {
+        let (times, states, torques) = ([0.0, 0.1], [0.0; 16], [0.0; 8]);
+        let ok = Samples::new(&times, &states, &torques, 4).unwrap();
+        assert_eq!((ok.len(), ok.dim(), ok.components()), (2, 8, 4));
+        assert_eq!(ok.get(1).kappa.len(), 4);
+        let field = |r: Result<Samples<'_>>| match r {
+            Err(Error::DimensionMismatch { field, .. }) => field,
+            other => panic!("expected a dimension mismatch, got {other:?}"),
+        };
+        assert_eq!(field(Samples::new(&times, &states, &torques[..7], 4)), "torques");
+        assert_eq!(field(Samples::new(&times, &states[..15], &torques, 4)), "states");
+        // A row shorter than κ and κ̇.
+        assert_eq!(field(Samples::new(&times, &states[..12], &torques, 4)), "states");
+        assert!(Samples::new(&[], &[], &[], 4).unwrap().is_empty());
     }
 }

@@ -772,8 +772,10 @@ impl Driver<'_, '_> {
     fn emit_until(&mut self, sys: &ClosedLoop<'_>, t_limit: f64, y: &mut [f64], tau: &mut [f64]) {
         let t_now = self.integrator.t();
         let (dim, n2) = (y.len(), 2 * self.arm.n_segments());
-        // At least one (`drive` sizes `states` for the loop's state).
+        // At least one (`drive` sizes `states` for the loop's state): the second loop below
+        // gives the step's end state, so every earlier time must be taken by the first.
         let chunk = self.states.len() / dim;
+        debug_assert!(chunk > 0, "no room for an output state of {dim} values");
         loop {
             let mut m = 0;
             while let Some(t) = self.grid.time(self.next_out + m) {
@@ -789,13 +791,14 @@ impl Driver<'_, '_> {
             let (times, states, torques) = (&self.times[..m], &mut self.states[..m * dim], &mut self.torques[..m * n2]);
             self.integrator.interpolate_many(times, states);
             sys.torques(times, states, torques);
-            self.sinks.emit_many(&Samples::new(times, states, torques, n2));
+            self.sinks.emit_many(&Samples::from_parts(times, states, torques, n2));
             self.next_out += m;
         }
         while let Some(t) = self.grid.time(self.next_out) {
             if t > t_limit {
                 break;
             }
+            debug_assert!(t >= t_now, "an output time inside the step was left to the step's end");
             y.copy_from_slice(self.integrator.y());
             sys.torque(t, y, tau);
             self.sinks.emit(n2, t, y, tau);

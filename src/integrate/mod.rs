@@ -199,8 +199,9 @@ pub trait Integrator {
     fn interpolate(&self, t: f64, out: &mut [f64]);
 
     /// [`interpolate`](Integrator::interpolate) at each of `times` (increasing, all in the
-    /// last step) in turn, the states one after another in `out` (`times.len()` rows of
-    /// the state's length), with the same bits. A method whose successive output times
+    /// last step) in turn, the states one after another in `out`, which must hold exactly
+    /// `times.len()` rows of the state's length (an implementation may panic otherwise, as
+    /// `interpolate` does for a wrong `out`), with the same bits. A method whose successive output times
     /// share work overrides it to do them in one pass (the exponential method's
     /// propagation); the simulation asks for a step's output times this way.
     fn interpolate_many(&self, times: &[f64], out: &mut [f64]) {
