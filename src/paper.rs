@@ -391,7 +391,9 @@ pub(crate) fn larger(a: f64, b: f64) -> f64 {
 
 /// [`StepMetrics`] of one component, built sample by sample in time order (the one
 /// definition of the figures: [`StepMetrics::new`] and the streaming [`StepResponse`]
-/// both fold their samples through it).
+/// both fold their samples through it; [`PushRows`] does the same operations four
+/// components at a time, its branches written as selects, and a test holds the two to
+/// the same bits).
 #[derive(Debug, Clone, Copy)]
 struct StepTracker {
     target: f64,
@@ -600,5 +602,59 @@ mod tests {
             .unwrap();
         assert_eq!(larger(0.0, -0.0).to_bits(), 0.0f64.to_bits());
         assert_eq!(larger(1.0, f64::NAN), 1.0);
+    }
+
+    #[test]
+    fn rows_folded_in_lanes_give_the_bits_of_samples_pushed_one_by_one() {
+        // `push_rows` (whole groups of four components as selects, the rest one by one)
+        // against `push` sample by sample: 1 to 5 segments (2 to 10 components: whole groups
+        // and a tail of two),
+        // components that move and that do not, chunks of random length, and values that
+        // exercise each branch: NaN, infinities, both zeros, the band's edge and one ulp
+        // either side of it.
+        use super::{StepMetrics, StepResponse};
+        use nalgebra::Vector2;
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(23);
+        let bits = |m: &StepMetrics| {
+            let f = [m.target, m.initial, m.final_value, m.band, m.overshoot, m.final_error];
+            (f.map(f64::to_bits), m.settling_time.map(f64::to_bits))
+        };
+        for case in 0..400 {
+            let segments = 1 + case % 5;
+            let target: Vec<Vector2<f64>> =
+                (0..segments).map(|_| Vector2::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0))).collect();
+            let goal = |c: usize| target[c / 2][c % 2];
+            // About one component in three starts on its target (does not move).
+            let first: Vec<f64> = (0..2 * segments)
+                .map(|c| if rng.random_range(0..3) == 0 { goal(c) } else { rng.random_range(-1.0..1.0) })
+                .collect();
+            let mut one = StepResponse::new(&target, 0.0, &first).unwrap();
+            let mut rows = one.clone();
+            let band = |c: usize| one.components[c].band;
+            let value = |rng: &mut rand_chacha::ChaCha8Rng, c: usize| match rng.random_range(0..8) {
+                0 => [f64::NAN, f64::INFINITY, f64::NEG_INFINITY, 0.0, -0.0][rng.random_range(0..5)],
+                1 => goal(c) + band(c),
+                2 => f64::from_bits((goal(c) + band(c)).to_bits() + 1),
+                3 => f64::from_bits((goal(c) - band(c)).to_bits() - 1),
+                4 => goal(c),
+                _ => goal(c) + rng.random_range(-3.0..3.0) * band(c),
+            };
+            let (count, dim) = (rng.random_range(1..40), 2 * segments + rng.random_range(0..3));
+            let times: Vec<f64> = (1..=count).map(|j| 0.01 * j as f64).collect();
+            let states: Vec<f64> = (0..count * dim).map(|i| value(&mut rng, (i % dim) % (2 * segments))).collect();
+            for (&t, y) in times.iter().zip(states.chunks_exact(dim)) {
+                one.push(t, &y[..2 * segments]);
+            }
+            let mut j = 0;
+            while j < count {
+                let m = rng.random_range(1..=count - j);
+                rows.push_rows(&times[j..j + m], &states[j * dim..(j + m) * dim]);
+                j += m;
+            }
+            for (a, b) in one.metrics().iter().flatten().zip(rows.metrics().iter().flatten()) {
+                assert_eq!(bits(a), bits(b), "case {case}: {a:?} vs {b:?}");
+            }
+        }
     }
 }
