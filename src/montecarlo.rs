@@ -26,7 +26,7 @@ use crate::control::Controller;
 use crate::error::Error;
 use crate::model::SegmentParams;
 use crate::observe::{Observer, Sample, Samples};
-use crate::paper::{Fig5Bench, StepResponse, larger};
+use crate::paper::{Fig5Bench, StepResponse, largest_abs};
 use crate::scenario::{Prepared, Scenario, ScenarioError};
 use crate::sim::Simulation;
 use crate::study::{self, Shard, StudyError, item_seed};
@@ -189,7 +189,7 @@ impl Observer for RowFigures<'_> {
             Some(Ok(response)) => response.push(s.t, s.kappa),
             Some(Err(_)) => {}
         }
-        self.peak_torque = s.torque.iter().map(|t| t.abs()).fold(self.peak_torque, larger);
+        self.peak_torque = largest_abs(self.peak_torque, s.torque);
     }
 
     /// The samples of a step together: the same figures as [`on_sample`](Observer::on_sample)
@@ -208,7 +208,7 @@ impl Observer for RowFigures<'_> {
             response.push_rows(times, &samples.states()[from * samples.dim()..]);
         }
         let torques = &samples.torques()[from * samples.components()..];
-        self.peak_torque = torques.iter().map(|t| t.abs()).fold(self.peak_torque, larger);
+        self.peak_torque = largest_abs(self.peak_torque, torques);
     }
 }
 

@@ -389,6 +389,25 @@ pub(crate) fn larger(a: f64, b: f64) -> f64 {
     if b > a { b } else { a }
 }
 
+/// The largest of `start` and every `|v|` of `values` (NaNs skipped): the fold
+/// `values.iter().map(|v| v.abs()).fold(start, larger)`, for a `start` that is a number
+/// and not −0, four values side by side. The result is the maximum of a set of numbers
+/// none of which is −0 or NaN, whatever order it is taken in, so the lanes give the bits
+/// of the sequential fold.
+#[inline]
+pub(crate) fn largest_abs(start: f64, values: &[f64]) -> f64 {
+    const WIDTH: usize = 4;
+    let mut lanes = [start; WIDTH];
+    let mut chunks = values.chunks_exact(WIDTH);
+    for c in &mut chunks {
+        for (lane, v) in lanes.iter_mut().zip(c) {
+            *lane = larger(*lane, v.abs());
+        }
+    }
+    let tail = chunks.remainder().iter().map(|v| v.abs()).fold(start, larger);
+    lanes.into_iter().fold(tail, larger)
+}
+
 /// [`StepMetrics`] of one component, built sample by sample in time order (the one
 /// definition of the figures: [`StepMetrics::new`] and the streaming [`StepResponse`]
 /// both fold their samples through it; [`PushRows`] does the same operations four
@@ -576,7 +595,7 @@ impl pulp::WithSimd for PushRows<'_> {
 
 #[cfg(test)]
 mod tests {
-    use super::larger;
+    use super::{larger, largest_abs};
     use proptest::prelude::*;
     use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
 
@@ -602,6 +621,24 @@ mod tests {
             .unwrap();
         assert_eq!(larger(0.0, -0.0).to_bits(), 0.0f64.to_bits());
         assert_eq!(larger(1.0, f64::NAN), 1.0);
+    }
+
+    #[test]
+    fn largest_abs_in_lanes_gives_the_bits_of_the_sequential_fold() {
+        // Lengths 0 to 13 (whole groups of four and every tail), values drawn from numbers,
+        // both zeros, infinities and NaN, and a start of +0 or a number.
+        let special = prop_oneof![Just(0.0), Just(-0.0), Just(f64::INFINITY), Just(f64::NEG_INFINITY), Just(f64::NAN)];
+        let value = prop_oneof![any::<f64>(), special, -10.0..10.0f64];
+        let start = prop_oneof![Just(0.0), 0.0..10.0f64, Just(f64::INFINITY)];
+        let config = Config { cases: 2000, failure_persistence: None, ..Config::default() };
+        let mut runner = TestRunner::new_with_rng(config, TestRng::from_seed(RngAlgorithm::ChaCha, &[12; 32]));
+        runner
+            .run(&(start, prop::collection::vec(value, 0..14)), |(start, values)| {
+                let sequential = values.iter().map(|v| v.abs()).fold(start, larger);
+                prop_assert_eq!(largest_abs(start, &values).to_bits(), sequential.to_bits(), "{:?}", values);
+                Ok(())
+            })
+            .unwrap();
     }
 
     #[test]

@@ -133,10 +133,12 @@ impl<'a> ClosedLoop<'a> {
     fn torques(&self, times: &[f64], states: &[f64], tau: &mut [f64]) {
         let n2 = self.tau.len();
         let dim = states.len() / times.len().max(1);
-        let rows = times.iter().zip(states.chunks_exact(dim)).zip(tau.chunks_exact_mut(n2));
         match &self.law {
-            Some(law) => rows.for_each(|((_, y), tau)| law.write_torque(&y[..n2], &y[n2..2 * n2], tau)),
-            None => rows.for_each(|((&t, y), tau)| self.torque(t, y, tau)),
+            Some(law) => law.write_torques(&states[..times.len() * dim], dim, &mut tau[..times.len() * n2]),
+            None => {
+                let rows = times.iter().zip(states.chunks_exact(dim)).zip(tau.chunks_exact_mut(n2));
+                rows.for_each(|((&t, y), tau)| self.torque(t, y, tau))
+            }
         }
     }
 
@@ -898,6 +900,7 @@ mod tests {
                 let states: Vec<f64> = (0..count * dim).map(|_| rng.random_range(-3.0..3.0)).collect();
                 let mut together = vec![0.0; count * n2];
                 sys.torques(&times, &states, &mut together);
+                sys.torques(&[], &[], &mut []);
                 for (j, y) in states.chunks_exact(dim).enumerate() {
                     let mut one = vec![0.0; n2];
                     law.torque(times[j], &y[..n2], &y[n2..], &[], &mut one);

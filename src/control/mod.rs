@@ -174,27 +174,16 @@ impl LinearLaw<'_> {
         self.feedforward.map_or(pd, |f| pd + f[k])
     }
 
-    /// Every component's [`torque`](LinearLaw::torque) at `kappa`, `dkappa`, into `tau`
-    /// (the law's length): what the law's [`Controller::torque`] writes, bit for bit.
-    #[inline]
-    pub(crate) fn write_torque(&self, kappa: &[f64], dkappa: &[f64], tau: &mut [f64]) {
-        // Cut to one length first, so that the loop indexes without bounds checks.
-        let n = self.target.len();
-        let (kappa, dkappa, tau, target) = (&kappa[..n], &dkappa[..n], &mut tau[..n], &self.target[..n]);
-        let (k1, k2) = (&self.gains.k1()[..n], &self.gains.k2()[..n]);
-        match self.feedforward {
-            Some(f) => {
-                let f = &f[..n];
-                for k in 0..n {
-                    tau[k] = pd_torque(k1[k], k2[k], kappa[k], target[k], dkappa[k]) + f[k];
-                }
-            }
-            None => {
-                for k in 0..n {
-                    tau[k] = pd_torque(k1[k], k2[k], kappa[k], target[k], dkappa[k]);
-                }
-            }
-        }
+    /// The torques at several states: row `j` of `tau` (rows of the law's length `m`)
+    /// from row `j` of `states` (rows of `dim ≥ 2m` values: `κ`, then `κ̇`, then anything),
+    /// each what the law's [`Controller::torque`] writes at that state, bit for bit.
+    ///
+    /// Components go [`TORQUE_LANES`] at a time through every row, their gains, targets
+    /// and feedforward held in registers, under the widest instruction set the CPU has
+    /// (each lane the same operations as [`torque`](LinearLaw::torque), nothing fused);
+    /// the components past the last whole group one by one.
+    pub(crate) fn write_torques(&self, states: &[f64], dim: usize, tau: &mut [f64]) {
+        pulp::Arch::new().dispatch(Torques { law: self, states, dim, tau });
     }
 
     /// Where a rest-point search on `arm` starts: `κ_d` with a feedforward; without one, the
@@ -213,5 +202,56 @@ impl LinearLaw<'_> {
             self.target[k] * scale
         };
         (0..arm.n_segments()).map(|i| Vector2::new(component(2 * i), component(2 * i + 1))).collect()
+    }
+}
+
+/// How many components [`LinearLaw::write_torques`] evaluates side by side.
+const TORQUE_LANES: usize = 4;
+
+/// The arguments of [`LinearLaw::write_torques`], to run it under [`pulp`]'s dispatch.
+struct Torques<'l, 'a> {
+    law: &'l LinearLaw<'a>,
+    states: &'l [f64],
+    dim: usize,
+    tau: &'l mut [f64],
+}
+
+impl pulp::WithSimd for Torques<'_, '_> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _: S) {
+        let Torques { law, states, dim, tau } = self;
+        let m = law.target.len();
+        let rows = tau.len().checked_div(m).unwrap_or(0).min(states.len().checked_div(dim).unwrap_or(0));
+        if rows == 0 {
+            return;
+        }
+        let (states, tau) = (&states[..rows * dim], &mut tau[..rows * m]);
+        let (k1, k2, target) = (&law.gains.k1()[..m], &law.gains.k2()[..m], law.target);
+        let whole = m - m % TORQUE_LANES;
+        for lo in (0..whole).step_by(TORQUE_LANES) {
+            let group = |v: &[f64]| -> [f64; TORQUE_LANES] { std::array::from_fn(|i| v[lo + i]) };
+            let (a, b, c) = (group(k1), group(k2), group(target));
+            let rows = states.chunks_exact(dim).zip(tau.chunks_exact_mut(m));
+            let pd = |y: &[f64]| -> [f64; TORQUE_LANES] {
+                std::array::from_fn(|i| pd_torque(a[i], b[i], y[lo + i], c[i], y[m + lo + i]))
+            };
+            match law.feedforward {
+                Some(f) => {
+                    let f = group(f);
+                    for (y, t) in rows {
+                        let pd = pd(y);
+                        t[lo..lo + TORQUE_LANES]
+                            .copy_from_slice(&std::array::from_fn::<_, TORQUE_LANES, _>(|i| pd[i] + f[i]));
+                    }
+                }
+                None => rows.for_each(|(y, t)| t[lo..lo + TORQUE_LANES].copy_from_slice(&pd(y))),
+            }
+        }
+        for (y, t) in states.chunks_exact(dim).zip(tau.chunks_exact_mut(m)) {
+            for k in whole..m {
+                t[k] = law.torque(k, y[k], y[m + k]);
+            }
+        }
     }
 }

@@ -125,7 +125,8 @@ const LANES: usize = 4;
 
 /// One value per pair of a group of [`LANES`] pairs. Its arithmetic is lane by lane, IEEE
 /// and never fused, so a lane's result has the bits of the same expression on that pair
-/// alone; the compiler maps it onto vector registers.
+/// alone; the compiler maps it onto vector registers (the lanes are written out rather
+/// than built by a closure, which inlines more reliably in deep nests).
 #[derive(Debug, Clone, Copy, Default)]
 struct Lanes([f64; LANES]);
 
@@ -133,7 +134,8 @@ impl std::ops::Add for Lanes {
     type Output = Lanes;
     #[inline(always)]
     fn add(self, b: Lanes) -> Lanes {
-        Lanes(std::array::from_fn(|i| self.0[i] + b.0[i]))
+        let (a, b) = (self.0, b.0);
+        Lanes([a[0] + b[0], a[1] + b[1], a[2] + b[2], a[3] + b[3]])
     }
 }
 
@@ -141,11 +143,13 @@ impl std::ops::Mul for Lanes {
     type Output = Lanes;
     #[inline(always)]
     fn mul(self, b: Lanes) -> Lanes {
-        Lanes(std::array::from_fn(|i| self.0[i] * b.0[i]))
+        let (a, b) = (self.0, b.0);
+        Lanes([a[0] * b[0], a[1] * b[1], a[2] * b[2], a[3] * b[3]])
     }
 }
 
 impl Lanes {
+    /// `v` in every lane.
     #[inline(always)]
     fn splat(v: f64) -> Lanes {
         Lanes([v; LANES])
@@ -208,13 +212,14 @@ fn propagate(lanes: &[PairLanes], powers: &[Lanes; 4], rs: &[f64], groups: &mut 
     let n = dim / 2;
     for (q, (g, m)) in groups.iter_mut().zip(lanes).enumerate() {
         let mut state = *g;
+        let fixed = Fixed::new(m, powers, &state);
         let lo = q * LANES;
         let rows = rs.iter().zip(out.chunks_exact_mut(dim));
         // A whole group writes four values per half (fixed-size copies), the last one the
         // pairs it has.
         if n - lo >= LANES {
             for (&r, row) in rows {
-                state = advance(m, powers, r, state);
+                state = advance(m, powers, &fixed, r, state);
                 let (x, v) = row.split_at_mut(n);
                 x[lo..lo + LANES].copy_from_slice(&state.y[0].0);
                 v[lo..lo + LANES].copy_from_slice(&state.y[1].0);
@@ -222,7 +227,7 @@ fn propagate(lanes: &[PairLanes], powers: &[Lanes; 4], rs: &[f64], groups: &mut 
         } else {
             let width = n - lo;
             for (&r, row) in rows {
-                state = advance(m, powers, r, state);
+                state = advance(m, powers, &fixed, r, state);
                 let (x, v) = row.split_at_mut(n);
                 x[lo..].copy_from_slice(&state.y[0].0[..width]);
                 v[lo..].copy_from_slice(&state.y[1].0[..width]);
@@ -232,21 +237,52 @@ fn propagate(lanes: &[PairLanes], powers: &[Lanes; 4], rs: &[f64], groups: &mut 
     }
 }
 
-/// One group's state advanced by one spacing (see [`propagate`]).
+/// The terms of [`advance`] that stay the same across a run of output times (they depend
+/// only on `p″`, which is constant within a step, and the spacing): computed once per
+/// group, with the bits each time's own evaluation would give.
+struct Fixed {
+    /// `δ³ φ3 p″`.
+    cubic: [Lanes; 2],
+    /// `(δ²/2) p″`.
+    half_square: [Lanes; 2],
+    /// `δ p″`.
+    linear: [Lanes; 2],
+}
+
+impl Fixed {
+    #[inline(always)]
+    fn new(m: &PairLanes, powers: &[Lanes; 4], s: &GroupState) -> Fixed {
+        let [dl, _, d3, half_d2] = *powers;
+        let scaled = |c: Lanes, v: [Lanes; 2]| [c * v[0], c * v[1]];
+        Fixed {
+            cubic: scaled(d3, apply_lanes(&m[3], s.ddp)),
+            half_square: scaled(half_d2, s.ddp),
+            linear: scaled(dl, s.ddp),
+        }
+    }
+}
+
+/// `a + b` lane by lane.
 #[inline(always)]
-fn advance([e, p1, p2, p3, block]: &PairLanes, powers: &[Lanes; 4], r: f64, s: GroupState) -> GroupState {
-    let [dl, d2, d3, half_d2] = *powers;
+fn add_lanes(a: [Lanes; 2], b: [Lanes; 2]) -> [Lanes; 2] {
+    [a[0] + b[0], a[1] + b[1]]
+}
+
+/// One group's state advanced by one spacing (see [`propagate`]), with the constant
+/// terms `fixed`: `a + c·b` with `c·b` taken from `fixed` is the same sum, bit for bit.
+#[inline(always)]
+fn advance([e, p1, p2, _, block]: &PairLanes, powers: &[Lanes; 4], fixed: &Fixed, r: f64, s: GroupState) -> GroupState {
+    let [dl, d2, _, _] = *powers;
     let GroupState { y, p, dp, ddp } = s;
     let r = Lanes::splat(r);
-    let yv = lin_lanes(
+    let yv = add_lanes(
         lin_lanes(lin_lanes(apply_lanes(e, y), dl, apply_lanes(p1, p)), d2, apply_lanes(p2, dp)),
-        d3,
-        apply_lanes(p3, ddp),
+        fixed.cubic,
     );
-    let pv = lin_lanes(lin_lanes(p, dl, dp), half_d2, ddp);
-    let dpv = lin_lanes(dp, dl, ddp);
+    let pv = add_lanes(lin_lanes(p, dl, dp), fixed.half_square);
+    let dpv = add_lanes(dp, fixed.linear);
     let ly = apply_lanes(block, yv);
-    let y = lin_lanes(yv, r, [ly[0] + pv[0], ly[1] + pv[1]]);
+    let y = lin_lanes(yv, r, add_lanes(ly, pv));
     GroupState { y, p: lin_lanes(pv, r, dpv), dp: lin_lanes(dpv, r, ddp), ddp }
 }
 
