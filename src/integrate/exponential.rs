@@ -360,6 +360,45 @@ fn set_pair(y: &mut [f64], n: usize, k: usize, p: [f64; 2]) {
     y[n + k] = p[1];
 }
 
+/// A state of `n` pairs as its halves `(x, v)`, each exactly `n` long, so that pair
+/// `k < n` is read without a bounds check.
+#[derive(Clone, Copy)]
+struct Pairs<'a>(&'a [f64], &'a [f64]);
+
+impl<'a> Pairs<'a> {
+    #[inline(always)]
+    fn of(y: &'a [f64], n: usize) -> Pairs<'a> {
+        let (x, v) = y[..2 * n].split_at(n);
+        Pairs(x, v)
+    }
+
+    #[inline(always)]
+    fn get(&self, k: usize) -> [f64; 2] {
+        [self.0[k], self.1[k]]
+    }
+}
+
+/// [`Pairs`] to write.
+struct PairsMut<'a>(&'a mut [f64], &'a mut [f64]);
+
+impl<'a> PairsMut<'a> {
+    #[inline(always)]
+    fn of(y: &'a mut [f64], n: usize) -> PairsMut<'a> {
+        let (x, v) = y[..2 * n].split_at_mut(n);
+        PairsMut(x, v)
+    }
+
+    #[inline(always)]
+    fn get(&self, k: usize) -> [f64; 2] {
+        [self.0[k], self.1[k]]
+    }
+
+    #[inline(always)]
+    fn set(&mut self, k: usize, p: [f64; 2]) {
+        (self.0[k], self.1[k]) = (p[0], p[1]);
+    }
+}
+
 #[inline(always)]
 fn lin(a: [f64; 2], ca: f64, b: [f64; 2]) -> [f64; 2] {
     [a[0] + ca * b[0], a[1] + ca * b[1]]
@@ -475,67 +514,90 @@ impl Stages for ExpStages {
         let d = &state.dense;
         let (t, y) = (d.t1, &d.y1);
         let n = y.len() / 2;
+        let which = if self.which.is_empty() { &[][..] } else { &self.which[..n] };
         let [g1, g2, g3, g4] = &mut self.g;
+        let (yk, f1) = (Pairs::of(y, n), Pairs::of(&d.f1, n));
         // Each remainder `g = f − L u` of the slope after the linear part is formed in the
         // pass that first uses it, pair by pair (the same operations as a pass of its own,
         // so the same bits): at large N a step is memory-bound, and this saves re-reading
-        // the state and `g` once per stage. Stage 2 and 3 at t + h/2.
-        for k in 0..n {
-            let b = at(&self.which, k);
-            let Phi([e, p1, ..]) = self.phis[b].0;
-            let yk = pair(y, n, k);
-            let a1 = sub_linear(&self.blocks[b], yk, pair(&d.f1, n, k));
-            set_pair(g1, n, k, a1);
-            set_pair(&mut self.u, n, k, lin(apply(&e, yk), 0.5 * h, apply(&p1, a1)));
+        // the state and `g` once per stage. Stage 2 and 3 at t + h/2. (Each pass reads and
+        // writes through halves of exactly `n` values, so that pair `k < n` needs no
+        // bounds check.)
+        {
+            let (mut g1, mut u) = (PairsMut::of(g1, n), PairsMut::of(&mut self.u, n));
+            for k in 0..n {
+                let b = at(which, k);
+                let Phi([e, p1, ..]) = self.phis[b].0;
+                let yk = yk.get(k);
+                let a1 = sub_linear(&self.blocks[b], yk, f1.get(k));
+                g1.set(k, a1);
+                u.set(k, lin(apply(&e, yk), 0.5 * h, apply(&p1, a1)));
+            }
         }
         sys.rhs(t + 0.5 * h, &self.u, &mut self.f);
-        for k in 0..n {
-            let b = at(&self.which, k);
-            let Phi([_, _, p2, _]) = self.phis[b].0;
-            let u = pair(&self.u, n, k);
-            let a = sub_linear(&self.blocks[b], u, pair(&self.f, n, k));
-            set_pair(g2, n, k, a);
-            let g = pair(g1, n, k);
-            set_pair(&mut self.u, n, k, lin(u, h, apply(&p2, [a[0] - g[0], a[1] - g[1]])));
+        {
+            let (mut g2, g1, f) = (PairsMut::of(g2, n), Pairs::of(g1, n), Pairs::of(&self.f, n));
+            let mut us = PairsMut::of(&mut self.u, n);
+            for k in 0..n {
+                let b = at(which, k);
+                let Phi([_, _, p2, _]) = self.phis[b].0;
+                let u = us.get(k);
+                let a = sub_linear(&self.blocks[b], u, f.get(k));
+                g2.set(k, a);
+                let g = g1.get(k);
+                us.set(k, lin(u, h, apply(&p2, [a[0] - g[0], a[1] - g[1]])));
+            }
         }
         sys.rhs(t + 0.5 * h, &self.u, &mut self.f);
         // Stage 4 at t + h.
-        for k in 0..n {
-            let b = at(&self.which, k);
-            let Phi([e, p1, p2, _]) = self.phis[b].1;
-            let a3 = sub_linear(&self.blocks[b], pair(&self.u, n, k), pair(&self.f, n, k));
-            set_pair(g3, n, k, a3);
-            let a1 = pair(g1, n, k);
-            let w = lin(apply(&p1, a1), 2.0, apply(&p2, [a3[0] - a1[0], a3[1] - a1[1]]));
-            set_pair(&mut self.u, n, k, lin(apply(&e, pair(y, n, k)), h, w));
+        {
+            let (mut g3, g1, f) = (PairsMut::of(g3, n), Pairs::of(g1, n), Pairs::of(&self.f, n));
+            let mut u = PairsMut::of(&mut self.u, n);
+            for k in 0..n {
+                let b = at(which, k);
+                let Phi([e, p1, p2, _]) = self.phis[b].1;
+                let a3 = sub_linear(&self.blocks[b], u.get(k), f.get(k));
+                g3.set(k, a3);
+                let a1 = g1.get(k);
+                let w = lin(apply(&p1, a1), 2.0, apply(&p2, [a3[0] - a1[0], a3[1] - a1[1]]));
+                u.set(k, lin(apply(&e, yk.get(k)), h, w));
+            }
         }
         sys.rhs(t + h, &self.u, &mut self.f);
         // The solution, then its slope (the next step's first, and g5 of the estimate).
-        for k in 0..n {
-            let b = at(&self.which, k);
-            let Phi([e, p1, p2, p3]) = self.phis[b].1;
-            let a4 = sub_linear(&self.blocks[b], pair(&self.u, n, k), pair(&self.f, n, k));
-            set_pair(g4, n, k, a4);
-            let (a1, a2, a3) = (pair(g1, n, k), pair(g2, n, k), pair(g3, n, k));
-            let c2 = std::array::from_fn(|i| -3.0 * a1[i] + 2.0 * a2[i] + 2.0 * a3[i] - a4[i]);
-            let c3 = std::array::from_fn(|i| 4.0 * (a1[i] - a2[i] - a3[i] + a4[i]));
-            let w = lin(lin(apply(&p1, a1), 1.0, apply(&p2, c2)), 1.0, apply(&p3, c3));
-            set_pair(&mut state.y_new, n, k, lin(apply(&e, pair(y, n, k)), h, w));
+        {
+            let (mut g4, g1, g2, g3) = (PairsMut::of(g4, n), Pairs::of(g1, n), Pairs::of(g2, n), Pairs::of(g3, n));
+            let (u, f, mut y_new) = (Pairs::of(&self.u, n), Pairs::of(&self.f, n), PairsMut::of(&mut state.y_new, n));
+            for k in 0..n {
+                let b = at(which, k);
+                let Phi([e, p1, p2, p3]) = self.phis[b].1;
+                let a4 = sub_linear(&self.blocks[b], u.get(k), f.get(k));
+                g4.set(k, a4);
+                let (a1, a2, a3) = (g1.get(k), g2.get(k), g3.get(k));
+                let c2 = std::array::from_fn(|i| -3.0 * a1[i] + 2.0 * a2[i] + 2.0 * a3[i] - a4[i]);
+                let c3 = std::array::from_fn(|i| 4.0 * (a1[i] - a2[i] - a3[i] + a4[i]));
+                let w = lin(lin(apply(&p1, a1), 1.0, apply(&p2, c2)), 1.0, apply(&p3, c3));
+                y_new.set(k, lin(apply(&e, yk.get(k)), h, w));
+            }
         }
         sys.rhs(t + h, &state.y_new, &mut self.f);
         state.stats.rhs_evals += 4;
         let Some(tolerance) = tolerance else { return Some(0.0) };
         // err = y+ − ŷ = h [φ2 (−2g1 + 2g2 + 2g3 − g4 − g5) + 4 φ3 (g1 − g2 − g3 + g4)],
         // written into `u` (free now).
-        for k in 0..n {
-            let b = &self.blocks[at(&self.which, k)];
-            let Phi([_, _, p2, p3]) = self.phis[at(&self.which, k)].1;
-            let (a1, a2, a3, a4) = (pair(g1, n, k), pair(g2, n, k), pair(g3, n, k), pair(g4, n, k));
-            let a5 = sub_linear(b, pair(&state.y_new, n, k), pair(&self.f, n, k));
-            let c2 = std::array::from_fn(|i| -2.0 * a1[i] + 2.0 * a2[i] + 2.0 * a3[i] - a4[i] - a5[i]);
-            let c3 = std::array::from_fn(|i| 4.0 * (a1[i] - a2[i] - a3[i] + a4[i]));
-            let e = lin(apply(&p2, c2), 1.0, apply(&p3, c3));
-            set_pair(&mut self.u, n, k, [h * e[0], h * e[1]]);
+        {
+            let (g1, g2, g3, g4) = (Pairs::of(g1, n), Pairs::of(g2, n), Pairs::of(g3, n), Pairs::of(g4, n));
+            let (y_new, f, mut u) = (Pairs::of(&state.y_new, n), Pairs::of(&self.f, n), PairsMut::of(&mut self.u, n));
+            for k in 0..n {
+                let b = at(which, k);
+                let Phi([_, _, p2, p3]) = self.phis[b].1;
+                let (a1, a2, a3, a4) = (g1.get(k), g2.get(k), g3.get(k), g4.get(k));
+                let a5 = sub_linear(&self.blocks[b], y_new.get(k), f.get(k));
+                let c2 = std::array::from_fn(|i| -2.0 * a1[i] + 2.0 * a2[i] + 2.0 * a3[i] - a4[i] - a5[i]);
+                let c3 = std::array::from_fn(|i| 4.0 * (a1[i] - a2[i] - a3[i] + a4[i]));
+                let e = lin(apply(&p2, c2), 1.0, apply(&p3, c3));
+                u.set(k, [h * e[0], h * e[1]]);
+            }
         }
         Some(tolerance.error_norm(&self.u, y, &state.y_new))
     }
