@@ -348,20 +348,8 @@ impl Exponential {
     }
 }
 
-/// The pair `k` of `y` (layout `(x, v)`, `n` pairs).
-#[inline(always)]
-fn pair(y: &[f64], n: usize, k: usize) -> [f64; 2] {
-    [y[k], y[n + k]]
-}
-
-#[inline(always)]
-fn set_pair(y: &mut [f64], n: usize, k: usize, p: [f64; 2]) {
-    y[k] = p[0];
-    y[n + k] = p[1];
-}
-
-/// A state of `n` pairs as its halves `(x, v)`, each exactly `n` long, so that pair
-/// `k < n` is read without a bounds check.
+/// A state of `n` pairs (layout `(x, v)`) as its halves, each exactly `n` long, so that
+/// pair `k < n` is read without a bounds check.
 #[derive(Clone, Copy)]
 struct Pairs<'a>(&'a [f64], &'a [f64]);
 
@@ -760,7 +748,8 @@ impl ExpStages {
         let n = out.len() / 2;
         let theta = (t - t0) / h;
         let th = theta * h;
-        let [g1, g2, g3, g4] = &self.g;
+        let [g1, g2, g3, g4] = self.g.each_ref().map(|g| Pairs::of(g, n));
+        let (y0, mut out) = (Pairs::of(y0, n), PairsMut::of(out, n));
         let phi_of = |b: usize| phi(&scaled(th, &self.blocks[b]));
         // The φ-functions of θhL once per distinct block (up to `FEW`; beyond, per pair with
         // the last one kept).
@@ -786,12 +775,12 @@ impl ExpStages {
                 }
             };
             let Phi([e, p1, p2, p3]) = p;
-            let (a1, a2, a3, a4) = (pair(g1, n, k), pair(g2, n, k), pair(g3, n, k), pair(g4, n, k));
+            let (a1, a2, a3, a4) = (g1.get(k), g2.get(k), g3.get(k), g4.get(k));
             let c2 = std::array::from_fn(|i| -3.0 * a1[i] + 2.0 * a2[i] + 2.0 * a3[i] - a4[i]);
             let c3 = std::array::from_fn(|i| 4.0 * (a1[i] - a2[i] - a3[i] + a4[i]));
             let w = lin(lin(apply(&p1, a1), theta, apply(&p2, c2)), theta * theta, apply(&p3, c3));
-            let y = lin(apply(&e, pair(y0, n, k)), th, w);
-            set_pair(out, n, k, y);
+            let y = lin(apply(&e, y0.get(k)), th, w);
+            out.set(k, y);
             // The forcing polynomial and its derivatives at s = θh, for the next output time.
             let (c2, c3) = ([b1 * c2[0], b1 * c2[1]], [b2 * c3[0], b2 * c3[1]]);
             let g = &mut dense.groups[k / LANES];
