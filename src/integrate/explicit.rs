@@ -114,16 +114,17 @@ impl<const R: usize> pulp::WithSimd for DenseSample<'_, R> {
                 StageSlot::Stage(j) => &self.rk.rk.stages[j],
             }
         };
+        // The stages do not depend on the output time: looked up once for all of `times`.
+        let every: Option<[&[f64]; R]> = (self.dense.stage.len() >= R).then(|| std::array::from_fn(stage));
         for (&t, out) in self.times.iter().zip(self.out.chunks_exact_mut(d.y1.len())) {
             if h == 0.0 {
                 out.copy_from_slice(&d.y1);
                 continue;
             }
             let weight = self.dense.weights::<R>((t - d.t0) / h);
-            if weight.iter().all(|&w| w != 0.0) {
-                let ks: [&[f64]; R] = std::array::from_fn(stage);
+            if let Some(ks) = every.as_ref().filter(|_| weight.iter().all(|&w| w != 0.0)) {
                 let hw: [f64; R] = std::array::from_fn(|r| h * weight[r]);
-                add_scaled_k(simd, out, &d.y0, &hw, &ks);
+                add_scaled_k(simd, out, &d.y0, &hw, ks);
             } else {
                 // A weight that is exactly zero (θ = 0, or a root of b_r) is skipped.
                 let mut ks: [&[f64]; R] = [&[]; R];
