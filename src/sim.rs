@@ -134,7 +134,14 @@ impl<'a> ClosedLoop<'a> {
         let n2 = self.tau.len();
         let dim = states.len() / times.len().max(1);
         match &self.law {
-            Some(law) => law.write_torques(&states[..times.len() * dim], dim, &mut tau[..times.len() * n2]),
+            Some(law) => {
+                // The rows of `times` (as far as both buffers hold them, as the zip below).
+                let rows = times.len();
+                let states = &states[..(rows * dim).min(states.len())];
+                let tau_len = (rows * n2).min(tau.len());
+                let tau = &mut tau[..tau_len];
+                law.write_torques(states, dim, tau)
+            }
             None => {
                 let rows = times.iter().zip(states.chunks_exact(dim)).zip(tau.chunks_exact_mut(n2));
                 rows.for_each(|((&t, y), tau)| self.torque(t, y, tau))

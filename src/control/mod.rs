@@ -176,7 +176,11 @@ impl LinearLaw<'_> {
 
     /// The torques at several states: row `j` of `tau` (rows of the law's length `m`)
     /// from row `j` of `states` (rows of `dim ≥ 2m` values: `κ`, then `κ̇`, then anything),
-    /// each what the law's [`Controller::torque`] writes at that state, bit for bit.
+    /// as many rows as both hold, each what the law's [`Controller::torque`] writes at
+    /// that state, bit for bit. (Up to a NaN's sign and payload: when the PD part and the
+    /// feedforward are both NaN, which of the two the sum passes on is the processor's
+    /// choice, and Rust leaves it open in the scalar code too. A validated law's
+    /// feedforward is finite.)
     ///
     /// Components go [`TORQUE_LANES`] at a time through every row, their gains, targets
     /// and feedforward held in registers, under the widest instruction set the CPU has
