@@ -178,9 +178,9 @@ impl LinearLaw<'_> {
     /// from row `j` of `states` (rows of `dim ≥ 2m` values: `κ`, then `κ̇`, then anything),
     /// as many rows as both hold, each what the law's [`Controller::torque`] writes at
     /// that state, bit for bit. (Up to a NaN's sign and payload: when the PD part and the
-    /// feedforward are both NaN, which of the two the sum passes on is the processor's
-    /// choice, and Rust leaves it open in the scalar code too. A validated law's
-    /// feedforward is finite.)
+    /// feedforward are both NaN, which of the two the sum passes on is not fixed, since
+    /// the compiler may swap the operands of an addition and Rust leaves NaN payloads
+    /// unspecified, in the scalar code too. A validated law's feedforward is finite.)
     ///
     /// Components go [`TORQUE_LANES`] at a time through every row, their gains, targets
     /// and feedforward held in registers, under the widest instruction set the CPU has

@@ -114,7 +114,9 @@ impl<const R: usize> pulp::WithSimd for DenseSample<'_, R> {
                 StageSlot::Stage(j) => &self.rk.rk.stages[j],
             }
         };
-        // The stages do not depend on the output time: looked up once for all of `times`.
+        // The stages do not depend on the output time: looked up once for all of `times`
+        // (when the tableau has `R` dense rows; the branch for a zero weight looks up the
+        // ones it uses at each time).
         let every: Option<[&[f64]; R]> = (self.dense.stage.len() >= R).then(|| std::array::from_fn(stage));
         for (&t, out) in self.times.iter().zip(self.out.chunks_exact_mut(d.y1.len())) {
             if h == 0.0 {
