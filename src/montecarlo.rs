@@ -193,8 +193,9 @@ impl Observer for RowFigures<'_> {
     }
 
     /// The samples of a step together: the same figures as [`on_sample`](Observer::on_sample)
-    /// on each in turn (each component's response takes its samples in time order, and the
-    /// largest `|τ|` folds the torques in the same order).
+    /// on each in turn (each component's response takes its samples in time order; the
+    /// largest `|τ|`, folded four values side by side by `largest_abs`, does not depend on
+    /// the order).
     fn on_samples(&mut self, samples: &Samples<'_>) {
         let from = match self.response {
             None if !samples.is_empty() => {

@@ -125,8 +125,7 @@ const LANES: usize = 4;
 
 /// One value per pair of a group of [`LANES`] pairs. Its arithmetic is lane by lane, IEEE
 /// and never fused, so a lane's result has the bits of the same expression on that pair
-/// alone; the compiler maps it onto vector registers (the lanes are written out rather
-/// than built by a closure, which inlines more reliably in deep nests).
+/// alone; the compiler maps it onto vector registers (the four lanes are written out).
 #[derive(Debug, Clone, Copy, Default)]
 struct Lanes([f64; LANES]);
 

@@ -201,9 +201,9 @@ pub trait Integrator {
     /// [`interpolate`](Integrator::interpolate) at each of `times` (increasing, all in the
     /// last step) in turn, the states one after another in `out`, which must hold exactly
     /// `times.len()` rows of the state's length (an implementation may panic otherwise, as
-    /// `interpolate` does for a wrong `out`), with the same bits. A method whose successive output times
-    /// share work overrides it to do them in one pass (the exponential method's
-    /// propagation); the simulation asks for a step's output times this way.
+    /// `interpolate` does for a wrong `out`), with the same bits. A method whose successive
+    /// output times share work overrides it to do them in one pass (the exponential
+    /// method's propagation); the simulation asks for a step's output times this way.
     fn interpolate_many(&self, times: &[f64], out: &mut [f64]) {
         let dim = self.y().len();
         for (&t, o) in times.iter().zip(out.chunks_exact_mut(dim)) {
