@@ -62,11 +62,21 @@ def certify(scenario: Scenario, *, rate: Optional[float] = None) -> Dict[str, An
     """
 
 def gain_map(scenario: Scenario, *, k1: Grid, k2: Grid) -> Dict[str, npt.NDArray[Any]]:
-    """Run the three checks over a `(k1, k2)` grid, as `flexarm gain-map`.
+    """Run the three checks and the configured loop's certificate over a `(k1, k2)` grid,
+    as `flexarm gain-map`.
 
-    Returns `k1` `(a,)`, `k2` `(b,)`, the certified masks `printed`, `corrected`, `tight`
-    `(a, b)` (bool) and the rates `printed_claimed_rate`, `corrected_rate`, `tight_rate`
-    (NaN where not certified) and `best_rate` (0 where nothing certifies), `(a, b)`.
+    Returns `k1` `(a,)`, `k2` `(b,)`, and over the grid `(a, b)`: the idealised checks'
+    certified masks `printed`, `corrected`, `tight` (bool) and rates
+    `printed_claimed_rate`, `corrected_rate`, `tight_rate` (NaN where not certified) and
+    `best_rate` (0 where nothing certifies); `applies_to_configured_loop` (bool: whether
+    the idealised checks are about the loop as configured, which a zero-order hold,
+    saturation, an unbalanced feedforward or an h outside the bound break); and the mask
+    `configured` with `configured_rate` and `configured_v_inf` (NaN where not certified)
+    of the certificate that covers the run as configured (the loop certificate, or the
+    robust one over the scenario's parameter box).
+
+    Raises `ValueError` naming `controller.k1` or `controller.k2` when the scenario gives
+    per-segment gain rows (a map sweeps one scalar gain).
     """
 
 def montecarlo(

@@ -233,14 +233,7 @@ impl MonteCarlo {
     /// [`ScenarioError`] for a scenario that does not validate.
     pub fn new(scenario: Scenario, runs: usize, seed: u64) -> Result<Self, ScenarioError> {
         scenario.prepare()?;
-        for (key, gain) in [("controller.k1", &scenario.controller.k1), ("controller.k2", &scenario.controller.k2)] {
-            if gain.uniform().is_none() {
-                return Err(ScenarioError::new(
-                    key,
-                    "montecarlo perturbs one scalar gain; write it as a number, not rows",
-                ));
-            }
-        }
+        scenario.scalar_gains("montecarlo perturbs one scalar gain; write it as a number, not rows")?;
         Ok(MonteCarlo { scenario, spread: 0.2, runs, seed })
     }
 

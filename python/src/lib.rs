@@ -24,7 +24,7 @@ use flexarm::observe::{Observer, Sample};
 use flexarm::report::{CertifyReport, DesignReport};
 use flexarm::scenario::{Format, ParseError, Scenario, ScenarioError, Source, SourceError};
 use flexarm::stability::design::DesignOptions;
-use flexarm::stability::{Certifier, GainPoint, gain_grid};
+use flexarm::stability::{Certifier, ConfiguredPoint, gain_grid};
 use flexarm::study::{self, Shard, StudyError};
 use numpy::ndarray::{Array1, Array2, Array3};
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3};
@@ -303,13 +303,19 @@ fn grid(name: &str, spec: (f64, f64, usize)) -> PyResult<Vec<f64>> {
     gain_grid(spec.0, spec.1, spec.2).map_err(|e| PyValueError::new_err(format!("`{name}` = {spec:?}: {e}")))
 }
 
-/// Runs the three checks over a gain grid (as `flexarm gain-map`). `k1` and `k2` are
-/// `(min, max, steps)`: `steps` values from `min` to `max`, ends included.
+/// Runs the three checks and the configured loop's certificate over a gain grid (as
+/// `flexarm gain-map`). `k1` and `k2` are `(min, max, steps)`: `steps` values from `min`
+/// to `max`, ends included.
 ///
 /// Returns a dict of numpy arrays: `k1` (a,), `k2` (b,), and over the grid (a, b) the masks
 /// `printed`, `corrected`, `tight` (certified) and the rates `printed_claimed_rate`,
 /// `corrected_rate`, `tight_rate` (NaN where not certified), `best_rate` (0 where nothing
-/// certifies).
+/// certifies) of the idealised checks; the mask `applies_to_configured_loop` (whether those
+/// are about the loop as configured: not under a zero-order hold, saturation, an
+/// unbalanced feedforward or an h outside the bound); the mask `configured` and the
+/// arrays `configured_rate`, `configured_v_inf` (NaN where not certified) of the
+/// certificate that covers the run as configured (the loop certificate, or the robust one
+/// over the scenario's parameter box).
 #[pyfunction]
 #[pyo3(signature = (scenario, *, k1, k2))]
 fn gain_map<'py>(
@@ -319,9 +325,9 @@ fn gain_map<'py>(
     k2: (f64, f64, usize),
 ) -> PyResult<Bound<'py, PyDict>> {
     let loaded = load(scenario)?;
+    loaded.scenario.check_gain_map().map_err(|e| invalid(&loaded, &e))?;
     let (k1, k2) = (grid("k1", k1)?, grid("k2", k2)?);
-    let (certifier, prepared) = certifier(&loaded)?;
-    let (arm, bound) = (prepared.arm, certifier.bound());
+    let scenario = loaded.scenario.clone();
     let (rows, cols) = (k1.len(), k2.len());
     // Point by point through the study driver (on every core), so Ctrl-C ends it at the
     // next point instead of leaving it to run on.
@@ -333,7 +339,8 @@ fn gain_map<'py>(
                 if stop.load(Ordering::Relaxed) {
                     return Err(StudyError::Item { index: i, message: "interrupted".into() });
                 }
-                GainPoint::compute(&arm, bound, k1[i / cols], k2[i % cols])
+                scenario
+                    .gain_point(k1[i / cols], k2[i % cols])
                     .map_err(|e| StudyError::Item { index: i, message: e.to_string() })
             };
             study::run_items(
@@ -371,6 +378,15 @@ fn gain_map<'py>(
     out.set_item("corrected_rate", plane(rate(|q| q.corrected_rate)).map_err(shape_err)?)?;
     out.set_item("tight_rate", plane(rate(|q| q.tight_rate)).map_err(shape_err)?)?;
     out.set_item("best_rate", plane(p.iter().map(|q| q.best_rate).collect()).map_err(shape_err)?)?;
+    // `gain_point` gives every point its configured loop.
+    let configured: Vec<&ConfiguredPoint> = p.iter().filter_map(|q| q.configured.as_ref()).collect();
+    let applies = configured.iter().map(|c| c.applies_to_configured_loop).collect();
+    out.set_item("applies_to_configured_loop", mask(applies).map_err(shape_err)?)?;
+    out.set_item("configured", mask(configured.iter().map(|c| c.rate.is_some()).collect()).map_err(shape_err)?)?;
+    let or_nan = |v: Option<f64>| v.unwrap_or(f64::NAN);
+    out.set_item("configured_rate", plane(configured.iter().map(|c| or_nan(c.rate)).collect()).map_err(shape_err)?)?;
+    let floors = configured.iter().map(|c| or_nan(c.v_inf)).collect();
+    out.set_item("configured_v_inf", plane(floors).map_err(shape_err)?)?;
     Ok(out)
 }
 

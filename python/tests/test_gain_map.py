@@ -1,6 +1,7 @@
 """`gain_map`: the CLI's grid and values as numpy arrays."""
 
 import csv
+import subprocess
 
 import numpy as np
 import pytest
@@ -38,3 +39,29 @@ def test_gain_map_agrees_with_certify_at_each_point():
             assert m["tight"][i, j] == r["tight"]["certified"]
             if r["tight"]["certified"]:
                 assert m["tight_rate"][i, j] == r["tight"]["rate"]
+
+
+@pytest.mark.parametrize("name", ["fig5", "platform", "fig5-bench"])
+def test_gain_map_has_the_cli_maps_configured_columns(cli, name):
+    # The configured loop's columns against the CLI's own CSV of the same grid.
+    m = flexarm.gain_map(name, k1=(1, 40, 3), k2=(0.5, 12, 2))
+    out = subprocess.run(
+        [cli, "gain-map", name, "--k1", "1:40:3", "--k2", "0.5:12:2"], capture_output=True, text=True, check=True
+    )
+    rows = list(csv.DictReader(out.stdout.splitlines()))
+    num = lambda s: float(s) if s else np.nan  # noqa: E731
+    for idx, r in enumerate(rows):
+        i, j = divmod(idx, 2)
+        assert m["applies_to_configured_loop"][i, j] == (r["applies_to_configured_loop"] == "true")
+        assert m["configured"][i, j] == bool(r["configured_rate"])
+        np.testing.assert_equal(m["configured_rate"][i, j], num(r["configured_rate"]))
+        np.testing.assert_equal(m["configured_v_inf"][i, j], num(r["configured_v_inf"]))
+    # fig5's loop is the idealised one; the 500 Hz hold and fig5-bench's unbalanced h are not.
+    assert m["applies_to_configured_loop"].all() == (name == "fig5")
+
+
+def test_gain_map_refuses_gain_rows_by_key():
+    s = flexarm.scenario("fig5")
+    s["controller"]["k1"] = [[20.0, 20.0], [15.0, 15.0]]
+    with pytest.raises(ValueError, match="controller.k1"):
+        flexarm.gain_map(s, k1=(1, 2, 2), k2=(1, 2, 2))

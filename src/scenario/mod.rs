@@ -61,13 +61,15 @@
 //!
 //! The module is split by what a contributor changes: [`schema`](Scenario) (the file
 //! format), `rows` (strict `[theta, q]` rows), `build` (validation and construction),
-//! `builtin` (the paper's runs) and `files` (TOML and JSON texts).
+//! `builtin` (the paper's runs), `files` (TOML and JSON texts), and the studies of a
+//! scenario: `design` (gains), `gain_map` (the checks over a gain grid).
 
 mod build;
 mod builtin;
 mod design;
 #[cfg(feature = "scenario-files")]
 mod files;
+mod gain_map;
 mod identified;
 mod rows;
 mod schema;

@@ -1,12 +1,13 @@
 //! The `(K1, K2)` gain map: which check certifies where, and the best guaranteed rate.
 
+use std::fmt::Write as _;
 use std::io::Write;
 
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result, require_non_negative};
 use crate::model::{Arm, UncertaintyBound};
-use crate::stability::{Certifier, Failure, Method};
+use crate::stability::{Assumption, Certifier, Failure, LoopCertifier, Method, RobustCertifier};
 use crate::study::{self, Shard, StudyError};
 
 /// Most values on one axis of a gain grid.
@@ -64,6 +65,90 @@ pub struct GainPoint {
     pub best_method: Option<Method>,
     /// Why the tight check failed, if it did.
     pub tight_failure: Option<Failure>,
+    /// The loop as configured at these gains, for a map of a scenario
+    /// ([`Scenario::gain_map`](crate::scenario::Scenario::gain_map)); `None` for a map of
+    /// the idealised checks alone ([`GainMap::compute`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub configured: Option<ConfiguredPoint>,
+}
+
+/// Which certificate covers the configured run at a grid point.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ConfiguredCertificate {
+    /// The loop certificate of the configured loop ([`LoopCertifier`]).
+    Loop,
+    /// The robust certificate over the scenario's parameter box ([`RobustCertifier`]).
+    Robust,
+}
+
+/// What the idealised columns of a [`GainPoint`] may not be about: the loop as the
+/// scenario configures it at these gains (offsets, zero-order hold, saturation, the
+/// configured h and start, and the parameter box when the scenario gives one).
+///
+/// The printed, corrected and tight checks are about the continuous, unsaturated loop
+/// with exact feedforward and an h inside the bound ([`Assumption::IDEALISED`]). Where the
+/// configured loop breaks one of those, `applies_to_configured_loop` is `false` and their
+/// rates promise nothing about the run; `rate` is then the only figure that does.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ConfiguredPoint {
+    /// Whether the idealised checks' assumptions hold for the configured loop at these
+    /// gains (as [`LoopCertifier::idealised`] decides it).
+    pub applies_to_configured_loop: bool,
+    /// The idealised checks' assumptions the configured loop breaks.
+    pub violated: Vec<String>,
+    /// The certificate that covers the configured run: the robust one when the scenario
+    /// gives a parameter box, the loop certificate otherwise.
+    pub certificate: ConfiguredCertificate,
+    /// Its V-rate, if it certifies the run.
+    pub rate: Option<f64>,
+    /// The floor `v_inf` that offsets hold `V` at, if it certifies the run.
+    pub v_inf: Option<f64>,
+    /// Why it refused, if it did.
+    pub reason: Option<String>,
+}
+
+impl ConfiguredPoint {
+    /// The configured loop of `loop_certifier` (at the point's gains), covered by
+    /// `robust` (the same loop over its parameter box) when given.
+    ///
+    /// # Errors
+    /// As [`LoopCertifier::certify`] and [`RobustCertifier::certify`]. A law the idealised
+    /// checks cannot see into is not an error: it breaks [`Assumption::PD_LAW`].
+    pub fn of(loop_certifier: &LoopCertifier<'_>, robust: Option<&RobustCertifier<'_>>) -> Result<Self> {
+        let violated = Self::idealised_violations(loop_certifier)?;
+        let (certificate, certified, rate, v_inf, reason) = match robust {
+            Some(r) => {
+                let c = r.certify()?;
+                (ConfiguredCertificate::Robust, c.certified, c.rate, c.v_inf, c.reason)
+            }
+            None => {
+                let c = loop_certifier.certify()?;
+                (ConfiguredCertificate::Loop, c.certified, c.rate, c.v_inf, c.reason)
+            }
+        };
+        Ok(ConfiguredPoint {
+            applies_to_configured_loop: violated.is_empty(),
+            violated,
+            certificate,
+            rate: certified.then_some(rate),
+            v_inf: certified.then_some(v_inf),
+            reason: if certified { None } else { reason },
+        })
+    }
+
+    /// [`LoopCertifier::idealised_violations`], with a law that does not describe itself
+    /// as a PD law breaking [`Assumption::PD_LAW`] instead of failing.
+    ///
+    /// # Errors
+    /// None at present; the `Result` keeps [`LoopCertifier::idealised_violations`]'s.
+    pub fn idealised_violations(loop_certifier: &LoopCertifier<'_>) -> Result<Vec<String>> {
+        match loop_certifier.idealised_violations() {
+            Ok(v) => Ok(v.into_iter().map(str::to_owned).collect()),
+            Err(Error::Unsupported(_)) => Ok(vec![Assumption::PD_LAW.to_owned()]),
+            Err(e) => Err(e),
+        }
+    }
 }
 
 /// A `(K1, K2)` grid for one plant and uncertainty bound (serde data; see
@@ -140,14 +225,34 @@ impl GainMap {
         if i < self.k1.len() && j < self.k2.len() { self.points.get(i * self.k2.len() + j) } else { None }
     }
 
-    /// The CSV header of [`GainMap::to_csv`], without the newline.
+    /// The CSV header of a map of the idealised checks alone ([`GainMap::compute`]),
+    /// without the newline.
     pub const CSV_HEADER: &'static str =
         "k1,k2,printed,printed_claimed_rate,corrected_rate,tight_rate,best_rate,best_method";
 
-    /// CSV with a header: `k1,k2,printed,printed_claimed_rate,corrected_rate,tight_rate,best_rate,best_method`
-    /// (empty field for "not certified"), one [`GainPoint::to_csv`] line per point.
+    /// The CSV header of a scenario's map ([`Scenario::gain_map`](crate::scenario::Scenario::gain_map)):
+    /// [`GainMap::CSV_HEADER`], then the configured loop's columns ([`ConfiguredPoint`]):
+    /// `applies_to_configured_loop` (whether the idealised columns are about the run),
+    /// `configured_certificate` (`loop` or `robust`), `configured_rate` and
+    /// `configured_v_inf` (empty when not certified), `configured_refusal` (the reason,
+    /// quoted; empty when certified).
+    pub const CONFIGURED_CSV_HEADER: &'static str = "k1,k2,printed,printed_claimed_rate,corrected_rate,tight_rate,best_rate,best_method,\
+         applies_to_configured_loop,configured_certificate,configured_rate,configured_v_inf,configured_refusal";
+
+    /// The header of this map's CSV: [`GainMap::CONFIGURED_CSV_HEADER`] when its points
+    /// carry the configured loop, [`GainMap::CSV_HEADER`] otherwise.
+    pub fn csv_header(&self) -> &'static str {
+        if self.points.first().is_some_and(|p| p.configured.is_some()) {
+            Self::CONFIGURED_CSV_HEADER
+        } else {
+            Self::CSV_HEADER
+        }
+    }
+
+    /// CSV with a header ([`GainMap::csv_header`]; empty field for "not certified"), one
+    /// [`GainPoint::to_csv`] line per point.
     pub fn to_csv(&self) -> String {
-        let mut s = format!("{}\n", Self::CSV_HEADER);
+        let mut s = format!("{}\n", self.csv_header());
         for p in &self.points {
             s.push_str(&p.to_csv());
         }
@@ -182,6 +287,7 @@ impl GainPoint {
             best_rate,
             best_method,
             tight_failure: t.failure,
+            configured: None,
         })
     }
 
@@ -194,8 +300,8 @@ impl GainPoint {
             Some(Method::Printed) => "printed",
             None => "",
         };
-        format!(
-            "{},{},{},{},{},{},{},{}\n",
+        let mut line = format!(
+            "{},{},{},{},{},{},{},{}",
             self.k1,
             self.k2,
             self.printed,
@@ -204,6 +310,23 @@ impl GainPoint {
             opt(self.tight_rate),
             self.best_rate,
             m
-        )
+        );
+        if let Some(c) = &self.configured {
+            let certificate = match c.certificate {
+                ConfiguredCertificate::Loop => "loop",
+                ConfiguredCertificate::Robust => "robust",
+            };
+            // RFC 4180: a field with a comma or a quote is quoted, its quotes doubled.
+            let refusal = c.reason.as_deref().map_or(String::new(), |r| format!("\"{}\"", r.replace('"', "\"\"")));
+            let _ = write!(
+                line,
+                ",{},{certificate},{},{},{refusal}",
+                c.applies_to_configured_loop,
+                opt(c.rate),
+                opt(c.v_inf)
+            );
+        }
+        line.push('\n');
+        line
     }
 }

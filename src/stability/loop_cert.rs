@@ -750,21 +750,39 @@ impl<'a> LoopCertifier<'a> {
     }
 
     /// The idealised checks `[printed, corrected, tight]` for the configured gains and the
-    /// effective bound, with `applies_to_configured_loop` and `violated` filled in by
-    /// comparing [`Assumption::IDEALISED`] with the configured loop: "exact feedforward" is
-    /// broken when `η0 > 0` or the law's torque at rest at `κ_d` does not balance eq. (2)
-    /// with the configured h (a linear feedforward on a plant with h, the literal PD law);
-    /// "PD law" is broken when a test torque ([`LawDescription::Excited`]) is added, and the
-    /// checks are then about the law without it.
+    /// effective bound, with `violated` from [`LoopCertifier::idealised_violations`] and
+    /// `applies_to_configured_loop` when it is empty.
     ///
     /// # Errors
     /// [`Error::Unsupported`] when the law does not describe itself as a PD law (the
     /// idealised checks need its gains); as [`Certifier::all`].
     pub fn idealised(&self) -> Result<[Certificate; 3]> {
+        let violated = self.idealised_violations()?;
+        let (description, _) = without_excitation(self.controller.describe());
+        let c = configured(&description).map_err(|r| Error::Unsupported(format!("law not certifiable: {r}")))?;
+        let mut certs = Certifier::with_gains(self.arm, c.law.gains, self.effective_bound().0)?.all()?;
+        for cert in &mut certs {
+            cert.violated = violated.iter().map(|v| (*v).to_owned()).collect();
+            cert.applies_to_configured_loop = violated.is_empty();
+        }
+        Ok(certs)
+    }
+
+    /// Which of [`Assumption::IDEALISED`] the configured loop breaks (empty: the idealised
+    /// checks are about it): "exact feedforward" when `η0 > 0` or the law's torque at rest
+    /// at `κ_d` does not balance eq. (2) with the configured h (a linear feedforward on a
+    /// plant with h, the literal PD law); "PD law" when a test torque
+    /// ([`LawDescription::Excited`]) is added (the checks are then about the law without
+    /// it); "continuous-time control" under a zero-order hold; "no saturation" under a
+    /// torque limit; "h within the stated bound" when the configured h's own bound does
+    /// not fit inside the effective one.
+    ///
+    /// # Errors
+    /// [`Error::Unsupported`] when the law does not describe itself as a PD law.
+    pub fn idealised_violations(&self) -> Result<Vec<&'static str>> {
         let (description, excited) = without_excitation(self.controller.describe());
         let c = configured(&description).map_err(|r| Error::Unsupported(format!("law not certifiable: {r}")))?;
         let (bound, eta0) = self.effective_bound();
-        let mut certs = Certifier::with_gains(self.arm, c.law.gains, bound)?.all()?;
         let mut violated = Vec::new();
         if excited {
             // A test torque on top of the PD law: the checks are about the law without it.
@@ -795,11 +813,7 @@ impl<'a> LoopCertifier<'a> {
         if !bound_covers(&bound, &self.h.bound(self.arm)) {
             violated.push(Assumption::H_IN_BOUND);
         }
-        for cert in &mut certs {
-            cert.violated = violated.iter().map(|v| (*v).to_owned()).collect();
-            cert.applies_to_configured_loop = violated.is_empty();
-        }
-        Ok(certs)
+        Ok(violated)
     }
 
     /// The rest point near the target (from the offset equilibrium of the literal law when

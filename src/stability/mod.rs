@@ -120,7 +120,7 @@ pub mod sampled;
 mod tight;
 
 pub use adversary::Adversary;
-pub use gain_map::{GainMap, GainPoint, MAX_GRID_STEPS, gain_grid};
+pub use gain_map::{ConfiguredCertificate, ConfiguredPoint, GainMap, GainPoint, MAX_GRID_STEPS, gain_grid};
 pub use loop_cert::{LoopCertificate, LoopCertifier, LoopUncertainty};
 pub use lyapunov::EnvelopeCheck;
 pub use robust::{PlantPoint, RobustCell, RobustCertificate, RobustCertifier};

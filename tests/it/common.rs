@@ -153,3 +153,13 @@ pub fn spectral_radius(m: &[[f64; 2]; 2]) -> f64 {
         det.sqrt()
     }
 }
+
+/// The largest `|κ − κ_d|` of the scenario's own run at its last sample (a run that
+/// diverges counts as infinitely far).
+pub fn final_distance(scenario: &flexarm::scenario::Scenario) -> f64 {
+    let target = scenario.prepare().unwrap().target;
+    let run = scenario.run().unwrap();
+    let Ok(traj) = run.completed() else { return f64::INFINITY };
+    let last = traj.len() - 1;
+    (0..target.len()).map(|i| (traj.kappa(last, i) - target[i]).amax()).fold(0.0, f64::max)
+}

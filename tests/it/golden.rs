@@ -3,8 +3,9 @@
 //! The files in `tests/golden/` were written by the code as it stood before the
 //! "one place for each thing" refactor and are frozen: they are not a reference for the
 //! physics (other tests check that against closed forms), they guard refactors against
-//! changing any byte of `simulate` or `gain-map`. `certify --json` may gain fields; every
-//! field of the frozen document must still be there with the same value.
+//! changing any byte of `simulate`. `gain-map` may gain columns after the frozen ones, and
+//! `certify --json` fields; every frozen column and field must still be there with the
+//! same value.
 
 use std::path::PathBuf;
 use std::process::Command;
@@ -47,10 +48,17 @@ fn simulate_output_is_byte_identical_to_the_frozen_files() {
 }
 
 #[test]
-fn gain_map_output_is_byte_identical_to_the_frozen_files() {
+fn gain_map_keeps_every_frozen_column_byte_for_byte() {
+    // The map has since gained the configured loop's columns after the frozen ones: each
+    // frozen line must be the start of its line now, up to a comma.
     for name in BUILTINS {
-        let now = flexarm(&["gain-map", name, "--k1", "1:40:5", "--k2", "0.5:12:4"]);
-        assert!(now == golden(&format!("gain-map-{name}.csv")), "gain-map {name} changed");
+        let now = String::from_utf8(flexarm(&["gain-map", name, "--k1", "1:40:5", "--k2", "0.5:12:4"])).unwrap();
+        let frozen = String::from_utf8(golden(&format!("gain-map-{name}.csv"))).unwrap();
+        assert_eq!(now.lines().count(), frozen.lines().count(), "gain-map {name}: rows");
+        for (k, (line, old)) in now.lines().zip(frozen.lines()).enumerate() {
+            let kept = line.strip_prefix(old).is_some_and(|rest| rest.starts_with(','));
+            assert!(kept, "gain-map {name} line {k}: frozen `{old}`, now `{line}`");
+        }
     }
 }
 

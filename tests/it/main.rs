@@ -8,6 +8,7 @@ mod control;
 mod design;
 mod errors;
 mod figures;
+mod gain_map;
 mod gains;
 mod golden;
 mod identify;

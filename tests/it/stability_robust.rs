@@ -15,6 +15,7 @@ use flexarm::stability::{
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngAlgorithm, TestCaseError, TestRng, TestRunner};
 
+use crate::common;
 use crate::stability_loop::{admissible, cases, runner, v_of, worst_ratio};
 
 /// Relative allowance on the bound for integration error (as the loop certificate's tests).
@@ -479,16 +480,6 @@ fn simulated_plants_of_the_box_satisfy_the_bound_of_their_cell_at_every_sample()
     assert!(checked.load(Ordering::Relaxed) > cases() as usize / 4);
 }
 
-/// The largest `|κ − κ_d|` of the scenario's own run at its last sample (a run that
-/// diverges counts as infinitely far).
-fn final_distance(scenario: &flexarm::scenario::Scenario) -> f64 {
-    let target = scenario.prepare().unwrap().target;
-    let run = scenario.run().unwrap();
-    let Ok(traj) = run.completed() else { return f64::INFINITY };
-    let last = traj.len() - 1;
-    (0..target.len()).map(|i| (traj.kappa(last, i) - target[i]).amax()).fold(0.0, f64::max)
-}
-
 /// Neither the loop certificate nor the robust one asked for `rate` (`certify --rate`)
 /// certifies `scenario`, and both give a reason containing `why`.
 fn assert_loop_and_box_refuse(scenario: &flexarm::scenario::Scenario, rate: f64, why: &str, case: &str) {
@@ -519,7 +510,7 @@ fn a_saturated_loop_whose_start_lies_outside_every_region_is_certified_neither_b
         )
     };
     let designed_before = Scenario::parse(&text(0.622321152868073, 0.0), Format::Toml).unwrap();
-    assert!(final_distance(&designed_before) > 100.0, "the run the old verdict covered does fall away");
+    assert!(common::final_distance(&designed_before) > 100.0, "the run the old verdict covered does fall away");
     for scenario in [designed_before, Scenario::parse(&text(5.0, 2.0), Format::Toml).unwrap()] {
         assert_loop_and_box_refuse(&scenario, 1.0, "outside the certified region", "");
     }
@@ -551,7 +542,7 @@ fn a_configured_h_outside_the_stated_bound_is_refused_by_the_loop_the_box_and_de
             let scenario = Scenario::parse(&format!("{base}{uncertainty}{interval}"), Format::Toml).unwrap();
             let case = format!("bound {k}, interval {interval:?}");
             if k == 0 && interval.is_empty() {
-                assert!(final_distance(&scenario) > 1.0, "the arm falls over: the old verdict was false");
+                assert!(common::final_distance(&scenario) > 1.0, "the arm falls over: the old verdict was false");
             }
             assert_loop_and_box_refuse(&scenario, 5.0, "outside the stated uncertainty bound", &case);
             let err = scenario.design(&DesignOptions::new(5.0, 200.0, 100.0)).unwrap_err();

@@ -3,8 +3,9 @@
 use std::io::Write;
 use std::path::Path;
 
-use flexarm::model::{Arm, UncertaintyBound};
-use flexarm::stability::{GainMap, gain_grid};
+use flexarm::model::UncertaintyBound;
+use flexarm::scenario::{Prepared, Scenario};
+use flexarm::stability::{ConfiguredPoint, GainMap, gain_grid};
 use flexarm::study::{self, Manifest, Shard, StudyError, StudyKind};
 
 use crate::certify::certifier;
@@ -36,14 +37,7 @@ pub(crate) fn gain_map(
     sharding: &Sharding,
 ) -> Result<(), Failure> {
     let loaded = load(spec)?;
-    for (key, gain) in
-        [("controller.k1", &loaded.scenario.controller.k1), ("controller.k2", &loaded.scenario.controller.k2)]
-    {
-        if gain.uniform().is_none() {
-            let why = "gain-map sweeps one scalar gain for the whole arm; write it as a number (per-segment rows cannot be swept)";
-            return Err(loaded.invalid(key, why).into());
-        }
-    }
+    loaded.scenario.check_gain_map().map_err(|e| loaded.invalid(&e.key, &e.message))?;
     let as_json = out.is_some_and(|p| p.extension().is_some_and(|e| e == "json"));
     if as_json && (sharding.shard.is_some() || sharding.force) {
         return Err(bad("`--shard` writes CSV rows to merge: use an --out that does not end in .json"));
@@ -57,14 +51,15 @@ pub(crate) fn gain_map(
         return Ok(());
     }
     let (certifier, prepared) = certifier(&loaded)?;
-    let (arm, bound) = (&prepared.arm, certifier.bound());
+    note_what_the_idealised_columns_cover(&loaded.origin, &prepared)?;
     let (k1, k2) = (&k1.values[..], &k2.values[..]);
+    let scenario = &loaded.scenario;
     let mut sink = CsvSink::open(out)?;
     let (name, progress) = (sink.name(), Progress::new(shard.len(items)));
     let written = if as_json {
-        json_map(arm, bound, k1, k2, &progress, &mut sink, &name)
+        json_map(scenario, certifier.bound(), k1, k2, &progress, &mut sink, &name)
     } else {
-        GainMap::write_csv(arm, bound, k1, k2, shard, sharding.threads(), &mut sink, &name, || progress.tick())
+        scenario.write_gain_map_csv(k1, k2, shard, sharding.threads(), &mut sink, &name, || progress.tick())
     };
     progress.finish();
     if sink.closed() {
@@ -88,10 +83,31 @@ pub(crate) fn gain_map(
     Ok(())
 }
 
+/// One line on standard error when the idealised columns (`printed` … `best_method`) are not
+/// about the loop as configured: which of their assumptions it breaks, and where its own
+/// certificate is (`configured_rate`). Decided at the scenario's gains; the per-point
+/// `applies_to_configured_loop` column decides it at each point.
+fn note_what_the_idealised_columns_cover(origin: &str, prepared: &Prepared) -> Result<(), Failure> {
+    let failed = |e: flexarm::Error| bad(format!("{origin}: {e}"));
+    let loop_certifier = prepared.loop_certifier().map_err(failed)?;
+    let violated = ConfiguredPoint::idealised_violations(&loop_certifier).map_err(failed)?;
+    let boxed = prepared.parameter_box.is_some();
+    let own = if boxed { "robust certificate over the parameter box" } else { "loop certificate" };
+    let scope = match (violated.is_empty(), boxed) {
+        (true, false) => return Ok(()),
+        (true, true) => "are about the nominal plant only".to_owned(),
+        (false, _) => format!("assume {}, which the configured loop does not meet", violated.join(", ")),
+    };
+    eprintln!(
+        "flexarm: {origin}: the idealised columns (printed to best_method) {scope}; configured_rate is the run's own {own}"
+    );
+    Ok(())
+}
+
 /// The whole map as JSON (one document, so neither sharded nor streamed), a row of `k1` at
 /// a time.
 fn json_map(
-    arm: &Arm,
+    scenario: &Scenario,
     bound: UncertaintyBound,
     k1: &[f64],
     k2: &[f64],
@@ -101,7 +117,8 @@ fn json_map(
 ) -> Result<(), StudyError> {
     let mut points = Vec::with_capacity(k1.len() * k2.len());
     for (i, &a) in k1.iter().enumerate() {
-        let row = GainMap::compute(arm, bound, &[a], k2)
+        let row = scenario
+            .gain_map(&[a], k2)
             .map_err(|e| StudyError::Item { index: i * k2.len(), message: e.to_string() })?;
         points.extend(row.points);
         (0..k2.len()).for_each(|_| progress.tick());
