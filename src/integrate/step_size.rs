@@ -74,7 +74,7 @@ pub struct StepControl {
     /// right-hand-side evaluation).
     pub first_step: Option<f64>,
     /// Budget of attempted steps before the run fails with
-    /// [`FailureKind::StepLimit`](crate::FailureKind::StepLimit), `10^8`.
+    /// [`FailureKind::StepLimit`], `10^8`.
     pub max_steps: u64,
 }
 

@@ -174,7 +174,7 @@ impl Prepared {
     }
 
     /// Runs the prepared scenario, streaming its samples to `observers`, any of which may
-    /// stop it ([`Observer::on_step`](crate::observe::Observer::on_step)).
+    /// stop it ([`Observer::on_step`]).
     ///
     /// # Errors
     /// As [`Prepared::run`].

@@ -241,7 +241,7 @@ pub enum HSpec {
 }
 
 /// `[excitation]`: the test torque of an identification experiment
-/// ([`Excitation`](crate::identify::Excitation)), added to the control law's output before
+/// ([`Excitation`]), added to the control law's output before
 /// the torque limit and the hold. Every torque component gets its own phase (chirp) or bit
 /// sequence (PRBS) drawn from `seed`. A loop with an excitation is an experiment: `certify`
 /// does not certify it (see [`LoopCertifier`](crate::stability::LoopCertifier)).

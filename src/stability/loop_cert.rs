@@ -104,7 +104,7 @@
 //! and the disturbance bound `d̄ = offset`, and it returns per segment `[P_θ, P_q]` (one
 //! matrix for both unless their gains differ), `rate ≤ −2 ln ρ(Φ_T)/T` (it caps it there), `gain` (the intersample
 //! excursion), `v_inf` and no region; it verifies its own numbers against its returned
-//! `P` (see [`sampled`]). A loop with `ρ(Φ_T) ≥ 1` is refused as
+//! `P` (see [`sampled`](mod@crate::stability::sampled)). A loop with `ρ(Φ_T) ≥ 1` is refused as
 //! "sampled loop unstable at T = … s (ρ = …)". Sampling starts at `t = 0` (the simulation
 //! samples first at the start of the run). A loop that is sampled **and** saturated is
 //! refused: the sector argument needs the continuous law, the sampled-data certificate a
@@ -898,7 +898,7 @@ fn continuous(problem: &LoopProblem) -> std::result::Result<LoopBound, String> {
 }
 
 /// The sampled loop (zero-order hold, no saturation): the sampled-data certificate of
-/// [`certify_sampled`] for the class around the center plus the offset as its disturbance
+/// [`certify_sampled`](sampled::certify_sampled) for the class around the center plus the offset as its disturbance
 /// bound `d̄` (the same split `w = w_c + d` as the continuous loop). It verifies its own
 /// numbers against its returned `P`; it is global.
 fn sampled(problem: &LoopProblem, period: f64) -> std::result::Result<LoopBound, String> {

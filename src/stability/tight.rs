@@ -23,10 +23,10 @@
 //! `M ⪯ 0` per component suffices for the stacked arm (it is a sum over components, so the
 //! adversary may put its whole budget on one component and still cannot win). By the KYP
 //! lemma a `P` with `M ≺ 0` exists iff `Ā` is Hurwitz and `‖E(sI − Ā)⁻¹B‖∞ < 1`
-//! ([`hinf::component_peak`], closed form). So: bisection on `σ`, a 1-D search on the
+//! ([`component_peak`], closed form). So: bisection on `σ`, a 1-D search on the
 //! multiplier (the feasible multipliers at fixed `σ` form an interval, so `σ*` is
 //! quasi-concave in it: coarse grid, then golden section), `P` from the Hamiltonian's stable
-//! subspace ([`hinf::component_riccati`]) at a slightly smaller `σ` with `Q` slightly
+//! subspace ([`component_riccati`]) at a slightly smaller `σ` with `Q` slightly
 //! inflated (so `P ≻ 0` and `M ≺ 0` strictly), or from a plain Lyapunov solve when the
 //! bound is zero or tiny, and finally the direct, scale-invariant check with the true `Q`:
 //! the rate returned is the one `P` itself certifies, `−½ λmax(P^{-1/2} N₀ P^{-1/2})`
