@@ -72,8 +72,9 @@ def gain_map(scenario: Scenario, *, k1: Grid, k2: Grid) -> Dict[str, npt.NDArray
     the idealised checks are about the loop as configured, which a zero-order hold,
     saturation, an unbalanced feedforward or an h outside the bound break); and the mask
     `configured` with `configured_rate` and `configured_v_inf` (NaN where not certified)
-    of the certificate that covers the run as configured (the loop certificate, or the
-    robust one over the scenario's parameter box).
+    of the certificate that covers the run as configured, which `configured_certificate`
+    names (`"loop"`, or `"robust"` over the scenario's parameter box), and
+    `configured_refusal`, `a` lists of `b` reasons (`None` where certified).
 
     Raises `ValueError` naming `controller.k1` or `controller.k2` when the scenario gives
     per-segment gain rows (a map sweeps one scalar gain).

@@ -314,8 +314,9 @@ fn grid(name: &str, spec: (f64, f64, usize)) -> PyResult<Vec<f64>> {
 /// are about the loop as configured: not under a zero-order hold, saturation, an
 /// unbalanced feedforward or an h outside the bound); the mask `configured` and the
 /// arrays `configured_rate`, `configured_v_inf` (NaN where not certified) of the
-/// certificate that covers the run as configured (the loop certificate, or the robust one
-/// over the scenario's parameter box).
+/// certificate that covers the run as configured, which `configured_certificate` names
+/// (`"loop"`, or `"robust"` over the scenario's parameter box), and `configured_refusal`,
+/// a list of `a` lists of `b` reasons (`None` where certified).
 #[pyfunction]
 #[pyo3(signature = (scenario, *, k1, k2))]
 fn gain_map<'py>(
@@ -326,6 +327,8 @@ fn gain_map<'py>(
 ) -> PyResult<Bound<'py, PyDict>> {
     let loaded = load(scenario)?;
     loaded.scenario.check_gain_map().map_err(|e| invalid(&loaded, &e))?;
+    // The scenario's own errors name their key (and line) here, not as a grid point's.
+    let boxed = loaded.scenario.prepare().map_err(|e| invalid(&loaded, &e))?.parameter_box.is_some();
     let (k1, k2) = (grid("k1", k1)?, grid("k2", k2)?);
     let scenario = loaded.scenario.clone();
     let (rows, cols) = (k1.len(), k2.len());
@@ -387,6 +390,10 @@ fn gain_map<'py>(
     out.set_item("configured_rate", plane(configured.iter().map(|c| or_nan(c.rate)).collect()).map_err(shape_err)?)?;
     let floors = configured.iter().map(|c| or_nan(c.v_inf)).collect();
     out.set_item("configured_v_inf", plane(floors).map_err(shape_err)?)?;
+    out.set_item("configured_certificate", if boxed { "robust" } else { "loop" })?;
+    let refusals: Vec<Vec<Option<String>>> =
+        configured.chunks(cols.max(1)).map(|row| row.iter().map(|c| c.reason.clone()).collect()).collect();
+    out.set_item("configured_refusal", refusals)?;
     Ok(out)
 }
 

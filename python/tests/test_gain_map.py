@@ -56,6 +56,8 @@ def test_gain_map_has_the_cli_maps_configured_columns(cli, name):
         assert m["configured"][i, j] == bool(r["configured_rate"])
         np.testing.assert_equal(m["configured_rate"][i, j], num(r["configured_rate"]))
         np.testing.assert_equal(m["configured_v_inf"][i, j], num(r["configured_v_inf"]))
+        assert m["configured_refusal"][i][j] == (r["configured_refusal"] or None)
+        assert m["configured_certificate"] == r["configured_certificate"]
     # fig5's loop is the idealised one; the 500 Hz hold and fig5-bench's unbalanced h are not.
     assert m["applies_to_configured_loop"].all() == (name == "fig5")
 
@@ -65,3 +67,14 @@ def test_gain_map_refuses_gain_rows_by_key():
     s["controller"]["k1"] = [[20.0, 20.0], [15.0, 15.0]]
     with pytest.raises(ValueError, match="controller.k1"):
         flexarm.gain_map(s, k1=(1, 2, 2), k2=(1, 2, 2))
+
+
+def test_gain_map_names_a_bad_scenario_key_as_certify_does():
+    s = flexarm.scenario("fig5")
+    s["t_end"] = -1.0
+    messages = []
+    for call in (lambda: flexarm.certify(s), lambda: flexarm.gain_map(s, k1=(1, 2, 2), k2=(1, 2, 2))):
+        with pytest.raises(ValueError, match="t_end") as e:
+            call()
+        messages.append(str(e.value))
+    assert messages[0] == messages[1]

@@ -4,8 +4,9 @@
 use std::io::Write;
 
 use super::{Scenario, ScenarioError};
+use crate::stability::gain_map::GridCsv;
 use crate::stability::{ConfiguredPoint, GainMap, GainPoint};
-use crate::study::{self, Shard, StudyError};
+use crate::study::{Shard, StudyError};
 
 impl Scenario {
     /// The scenario's uniform gains `(k1, k2)`, or the error naming `controller.k1` or
@@ -94,12 +95,9 @@ impl Scenario {
         output: &str,
         on_point: impl Fn() + Sync,
     ) -> Result<(), StudyError> {
-        let n2 = k2.len();
-        let point = |i: usize| {
-            self.gain_point(k1[i / n2], k2[i % n2]).map_err(|e| StudyError::Item { index: i, message: e.to_string() })
-        };
-        let header = GainMap::CONFIGURED_CSV_HEADER;
-        study::write_csv(shard, k1.len() * n2, threads, header, point, on_point, |p| p.to_csv(), out, output)
+        let point = |a, b| self.gain_point(a, b).map_err(|e| e.to_string());
+        let grid = GridCsv { k1, k2, shard, threads, output };
+        grid.write(GainMap::CONFIGURED_CSV_HEADER, point, on_point, out)
     }
 }
 

@@ -93,7 +93,7 @@ pub enum ConfiguredCertificate {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ConfiguredPoint {
     /// Whether the idealised checks' assumptions hold for the configured loop at these
-    /// gains (as [`LoopCertifier::idealised`] decides it).
+    /// gains (none of [`ConfiguredPoint::idealised_violations`]).
     pub applies_to_configured_loop: bool,
     /// The idealised checks' assumptions the configured loop breaks.
     pub violated: Vec<String>,
@@ -212,12 +212,9 @@ impl GainMap {
         output: &str,
         on_point: impl Fn() + Sync,
     ) -> std::result::Result<(), StudyError> {
-        let n2 = k2.len();
-        let point = |i: usize| {
-            GainPoint::compute(arm, bound, k1[i / n2], k2[i % n2])
-                .map_err(|e| StudyError::Item { index: i, message: e.to_string() })
-        };
-        study::write_csv(shard, k1.len() * n2, threads, Self::CSV_HEADER, point, on_point, |p| p.to_csv(), out, output)
+        let point = |a, b| GainPoint::compute(arm, bound, a, b).map_err(|e| e.to_string());
+        let grid = GridCsv { k1, k2, shard, threads, output };
+        grid.write(Self::CSV_HEADER, point, on_point, out)
     }
 
     /// The point at `(k1[i], k2[j])`, if inside the grid.
@@ -328,5 +325,35 @@ impl GainPoint {
         }
         line.push('\n');
         line
+    }
+}
+
+/// A gain grid written as CSV through [`study::write_csv`]: item `i·k2.len() + j` is
+/// `(k1[i], k2[j])`; what is computed at a point is the caller's.
+pub(crate) struct GridCsv<'a> {
+    pub(crate) k1: &'a [f64],
+    pub(crate) k2: &'a [f64],
+    pub(crate) shard: Shard,
+    pub(crate) threads: Option<usize>,
+    /// The output's name, for errors.
+    pub(crate) output: &'a str,
+}
+
+impl GridCsv<'_> {
+    /// `header`, then `point(k1, k2)`'s [`GainPoint::to_csv`] line at each point of the
+    /// shard, in grid order; a point's error becomes [`StudyError::Item`] with its index.
+    pub(crate) fn write(
+        &self,
+        header: &str,
+        point: impl Fn(f64, f64) -> std::result::Result<GainPoint, String> + Sync,
+        on_point: impl Fn() + Sync,
+        out: &mut dyn Write,
+    ) -> std::result::Result<(), StudyError> {
+        let n2 = self.k2.len();
+        let work = |i: usize| {
+            point(self.k1[i / n2], self.k2[i % n2]).map_err(|message| StudyError::Item { index: i, message })
+        };
+        let items = self.k1.len() * n2;
+        study::write_csv(self.shard, items, self.threads, header, work, on_point, |p| p.to_csv(), out, self.output)
     }
 }

@@ -914,7 +914,7 @@ fn sampled(problem: &LoopProblem, period: f64) -> std::result::Result<LoopBound,
 }
 
 /// One line for an uncertified idealised certificate.
-fn refusal_of(c: &Certificate) -> String {
+pub(crate) fn refusal_of(c: &Certificate) -> String {
     match &c.failure {
         Some(Failure::NominalUnstable { segment, component, slowest_decay }) => {
             let which = component.as_ref().map_or(String::new(), |c| format!(" {c}"));

@@ -108,7 +108,7 @@ mod adversary;
 mod component;
 mod corrected;
 pub mod design;
-mod gain_map;
+pub(crate) mod gain_map;
 pub mod hinf;
 pub mod loop_cert;
 pub mod lp;

@@ -832,7 +832,7 @@ impl Probe {
                             certificate verifies the stacked class it implies; see worst_plant"
                     .to_owned());
             }
-            let why = cert.failure.map_or_else(|| "no certificate".to_owned(), |f| format!("{f:?}"));
+            let why = super::loop_cert::refusal_of(&cert);
             return Err(format!("a plant in the box is not certifiable ({why}); see worst_plant"));
         }
         if cert.rate < self.upper {

@@ -43,6 +43,14 @@ impl StudyKind {
         }
     }
 
+    /// The CSV header the study's rows are written under.
+    fn header(&self) -> &'static str {
+        match self {
+            StudyKind::Montecarlo { .. } => crate::montecarlo::Row::CSV_HEADER,
+            StudyKind::GainMap { .. } => crate::stability::GainMap::CONFIGURED_CSV_HEADER,
+        }
+    }
+
     fn subcommand(&self) -> &'static str {
         match self {
             StudyKind::Montecarlo { .. } => "montecarlo",
@@ -68,6 +76,11 @@ pub struct Manifest {
     pub items: usize,
     /// Rows in this shard's file (its items).
     pub rows: usize,
+    /// The CSV header the rows are written under: a shard written with other columns (by
+    /// an earlier flexarm of the same version number, whose manifest has none) is not
+    /// this study's, so it is redone rather than taken as complete.
+    #[serde(default)]
+    pub columns: String,
 }
 
 impl Manifest {
@@ -76,6 +89,7 @@ impl Manifest {
     pub fn new(study: StudyKind, scenario: &Scenario, shard: Shard, items: usize) -> Self {
         Manifest {
             flexarm_version: env!("CARGO_PKG_VERSION").to_owned(),
+            columns: study.header().to_owned(),
             study,
             scenario_hash: scenario_hash(scenario),
             shard,

@@ -166,3 +166,49 @@ fn the_cli_map_says_when_its_idealised_columns_are_not_about_the_run() {
     assert!(c["applies_to_configured_loop"] == false && c["rate"].is_null() && c["certificate"] == "loop", "{c}");
     assert!(c["reason"].as_str().is_some_and(|r| r.contains("outside the certified region")), "{c}");
 }
+
+#[test]
+fn a_shard_written_under_other_columns_is_redone_not_taken_as_complete() {
+    let dir = std::env::temp_dir().join(format!("flexarm-gain-map-shard-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = dir.join("part0.csv");
+    let args = ["gain-map", "fig5", "--k1", "1:2:2", "--k2", "1:2:2", "--shard", "0/2", "--out", out.to_str().unwrap()];
+    let run = || flexarm(&args, None);
+    assert!(run().status.success());
+    let fresh = std::fs::read_to_string(&out).unwrap();
+    assert!(stderr(&run()).contains("is complete"), "an untouched shard is not redone");
+    // What the previous binary (same version number) wrote: the frozen columns only, and a
+    // manifest without `columns`.
+    let old: String = fresh.lines().map(|l| l.split(',').take(8).collect::<Vec<_>>().join(",") + "\n").collect();
+    std::fs::write(&out, old).unwrap();
+    let manifest = dir.join("part0.csv.manifest.json");
+    let mut m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&manifest).unwrap()).unwrap();
+    m.as_object_mut().unwrap().remove("columns").expect("the manifest records the columns");
+    std::fs::write(&manifest, m.to_string()).unwrap();
+    let again = run();
+    assert!(again.status.success() && !stderr(&again).contains("is complete"), "{}", stderr(&again));
+    assert_eq!(std::fs::read_to_string(&out).unwrap(), fresh, "redone with today's columns");
+}
+
+#[test]
+fn a_fixed_step_run_is_said_to_be_outside_what_the_certificates_check() {
+    // From a review: rk4 at dt = 0.01 s follows fig5's loop at k2 = 8 but blows up at
+    // k2 = 100, where the map certifies the exact flow. Nothing checks the step against
+    // the flow yet, so both commands say so.
+    let mut s = built_in("fig5");
+    s.integrator.method = flexarm::scenario::IntegratorKind::Rk4;
+    s.integrator.dt = 0.01;
+    let stiff = s.with_gains(20.0, 100.0);
+    assert!(stiff.prepare().unwrap().loop_certifier().unwrap().certify().unwrap().certified);
+    assert!(common::final_distance(&stiff) > 1.0, "the fixed-step run leaves the certified flow");
+    let dir = std::env::temp_dir().join(format!("flexarm-gain-map-rk4-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("rk4.toml");
+    std::fs::write(&path, s.to_toml()).unwrap();
+    let p = path.to_str().unwrap();
+    for args in [&["gain-map", p, "--k1", "20:20:1", "--k2", "8:100:2"][..], &["certify", p]] {
+        let o = flexarm(args, None);
+        assert!(o.status.success(), "{}", stderr(&o));
+        assert!(stderr(&o).contains("fixed-step rk4 at dt = 0.01 s is not checked"), "{args:?}: {}", stderr(&o));
+    }
+}

@@ -25,6 +25,7 @@ pub(crate) fn certify(spec: &str, json: bool, rate: Option<f64>) -> Result<(), F
         return Err(bad(format!("{}: --rate: must be finite and > 0 (got {r})", loaded.origin)));
     }
     let (certifier, prepared) = certifier(&loaded)?;
+    crate::gain_map::note_a_fixed_step(&loaded.origin, &loaded.scenario, &prepared);
     let failed = |e: flexarm::Error| bad(format!("{}: {e}", loaded.origin));
     let loop_certifier = prepared.loop_certifier().map_err(failed)?;
     let looped = loop_certifier.certify().map_err(failed)?;

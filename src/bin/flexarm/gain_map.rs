@@ -51,7 +51,7 @@ pub(crate) fn gain_map(
         return Ok(());
     }
     let (certifier, prepared) = certifier(&loaded)?;
-    note_what_the_idealised_columns_cover(&loaded.origin, &prepared)?;
+    note_what_the_idealised_columns_cover(&loaded.origin, &loaded.scenario, &prepared)?;
     let (k1, k2) = (&k1.values[..], &k2.values[..]);
     let scenario = &loaded.scenario;
     let mut sink = CsvSink::open(out)?;
@@ -87,21 +87,45 @@ pub(crate) fn gain_map(
 /// about the loop as configured: which of their assumptions it breaks, and where its own
 /// certificate is (`configured_rate`). Decided at the scenario's gains; the per-point
 /// `applies_to_configured_loop` column decides it at each point.
-fn note_what_the_idealised_columns_cover(origin: &str, prepared: &Prepared) -> Result<(), Failure> {
+fn note_what_the_idealised_columns_cover(
+    origin: &str,
+    scenario: &Scenario,
+    prepared: &Prepared,
+) -> Result<(), Failure> {
     let failed = |e: flexarm::Error| bad(format!("{origin}: {e}"));
     let loop_certifier = prepared.loop_certifier().map_err(failed)?;
     let violated = ConfiguredPoint::idealised_violations(&loop_certifier).map_err(failed)?;
     let boxed = prepared.parameter_box.is_some();
     let own = if boxed { "robust certificate over the parameter box" } else { "loop certificate" };
     let scope = match (violated.is_empty(), boxed) {
-        (true, false) => return Ok(()),
-        (true, true) => "are about the nominal plant only".to_owned(),
-        (false, _) => format!("assume {}, which the configured loop does not meet", violated.join(", ")),
+        (true, false) => None,
+        (true, true) => Some("are about the nominal plant only".to_owned()),
+        (false, _) => Some(format!("assume {}, which the configured loop does not meet", violated.join(", "))),
     };
-    eprintln!(
-        "flexarm: {origin}: the idealised columns (printed to best_method) {scope}; configured_rate is the run's own {own}"
-    );
+    if let Some(scope) = scope {
+        eprintln!(
+            "flexarm: {origin}: the idealised columns (printed to best_method) {scope}; the run's own {own} is \
+             configured_rate (or configured_refusal)"
+        );
+    }
+    note_a_fixed_step(origin, scenario, prepared);
     Ok(())
+}
+
+/// One line on standard error when the scenario integrates with a fixed step: the
+/// certificates are about the exact flow, and nothing checks that the step follows it (a
+/// step that is stable at the scenario's gains may not be at the stiffer loops a map
+/// sweeps to).
+pub(crate) fn note_a_fixed_step(origin: &str, scenario: &Scenario, prepared: &Prepared) {
+    let spec = &scenario.integrator;
+    if spec.method.is_fixed_step() {
+        eprintln!(
+            "flexarm: {origin}: the certificates are about the exact flow; the configured fixed-step {} at \
+             dt = {} s is not checked against them (its run can leave the flow where the gains make the loop stiff)",
+            prepared.integrator.name(),
+            spec.dt
+        );
+    }
 }
 
 /// The whole map as JSON (one document, so neither sharded nor streamed), a row of `k1` at
