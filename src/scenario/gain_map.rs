@@ -77,7 +77,7 @@ impl Scenario {
     /// The points of `shard` of the grid `k1 × k2` (item `i·k2.len() + j` is
     /// `(k1[i], k2[j])`) as CSV to `out`: [`GainMap::CONFIGURED_CSV_HEADER`], then one
     /// [`GainPoint::to_csv`] line per point in grid order, on `threads` threads (rayon's
-    /// global pool for `None`), calling `on_point` after each, through [`study::write_csv`].
+    /// global pool for `None`), calling `on_point` after each, through [`study::write_csv`](crate::study::write_csv).
     /// The bytes do not depend on `threads`; merged shards give the bytes of shard `0/1`,
     /// which are those of [`Scenario::gain_map`]'s [`GainMap::to_csv`].
     ///
