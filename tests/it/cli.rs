@@ -369,10 +369,10 @@ fn command_line_errors_are_one_line_and_help_and_version_are_not_errors() {
     for args in cases {
         assert_bad_input(&flexarm(args, None), &["flexarm: error: "]);
     }
-    assert_bad_input(
-        &flexarm(&["gain-map", "fig5", "--k1=-1:2:3", "--k2", "8:8:1"], None),
-        &["--k1", "-1:2:3", "MIN <= MAX"],
-    );
+    for k1 in [&["--k1=-1:2:3"][..], &["--k1", "-1:2:3"]] {
+        let args: Vec<&str> = ["gain-map", "fig5"].iter().chain(k1).chain(&["--k2", "8:8:1"]).copied().collect();
+        assert_bad_input(&flexarm(&args, None), &["--k1", "-1:2:3", "MIN <= MAX"]);
+    }
     assert_bad_input(&flexarm(&["simulate", "fig5", "--bogus"], None), &["--bogus"]);
     assert_bad_input(&flexarm(&["certify"], None), &["<SCENARIO>"]);
     assert_bad_input(&flexarm(&[], None), &["subcommand", "simulate", "gain-map"]);

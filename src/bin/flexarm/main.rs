@@ -97,15 +97,17 @@ enum Command {
         #[arg(long)]
         per_component: bool,
     },
-    /// Run the three checks over a grid of gains.
+    /// Run the three idealised checks and the configured loop's certificate over a grid of
+    /// gains.
     GainMap {
         /// A built-in name, a .toml/.json file, or - for standard input.
         scenario: String,
-        /// k1 grid as MIN:MAX:STEPS (STEPS values, ends included).
-        #[arg(long, value_parser = parse_grid)]
+        /// k1 grid as MIN:MAX:STEPS (STEPS values, ends included). A negative MIN is read
+        /// as the grid it is (and refused by name), not as another flag.
+        #[arg(long, value_parser = parse_grid, allow_hyphen_values = true)]
         k1: GainGrid,
         /// k2 grid as MIN:MAX:STEPS.
-        #[arg(long, value_parser = parse_grid)]
+        #[arg(long, value_parser = parse_grid, allow_hyphen_values = true)]
         k2: GainGrid,
         /// Write here (.json for JSON, anything else CSV) instead of CSV on standard output.
         #[arg(long)]
