@@ -87,6 +87,47 @@ pub trait OdeSystem {
     }
 }
 
+/// One step of length `h` of `integrator` on the linear pair `ẏ = M y`, `y = (x, v)`, as
+/// the matrix `Φ` with `y1 = Φ y0` (one step from each unit vector; `None` when a step
+/// fails): the method's one-step map on a linear 2×2 system, which decides whether its
+/// steps grow or shrink that system's error.
+pub fn one_step_map(integrator: &mut dyn Integrator, m: &Block, h: f64) -> Option<Block> {
+    let mut sys = LinearPair(*m);
+    let mut phi = [[0.0; 2]; 2];
+    for j in 0..2 {
+        let mut y0 = [0.0; 2];
+        y0[j] = 1.0;
+        integrator.init(&mut sys, 0.0, &y0).ok()?;
+        integrator.step(&mut sys, h).ok()?;
+        let y1 = integrator.y();
+        (phi[0][j], phi[1][j]) = (y1[0], y1[1]);
+    }
+    Some(phi)
+}
+
+/// `ẏ = M y` on one pair `(x, v)`.
+struct LinearPair(Block);
+
+impl OdeSystem for LinearPair {
+    fn dim(&self) -> usize {
+        2
+    }
+
+    fn rhs(&mut self, _t: f64, y: &[f64], dy: &mut [f64]) {
+        let m = &self.0;
+        (dy[0], dy[1]) = (m[0][0] * y[0] + m[0][1] * y[1], m[1][0] * y[0] + m[1][1] * y[1]);
+    }
+
+    fn second_order_split(&self) -> Option<usize> {
+        // `ẋ = v` only when the block's first row is `(0, 1)`.
+        (self.0[0] == [0.0, 1.0]).then_some(1)
+    }
+
+    fn linear_part(&self) -> Option<&[Block]> {
+        Some(std::slice::from_ref(&self.0))
+    }
+}
+
 /// A right-hand side local to pairs: with `n = dim/2`, the rates of pair `k`,
 /// `(dy[k], dy[n + k])`, depend only on `t` and `(y[k], y[n + k])`.
 ///

@@ -4,15 +4,18 @@
 use nalgebra::Vector2;
 
 use super::schema::{
-    Feedforward, GainSpec, HSpec, IntegratorKind, Law, MAX_FIXED_STEPS, MAX_SEGMENTS, Scenario, Signal,
+    Feedforward, GainSpec, HSpec, IntegratorKind, IntegratorSpec, Law, MAX_FIXED_STEPS, MAX_SEGMENTS, Scenario, Signal,
 };
 use crate::control::{Controller, Gains, Pd, PdFeedforward, Sampled, Saturated};
 use crate::error::{Error, require_positive};
 use crate::identify::Excited;
-use crate::integrate::{ExplicitRk, Exponential, Integrator, OdeSolversDopri5, Sdirk4, SemiImplicitEuler};
+use crate::integrate::{
+    Block, ExplicitRk, Exponential, Integrator, OdeSolversDopri5, Sdirk4, SemiImplicitEuler, one_step_map,
+};
 use crate::model::{Arm, ArmState, Gravity, HModel, NoH, ParameterBox, Segment, SineViscous, UncertaintyBound};
 use crate::observe::Observer;
 use crate::sim::{MAX_SAMPLES, Run, Simulation};
+use crate::stability::loop_cert::FixedStep;
 use crate::stability::{Certifier, LoopCertifier, LoopUncertainty, RobustCertificate, RobustCertifier};
 
 /// A scenario input that is out of range: `key` is the file's key path
@@ -77,6 +80,8 @@ pub struct Prepared {
     pub gains: Gains,
     /// The integrator.
     pub integrator: Box<dyn Integrator>,
+    /// What the integrator was built from (`[integrator]`).
+    pub integrator_spec: IntegratorSpec,
     /// Initial state.
     pub initial: ArmState,
     /// Target `κ_d` per segment.
@@ -120,8 +125,16 @@ impl Prepared {
     /// # Errors
     /// As [`LoopCertifier::new`].
     pub fn loop_certifier(&self) -> Result<LoopCertifier<'_>, Error> {
-        LoopCertifier::new(&self.arm, &*self.h, &*self.controller, self.loop_uncertainty)?
-            .initial_state(self.initial.clone())
+        let certifier = LoopCertifier::new(&self.arm, &*self.h, &*self.controller, self.loop_uncertainty)?
+            .initial_state(self.initial.clone())?;
+        let spec = self.integrator_spec;
+        if !spec.method.is_fixed_step() {
+            return Ok(certifier);
+        }
+        // A fresh integrator of the configured kind measures its own one-step map.
+        let step_map = move |m: &Block, h: f64| integrator_of(spec).ok().and_then(|mut i| one_step_map(&mut *i, m, h));
+        let method = self.integrator.name().to_owned();
+        Ok(certifier.fixed_step(FixedStep { method, dt: spec.dt, step_map: Box::new(step_map) }))
     }
 
     /// The certifier of the loop as prepared over its parameter box (an exact box, one
@@ -295,6 +308,7 @@ impl Scenario {
             controller,
             gains: self.gains()?,
             integrator,
+            integrator_spec: self.integrator,
             initial,
             target,
             uncertainty,
@@ -413,25 +427,13 @@ impl Scenario {
 
     fn build_integrator(&self) -> Result<Box<dyn Integrator>, ScenarioError> {
         let s = self.integrator;
-        let core = |e| ScenarioError::in_table("integrator", e);
         if s.method.is_fixed_step() && s.dt.is_finite() && s.dt > 0.0 && self.t_end / s.dt > MAX_FIXED_STEPS {
             return Err(ScenarioError::new(
                 "integrator.dt",
                 format!("gives more than {MAX_FIXED_STEPS:e} steps over t_end = {} (got {})", self.t_end, s.dt),
             ));
         }
-        Ok(match s.method {
-            IntegratorKind::Dopri5 => Box::new(ExplicitRk::dopri5(s.rtol, s.atol).map_err(core)?),
-            IntegratorKind::Dop853 => Box::new(ExplicitRk::dop853(s.rtol, s.atol).map_err(core)?),
-            IntegratorKind::Rk4 => Box::new(ExplicitRk::rk4(s.dt).map_err(core)?),
-            IntegratorKind::Dopri5Fixed => Box::new(ExplicitRk::dopri5_fixed(s.dt).map_err(core)?),
-            IntegratorKind::Dop853Fixed => Box::new(ExplicitRk::dop853_fixed(s.dt).map_err(core)?),
-            IntegratorKind::SemiImplicitEuler => Box::new(SemiImplicitEuler::new(s.dt).map_err(core)?),
-            IntegratorKind::Sdirk4 => Box::new(Sdirk4::new(s.rtol, s.atol).map_err(core)?),
-            IntegratorKind::Sdirk4Fixed => Box::new(Sdirk4::fixed(s.dt).map_err(core)?),
-            IntegratorKind::AdapterDopri5 => Box::new(OdeSolversDopri5::new(s.rtol, s.atol).map_err(core)?),
-            IntegratorKind::Exponential => Box::new(Exponential::new(s.rtol, s.atol).map_err(core)?),
-        })
+        integrator_of(s)
     }
 
     /// Validates and runs the scenario.
@@ -442,6 +444,23 @@ impl Scenario {
     pub fn run(&self) -> Result<Run, ScenarioError> {
         self.prepare()?.run()
     }
+}
+
+/// The integrator `spec` names, with its tolerances or step.
+fn integrator_of(s: IntegratorSpec) -> Result<Box<dyn Integrator>, ScenarioError> {
+    let core = |e| ScenarioError::in_table("integrator", e);
+    Ok(match s.method {
+        IntegratorKind::Dopri5 => Box::new(ExplicitRk::dopri5(s.rtol, s.atol).map_err(core)?),
+        IntegratorKind::Dop853 => Box::new(ExplicitRk::dop853(s.rtol, s.atol).map_err(core)?),
+        IntegratorKind::Rk4 => Box::new(ExplicitRk::rk4(s.dt).map_err(core)?),
+        IntegratorKind::Dopri5Fixed => Box::new(ExplicitRk::dopri5_fixed(s.dt).map_err(core)?),
+        IntegratorKind::Dop853Fixed => Box::new(ExplicitRk::dop853_fixed(s.dt).map_err(core)?),
+        IntegratorKind::SemiImplicitEuler => Box::new(SemiImplicitEuler::new(s.dt).map_err(core)?),
+        IntegratorKind::Sdirk4 => Box::new(Sdirk4::new(s.rtol, s.atol).map_err(core)?),
+        IntegratorKind::Sdirk4Fixed => Box::new(Sdirk4::fixed(s.dt).map_err(core)?),
+        IntegratorKind::AdapterDopri5 => Box::new(OdeSolversDopri5::new(s.rtol, s.atol).map_err(core)?),
+        IntegratorKind::Exponential => Box::new(Exponential::new(s.rtol, s.atol).map_err(core)?),
+    })
 }
 
 /// With `law = "pd-feedforward"`, a segment must be actuated (`c* > 0`): found by the

@@ -114,8 +114,8 @@
 //!
 //! `assumes` lists: the PD law, **exact integration** (the bound is about the exact flow of
 //! the configured loop, which `simulate` approximates to its integrator's tolerance: a run
-//! obeys it up to that error, and a coarse fixed step can break it without the certificate
-//! being wrong), the plant's h within the bound, the offset bound `η0`, the stacked-norm
+//! obeys it up to that error; a fixed step that is unstable on the loop's linear part is
+//! refused, see [`LoopCertifier::fixed_step`]), the plant's h within the bound, the offset bound `η0`, the stacked-norm
 //! reading of the class (per-component classes are handled exactly in the continuous loop
 //! and through the stacked class they imply in the sampled one), the hold or
 //! continuous-time control, the saturation or none, and for a local certificate the start
@@ -512,6 +512,21 @@ pub struct LoopCertifier<'a> {
     controller: &'a dyn Controller,
     uncertainty: LoopUncertainty,
     initial: Option<ArmState>,
+    fixed_step: Option<FixedStep>,
+}
+
+/// How the configured run integrates the loop when it takes fixed steps
+/// ([`LoopCertifier::fixed_step`]): the method, its step and its one-step map on a linear
+/// 2×2 system.
+pub struct FixedStep {
+    /// The method's name, for the reason of a refusal.
+    pub method: String,
+    /// Its step `dt`, s.
+    pub dt: f64,
+    /// `(M, h) ↦ Φ`: one step of length `h` of the method on `ẏ = M y` from `y0`, as
+    /// `y1 = Φ y0` (`None` when the step fails).
+    #[allow(clippy::type_complexity)]
+    pub step_map: Box<dyn Fn(&[[f64; 2]; 2], f64) -> Option<[[f64; 2]; 2]>>,
 }
 
 impl<'a> LoopCertifier<'a> {
@@ -527,7 +542,15 @@ impl<'a> LoopCertifier<'a> {
     ) -> Result<Self> {
         h.check(arm)?;
         controller.check(arm)?;
-        Ok(LoopCertifier { arm, h, controller, uncertainty, initial: None })
+        Ok(LoopCertifier { arm, h, controller, uncertainty, initial: None, fixed_step: None })
+    }
+
+    /// The configured run takes fixed steps: the certificate, about the exact flow, is
+    /// refused when one step of the method is unstable on a linear loop the run integrates
+    /// whose flow decays ([`LoopCertifier::fixed_step_leaves_the_flow`]).
+    pub fn fixed_step(mut self, step: FixedStep) -> Self {
+        self.fixed_step = Some(step);
+        self
     }
 
     /// The arm the loop closes on.
@@ -608,9 +631,61 @@ impl<'a> LoopCertifier<'a> {
                 cert.reason = Some(reason);
                 cert.violated.push(Assumption::H_IN_BOUND.to_owned());
             }
+            if let Some(reason) = self.fixed_step_leaves_the_flow().filter(|_| cert.certified) {
+                // The proof is about the exact flow; a run whose steps blow up on the loop's
+                // linear part does not follow it.
+                cert.certified = false;
+                cert.reason = Some(reason);
+                cert.violated.push(Assumption::EXACT_INTEGRATION.to_owned());
+            }
             cert.applies_to_configured_loop = cert.violated.is_empty();
         }
         Ok(cert)
+    }
+
+    /// Why the configured fixed step cannot follow the certified flow, or `None` (also for
+    /// an adaptive run, whose error control keeps it on the flow, and for a law the
+    /// certifier cannot see into, which is refused anyway).
+    ///
+    /// The check is necessary, not sufficient: on each component's linear loop of eq. (2)
+    /// that the steps integrate — the PD law's block, the open-loop plant's under a
+    /// zero-order hold (the torque is held between samples, and the step is at most the
+    /// period), both under saturation (the law's effective gain lies between none and
+    /// all of it) — whose flow decays, one step of the method must not grow the error
+    /// (spectral radius of its one-step map at most 1). The h-term's linear part is not
+    /// included.
+    pub fn fixed_step_leaves_the_flow(&self) -> Option<String> {
+        let step = self.fixed_step.as_ref()?;
+        let (description, _) = without_excitation(self.controller.describe());
+        let c = configured(&description).ok()?;
+        let h = c.period.map_or(step.dt, |t| step.dt.min(t));
+        let (k1, k2) = (c.law.gains.k1_rows(), c.law.gains.k2_rows());
+        let scales: &[f64] = match (c.period, c.limit) {
+            (Some(_), _) => &[0.0],
+            (None, Some(_)) => &[1.0, 0.0],
+            (None, None) => &[1.0],
+        };
+        for (i, seg) in self.arm.segments().iter().enumerate() {
+            for (j, component) in ["theta", "q"].into_iter().enumerate() {
+                for &scale in scales {
+                    let m = seg.linear_block(scale * k1[i][j], scale * k2[i][j]);
+                    // The flow of `[[0, 1], [m10, m11]]` decays iff `m10 < 0` and `m11 < 0`.
+                    if !(m[1][0] < 0.0 && m[1][1] < 0.0) {
+                        continue;
+                    }
+                    let growth = (step.step_map)(&m, h).map_or(f64::INFINITY, |phi| spectral_radius(&phi));
+                    if !(growth <= 1.0) {
+                        let loop_name = if scale == 0.0 { "open-loop plant" } else { "PD loop" };
+                        return Some(format!(
+                            "the configured fixed step ({} at dt = {h} s) does not follow the certified flow: on segment \
+                             {i} {component}'s {loop_name}, which decays, one step grows the error by {growth:.4} > 1",
+                            step.method
+                        ));
+                    }
+                }
+            }
+        }
+        None
     }
 
     /// Why the configured h-model is not an admissible h (its own bound does not fit inside
@@ -1193,4 +1268,16 @@ fn finish(problem: &LoopProblem, ps: &[Mat2], lambdas: &[f64], m: f64, w: &Weigh
     };
     let (gain, v_inf) = if offset == 0.0 { (1.0, 0.0) } else { (2.0, 2.0 * r * r) };
     Some(LoopBound { p: ps.chunks_exact(2).map(|c| [c[0], c[1]]).collect(), rate: 2.0 * sigma, gain, v_inf, region })
+}
+
+/// The spectral radius of a 2×2 matrix (NaN entries give NaN).
+fn spectral_radius(m: &[[f64; 2]; 2]) -> f64 {
+    let (tr, det) = (m[0][0] + m[1][1], m[0][0] * m[1][1] - m[0][1] * m[1][0]);
+    let disc = tr * tr - 4.0 * det;
+    if disc >= 0.0 {
+        let r = disc.sqrt();
+        ((tr + r) / 2.0).abs().max(((tr - r) / 2.0).abs())
+    } else {
+        det.sqrt()
+    }
 }

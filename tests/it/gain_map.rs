@@ -191,16 +191,26 @@ fn a_shard_written_under_other_columns_is_redone_not_taken_as_complete() {
 }
 
 #[test]
-fn a_fixed_step_run_is_said_to_be_outside_what_the_certificates_check() {
+fn a_fixed_step_that_blows_up_on_the_loop_refuses_its_certificate_and_both_commands_say_what_is_checked() {
     // From a review: rk4 at dt = 0.01 s follows fig5's loop at k2 = 8 but blows up at
-    // k2 = 100, where the map certifies the exact flow. Nothing checks the step against
-    // the flow yet, so both commands say so.
+    // k2 = 100, where the exact flow is certified. One rk4 step on the PD loop's block
+    // (eigenvalues about −6 and −810 /s there: z = −8.1, outside rk4's region) now refuses.
     let mut s = built_in("fig5");
     s.integrator.method = flexarm::scenario::IntegratorKind::Rk4;
     s.integrator.dt = 0.01;
-    let stiff = s.with_gains(20.0, 100.0);
-    assert!(stiff.prepare().unwrap().loop_certifier().unwrap().certify().unwrap().certified);
-    assert!(common::final_distance(&stiff) > 1.0, "the fixed-step run leaves the certified flow");
+    for (k2, falls_away) in [(8.0, false), (100.0, true)] {
+        let at = s.with_gains(20.0, k2);
+        assert_eq!(common::final_distance(&at) > 1.0, falls_away, "k2 = {k2}: the run");
+        let cert = at.prepare().unwrap().loop_certifier().unwrap().certify().unwrap();
+        assert_eq!(cert.certified, !falls_away, "k2 = {k2}: {:?}", cert.reason);
+        let c = s.gain_point(20.0, k2).unwrap().configured.unwrap();
+        assert_eq!(c.rate.is_some(), !falls_away, "k2 = {k2}: the map");
+        if falls_away {
+            let why = c.reason.unwrap();
+            assert!(why.contains("rk4 at dt = 0.01 s") && why.contains("grows the error"), "{why}");
+            assert!(cert.violated.iter().any(|v| v == Assumption::EXACT_INTEGRATION));
+        }
+    }
     let dir = std::env::temp_dir().join(format!("flexarm-gain-map-rk4-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("rk4.toml");
@@ -209,6 +219,6 @@ fn a_fixed_step_run_is_said_to_be_outside_what_the_certificates_check() {
     for args in [&["gain-map", p, "--k1", "20:20:1", "--k2", "8:100:2"][..], &["certify", p]] {
         let o = flexarm(args, None);
         assert!(o.status.success(), "{}", stderr(&o));
-        assert!(stderr(&o).contains("fixed-step rk4 at dt = 0.01 s is not checked"), "{args:?}: {}", stderr(&o));
+        assert!(stderr(&o).contains("fixed-step rk4 at dt = 0.01 s is checked only for stability"), "{}", stderr(&o));
     }
 }

@@ -773,3 +773,45 @@ fn interpolate_many_gives_the_bits_of_interpolate_at_each_time_in_turn() {
         assert!(compared > 200, "{name}: only {compared} output times compared");
     }
 }
+
+#[test]
+fn one_step_map_is_rk4_stability_polynomial_and_semi_implicit_eulers_closed_form() {
+    // rk4 on ẏ = M y takes y ← (I + hM + (hM)²/2 + (hM)³/6 + (hM)⁴/24) y; semi-implicit
+    // Euler on [[0, 1], [m10, m11]] takes v ← v + h(m10 x + m11 v), x ← x + h v.
+    use flexarm::integrate::one_step_map;
+    let mul = |a: [[f64; 2]; 2], b: [[f64; 2]; 2]| {
+        [
+            [a[0][0] * b[0][0] + a[0][1] * b[1][0], a[0][0] * b[0][1] + a[0][1] * b[1][1]],
+            [a[1][0] * b[0][0] + a[1][1] * b[1][0], a[1][0] * b[0][1] + a[1][1] * b[1][1]],
+        ]
+    };
+    for (m10, m11, h) in [(-156.0, -42.0, 0.01), (-400.0, -810.0, 0.01), (-4.0, -0.5, 0.3), (2.0, -1.0, 0.05)] {
+        let m = [[0.0, 1.0], [m10, m11]];
+        let z = [[0.0, h], [h * m10, h * m11]];
+        let mut rk4 = [[1.0, 0.0], [0.0, 1.0]];
+        let mut power = rk4;
+        for k in 1..=4 {
+            power = mul(power, z);
+            let f = [1.0, 1.0, 2.0, 6.0, 24.0][k];
+            for (r, p) in rk4.iter_mut().zip(power) {
+                r[0] += p[0] / f;
+                r[1] += p[1] / f;
+            }
+        }
+        let euler = [[1.0 + h * h * m10, h * (1.0 + h * m11)], [h * m10, 1.0 + h * m11]];
+        type Case = (&'static str, Box<dyn Integrator>, [[f64; 2]; 2]);
+        let cases: [Case; 2] = [
+            ("rk4", Box::new(ExplicitRk::rk4(h).unwrap()), rk4),
+            ("semi-implicit Euler", Box::new(SemiImplicitEuler::new(h).unwrap()), euler),
+        ];
+        for (name, mut integrator, expected) in cases {
+            let phi = one_step_map(&mut *integrator, &m, h).unwrap();
+            for (row, want) in phi.iter().flatten().zip(expected.iter().flatten()) {
+                assert!(
+                    (row - want).abs() <= 1e-12 * (1.0 + want.abs()),
+                    "{name} at {m:?}, h = {h}: {phi:?} vs {expected:?}"
+                );
+            }
+        }
+    }
+}

@@ -113,15 +113,18 @@ fn note_what_the_idealised_columns_cover(
 }
 
 /// One line on standard error when the scenario integrates with a fixed step: the
-/// certificates are about the exact flow, and nothing checks that the step follows it (a
-/// step that is stable at the scenario's gains may not be at the stiffer loops a map
-/// sweeps to).
+/// certificates are about the exact flow, and the step is checked only for linear
+/// stability on the loop's linear part ([`LoopCertifier::fixed_step_leaves_the_flow`],
+/// which refuses a certificate the step fails), not for following the flow.
+///
+/// [`LoopCertifier::fixed_step_leaves_the_flow`]: flexarm::stability::LoopCertifier::fixed_step_leaves_the_flow
 pub(crate) fn note_a_fixed_step(origin: &str, scenario: &Scenario, prepared: &Prepared) {
     let spec = &scenario.integrator;
     if spec.method.is_fixed_step() {
         eprintln!(
             "flexarm: {origin}: the certificates are about the exact flow; the configured fixed-step {} at \
-             dt = {} s is not checked against them (its run can leave the flow where the gains make the loop stiff)",
+             dt = {} s is checked only for stability on the loop's linear part (failing it refuses the loop \
+             certificate), not for following the flow",
             prepared.integrator.name(),
             spec.dt
         );
