@@ -127,14 +127,23 @@ impl Prepared {
     pub fn loop_certifier(&self) -> Result<LoopCertifier<'_>, Error> {
         let certifier = LoopCertifier::new(&self.arm, &*self.h, &*self.controller, self.loop_uncertainty)?
             .initial_state(self.initial.clone())?;
+        Ok(match self.fixed_step() {
+            Some(step) => certifier.fixed_step(step),
+            None => certifier,
+        })
+    }
+
+    /// The configured fixed step for the certificates' check
+    /// ([`LoopCertifier::fixed_step`]), `None` for an adaptive method: a fresh integrator
+    /// of the configured kind measures its own one-step map.
+    fn fixed_step(&self) -> Option<FixedStep> {
         let spec = self.integrator_spec;
         if !spec.method.is_fixed_step() {
-            return Ok(certifier);
+            return None;
         }
-        // A fresh integrator of the configured kind measures its own one-step map.
         let step_map = move |m: &Block, h: f64| integrator_of(spec).ok().and_then(|mut i| one_step_map(&mut *i, m, h));
         let method = self.integrator.name().to_owned();
-        Ok(certifier.fixed_step(FixedStep { method, dt: spec.dt, step_map: Box::new(step_map) }))
+        Some(FixedStep { method, dt: spec.dt, step_map: Box::new(step_map) })
     }
 
     /// The certifier of the loop as prepared over its parameter box (an exact box, one
@@ -144,8 +153,12 @@ impl Prepared {
     /// As [`RobustCertifier::new`].
     pub fn robust_certifier(&self) -> Result<RobustCertifier<'_>, Error> {
         let plants = self.parameter_box.unwrap_or_default();
-        RobustCertifier::new(&self.arm, &*self.h, &*self.controller, self.loop_uncertainty, plants)?
-            .initial_state(self.initial.clone())
+        let certifier = RobustCertifier::new(&self.arm, &*self.h, &*self.controller, self.loop_uncertainty, plants)?
+            .initial_state(self.initial.clone())?;
+        Ok(match self.fixed_step() {
+            Some(step) => certifier.fixed_step(step),
+            None => certifier,
+        })
     }
 
     /// The robust certificate over the scenario's parameter box when it has intervals

@@ -167,7 +167,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::control::{Controller, Gains, LawDescription, LinearLaw, static_equilibrium};
 use crate::error::{Error, Result, require_finite, require_non_negative};
-use crate::model::{Arm, ArmState, HModel, UncertaintyBound, UncertaintyClass};
+use crate::model::{Arm, ArmState, HModel, Segment, UncertaintyBound, UncertaintyClass};
 use crate::stability::component::component_sigma;
 use crate::stability::hinf::sym2_eigenvalues;
 use crate::stability::sampled::{self, PlantCoefficients, SampledVerdict};
@@ -651,10 +651,16 @@ impl<'a> LoopCertifier<'a> {
     /// that the steps integrate — the PD law's block, the open-loop plant's under a
     /// zero-order hold (the torque is held between samples, and the step is at most the
     /// period), both under saturation (the law's effective gain lies between none and
-    /// all of it) — whose flow decays, one step of the method must not grow the error
-    /// (spectral radius of its one-step map at most 1). The h-term's linear part is not
-    /// included.
+    /// all of it) — with the configured h's partial derivatives at the target added for a
+    /// componentwise h, and whose flow decays, one step of the method must not grow the
+    /// error (spectral radius of its one-step map at most 1).
     pub fn fixed_step_leaves_the_flow(&self) -> Option<String> {
+        self.fixed_step_leaves_the_flow_of(|s| vec![*s])
+    }
+
+    /// [`LoopCertifier::fixed_step_leaves_the_flow`] on the plants `plants(segment)` of each
+    /// segment (the robust certificate's box corners).
+    pub(crate) fn fixed_step_leaves_the_flow_of(&self, plants: impl Fn(&Segment) -> Vec<Segment>) -> Option<String> {
         let step = self.fixed_step.as_ref()?;
         let (description, _) = without_excitation(self.controller.describe());
         let c = configured(&description).ok()?;
@@ -665,22 +671,29 @@ impl<'a> LoopCertifier<'a> {
             (None, Some(_)) => &[1.0, 0.0],
             (None, None) => &[1.0],
         };
-        for (i, seg) in self.arm.segments().iter().enumerate() {
-            for (j, component) in ["theta", "q"].into_iter().enumerate() {
-                for &scale in scales {
-                    let m = seg.linear_block(scale * k1[i][j], scale * k2[i][j]);
-                    // The flow of `[[0, 1], [m10, m11]]` decays iff `m10 < 0` and `m11 < 0`.
-                    if !(m[1][0] < 0.0 && m[1][1] < 0.0) {
-                        continue;
-                    }
-                    let growth = (step.step_map)(&m, h).map_or(f64::INFINITY, |phi| spectral_radius(&phi));
-                    if !(growth <= 1.0) {
-                        let loop_name = if scale == 0.0 { "open-loop plant" } else { "PD loop" };
-                        return Some(format!(
-                            "the configured fixed step ({} at dt = {h} s) does not follow the certified flow: on segment \
-                             {i} {component}'s {loop_name}, which decays, one step grows the error by {growth:.4} > 1",
-                            step.method
-                        ));
+        let partials = self.h.componentwise();
+        for (i, nominal) in self.arm.segments().iter().enumerate() {
+            for seg in plants(nominal) {
+                for (j, component) in ["theta", "q"].into_iter().enumerate() {
+                    let (dk, dv) =
+                        partials.map_or((0.0, 0.0), |p| p.partials(seg.length(), c.law.target[2 * i + j], 0.0));
+                    for &scale in scales {
+                        let mut m = seg.linear_block(scale * k1[i][j], scale * k2[i][j]);
+                        (m[1][0], m[1][1]) = (m[1][0] + seg.h_gain() * dk, m[1][1] + seg.h_gain() * dv);
+                        // The flow of `[[0, 1], [m10, m11]]` decays iff `m10 < 0` and `m11 < 0`.
+                        if !(m[1][0] < 0.0 && m[1][1] < 0.0) {
+                            continue;
+                        }
+                        let growth = (step.step_map)(&m, h).map_or(f64::INFINITY, |phi| spectral_radius(&phi));
+                        if !(growth <= 1.0) {
+                            let loop_name = if scale == 0.0 { "open-loop plant" } else { "PD loop" };
+                            return Some(format!(
+                                "the configured fixed step ({} at dt = {h} s) does not follow the certified flow: on \
+                                 segment {i} {component}'s {loop_name}, which decays, one step grows the error by \
+                                 {growth:.4} > 1",
+                                step.method
+                            ));
+                        }
                     }
                 }
             }

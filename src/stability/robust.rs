@@ -124,7 +124,7 @@ use crate::model::{
     Arm, ArmState, HModel, PARAMETER_NAMES, ParameterBox, Segment, SegmentBox, SegmentParams, params_from_array,
 };
 use crate::stability::hinf::sym2_eigenvalues;
-use crate::stability::loop_cert::{bound_covers, configured, h_outside_reason, optimise_shape};
+use crate::stability::loop_cert::{FixedStep, bound_covers, configured, h_outside_reason, optimise_shape};
 use crate::stability::rules::{TuningRules, WorstCase};
 use crate::stability::tight::{Mat2, Weights, lyapunov_candidate, sigma_at_unit_multiplier};
 use crate::stability::{Assumption, Certifier, LoopCertifier, LoopUncertainty, golden_section};
@@ -304,6 +304,13 @@ impl<'a> RobustCertifier<'a> {
         Ok(self)
     }
 
+    /// The configured run takes fixed steps: as [`LoopCertifier::fixed_step`], checked on
+    /// every corner plant of the box (a certificate it fails is refused).
+    pub fn fixed_step(mut self, step: FixedStep) -> Self {
+        self.nominal = self.nominal.fixed_step(step);
+        self
+    }
+
     /// The cell budget (default [`MAX_CELLS`]).
     pub fn max_cells(mut self, cells: usize) -> Self {
         self.max_cells = cells.max(1);
@@ -399,13 +406,24 @@ impl<'a> RobustCertifier<'a> {
     /// # Errors
     /// As [`LoopCertifier::certify`].
     pub fn certify(&self) -> Result<RobustCertificate> {
-        if self.plants.is_exact() && self.held_or_clamped() {
-            return self.point_certificate();
+        let mut cert = if self.plants.is_exact() && self.held_or_clamped() {
+            self.point_certificate()?
+        } else {
+            match self.prepared() {
+                Ok(setup) => self.branch_and_bound(&setup),
+                Err(refusal) => *refusal,
+            }
+        };
+        if cert.certified {
+            // Every plant of the box runs with the configured fixed step; the step map's
+            // growth is checked at the corners of each segment's box.
+            let corners = |s: &Segment| box_corners(&self.plants.segment_box(s.params()));
+            if let Some(reason) = self.nominal.fixed_step_leaves_the_flow_of(corners) {
+                cert.certified = false;
+                cert.reason = Some(reason);
+            }
         }
-        Ok(match self.prepared() {
-            Ok(setup) => self.branch_and_bound(&setup),
-            Err(refusal) => *refusal,
-        })
+        Ok(cert)
     }
 
     /// The lowest per-plant (tight) rate over the box's corners and centre, the plants the
@@ -774,6 +792,21 @@ fn first_plants(s: &Setup) -> Vec<[f64; 5]> {
         points.push(x);
     }
     points
+}
+
+/// The segments at the corners of `cell` (one per combination of its intervals' ends; an
+/// exact parameter is one value); a corner whose parameters do not validate is left out.
+fn box_corners(cell: &SegmentBox) -> Vec<Segment> {
+    let mut corners = Vec::new();
+    for mask in 0..(1usize << cell.len()) {
+        let x: [f64; 5] = std::array::from_fn(|k| cell[k][(mask >> k) & 1]);
+        if let Ok(s) = Segment::new(params_from_array(x)) {
+            if !corners.iter().any(|c: &Segment| c.params() == s.params()) {
+                corners.push(s);
+            }
+        }
+    }
+    corners
 }
 
 fn midpoint(cell: &SegmentBox) -> [f64; 5] {

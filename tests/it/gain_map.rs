@@ -194,7 +194,8 @@ fn a_shard_written_under_other_columns_is_redone_not_taken_as_complete() {
 fn a_fixed_step_that_blows_up_on_the_loop_refuses_its_certificate_and_both_commands_say_what_is_checked() {
     // From a review: rk4 at dt = 0.01 s follows fig5's loop at k2 = 8 but blows up at
     // k2 = 100, where the exact flow is certified. One rk4 step on the PD loop's block
-    // (eigenvalues about −6 and −810 /s there: z = −8.1, outside rk4's region) now refuses.
+    // (fast eigenvalue about −409 /s there: z ≈ −4.1, outside rk4's region, which ends at
+    // −2.79 on the real axis) now refuses.
     let mut s = built_in("fig5");
     s.integrator.method = flexarm::scenario::IntegratorKind::Rk4;
     s.integrator.dt = 0.01;
@@ -210,6 +211,22 @@ fn a_fixed_step_that_blows_up_on_the_loop_refuses_its_certificate_and_both_comma
             assert!(why.contains("rk4 at dt = 0.01 s") && why.contains("grows the error"), "{why}");
             assert!(cert.violated.iter().any(|v| v == Assumption::EXACT_INTEGRATION));
         }
+    }
+    // From the second review: the h-term's damping (μ = −0.6, 48 /s more at the
+    // acceleration) pushes the loop out of rk4's region at k2 = 64, where the PD block
+    // alone is inside it; and a parameter box's robust certificate runs the same check at
+    // its corners (inertia 0.04 is stiffer than the nominal 0.05).
+    let mut viscous = s.with_gains(20.0, 64.0);
+    viscous.h = flexarm::scenario::HSpec::SineViscous { a: 0.0, mu: -0.6 };
+    let mut boxed = s.with_gains(20.0, 100.0);
+    boxed.uncertainty.get_or_insert_with(Default::default).inertia = Some([0.04, 0.07]);
+    for (case, scenario) in [("viscous h", &viscous), ("box", &boxed)] {
+        assert!(common::final_distance(scenario) > 1.0, "{case}: the fixed-step run falls away");
+        let c = scenario.gain_point(20.0, scenario.controller.k2.uniform().unwrap()).unwrap().configured.unwrap();
+        assert!(
+            c.rate.is_none() && c.reason.as_deref().is_some_and(|r| r.contains("grows the error")),
+            "{case}: {c:?}"
+        );
     }
     let dir = std::env::temp_dir().join(format!("flexarm-gain-map-rk4-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
