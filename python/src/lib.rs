@@ -24,7 +24,7 @@ use flexarm::observe::{Observer, Sample};
 use flexarm::report::{CertifyReport, DesignReport};
 use flexarm::scenario::{Format, ParseError, Scenario, ScenarioError, Source, SourceError};
 use flexarm::stability::design::DesignOptions;
-use flexarm::stability::{Certifier, ConfiguredPoint, gain_grid};
+use flexarm::stability::{Certifier, ConfiguredCertificate, ConfiguredPoint, gain_grid};
 use flexarm::study::{self, Shard, StudyError};
 use numpy::ndarray::{Array1, Array2, Array3};
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3};
@@ -328,7 +328,7 @@ fn gain_map<'py>(
     let loaded = load(scenario)?;
     loaded.scenario.check_gain_map().map_err(|e| invalid(&loaded, &e))?;
     // The scenario's own errors name their key (and line) here, not as a grid point's.
-    let boxed = loaded.scenario.prepare().map_err(|e| invalid(&loaded, &e))?.parameter_box.is_some();
+    loaded.scenario.prepare().map_err(|e| invalid(&loaded, &e))?;
     let (k1, k2) = (grid("k1", k1)?, grid("k2", k2)?);
     let scenario = loaded.scenario.clone();
     let (rows, cols) = (k1.len(), k2.len());
@@ -390,7 +390,9 @@ fn gain_map<'py>(
     out.set_item("configured_rate", plane(configured.iter().map(|c| or_nan(c.rate)).collect()).map_err(shape_err)?)?;
     let floors = configured.iter().map(|c| or_nan(c.v_inf)).collect();
     out.set_item("configured_v_inf", plane(floors).map_err(shape_err)?)?;
-    out.set_item("configured_certificate", if boxed { "robust" } else { "loop" })?;
+    // One certificate covers every point: the scenario's box, or its absence, is the same.
+    let certificate = configured.first().map_or(ConfiguredCertificate::Loop, |c| c.certificate);
+    out.set_item("configured_certificate", certificate.name())?;
     let refusals: Vec<Vec<Option<String>>> =
         configured.chunks(cols.max(1)).map(|row| row.iter().map(|c| c.reason.clone()).collect()).collect();
     out.set_item("configured_refusal", refusals)?;

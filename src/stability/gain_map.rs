@@ -82,6 +82,16 @@ pub enum ConfiguredCertificate {
     Robust,
 }
 
+impl ConfiguredCertificate {
+    /// Its name in CSV and Python: `loop` or `robust` (as in JSON).
+    pub fn name(self) -> &'static str {
+        match self {
+            ConfiguredCertificate::Loop => "loop",
+            ConfiguredCertificate::Robust => "robust",
+        }
+    }
+}
+
 /// What the idealised columns of a [`GainPoint`] may not be about: the loop as the
 /// scenario configures it at these gains (offsets, zero-order hold, saturation, the
 /// configured h and start, and the parameter box when the scenario gives one).
@@ -309,10 +319,7 @@ impl GainPoint {
             m
         );
         if let Some(c) = &self.configured {
-            let certificate = match c.certificate {
-                ConfiguredCertificate::Loop => "loop",
-                ConfiguredCertificate::Robust => "robust",
-            };
+            let certificate = c.certificate.name();
             // RFC 4180: a field with a comma or a quote is quoted, its quotes doubled.
             let refusal = c.reason.as_deref().map_or(String::new(), |r| format!("\"{}\"", r.replace('"', "\"\"")));
             let _ = write!(

@@ -782,31 +782,29 @@ fn root_box(plants: &ParameterBox) -> SegmentBox {
 
 /// The plants checked before any cell: the centre of the box, then its corners.
 fn first_plants(s: &Setup) -> Vec<[f64; 5]> {
-    let root = s.root;
-    let mut points = vec![midpoint(&root)];
-    for mask in 0..(1usize << s.uncertain.len()) {
-        let mut x = midpoint(&root);
-        for (j, &k) in s.uncertain.iter().enumerate() {
-            x[k] = root[k][(mask >> j) & 1];
-        }
-        points.push(x);
-    }
+    let mut points = vec![midpoint(&s.root)];
+    points.extend(corners(&s.root, &s.uncertain));
     points
 }
 
-/// The segments at the corners of `cell` (one per combination of its intervals' ends; an
-/// exact parameter is one value); a corner whose parameters do not validate is left out.
-fn box_corners(cell: &SegmentBox) -> Vec<Segment> {
-    let mut corners = Vec::new();
-    for mask in 0..(1usize << cell.len()) {
-        let x: [f64; 5] = std::array::from_fn(|k| cell[k][(mask >> k) & 1]);
-        if let Ok(s) = Segment::new(params_from_array(x)) {
-            if !corners.iter().any(|c: &Segment| c.params() == s.params()) {
-                corners.push(s);
+/// The corners of `cell` over its parameters `uncertain` (the others at its midpoint).
+fn corners(cell: &SegmentBox, uncertain: &[usize]) -> Vec<[f64; 5]> {
+    (0..1usize << uncertain.len())
+        .map(|mask| {
+            let mut x = midpoint(cell);
+            for (j, &k) in uncertain.iter().enumerate() {
+                x[k] = cell[k][(mask >> j) & 1];
             }
-        }
-    }
-    corners
+            x
+        })
+        .collect()
+}
+
+/// The segments at the corners of `cell` (its exact parameters are intervals of one
+/// value); a corner whose parameters do not validate is left out.
+fn box_corners(cell: &SegmentBox) -> Vec<Segment> {
+    let uncertain: Vec<usize> = (0..cell.len()).filter(|&k| cell[k][0] != cell[k][1]).collect();
+    corners(cell, &uncertain).into_iter().filter_map(|x| Segment::new(params_from_array(x)).ok()).collect()
 }
 
 fn midpoint(cell: &SegmentBox) -> [f64; 5] {
