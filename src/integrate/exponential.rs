@@ -1,7 +1,8 @@
 //! An exponential Runge–Kutta method for systems with a known linear part.
 
 use crate::error::{FailureKind, IntegrationError, Result, require_positive};
-use crate::integrate::phi::{Phi, apply, phi, phi_half_and_full};
+use crate::integrate::lanes::{LANES, Lanes};
+use crate::integrate::phi::{Phi, apply, phis_of_scaled};
 use crate::integrate::stepper::{Mode, Stages, StepState, Stepper, forward_to_stepper};
 use crate::integrate::{Block, Integrator, OdeSystem, StepControl, Tolerance};
 use std::cell::RefCell;
@@ -115,44 +116,12 @@ struct Dense {
     /// The φ-functions of `δL`, once per distinct block: the scratch `lanes` is laid out
     /// from (kept so that refreshing it allocates nothing).
     phis: Vec<Phi>,
+    /// The φ-functions of `θhL` for the first output time of a step, once per distinct
+    /// block (scratch, kept so that it allocates nothing).
+    start_phis: Vec<Phi>,
     /// `φ0 … φ3` of `δL` and the block `L` laid out for [`propagate`]: per group of
     /// [`LANES`] pairs, each matrix entry across the group's pairs (zero beyond `n`).
     lanes: Vec<PairLanes>,
-}
-
-/// How many pairs [`propagate`] advances side by side.
-const LANES: usize = 4;
-
-/// One value per pair of a group of [`LANES`] pairs. Its arithmetic is lane by lane, IEEE
-/// and never fused, so a lane's result has the bits of the same expression on that pair
-/// alone; the compiler maps it onto vector registers (the four lanes are written out).
-#[derive(Debug, Clone, Copy, Default)]
-struct Lanes([f64; LANES]);
-
-impl std::ops::Add for Lanes {
-    type Output = Lanes;
-    #[inline(always)]
-    fn add(self, b: Lanes) -> Lanes {
-        let (a, b) = (self.0, b.0);
-        Lanes([a[0] + b[0], a[1] + b[1], a[2] + b[2], a[3] + b[3]])
-    }
-}
-
-impl std::ops::Mul for Lanes {
-    type Output = Lanes;
-    #[inline(always)]
-    fn mul(self, b: Lanes) -> Lanes {
-        let (a, b) = (self.0, b.0);
-        Lanes([a[0] * b[0], a[1] * b[1], a[2] * b[2], a[3] * b[3]])
-    }
-}
-
-impl Lanes {
-    /// `v` in every lane.
-    #[inline(always)]
-    fn splat(v: f64) -> Lanes {
-        Lanes([v; LANES])
-    }
 }
 
 /// The dense output's state of one group of [`LANES`] pairs: each a pair `(x, v)` across
@@ -436,9 +405,8 @@ impl ExpStages {
             return;
         }
         self.phis.resize(self.blocks.len(), Default::default());
-        for (p, b) in self.phis.iter_mut().zip(&self.blocks) {
-            *p = phi_half_and_full(&scaled(h, b));
-        }
+        let phis = &mut self.phis;
+        phis_of_scaled(self.simd, h, &self.blocks, |b, half, full| phis[b] = (*half, *full));
         self.phi_h = h;
     }
 }
@@ -471,6 +439,7 @@ impl Stages for ExpStages {
         dense.groups.clear();
         dense.groups.resize(groups, GroupState::default());
         dense.phis.reserve(pairs);
+        dense.start_phis.reserve(pairs);
         dense.lanes.reserve(groups);
         self.jac.resize(pairs, [[0.0; 2]; 2]);
         for v in self.g.iter_mut().chain([&mut self.u, &mut self.f]) {
@@ -596,7 +565,7 @@ impl Stages for ExpStages {
 }
 
 /// `c·M`.
-#[inline(always)]
+#[cfg(test)]
 fn scaled(c: f64, m: &Block) -> Block {
     [[c * m[0][0], c * m[0][1]], [c * m[1][0], c * m[1][1]]]
 }
@@ -718,8 +687,9 @@ impl ExpStages {
     #[cold]
     #[inline(never)]
     fn refresh_dense_phis(&self, dense: &mut Dense, delta: f64, n: usize) {
-        dense.phis.clear();
-        dense.phis.extend(self.blocks.iter().map(|m| phi(&scaled(delta, m))));
+        dense.phis.resize(self.blocks.len(), Phi::default());
+        let phis = &mut dense.phis;
+        phis_of_scaled(self.simd, delta, &self.blocks, |b, _, full| phis[b] = *full);
         let entries = |m: &Block| [m[0][0], m[0][1], m[1][0], m[1][1]];
         dense.lanes.clear();
         dense.lanes.extend((0..n.div_ceil(LANES)).map(|q| {
@@ -749,31 +719,13 @@ impl ExpStages {
         let th = theta * h;
         let [g1, g2, g3, g4] = self.g.each_ref().map(|g| Pairs::of(g, n));
         let (y0, mut out) = (Pairs::of(y0, n), PairsMut::of(out, n));
-        let phi_of = |b: usize| phi(&scaled(th, &self.blocks[b]));
-        // The φ-functions of θhL once per distinct block (up to `FEW`; beyond, per pair with
-        // the last one kept).
-        const FEW: usize = 8;
-        let few = self.blocks.len() <= FEW;
-        let mut phis = [Phi::default(); FEW];
-        if few {
-            for (b, p) in phis.iter_mut().enumerate().take(self.blocks.len()) {
-                *p = phi_of(b);
-            }
-        }
-        let mut cached: Option<(usize, Phi)> = None;
+        // The φ-functions of θhL once per distinct block.
+        let phis = &mut dense.start_phis;
+        phis.resize(self.blocks.len(), Phi::default());
+        phis_of_scaled(self.simd, th, &self.blocks, |b, _, full| phis[b] = *full);
         let (b1, b2) = (1.0 / h, 1.0 / (h * h));
         for k in 0..n {
-            let b = at(&self.which, k);
-            let p = match cached {
-                _ if few => phis[b],
-                Some((i, p)) if i == b => p,
-                _ => {
-                    let p = phi_of(b);
-                    cached = Some((b, p));
-                    p
-                }
-            };
-            let Phi([e, p1, p2, p3]) = p;
+            let Phi([e, p1, p2, p3]) = dense.start_phis[at(&self.which, k)];
             let (a1, a2, a3, a4) = (g1.get(k), g2.get(k), g3.get(k), g4.get(k));
             let c2 = std::array::from_fn(|i| -3.0 * a1[i] + 2.0 * a2[i] + 2.0 * a3[i] - a4[i]);
             let c3 = std::array::from_fn(|i| 4.0 * (a1[i] - a2[i] - a3[i] + a4[i]));
@@ -803,6 +755,7 @@ impl ExpStages {
 mod tests {
     use super::*;
     use crate::ClosedLoop;
+    use crate::integrate::phi::phi;
     use crate::paper::Fig5Bench;
 
     /// A pair's state of the dense output: `y`, `p`, `p′`, `p″`.

@@ -21,6 +21,7 @@
 mod adapter;
 mod explicit;
 mod exponential;
+mod lanes;
 mod linear;
 mod phi;
 mod sdirk;
