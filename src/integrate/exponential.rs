@@ -100,14 +100,27 @@ struct ExpStages {
 
 /// The dense output's state between output times of one step (see
 /// [`Exponential::interpolate`]).
+///
+/// The state is the exact flow of the step's continuous extension on the grid
+/// `σ_i = σ + iδ` from an anchor time `σ`: the solution at `σ_i`, `i = count`, and at the
+/// anchor the forcing polynomial, from which every later time's forcing is evaluated
+/// directly. The anchor is the step's first output time; it moves only when an output
+/// time falls off the grid (more than `10⁻⁸ δ` away).
 #[derive(Debug, Clone, Default)]
 struct Dense {
     /// `ExpStages::step` of the step the state belongs to (0: none yet).
     step: u64,
-    /// The time the state describes.
+    /// The last output time asked for (a time not after it restarts from the step's start).
+    last: f64,
+    /// The anchor `σ = s + lag`: an output time and the anchor's tiny offset from it.
     s: f64,
-    /// At time `s`, per group of [`LANES`] pairs (zero beyond `n`): the solution, and the
-    /// step's forcing polynomial with its first two derivatives.
+    lag: f64,
+    /// How many spacings the solution is past the anchor.
+    count: f64,
+    /// Whether `groups`' grid terms belong to the current anchor and `delta`.
+    on_grid: bool,
+    /// Per group of [`LANES`] pairs (zero beyond `n`): the solution at `σ_count`, and the
+    /// forcing polynomial at the anchor with its grid terms.
     groups: Vec<GroupState>,
     /// The spacing `δ` whose φ-functions `lanes` holds, and the `ExpStages::generation` of
     /// the blocks they belong to (0: none yet).
@@ -128,19 +141,47 @@ struct Dense {
 /// the group.
 #[derive(Debug, Clone, Copy, Default)]
 struct GroupState {
-    /// The solution.
+    /// The solution at `σ_count`.
     y: [Lanes; 2],
-    /// The forcing polynomial `p`, `p′` and `p″`.
+    /// The forcing polynomial `p`, `p′` and `p″` at the anchor `σ`.
     p: [Lanes; 2],
     dp: [Lanes; 2],
     ddp: [Lanes; 2],
+    /// The forcing's share of the spacing from `σ_i`, `F_i = f0 + i (f1 + i f2)`, and the
+    /// forcing polynomial at `σ_i`, `p(σ_i) = q0 + i (q1 + i q2)` (see [`propagate`]).
+    f: [[Lanes; 2]; 3],
+    q: [[Lanes; 2]; 3],
 }
 
 impl GroupState {
-    /// Pair `k`'s entries of `self.y`, `p`, `p′`, `p″` (`k` a lane).
-    #[cfg(test)]
-    fn pair(&self, k: usize) -> [[f64; 2]; 4] {
-        [self.y, self.p, self.dp, self.ddp].map(|v| [v[0].0[k], v[1].0[k]])
+    /// The grid terms `f`, `q` of the anchor's forcing polynomial for spacing `delta`
+    /// with the group's φ-functions of `δL`.
+    #[inline(always)]
+    fn set_grid(&mut self, [_, p1, p2, p3, _]: &PairLanes, delta: f64) {
+        let (d1, d2, d3) = (delta, delta * delta, delta * delta * delta);
+        let (d1, d2, d3, half_d2, half_d3) =
+            (Lanes::splat(d1), Lanes::splat(d2), Lanes::splat(d3), Lanes::splat(0.5 * d2), Lanes::splat(0.5 * d3));
+        let (p, dp, ddp) = (self.p, self.dp, self.ddp);
+        self.f = [
+            add_lanes(
+                add_lanes(scale_lanes(d1, apply_lanes(p1, p)), scale_lanes(d2, apply_lanes(p2, dp))),
+                scale_lanes(d3, apply_lanes(p3, ddp)),
+            ),
+            add_lanes(scale_lanes(d2, apply_lanes(p1, dp)), scale_lanes(d3, apply_lanes(p2, ddp))),
+            scale_lanes(half_d3, apply_lanes(p1, ddp)),
+        ];
+        self.q = [p, scale_lanes(d1, dp), scale_lanes(half_d2, ddp)];
+    }
+
+    /// Moves the anchor `k` spacings of `delta` on (the solution stays where it is): `p`,
+    /// `p′` advanced as polynomials.
+    #[inline(always)]
+    fn move_anchor(&mut self, k: f64, delta: f64) {
+        let span = k * delta;
+        let (span, half_span) = (Lanes::splat(span), Lanes::splat(0.5 * span));
+        let (p, dp, ddp) = (self.p, self.dp, self.ddp);
+        self.p = [p[0] + span * (dp[0] + half_span * ddp[0]), p[1] + span * (dp[1] + half_span * ddp[1])];
+        self.dp = lin_lanes(dp, span, ddp);
     }
 }
 
@@ -156,102 +197,91 @@ fn apply_lanes(m: &MatLanes, v: [Lanes; 2]) -> [Lanes; 2] {
     [m[0] * v[0] + m[1] * v[1], m[2] * v[0] + m[3] * v[1]]
 }
 
-/// `a + c·b` lane by lane, as [`lin`].
-#[inline(always)]
-fn lin_lanes(a: [Lanes; 2], c: Lanes, b: [Lanes; 2]) -> [Lanes; 2] {
-    [a[0] + c * b[0], a[1] + c * b[1]]
-}
-
-/// How many output times of one spacing [`propagate`] advances together.
-const RUN: usize = 64;
-
-/// Advances the dense output's state `(y, p, p′)` (given `p″`) by one output spacing `δ`
-/// per entry of `rs`, for every pair, [`LANES`] pairs at a time: per pair,
-/// `y ← φ0 y + δ φ1 p + δ² φ2 p′ + δ³ φ3 p″`, `p ← p + δ p′ + (δ²/2) p″`, `p′ ← p′ + δ p″`,
-/// then the first-order correction `r·(L y + p)`, `r p′`, `r p″` for the spacing's
-/// difference `r` (`rs[j]` at time `j`), in the order the pair-by-pair loop used (so the
-/// same bits). The new `y` of time `j` is written to row `j` of `out` (rows of `dim`
-/// values, layout `(x, v)`, `dim/2` pairs, no padding). Each group of pairs goes through
-/// all the times before the next (the groups are independent), so its state stays in
-/// registers.
-#[inline(always)]
-fn propagate(lanes: &[PairLanes], powers: &[Lanes; 4], rs: &[f64], groups: &mut [GroupState], out: &mut [f64]) {
-    let dim = out.len() / rs.len().max(1);
-    let n = dim / 2;
-    for (q, (g, m)) in groups.iter_mut().zip(lanes).enumerate() {
-        let mut state = *g;
-        let fixed = Fixed::new(m, powers, &state);
-        let lo = q * LANES;
-        let rows = rs.iter().zip(out.chunks_exact_mut(dim));
-        // A whole group writes four values per half (fixed-size copies), the last one the
-        // pairs it has.
-        if n - lo >= LANES {
-            for (&r, row) in rows {
-                state = advance(m, powers, &fixed, r, state);
-                let (x, v) = row.split_at_mut(n);
-                x[lo..lo + LANES].copy_from_slice(&state.y[0].0);
-                v[lo..lo + LANES].copy_from_slice(&state.y[1].0);
-            }
-        } else {
-            let width = n - lo;
-            for (&r, row) in rows {
-                state = advance(m, powers, &fixed, r, state);
-                let (x, v) = row.split_at_mut(n);
-                x[lo..].copy_from_slice(&state.y[0].0[..width]);
-                v[lo..].copy_from_slice(&state.y[1].0[..width]);
-            }
-        }
-        *g = state;
-    }
-}
-
-/// The terms of [`advance`] that stay the same across a run of output times (they depend
-/// only on `p″`, which is constant within a step, and the spacing): computed once per
-/// group, with the bits each time's own evaluation would give.
-struct Fixed {
-    /// `δ³ φ3 p″`.
-    cubic: [Lanes; 2],
-    /// `(δ²/2) p″`.
-    half_square: [Lanes; 2],
-    /// `δ p″`.
-    linear: [Lanes; 2],
-}
-
-impl Fixed {
-    #[inline(always)]
-    fn new(m: &PairLanes, powers: &[Lanes; 4], s: &GroupState) -> Fixed {
-        let [dl, _, d3, half_d2] = *powers;
-        let scaled = |c: Lanes, v: [Lanes; 2]| [c * v[0], c * v[1]];
-        Fixed {
-            cubic: scaled(d3, apply_lanes(&m[3], s.ddp)),
-            half_square: scaled(half_d2, s.ddp),
-            linear: scaled(dl, s.ddp),
-        }
-    }
-}
-
 /// `a + b` lane by lane.
 #[inline(always)]
 fn add_lanes(a: [Lanes; 2], b: [Lanes; 2]) -> [Lanes; 2] {
     [a[0] + b[0], a[1] + b[1]]
 }
 
-/// One group's state advanced by one spacing (see [`propagate`]), with the constant
-/// terms `fixed`: `a + c·b` with `c·b` taken from `fixed` is the same sum, bit for bit.
+/// `a + c·b` lane by lane, as [`lin`].
 #[inline(always)]
-fn advance([e, p1, p2, _, block]: &PairLanes, powers: &[Lanes; 4], fixed: &Fixed, r: f64, s: GroupState) -> GroupState {
-    let [dl, d2, _, _] = *powers;
-    let GroupState { y, p, dp, ddp } = s;
-    let r = Lanes::splat(r);
-    let yv = add_lanes(
-        lin_lanes(lin_lanes(apply_lanes(e, y), dl, apply_lanes(p1, p)), d2, apply_lanes(p2, dp)),
-        fixed.cubic,
-    );
-    let pv = add_lanes(lin_lanes(p, dl, dp), fixed.half_square);
-    let dpv = add_lanes(dp, fixed.linear);
-    let ly = apply_lanes(block, yv);
-    let y = lin_lanes(yv, r, add_lanes(ly, pv));
-    GroupState { y, p: lin_lanes(pv, r, dpv), dp: lin_lanes(dpv, r, ddp), ddp }
+fn lin_lanes(a: [Lanes; 2], c: Lanes, b: [Lanes; 2]) -> [Lanes; 2] {
+    [a[0] + c * b[0], a[1] + c * b[1]]
+}
+
+/// `c·v` lane by lane.
+#[inline(always)]
+fn scale_lanes(c: Lanes, v: [Lanes; 2]) -> [Lanes; 2] {
+    [c * v[0], c * v[1]]
+}
+
+/// `a + i (b + i c)` lane by lane.
+#[inline(always)]
+fn quadratic(i: Lanes, [a, b, c]: &[[Lanes; 2]; 3]) -> [Lanes; 2] {
+    [a[0] + i * (b[0] + i * c[0]), a[1] + i * (b[1] + i * c[1])]
+}
+
+/// How many output times of one spacing [`propagate`] advances together.
+const RUN: usize = 64;
+
+/// Advances the dense output's state by one spacing `δ` per entry of `offsets`, for every
+/// pair, [`LANES`] pairs at a time, writing the solution at the `j`-th time to row `j` of
+/// `out` (rows of `dim` values, layout `(x, v)`, `dim/2` pairs, no padding). The state is
+/// `count` spacings past its anchor.
+///
+/// Per pair, with `p` the forcing polynomial at the anchor `σ`, the solution at
+/// `σ_{i+1} = σ + (i + 1)δ` is `y_{i+1} = φ0 y_i + F_i`, with
+/// `F_i = δ φ1 p(σ_i) + δ² φ2 p′(σ_i) + δ³ φ3 p″` the forcing's share of the spacing. As `p`
+/// is quadratic, so is `F_i` in `i`: `F_i = f0 + i (f1 + i f2)` with
+/// `f0 = δ φ1 p + δ² φ2 p′ + δ³ φ3 p″`, `f1 = δ² φ1 p′ + δ³ φ2 p″`, `f2 = (δ³/2) φ1 p″`
+/// ([`GroupState::set_grid`]). Each time's forcing is evaluated on its own, off the
+/// recurrence, so the recurrence linking one time to the next is one matrix-vector product
+/// and an addition: its latency, not the forcing's, sets the pace. The output time `t_j`
+/// lies `r_j` (its entry of `offsets`) from its grid time: the output is
+/// `y + r_j ẏ = y + r_j (L y + p(σ))`, whose error `r_j² |ÿ|/2` is far below rounding;
+/// the correction is applied to the output, not to the state, which stays on the grid.
+/// Each group of pairs goes through all the times before the next (the groups are
+/// independent), so its state stays in registers.
+#[inline(always)]
+fn propagate(lanes: &[PairLanes], count: f64, offsets: &[f64], groups: &mut [GroupState], out: &mut [f64]) {
+    let dim = out.len() / offsets.len().max(1);
+    let n = dim / 2;
+    for (q, (g, m)) in groups.iter_mut().zip(lanes).enumerate() {
+        let mut y = g.y;
+        let mut i = Lanes::splat(count);
+        let mut next = |r: f64| advance(m, g, &mut y, &mut i, r);
+        let lo = q * LANES;
+        let rows = offsets.iter().zip(out.chunks_exact_mut(dim));
+        // A whole group writes four values per half (fixed-size copies), the last one the
+        // pairs it has.
+        if n - lo >= LANES {
+            for (&r, row) in rows {
+                let [x_new, v_new] = next(r);
+                let (x, v) = row.split_at_mut(n);
+                x[lo..lo + LANES].copy_from_slice(&x_new.0);
+                v[lo..lo + LANES].copy_from_slice(&v_new.0);
+            }
+        } else {
+            let width = n - lo;
+            for (&r, row) in rows {
+                let [x_new, v_new] = next(r);
+                let (x, v) = row.split_at_mut(n);
+                x[lo..].copy_from_slice(&x_new.0[..width]);
+                v[lo..].copy_from_slice(&v_new.0[..width]);
+            }
+        }
+        g.y = y;
+    }
+}
+
+/// One spacing of [`propagate`] for one group: the solution `y`, `i` spacings past the
+/// anchor, to the next grid time, and the output there for offset `r`.
+#[inline(always)]
+fn advance([e, .., block]: &PairLanes, g: &GroupState, y: &mut [Lanes; 2], i: &mut Lanes, r: f64) -> [Lanes; 2] {
+    *y = add_lanes(apply_lanes(e, *y), quadratic(*i, &g.f));
+    *i = *i + Lanes::splat(1.0);
+    let rate = add_lanes(apply_lanes(block, *y), quadratic(*i, &g.q));
+    lin_lanes(*y, Lanes::splat(r), rate)
 }
 
 impl Exponential {
@@ -564,12 +594,6 @@ impl Stages for ExpStages {
     }
 }
 
-/// `c·M`.
-#[cfg(test)]
-fn scaled(c: f64, m: &Block) -> Block {
-    [[c * m[0][0], c * m[0][1]], [c * m[1][0], c * m[1][1]]]
-}
-
 /// The index of pair `k`'s block (`which` empty: the one shared block).
 #[inline(always)]
 fn at(which: &[u32], k: usize) -> usize {
@@ -600,16 +624,21 @@ impl Integrator for Exponential {
     /// That is the exact solution at `s = θh` of `ẏ = L y + p(s)`, `y(0) = y0`, with the
     /// quadratic forcing `p(s) = g1 + (c2/h) s + (c3/(2h²)) s²` (`c2 = −3g1 + 2g2 + 2g3 − g4`,
     /// `c3 = 4(g1 − g2 − g3 + g4)`), since `∫₀^s e^{(s−u)L} u^j/j! du = s^{j+1} φ_{j+1}(sL)`.
-    /// So the next output time `s + δ` of the same step follows from the state at `s` by
-    /// `y ← φ0(δL) y + δ φ1(δL) p + δ² φ2(δL) p′ + δ³ φ3(δL) p″`, with `p`, `p′` advanced
-    /// as polynomials: on an output grid of spacing `δ`, the φ-functions of `δL` are computed
-    /// once per distinct block and reused while the linear part stays the same, instead of
-    /// those of `θhL` at every output time. A time is reached this way when it follows the
-    /// last one asked for in the same step; the first of a step, or one asked for out of
-    /// order, is evaluated from the step's start. The spacings of a grid `t0 + kΔ` differ by
-    /// a few ulps of `t`: a spacing within `10⁻⁸` (relative) of the cached `δ` reuses its
-    /// φ-functions and adds the first-order correction `r·ẏ = r (L y + p)` for the
-    /// difference `r`, whose error `r²|ÿ|/2` is far below rounding.
+    /// So a later time `s + δ` of the same step follows from the state at `s` by
+    /// `y ← φ0(δL) y + δ φ1(δL) p(s) + δ² φ2(δL) p′(s) + δ³ φ3(δL) p″`: on an output grid of
+    /// spacing `δ`, the φ-functions of `δL` are computed once per distinct block and reused
+    /// while the linear part stays the same, instead of those of `θhL` at every output time.
+    /// The first output time of a step (or one asked for out of order) is evaluated from the
+    /// step's start and anchors a grid `σ + iδ`, `δ` the spacing to the next time; each
+    /// later time is reached from the previous grid time, with the forcing polynomial
+    /// evaluated at the grid time from the anchor (so no error builds up in it). The times
+    /// of a grid `t0 + kΔ` lie a few ulps of `t` off such a grid: a time within `10⁻⁸ δ` of
+    /// its grid time `σ_i` is given the first-order correction `r·ẏ = r (L y + p(σ_i))` for
+    /// its offset `r = t − σ_i` (error `r²|ÿ|/2`, far below rounding), on the output only;
+    /// one farther off moves the anchor to the grid time reached and starts a new spacing
+    /// (the cached one, if within `10⁻⁸` of it). Every decision depends on the times in
+    /// order, not on how they are batched, so [`interpolate_many`](Integrator::interpolate_many)
+    /// gives the bits of this function at each time in turn.
     fn interpolate(&self, t: f64, out: &mut [f64]) {
         self.interpolate_many(std::slice::from_ref(&t), out);
     }
@@ -649,39 +678,80 @@ impl pulp::WithSimd for Outputs<'_> {
                 row.copy_from_slice(&d.y1);
                 continue;
             }
-            if !(dense.step == x.step && t > dense.s) {
+            if !(dense.step == x.step && t > dense.last) {
                 x.dense_from_step_start(dense, d.t0, &d.y0, h, t, row);
                 continue;
             }
-            // Every output time after a step's first: most of them. The rare paths are
-            // out of line, so that this one stays small.
-            let delta = t - dense.s;
-            let mut r = delta - dense.delta;
-            if !(dense.generation == x.generation && r.abs() <= 1e-8 * dense.delta) {
-                x.refresh_dense_phis(dense, delta, dim / 2);
-                r = 0.0;
-            }
-            // This time and the following ones at the same spacing (within 1e-8, with the
-            // checks above) advance together, up to `RUN` of them.
-            let dl = dense.delta;
-            let (first, mut s, mut rs, mut m) = (j - 1, t, [0.0; RUN], 1);
-            rs[0] = r;
-            while m < RUN && j < times.len() {
-                let t = times[j];
-                let r = (t - s) - dl;
-                if t == d.t1 || !(t > s && r.abs() <= 1e-8 * dl) {
-                    break;
-                }
-                (rs[m], s, m, j) = (r, t, m + 1, j + 1);
-            }
-            let powers = [dl, dl * dl, dl * dl * dl, 0.5 * (dl * dl)].map(Lanes::splat);
-            propagate(&dense.lanes, &powers, &rs[..m], &mut dense.groups, &mut out[first * dim..j * dim]);
-            dense.s = s;
+            // Every output time after a step's first: most of them. This one and the
+            // following ones on the grid, up to `RUN`, advance together.
+            let first = j - 1;
+            let mut offsets = [0.0; RUN];
+            let m = x.dense_grid(dense, &times[first..times.len().min(first + RUN)], d.t1, &mut offsets, dim / 2);
+            j = first + m;
+            propagate(&dense.lanes, dense.count, &offsets[..m], &mut dense.groups, &mut out[first * dim..j * dim]);
+            dense.count += m as f64;
+            dense.last = times[j - 1];
         }
     }
 }
 
 impl ExpStages {
+    /// How many of `times` (the first after `dense.last`, inside the step) go on the
+    /// dense output's grid, each with its offset `r = t − σ_i` from its grid time written
+    /// to `offsets`: the times before any that is not after its predecessor, is the step's
+    /// end `t1` (which takes the step's own end state) or lies more than `10⁻⁸ δ` off the
+    /// grid. If the first does not fit, the anchor moves to the solution's grid time and
+    /// the spacing becomes the first time's own (the cached spacing, with its φ-functions,
+    /// if within `10⁻⁸` of it): then at least the first fits.
+    fn dense_grid(&self, dense: &mut Dense, times: &[f64], t1: f64, offsets: &mut [f64; RUN], n: usize) -> usize {
+        let m = Self::fit(dense, times, t1, offsets);
+        if m > 0 {
+            return m;
+        }
+        self.move_anchor(dense, times[0], n);
+        Self::fit(dense, times, t1, offsets).max(1)
+    }
+
+    /// The fitting part of [`ExpStages::dense_grid`] (none while the grid is not set).
+    fn fit(dense: &Dense, times: &[f64], t1: f64, offsets: &mut [f64; RUN]) -> usize {
+        if !dense.on_grid {
+            return 0;
+        }
+        let (s, lag, delta) = (dense.s, dense.lag, dense.delta);
+        let (mut i, mut last) = (dense.count, dense.last);
+        for (k, (&t, offset)) in times.iter().zip(offsets.iter_mut()).enumerate() {
+            i += 1.0;
+            let r = (t - s) - (lag + i * delta);
+            if t == t1 || !(t > last && r.abs() <= 1e-8 * delta) {
+                return k;
+            }
+            (*offset, last) = (r, t);
+        }
+        times.len()
+    }
+
+    /// Moves the dense output's anchor to its solution's grid time, with the spacing from
+    /// there to `t` (see [`ExpStages::dense_grid`]), and sets the grid terms.
+    #[cold]
+    #[inline(never)]
+    fn move_anchor(&self, dense: &mut Dense, t: f64, n: usize) {
+        if dense.count > 0.0 {
+            for g in &mut dense.groups {
+                g.move_anchor(dense.count, dense.delta);
+            }
+            dense.lag += dense.count * dense.delta;
+            dense.count = 0.0;
+        }
+        let delta = (t - dense.s) - dense.lag;
+        if !(dense.generation == self.generation && (delta - dense.delta).abs() <= 1e-8 * dense.delta) {
+            self.refresh_dense_phis(dense, delta, n);
+        }
+        for (g, m) in dense.groups.iter_mut().zip(&dense.lanes) {
+            g.set_grid(m, dense.delta);
+        }
+        dense.on_grid = true;
+    }
+
     /// The dense output's φ-functions of `δL` for spacing `delta`, laid out in lanes for
     /// [`propagate`], when the spacing or the linear part changed.
     #[cold]
@@ -746,7 +816,7 @@ impl ExpStages {
                 v[1].0[lane] = value[1];
             }
         }
-        dense.s = t;
+        (dense.s, dense.lag, dense.count, dense.last, dense.on_grid) = (t, 0.0, 0.0, t, false);
         dense.step = self.step;
     }
 }
@@ -755,88 +825,59 @@ impl ExpStages {
 mod tests {
     use super::*;
     use crate::ClosedLoop;
-    use crate::integrate::phi::phi;
     use crate::paper::Fig5Bench;
 
-    /// A pair's state of the dense output: `y`, `p`, `p′`, `p″`.
-    type PairState = [[f64; 2]; 4];
-
     #[test]
-    fn dense_output_in_lanes_gives_the_bits_of_the_pair_by_pair_propagation() {
-        // The reference is the propagation written pair by pair, as it stood before the
-        // lanes: the φ-functions of the spacing per pair's block, recomputed at the first
-        // spacing of a step and reused (with the first-order correction for the difference
-        // r) while the spacing stays within 1e-8 of it. 1, 3 and 5 segments give 2, 6 and
-        // 10 pairs: one whole group, and groups zero-padded at the end; the start differs
-        // per component, so the pairs have distinct blocks.
+    fn propagated_outputs_match_the_extension_evaluated_from_the_step_start_at_each_time() {
+        // The propagation from one output time to the next (φ-functions of the spacing,
+        // the forcing evaluated on the grid, the first-order offset to each time) against
+        // the continuous extension evaluated afresh from the step's start at each time
+        // (φ-functions of θhL). Both are exact flows of the same extension, so they agree
+        // to rounding; 1, 3 and 5 segments give 2, 6 and 10 pairs: one whole group, and
+        // groups zero-padded at the end. The start differs per component, so the pairs
+        // have distinct blocks. Times go in the simulation's batches and one at a time, on
+        // the grid `k·0.01` and on one jittered by up to 4·10⁻¹¹ (within 10⁻⁸ of the
+        // spacing: the offsets to the grid times, which an output without its first-order
+        // correction would be wrong by, times the rate, ~10⁻¹¹).
         for segments in [1, 3, 5] {
-            let bench = Fig5Bench::new(segments).unwrap();
-            let mut sys = ClosedLoop::new(bench.arm(), bench.h_model(), bench.controller()).unwrap();
-            let dim = bench.arm().state_dim();
-            let n = dim / 2;
-            let y0: Vec<f64> = (0..dim).map(|i| 0.05 * (i as f64 - 2.0)).collect();
-            let mut integ = Exponential::new(1e-6, 1e-9).unwrap();
-            integ.init(&mut sys, 0.0, &y0).unwrap();
-            let (dt, mut k_out, mut checked) = (0.01, 1usize, 0);
-            while integ.t() < 2.0 {
-                integ.step(&mut sys, 2.0).unwrap();
-                let x = &integ.exp;
-                let mut reference: Option<(f64, Vec<PairState>)> = None;
-                let (mut ref_delta, mut ref_phis) = (f64::NAN, Vec::new());
-                while (k_out as f64) * dt < integ.t() {
-                    let t = k_out as f64 * dt;
-                    let mut out = vec![0.0; dim];
-                    integ.interpolate(t, &mut out);
-                    match &mut reference {
-                        None => {
-                            // The step's first output comes from the step's start, in both.
-                            let d = x.dense.borrow();
-                            let state = (0..n)
-                                .map(|k| {
-                                    let [y, p, dp, ddp] = d.groups[k / LANES].pair(k % LANES);
-                                    assert_eq!(y, [out[k], out[n + k]]);
-                                    [y, p, dp, ddp]
-                                })
-                                .collect();
-                            reference = Some((t, state));
-                        }
-                        Some((s, state)) => {
-                            let delta = t - *s;
-                            let mut r = delta - ref_delta;
-                            if r.is_nan() || r.abs() > 1e-8 * ref_delta {
-                                ref_phis = x.blocks.iter().map(|m| phi(&scaled(delta, m))).collect();
-                                ref_delta = delta;
-                                r = 0.0;
-                            }
-                            let dl = ref_delta;
-                            let (d2, d3) = (dl * dl, dl * dl * dl);
-                            for (k, [y, p, dp, ddp]) in state.iter_mut().enumerate() {
-                                let b = at(&x.which, k);
-                                let Phi([e, p1, p2, p3]) = ref_phis[b];
-                                let yn = lin(
-                                    lin(lin(apply(&e, *y), dl, apply(&p1, *p)), d2, apply(&p2, *dp)),
-                                    d3,
-                                    apply(&p3, *ddp),
-                                );
-                                let pn = lin(lin(*p, dl, *dp), 0.5 * d2, *ddp);
-                                let dpn = lin(*dp, dl, *ddp);
-                                *y = lin(yn, r, lin(apply(&x.blocks[b], yn), 1.0, pn));
-                                *p = lin(pn, r, dpn);
-                                *dp = lin(dpn, r, *ddp);
-                                assert_eq!(
-                                    [out[k].to_bits(), out[n + k].to_bits()],
-                                    [y[0].to_bits(), y[1].to_bits()],
-                                    "{segments} segments, pair {k}, t = {t}"
-                                );
-                            }
-                            *s = t;
-                            checked += 1;
+            for (batched, jitter) in [(true, 0.0), (false, 0.0), (true, 2e-11), (false, 2e-11)] {
+                let bench = Fig5Bench::new(segments).unwrap();
+                let mut sys = ClosedLoop::new(bench.arm(), bench.h_model(), bench.controller()).unwrap();
+                let dim = bench.arm().state_dim();
+                let y0: Vec<f64> = (0..dim).map(|i| 0.05 * (i as f64 - 2.0)).collect();
+                let mut integ = Exponential::new(1e-6, 1e-9).unwrap();
+                integ.init(&mut sys, 0.0, &y0).unwrap();
+                let (dt, mut k, mut worst, mut checked) = (0.01, 1usize, 0.0f64, 0);
+                while integ.t() < 2.0 {
+                    integ.step(&mut sys, 2.0).unwrap();
+                    let time = |j: usize| j as f64 * dt + jitter * ((j * 7 % 5) as f64 - 2.0);
+                    let times: Vec<f64> = (k..).map(time).take_while(|&t| t < integ.t()).collect();
+                    k += times.len();
+                    let mut out = vec![0.0; times.len() * dim];
+                    if batched {
+                        integ.interpolate_many(&times, &mut out);
+                    } else {
+                        for (&t, row) in times.iter().zip(out.chunks_exact_mut(dim)) {
+                            integ.interpolate(t, row);
                         }
                     }
-                    k_out += 1;
+                    let d = &integ.core.state.dense;
+                    let mut fresh = Dense::default();
+                    fresh.groups.resize((dim / 2).div_ceil(LANES), GroupState::default());
+                    let mut direct = vec![0.0; dim];
+                    for (&t, row) in times.iter().zip(out.chunks_exact(dim)) {
+                        integ.exp.dense_from_step_start(&mut fresh, d.t0, &d.y0, d.t1 - d.t0, t, &mut direct);
+                        let scale = direct.iter().fold(1.0f64, |m, v| m.max(v.abs()));
+                        worst =
+                            worst.max(row.iter().zip(&direct).fold(0.0f64, |m, (a, b)| m.max((a - b).abs())) / scale);
+                        checked += 1;
+                    }
                 }
+                let case = format!("{segments} segments, batched {batched}, jitter {jitter:e}");
+                eprintln!("{case}: {checked} times, largest difference {worst:e}");
+                assert!(checked > 150, "{case}: only {checked} outputs");
+                assert!(worst <= 1e-13, "{case}: difference {worst:e}");
             }
-            assert!(checked > 100, "{segments} segments: only {checked} propagated outputs");
         }
     }
 }
