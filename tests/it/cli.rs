@@ -22,9 +22,7 @@ pub(crate) fn flexarm(args: &[&str], stdin: Option<&str>) -> Output {
 }
 
 pub(crate) fn scratch(name: &str, contents: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("flexarm-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let path = dir.join(name);
+    let path = crate::common::scratch_dir("cli").join(name);
     std::fs::write(&path, contents).unwrap();
     path
 }
@@ -533,7 +531,7 @@ fn simulate_stats_count_the_fixed_step_work_exactly() {
 
 #[test]
 fn simulate_backbone_writes_the_backbone_at_every_output_time() {
-    let out = std::env::temp_dir().join(format!("flexarm-cli-{}", std::process::id())).join("backbone.csv");
+    let out = crate::common::scratch_dir("cli").join("backbone.csv");
     let o = flexarm(&["simulate", "platform", "--quiet", "--backbone", out.to_str().unwrap()], None);
     assert!(o.status.success(), "{}", stderr(&o));
     let csv = String::from_utf8(o.stdout).unwrap();
@@ -565,7 +563,7 @@ fn simulate_backbone_writes_the_backbone_at_every_output_time() {
 
 #[test]
 fn simulate_plots_writes_the_four_figures_as_svg_and_png() {
-    let dir = std::env::temp_dir().join(format!("flexarm-cli-{}", std::process::id())).join("plots");
+    let dir = crate::common::scratch_dir("cli").join("plots");
     let _ = std::fs::remove_dir_all(&dir);
     let o = flexarm(&["simulate", "fig6", "--quiet", "--plots", dir.to_str().unwrap()], None);
     assert!(o.status.success(), "{}", stderr(&o));

@@ -3,6 +3,23 @@
 
 use flexarm::integrate::OdeSystem;
 use flexarm::prelude::*;
+use std::path::PathBuf;
+
+/// The tests' scratch directory `name`, under Cargo's temporary directory for this target
+/// (`target/tmp`, not the system's, so that runs leave nothing behind outside `target`).
+/// It is emptied the first time this test process asks for it, so files from an earlier
+/// run never pass for this run's; later calls with the same name share it.
+pub fn scratch_dir(name: &str) -> PathBuf {
+    static PREPARED: std::sync::Mutex<Vec<String>> = std::sync::Mutex::new(Vec::new());
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(name);
+    let mut prepared = PREPARED.lock().unwrap_or_else(|e| e.into_inner());
+    if !prepared.iter().any(|p| p == name) {
+        let _ = std::fs::remove_dir_all(&dir);
+        prepared.push(name.to_string());
+    }
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
 
 /// The slowest decay `−max Re λ` of one segment's own PD loop with `h = 0`, the roots of
 /// `s² + a1 s + a0` with `a0 = (EI* + c*k1)/I_p`, `a1 = (b + c*k2)/I_p` (eqs. 2, 15): half the

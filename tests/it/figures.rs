@@ -125,9 +125,7 @@ fn platform_scenario_is_the_section_vi_set_up() {
 }
 
 fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("flexarm-figures-{}-{name}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+    crate::common::scratch_dir(&format!("figures-{name}"))
 }
 
 /// Checks a PNG: signature, IHDR size, and that it decodes to a picture with real

@@ -144,8 +144,7 @@ fn the_cli_map_says_when_its_idealised_columns_are_not_about_the_run() {
         }
     }
     // A refusal is one quoted field, and JSON carries the same configured loop.
-    let dir = std::env::temp_dir().join(format!("flexarm-gain-map-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = crate::common::scratch_dir("gain-map");
     let path = dir.join("far.toml");
     std::fs::write(&path, saturated_far_start(1.0, 0.5).to_toml()).unwrap();
     let o = flexarm(&["gain-map", path.to_str().unwrap(), "--k1", "1:1:1", "--k2", "0.5:0.5:1"], None);
@@ -169,8 +168,7 @@ fn the_cli_map_says_when_its_idealised_columns_are_not_about_the_run() {
 
 #[test]
 fn a_shard_written_under_other_columns_is_redone_not_taken_as_complete() {
-    let dir = std::env::temp_dir().join(format!("flexarm-gain-map-shard-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = crate::common::scratch_dir("gain-map-shard");
     let out = dir.join("part0.csv");
     let args = ["gain-map", "fig5", "--k1", "1:2:2", "--k2", "1:2:2", "--shard", "0/2", "--out", out.to_str().unwrap()];
     let run = || flexarm(&args, None);
@@ -228,8 +226,7 @@ fn a_fixed_step_that_blows_up_on_the_loop_refuses_its_certificate_and_both_comma
             "{case}: {c:?}"
         );
     }
-    let dir = std::env::temp_dir().join(format!("flexarm-gain-map-rk4-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = crate::common::scratch_dir("gain-map-rk4");
     let path = dir.join("rk4.toml");
     std::fs::write(&path, s.to_toml()).unwrap();
     let p = path.to_str().unwrap();

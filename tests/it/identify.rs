@@ -319,9 +319,7 @@ fn run_csv(arm: &Arm, t_end: f64) -> String {
 }
 
 fn scratch(name: &str, contents: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("flexarm-identify-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let path = dir.join(name);
+    let path = crate::common::scratch_dir("identify").join(name);
     std::fs::write(&path, contents).unwrap();
     path
 }

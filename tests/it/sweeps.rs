@@ -14,10 +14,7 @@ use flexarm::study::{self, Manifest, Resume, Shard, StudyKind};
 const LAYOUTS: [usize; 3] = [1, 3, 7];
 
 fn scratch_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("flexarm-sweeps-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+    crate::common::scratch_dir(&format!("sweeps-{name}"))
 }
 
 /// fig5-bench over 1 s, sampled every 0.1 s, at the bench tolerances: short enough for
