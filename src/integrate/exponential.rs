@@ -398,8 +398,10 @@ impl ExpStages {
         /// predecessors' (the same component of the previous segment, the other component
         /// of its own), which finds the repeats of an arm whose segments move alike.
         const SCAN: usize = 8;
-        let same =
-            |a: &Block, b: &Block| a.iter().flatten().zip(b.iter().flatten()).all(|(x, y)| x.to_bits() == y.to_bits());
+        let same = |a: &Block, b: &Block| {
+            let bits = |m: &Block| [m[0][0], m[0][1], m[1][0], m[1][1]].map(f64::to_bits);
+            bits(a) == bits(b)
+        };
         let (distinct, which) = (&mut self.next_blocks, &mut self.next_which);
         distinct.clear();
         which.clear();
@@ -698,11 +700,11 @@ impl pulp::WithSimd for Outputs<'_> {
 impl ExpStages {
     /// How many of `times` (the first after `dense.last`, inside the step) go on the
     /// dense output's grid, each with its offset `r = t − σ_i` from its grid time written
-    /// to `offsets`: the times before any that is not after its predecessor, is the step's
-    /// end `t1` (which takes the step's own end state) or lies more than `10⁻⁸ δ` off the
-    /// grid. If the first does not fit, the anchor moves to the solution's grid time and
-    /// the spacing becomes the first time's own (the cached spacing, with its φ-functions,
-    /// if within `10⁻⁸` of it): then at least the first fits.
+    /// to `offsets`: the times before any that is the step's end `t1` (which takes the
+    /// step's own end state) or lies more than `10⁻⁸ δ` off the grid. If the first does
+    /// not fit, the anchor moves to the solution's grid time and the spacing becomes the
+    /// first time's own (the cached spacing, with its φ-functions, if within `10⁻⁸` of it):
+    /// then at least the first fits.
     fn dense_grid(&self, dense: &mut Dense, times: &[f64], t1: f64, offsets: &mut [f64; RUN], n: usize) -> usize {
         let m = Self::fit(dense, times, t1, offsets);
         if m > 0 {
@@ -718,14 +720,20 @@ impl ExpStages {
             return 0;
         }
         let (s, lag, delta) = (dense.s, dense.lag, dense.delta);
-        let (mut i, mut last) = (dense.count, dense.last);
-        for (k, (&t, offset)) in times.iter().zip(offsets.iter_mut()).enumerate() {
+        let tol = 1e-8 * delta;
+        let mut i = dense.count;
+        // Two consecutive times within `tol` of their grid times are in order (δ > 0, and
+        // the first is after `dense.last`), so only the fit is checked.
+        let times = &times[..times.len().min(RUN)];
+        for (k, &t) in times.iter().enumerate() {
             i += 1.0;
             let r = (t - s) - (lag + i * delta);
-            if t == t1 || !(t > last && r.abs() <= 1e-8 * delta) {
+            // (Also false for a NaN offset.)
+            let on_grid = r.abs() <= tol;
+            if t == t1 || !on_grid {
                 return k;
             }
-            (*offset, last) = (r, t);
+            offsets[k] = r;
         }
         times.len()
     }
