@@ -112,7 +112,9 @@ struct Dense {
     step: u64,
     /// The last output time asked for (a time not after it restarts from the step's start).
     last: f64,
-    /// The anchor `σ = s + lag`: an output time and the anchor's tiny offset from it.
+    /// The anchor `σ = s + lag`: the output time the grid started from (a step's first),
+    /// and how far the anchor has moved since (the spacings it moved by, so not
+    /// necessarily small).
     s: f64,
     lag: f64,
     /// How many spacings the solution is past the anchor.
@@ -638,9 +640,10 @@ impl Integrator for Exponential {
     /// its grid time `σ_i` is given the first-order correction `r·ẏ = r (L y + p(σ_i))` for
     /// its offset `r = t − σ_i` (error `r²|ÿ|/2`, far below rounding), on the output only;
     /// one farther off moves the anchor to the grid time reached and starts a new spacing
-    /// (the cached one, if within `10⁻⁸` of it). Every decision depends on the times in
-    /// order, not on how they are batched, so [`interpolate_many`](Integrator::interpolate_many)
-    /// gives the bits of this function at each time in turn.
+    /// (the cached one, if the time fits it). Every decision depends on the state and the
+    /// times in order, not on how they are batched, so
+    /// [`interpolate_many`](Integrator::interpolate_many) gives the bits of this function
+    /// at each time in turn from the same state.
     fn interpolate(&self, t: f64, out: &mut [f64]) {
         self.interpolate_many(std::slice::from_ref(&t), out);
     }
@@ -703,34 +706,48 @@ impl ExpStages {
     /// to `offsets`: the times before any that is the step's end `t1` (which takes the
     /// step's own end state) or lies more than `10⁻⁸ δ` off the grid. If the first does
     /// not fit, the anchor moves to the solution's grid time and the spacing becomes the
-    /// first time's own (the cached spacing, with its φ-functions, if within `10⁻⁸` of it):
-    /// then at least the first fits.
+    /// first time's own (the cached spacing, with its φ-functions, if the first time fits
+    /// it). The first time is taken in any case, with its offset: at a spacing so small
+    /// that `10⁻⁸ δ` is below the rounding of the offset, even its own spacing may not
+    /// fit it.
     fn dense_grid(&self, dense: &mut Dense, times: &[f64], t1: f64, offsets: &mut [f64; RUN], n: usize) -> usize {
         let m = Self::fit(dense, times, t1, offsets);
         if m > 0 {
             return m;
         }
         self.move_anchor(dense, times[0], n);
-        Self::fit(dense, times, t1, offsets).max(1)
+        let m = Self::fit(dense, times, t1, offsets);
+        if m == 0 {
+            offsets[0] = Self::offset(dense, times[0], dense.count + 1.0);
+        }
+        m.max(1)
     }
 
-    /// The fitting part of [`ExpStages::dense_grid`] (none while the grid is not set).
+    /// `t − σ_i`: time `t`'s offset from the grid time `i` spacings past the anchor.
+    #[inline(always)]
+    fn offset(dense: &Dense, t: f64, i: f64) -> f64 {
+        (t - dense.s) - (dense.lag + i * dense.delta)
+    }
+
+    /// Whether an offset `r` is on the grid: within `10⁻⁸ δ` (never for `δ ≤ 0`; also false
+    /// for a NaN offset).
+    #[inline(always)]
+    fn on_grid(dense: &Dense, r: f64) -> bool {
+        r.abs() <= 1e-8 * dense.delta
+    }
+
+    /// The fitting part of [`ExpStages::dense_grid`] (none while the grid is not set, or
+    /// when its spacing is not positive: two times fit a positive spacing only in order).
     fn fit(dense: &Dense, times: &[f64], t1: f64, offsets: &mut [f64; RUN]) -> usize {
-        if !dense.on_grid {
+        if !(dense.on_grid && dense.delta > 0.0) {
             return 0;
         }
-        let (s, lag, delta) = (dense.s, dense.lag, dense.delta);
-        let tol = 1e-8 * delta;
         let mut i = dense.count;
-        // Two consecutive times within `tol` of their grid times are in order (δ > 0, and
-        // the first is after `dense.last`), so only the fit is checked.
         let times = &times[..times.len().min(RUN)];
         for (k, &t) in times.iter().enumerate() {
             i += 1.0;
-            let r = (t - s) - (lag + i * delta);
-            // (Also false for a NaN offset.)
-            let on_grid = r.abs() <= tol;
-            if t == t1 || !on_grid {
+            let r = Self::offset(dense, t, i);
+            if t == t1 || !Self::on_grid(dense, r) {
                 return k;
             }
             offsets[k] = r;
@@ -750,9 +767,10 @@ impl ExpStages {
             dense.lag += dense.count * dense.delta;
             dense.count = 0.0;
         }
-        let delta = (t - dense.s) - dense.lag;
-        if !(dense.generation == self.generation && (delta - dense.delta).abs() <= 1e-8 * dense.delta) {
-            self.refresh_dense_phis(dense, delta, n);
+        // The cached spacing if `t` fits it, by the test `fit` applies.
+        let cached_fits = dense.delta > 0.0 && Self::on_grid(dense, Self::offset(dense, t, 1.0));
+        if !(dense.generation == self.generation && cached_fits) {
+            self.refresh_dense_phis(dense, (t - dense.s) - dense.lag, n);
         }
         for (g, m) in dense.groups.iter_mut().zip(&dense.lanes) {
             g.set_grid(m, dense.delta);

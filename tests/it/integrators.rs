@@ -620,6 +620,58 @@ fn exponential_dense_output_is_exact_to_rounding_on_the_linear_loop_at_every_out
     }
 }
 
+/// Two output sequences that once broke the dense output's grid (found by review): a
+/// spacing change that lands within rounding of the `10⁻⁸` grid tolerance, where the
+/// re-anchored time was taken without its offset (7·10⁻¹⁰ off the closed form); and a
+/// repeated time at a zero spacing, which a batch propagated and a single call restarted
+/// from the step's start (1 ulp apart). Each must match the closed form to rounding, with
+/// the same bits batched and one at a time.
+#[test]
+fn exponential_dense_output_keeps_offsets_and_bits_where_the_grid_restarts() {
+    let arm = smooth_arm();
+    let target = targets();
+    let pd = PdFeedforward::linear(&arm, K1, K2, &target).unwrap();
+    let y0 = initial();
+    let off_threshold = [
+        0.16757493158583125,
+        0.2355540417062991,
+        0.30353315182676693,
+        0.37151226194723475,
+        0.4394913720677026,
+        0.5074704821881705,
+        0.5754495923086382,
+        0.6434287031088972,
+    ];
+    let repeated = [0.5, 0.75, 1.0 - 1e-10, 1.0, 1.0];
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    for lin in [Linearisation::Fixed, Linearisation::EveryStep] {
+        for times in [&off_threshold[..], &repeated[..]] {
+            // Two integrators in the same state: one asked for the times together, the
+            // other one at a time.
+            let stepped = || {
+                let mut sys = ClosedLoop::new(&arm, &NoH, &pd).unwrap();
+                let mut integ = Exponential::fixed(2.5).unwrap().with_linearisation(lin);
+                integ.init(&mut sys, 0.0, &y0).unwrap();
+                integ.step(&mut sys, 2.5).unwrap();
+                integ
+            };
+            let (together, alone) = (stepped(), stepped());
+            let dim = y0.len();
+            let mut batched = vec![0.0; times.len() * dim];
+            together.interpolate_many(times, &mut batched);
+            let mut one = vec![0.0; dim];
+            for (&t, row) in times.iter().zip(batched.chunks_exact(dim)) {
+                alone.interpolate(t, &mut one);
+                assert_eq!(bits(row), bits(&one), "{lin:?}, t = {t}: batched and single differ");
+                let exact = linear_closed_loop_exact(&arm, K1, K2, &target, &y0, t);
+                let scale = exact.iter().fold(1.0f64, |m, v| m.max(v.abs()));
+                let err = max_diff(row, &exact);
+                assert!(err <= 1e-13 * scale, "{lin:?}, t = {t}: error {err:e}");
+            }
+        }
+    }
+}
+
 #[test]
 fn exponential_refuses_a_system_without_linear_part() {
     let arm = smooth_arm();
