@@ -843,7 +843,10 @@ impl ExpStages {
             }
         }
         (dense.s, dense.lag, dense.count, dense.last, dense.on_grid) = (t, 0.0, 0.0, t, false);
-        dense.step = self.step;
+        // A time outside the step (which the contract excludes: −∞, say) leaves no running
+        // state, so that the next time starts afresh from the step's start instead of
+        // propagating from a non-finite one.
+        dense.step = if (0.0..=1.0).contains(&theta) { self.step } else { 0 };
     }
 }
 

@@ -672,6 +672,37 @@ fn exponential_dense_output_keeps_offsets_and_bits_where_the_grid_restarts() {
     }
 }
 
+/// A query outside the last step breaks the contract and may give anything, but the
+/// queries after it must not inherit it: found by review, a query at `t = −∞` left every
+/// later in-order query NaN until one out of order restarted the dense output.
+#[test]
+fn exponential_dense_output_after_a_query_outside_the_step_is_that_of_a_fresh_one() {
+    let arm = smooth_arm();
+    let target = targets();
+    let pd = PdFeedforward::linear(&arm, K1, K2, &target).unwrap();
+    let y0 = initial();
+    let stepped = || {
+        let mut sys = ClosedLoop::new(&arm, &NoH, &pd).unwrap();
+        let mut integ = Exponential::fixed(2.5).unwrap();
+        integ.init(&mut sys, 0.0, &y0).unwrap();
+        integ.step(&mut sys, 2.5).unwrap();
+        integ
+    };
+    let times: Vec<f64> = (1..200).map(|k| k as f64 * 0.01).collect();
+    let dim = y0.len();
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    let mut fresh = vec![0.0; times.len() * dim];
+    stepped().interpolate_many(&times, &mut fresh);
+    for outside in [f64::NEG_INFINITY, -1e300, -1.0, 1e300, f64::NAN] {
+        let integ = stepped();
+        let mut junk = vec![0.0; dim];
+        integ.interpolate(outside, &mut junk);
+        let mut after = vec![0.0; times.len() * dim];
+        integ.interpolate_many(&times, &mut after);
+        assert_eq!(bits(&after), bits(&fresh), "after a query at {outside}");
+    }
+}
+
 #[test]
 fn exponential_refuses_a_system_without_linear_part() {
     let arm = smooth_arm();
