@@ -620,6 +620,18 @@ fn exponential_dense_output_is_exact_to_rounding_on_the_linear_loop_at_every_out
     }
 }
 
+/// The exponential method after one fixed step of 2.5 s from `initial()` on the linear
+/// loop (smooth arm, h = 0, PD with feedforward): its dense output covers `[0, 2.5]`.
+fn one_linear_loop_step(lin: Linearisation) -> Exponential {
+    let arm = smooth_arm();
+    let pd = PdFeedforward::linear(&arm, K1, K2, &targets()).unwrap();
+    let mut sys = ClosedLoop::new(&arm, &NoH, &pd).unwrap();
+    let mut integ = Exponential::fixed(2.5).unwrap().with_linearisation(lin);
+    integ.init(&mut sys, 0.0, &initial()).unwrap();
+    integ.step(&mut sys, 2.5).unwrap();
+    integ
+}
+
 /// Two output sequences that once broke the dense output's grid (found by review): a
 /// spacing change that lands within rounding of the `10⁻⁸` grid tolerance, where the
 /// re-anchored time was taken without its offset (7·10⁻¹⁰ off the closed form); and a
@@ -630,7 +642,6 @@ fn exponential_dense_output_is_exact_to_rounding_on_the_linear_loop_at_every_out
 fn exponential_dense_output_keeps_offsets_and_bits_where_the_grid_restarts() {
     let arm = smooth_arm();
     let target = targets();
-    let pd = PdFeedforward::linear(&arm, K1, K2, &target).unwrap();
     let y0 = initial();
     let off_threshold = [
         0.16757493158583125,
@@ -648,14 +659,7 @@ fn exponential_dense_output_keeps_offsets_and_bits_where_the_grid_restarts() {
         for times in [&off_threshold[..], &repeated[..]] {
             // Two integrators in the same state: one asked for the times together, the
             // other one at a time.
-            let stepped = || {
-                let mut sys = ClosedLoop::new(&arm, &NoH, &pd).unwrap();
-                let mut integ = Exponential::fixed(2.5).unwrap().with_linearisation(lin);
-                integ.init(&mut sys, 0.0, &y0).unwrap();
-                integ.step(&mut sys, 2.5).unwrap();
-                integ
-            };
-            let (together, alone) = (stepped(), stepped());
+            let (together, alone) = (one_linear_loop_step(lin), one_linear_loop_step(lin));
             let dim = y0.len();
             let mut batched = vec![0.0; times.len() * dim];
             together.interpolate_many(times, &mut batched);
@@ -677,17 +681,8 @@ fn exponential_dense_output_keeps_offsets_and_bits_where_the_grid_restarts() {
 /// later in-order query NaN until one out of order restarted the dense output.
 #[test]
 fn exponential_dense_output_after_a_query_outside_the_step_is_that_of_a_fresh_one() {
-    let arm = smooth_arm();
-    let target = targets();
-    let pd = PdFeedforward::linear(&arm, K1, K2, &target).unwrap();
     let y0 = initial();
-    let stepped = || {
-        let mut sys = ClosedLoop::new(&arm, &NoH, &pd).unwrap();
-        let mut integ = Exponential::fixed(2.5).unwrap();
-        integ.init(&mut sys, 0.0, &y0).unwrap();
-        integ.step(&mut sys, 2.5).unwrap();
-        integ
-    };
+    let stepped = || one_linear_loop_step(Linearisation::EveryStep);
     let times: Vec<f64> = (1..200).map(|k| k as f64 * 0.01).collect();
     let dim = y0.len();
     let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
