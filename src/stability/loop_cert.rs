@@ -688,7 +688,7 @@ impl<'a> LoopCertifier<'a> {
                         if !(growth <= 1.0) {
                             let loop_name = if scale == 0.0 { "open-loop plant" } else { "PD loop" };
                             return Some(format!(
-                                "the configured fixed step ({} at dt = {h} s) does not follow the certified flow: on \
+                                "the configured fixed step ({} at dt = {h} s) does not follow the loop's flow: on \
                                  segment {i} {component}'s {loop_name}, which decays, one step grows the error by \
                                  {growth:.4} > 1",
                                 step.method

@@ -477,6 +477,42 @@ fn simulate_warns_when_gravity_flips_the_default_arm_over() {
 }
 
 #[test]
+fn simulate_warns_when_the_fixed_step_is_unstable_and_reports_the_blown_up_error() {
+    // fig5-bench with k2 = 64 and rk4 at dt = 0.01 s: the PD loop's fast pole lies outside
+    // rk4's stability region at this step (one step grows the error by 1.67), so the state
+    // reaches ~10²¹⁸ by t = 10 s, still finite. The summary names the
+    // certifier's reason and prints the error the CSV's last row gives (its Euclidean
+    // norm overflows a naive sum of squares).
+    let text = String::from_utf8(flexarm(&["scenario", "fig5-bench"], None).stdout)
+        .unwrap()
+        .replace("k2 = 8.0", "k2 = 64.0")
+        .replace("mu = -0.1", "mu = -0.6")
+        .replace("method = \"dopri5\"", "method = \"rk4\"\ndt = 0.01")
+        .replace("rtol = 1e-8\n", "")
+        .replace("atol = 1e-10\n", "");
+    let (o, _) = run_toml("unstable-rk4.toml", &text);
+    let err = stderr(&o);
+    assert!(o.status.success(), "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(
+        err.contains("warning: the configured fixed step (rk4 at dt = 0.01 s) does not follow the loop's flow")
+            && err.contains("one step grows the error by "),
+        "{err}"
+    );
+    let csv = String::from_utf8(o.stdout).unwrap();
+    let last: Vec<f64> = csv.lines().last().unwrap().split(',').map(|v| v.parse().unwrap()).collect();
+    let target = Scenario::built_in("fig5-bench").unwrap().target.kappa;
+    let error = (last[1] - target[0][0]).hypot(last[2] - target[0][1]);
+    assert!(error.is_finite() && error > 1e100, "{error}");
+    assert!(err.contains(&format!("segment[0] not settled (2%), final error {error:.3e} 1/m")), "{err}");
+    assert!(err.contains(&format!("segment[0] ends {error:.3e} 1/m from its target")) && !err.contains("inf"), "{err}");
+    // The same loop at dt = 1e-3 is inside rk4's stability interval: no such warning.
+    let (o, _) = run_toml("stable-rk4.toml", &text.replace("dt = 0.01", "dt = 1e-3"));
+    let err = stderr(&o);
+    assert!(o.status.success() && !err.contains("warning"), "{err}");
+}
+
+#[test]
 fn a_closed_standard_output_ends_quietly_with_status_0() {
     use std::io::Read;
     for args in [

@@ -45,6 +45,9 @@ pub(crate) fn simulate(spec: &str, outputs: &Outputs) -> Result<(), Failure> {
     if let Some(dir) = &outputs.plots {
         std::fs::create_dir_all(dir).map_err(|e| bad(format!("{}: cannot create: {e}", dir.display())))?;
     }
+    // The loop certificate's check of a fixed step, as a warning: a run whose steps grow
+    // the error on the loop's own decaying linear part follows the method, not the flow.
+    let unstable_step = prepared.loop_certifier().ok().and_then(|c| c.fixed_step_leaves_the_flow());
     let start = Instant::now();
     let run = prepared.run();
     let wall = start.elapsed();
@@ -54,13 +57,16 @@ pub(crate) fn simulate(spec: &str, outputs: &Outputs) -> Result<(), Failure> {
         Outcome::Completed => None,
         Outcome::Diverged(source) => {
             let reached = trajectory.times().last().copied().unwrap_or(0.0);
-            let message = format!(
+            let mut message = format!(
                 "{}: the run diverged at t = {}: {}; the CSV holds the {} samples up to t = {reached}",
                 loaded.origin,
                 source.t,
                 source.kind,
                 trajectory.len()
             );
+            if let Some(reason) = &unstable_step {
+                let _ = write!(message, " ({reason})");
+            }
             Some(Failure { status: 3, message })
         }
         // No observer of this run stops it.
@@ -88,7 +94,7 @@ pub(crate) fn simulate(spec: &str, outputs: &Outputs) -> Result<(), Failure> {
         eprintln!("flexarm: {}", stats(&method, &trajectory, wall));
     }
     if outputs.summary && failure.is_none() {
-        eprintln!("flexarm: {}: {}", loaded.origin, summary(&arm, &trajectory, &target));
+        eprintln!("flexarm: {}: {}", loaded.origin, summary(&arm, &trajectory, &target, unstable_step.as_deref()));
     }
     failure.map_or(Ok(()), Err)
 }
@@ -109,21 +115,26 @@ fn stats(method: &str, trajectory: &Trajectory, wall: Duration) -> String {
 /// One paragraph: per segment the 2% settling time, the final curvature error and the
 /// final position of the segment's tip (its far end; the arm's tip for the last one), then a warning
 /// for every segment that ends farther from its target than [`FAR_FROM_TARGET`] of the
-/// commanded step (for a segment held where it started, of the run's largest step).
-fn summary(arm: &Arm, trajectory: &Trajectory, target: &[Vector2<f64>]) -> String {
+/// commanded step (for a segment held where it started, of the run's largest step), and
+/// `unstable_step`, why the configured fixed step does not follow the loop's flow, if it
+/// does not.
+fn summary(arm: &Arm, trajectory: &Trajectory, target: &[Vector2<f64>], unstable_step: Option<&str>) -> String {
     let (Some(&t_end), Some(last)) = (trajectory.times().last(), trajectory.len().checked_sub(1)) else {
         return "no samples".to_owned();
     };
     let mut s = format!("t = {t_end} s, {} samples", trajectory.len());
     let metrics = StepMetrics::of_trajectory(trajectory, target).unwrap_or_default();
     let ends = Backbone::from_flat(arm, &trajectory.state(last)[..2 * arm.n_segments()]).map(|b| b.joints());
-    let steps: Vec<f64> = target.iter().enumerate().map(|(i, goal)| (goal - trajectory.kappa(0, i)).norm()).collect();
+    // The Euclidean distance without overflow: a run that blew up by 10²⁰⁰ still reports
+    // its error, not `inf`.
+    let distance = |goal: &Vector2<f64>, kappa: Vector2<f64>| (goal.x - kappa.x).hypot(goal.y - kappa.y);
+    let steps: Vec<f64> = target.iter().enumerate().map(|(i, goal)| distance(goal, trajectory.kappa(0, i))).collect();
     let largest = steps.iter().copied().fold(0.0, f64::max);
     let mut warnings = String::new();
     for (i, goal) in target.iter().enumerate() {
         let settled = metrics.get(i).and_then(|[a, b]| Some(a.settling_time?.max(b.settling_time?)));
         let settled = settled.map_or_else(|| "not settled (2%)".to_owned(), |t| format!("settled (2%) at {t} s"));
-        let error = (goal - trajectory.kappa(last, i)).norm();
+        let error = distance(goal, trajectory.kappa(last, i));
         let _ = write!(s, "; segment[{i}] {settled}, final error {error:.3e} 1/m");
         if let Ok(joints) = &ends {
             let p = joints[i + 1].position;
@@ -131,13 +142,23 @@ fn summary(arm: &Arm, trajectory: &Trajectory, target: &[Vector2<f64>]) -> Strin
         }
         let step = if steps[i] > 0.0 { steps[i] } else { largest };
         if step > 0.0 && error > FAR_FROM_TARGET * step {
+            let (error, share) = (fixed_or_exponent(error, 3), fixed_or_exponent(100.0 * error / step, 0));
             let _ = write!(
                 warnings,
-                " warning: segment[{i}] ends {error:.3} 1/m from its target, {:.0}% of the commanded step of {step:.3} 1/m.",
-                100.0 * error / step
+                " warning: segment[{i}] ends {error} 1/m from its target, {share}% of the commanded step of {step:.3} 1/m."
             );
         }
     }
     s.push('.');
+    if let Some(reason) = unstable_step {
+        let _ =
+            write!(warnings, " warning: {reason}; the samples show the method's instability, not the loop's response.");
+    }
     s + &warnings
+}
+
+/// `x` with `decimals` decimals, or in exponent form from 10⁶ on (a run that blew up
+/// would otherwise print hundreds of digits).
+fn fixed_or_exponent(x: f64, decimals: usize) -> String {
+    if x.abs() < 1e6 { format!("{x:.decimals$}") } else { format!("{x:.3e}") }
 }
