@@ -669,9 +669,15 @@ impl Grid {
     }
 
     fn time(&self, k: usize) -> Option<f64> {
+        (k < self.count).then(|| self.time_within(k))
+    }
+
+    /// Output time `k < count`.
+    #[inline(always)]
+    fn time_within(&self, k: usize) -> f64 {
         // `k as i64 as f64` is `k as f64` for any index (at most [`MAX_SAMPLES`]), in one
         // instruction where the unsigned conversion takes several.
-        (k < self.count).then(|| if k + 1 == self.count { self.t_end } else { self.t0 + k as i64 as f64 * self.dt })
+        if k + 1 == self.count { self.t_end } else { self.t0 + k as i64 as f64 * self.dt }
     }
 
     /// Where a step of an integrator without dense output must end at the latest on its way
@@ -737,7 +743,7 @@ struct Driver<'r, 'a> {
     torques: Vec<f64>,
 }
 
-/// At most this many output times are interpolated together ([`Integrator::interpolate_many`]):
+/// At most this many output times are interpolated together ([`Integrator::interpolate_grid`]):
 /// a step of the exponential method spans dozens of them.
 const OUTPUT_CHUNK: usize = 64;
 
@@ -786,19 +792,23 @@ impl Driver<'_, '_> {
         let chunk = self.states.len() / dim;
         debug_assert!(chunk > 0, "no room for an output state of {dim} values");
         loop {
+            // The next output times before the step's end and within the limit, at most a
+            // chunk of them (the grid's times, with its bounds checked once).
+            let (first, grid) = (self.next_out, &self.grid);
             let mut m = 0;
-            while let Some(t) = self.grid.time(self.next_out + m) {
-                if m == chunk || t > t_limit || t >= t_now {
+            for (k, slot) in (first..grid.count.min(first + chunk)).zip(&mut self.times) {
+                let t = grid.time_within(k);
+                if t > t_limit || t >= t_now {
                     break;
                 }
-                self.times[m] = t;
+                *slot = t;
                 m += 1;
             }
             if m == 0 {
                 break;
             }
             let (times, states, torques) = (&self.times[..m], &mut self.states[..m * dim], &mut self.torques[..m * n2]);
-            self.integrator.interpolate_many(times, states);
+            self.integrator.interpolate_grid(times, self.grid.dt, states);
             sys.torques(times, states, torques);
             self.sinks.emit_many(&Samples::from_parts(times, states, torques, n2));
             self.next_out += m;

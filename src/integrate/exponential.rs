@@ -226,9 +226,9 @@ fn quadratic(i: Lanes, [a, b, c]: &[[Lanes; 2]; 3]) -> [Lanes; 2] {
 /// How many output times of one spacing [`propagate`] advances together.
 const RUN: usize = 64;
 
-/// Advances the dense output's state by one spacing `δ` per entry of `offsets`, for every
-/// pair, [`LANES`] pairs at a time, writing the solution at the `j`-th time to row `j` of
-/// `out` (rows of `dim` values, layout `(x, v)`, `dim/2` pairs, no padding). The state is
+/// Advances the dense output's state by one spacing `δ` per row of `out`, for every pair,
+/// [`LANES`] pairs at a time, writing the solution at the `j`-th time to row `j` of `out`
+/// (rows of `dim` values, layout `(x, v)`, `dim/2` pairs, no padding). The state is
 /// `count` spacings past its anchor.
 ///
 /// Per pair, with `p` the forcing polynomial at the anchor `σ`, the solution at
@@ -238,35 +238,47 @@ const RUN: usize = 64;
 /// `f0 = δ φ1 p + δ² φ2 p′ + δ³ φ3 p″`, `f1 = δ² φ1 p′ + δ³ φ2 p″`, `f2 = (δ³/2) φ1 p″`
 /// ([`GroupState::set_grid`]). Each time's forcing is evaluated on its own, off the
 /// recurrence, so the recurrence linking one time to the next is one matrix-vector product
-/// and an addition: its latency, not the forcing's, sets the pace. The output time `t_j`
-/// lies `r_j` (its entry of `offsets`) from its grid time: the output is
-/// `y + r_j ẏ = y + r_j (L y + p(σ))`, whose error `r_j² |ÿ|/2` is far below rounding;
-/// the correction is applied to the output, not to the state, which stays on the grid.
+/// and an addition: its latency, not the forcing's, sets the pace.
+///
+/// With `CORRECTED`, the `j`-th output time lies `r_j` (entry `j` of `offsets`) from its
+/// grid time, and the output is `y + r_j ẏ = y + r_j (L y + p(σ))`, whose error
+/// `r_j² |ÿ|/2` is far below rounding; the correction is applied to the output, not to the
+/// state, which stays on the grid. Without it (`offsets` unused) the output is the state
+/// at the grid time itself ([`Integrator::interpolate_grid`]).
 /// Each group of pairs goes through all the times before the next (the groups are
 /// independent), so its state stays in registers.
 #[inline(always)]
-fn propagate(lanes: &[PairLanes], count: f64, offsets: &[f64], groups: &mut [GroupState], out: &mut [f64]) {
-    let dim = out.len() / offsets.len().max(1);
+fn propagate<const CORRECTED: bool>(
+    lanes: &[PairLanes],
+    count: f64,
+    offsets: &[f64],
+    dim: usize,
+    groups: &mut [GroupState],
+    out: &mut [f64],
+) {
     let n = dim / 2;
     for (q, (g, m)) in groups.iter_mut().zip(lanes).enumerate() {
         let mut y = g.y;
         let mut i = Lanes::splat(count);
-        let mut next = |r: f64| advance(m, g, &mut y, &mut i, r);
+        let mut next = |j: usize| {
+            let y = next_grid_time(m, g, &mut y, &mut i);
+            if CORRECTED { corrected(m, g, y, i, offsets[j]) } else { y }
+        };
         let lo = q * LANES;
-        let rows = offsets.iter().zip(out.chunks_exact_mut(dim));
+        let rows = out.chunks_exact_mut(dim).enumerate();
         // A whole group writes four values per half (fixed-size copies), the last one the
         // pairs it has.
         if n - lo >= LANES {
-            for (&r, row) in rows {
-                let [x_new, v_new] = next(r);
+            for (j, row) in rows {
+                let [x_new, v_new] = next(j);
                 let (x, v) = row.split_at_mut(n);
                 x[lo..lo + LANES].copy_from_slice(&x_new.0);
                 v[lo..lo + LANES].copy_from_slice(&v_new.0);
             }
         } else {
             let width = n - lo;
-            for (&r, row) in rows {
-                let [x_new, v_new] = next(r);
+            for (j, row) in rows {
+                let [x_new, v_new] = next(j);
                 let (x, v) = row.split_at_mut(n);
                 x[lo..].copy_from_slice(&x_new.0[..width]);
                 v[lo..].copy_from_slice(&v_new.0[..width]);
@@ -277,13 +289,19 @@ fn propagate(lanes: &[PairLanes], count: f64, offsets: &[f64], groups: &mut [Gro
 }
 
 /// One spacing of [`propagate`] for one group: the solution `y`, `i` spacings past the
-/// anchor, to the next grid time, and the output there for offset `r`.
+/// anchor, to the next grid time (returned, with `i` counted on).
 #[inline(always)]
-fn advance([e, .., block]: &PairLanes, g: &GroupState, y: &mut [Lanes; 2], i: &mut Lanes, r: f64) -> [Lanes; 2] {
+fn next_grid_time([e, ..]: &PairLanes, g: &GroupState, y: &mut [Lanes; 2], i: &mut Lanes) -> [Lanes; 2] {
     *y = add_lanes(apply_lanes(e, *y), quadratic(*i, &g.f));
     *i = *i + Lanes::splat(1.0);
-    let rate = add_lanes(apply_lanes(block, *y), quadratic(*i, &g.q));
-    lin_lanes(*y, Lanes::splat(r), rate)
+    *y
+}
+
+/// The output `r` off grid time `i` where the solution is `y`: `y + r (L y + p(σ_i))`.
+#[inline(always)]
+fn corrected([.., block]: &PairLanes, g: &GroupState, y: [Lanes; 2], i: Lanes, r: f64) -> [Lanes; 2] {
+    let rate = add_lanes(apply_lanes(block, y), quadratic(i, &g.q));
+    lin_lanes(y, Lanes::splat(r), rate)
 }
 
 impl Exponential {
@@ -643,7 +661,9 @@ impl Integrator for Exponential {
     /// (the cached one, if the time fits it). Every decision depends on the state and the
     /// times in order, not on how they are batched, so
     /// [`interpolate_many`](Integrator::interpolate_many) gives the bits of this function
-    /// at each time in turn from the same state.
+    /// at each time in turn from the same state. The simulation asks for its output times
+    /// through [`interpolate_grid`](Exponential::interpolate_grid) instead, which takes the
+    /// grid's exact times and so needs neither the check nor the correction.
     fn interpolate(&self, t: f64, out: &mut [f64]) {
         self.interpolate_many(std::slice::from_ref(&t), out);
     }
@@ -654,6 +674,69 @@ impl Integrator for Exponential {
     fn interpolate_many(&self, times: &[f64], out: &mut [f64]) {
         let mut dense = self.exp.dense.borrow_mut();
         self.exp.simd.dispatch(Outputs { stepper: self, dense: &mut dense, times, out });
+    }
+
+    /// The extension at the exact grid times `times[0] + j·spacing`: the first from the
+    /// step's start, unless the running state of an earlier call in this step sits one
+    /// spacing before it (within `10⁻⁸·spacing`, the spacing and the linear part being the
+    /// same); each later one by one propagation of [`interpolate`](Exponential::interpolate)'s
+    /// grid recurrence, with no per-time check and no offset correction. The rows depend
+    /// on the times in order, not on how they are batched. Falls back to
+    /// [`interpolate_many`](Integrator::interpolate_many) when the last time is off the
+    /// grid, reaches the step's end, or the spacing is not positive.
+    fn interpolate_grid(&self, times: &[f64], spacing: f64, out: &mut [f64]) {
+        let d = &self.core.state.dense;
+        let Some(&last) = times.last() else { return };
+        let span = (times.len() - 1) as f64 * spacing;
+        let fits = spacing > 0.0 && (last - (times[0] + span)).abs() <= 1e-8 * spacing;
+        if !(fits && d.t1 > d.t0 && last < d.t1) {
+            return self.interpolate_many(times, out);
+        }
+        let mut dense = self.exp.dense.borrow_mut();
+        self.exp.simd.dispatch(GridOutputs { stepper: self, dense: &mut dense, times, spacing, out });
+    }
+}
+
+/// The arguments of [`Exponential::interpolate_grid`], to run it under the widest
+/// instruction set the CPU has.
+struct GridOutputs<'a> {
+    stepper: &'a Exponential,
+    dense: &'a mut Dense,
+    times: &'a [f64],
+    spacing: f64,
+    out: &'a mut [f64],
+}
+
+impl pulp::WithSimd for GridOutputs<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _: S) {
+        let GridOutputs { stepper, dense, times, spacing, out } = self;
+        let d = &stepper.core.state.dense;
+        let x = &stepper.exp;
+        let dim = d.y1.len();
+        let (first, last) = (times[0], times[times.len() - 1]);
+        let continues = dense.step == x.step
+            && first > dense.last
+            && dense.on_grid
+            && dense.delta == spacing
+            && dense.generation == x.generation
+            && ExpStages::on_grid(dense, ExpStages::offset(dense, first, dense.count + 1.0));
+        let mut from = 0;
+        if !continues {
+            x.dense_from_step_start(dense, d.t0, &d.y0, d.t1 - d.t0, first, &mut out[..dim]);
+            if times.len() == 1 {
+                return;
+            }
+            if !(dense.generation == x.generation && dense.delta == spacing) {
+                x.refresh_dense_phis(dense, spacing, dim / 2);
+            }
+            ExpStages::start_grid(dense);
+            from = 1;
+        }
+        propagate::<false>(&dense.lanes, dense.count, &[], dim, &mut dense.groups, &mut out[from * dim..]);
+        dense.count += (times.len() - from) as f64;
+        dense.last = last;
     }
 }
 
@@ -693,7 +776,14 @@ impl pulp::WithSimd for Outputs<'_> {
             let mut offsets = [0.0; RUN];
             let m = x.dense_grid(dense, &times[first..times.len().min(first + RUN)], d.t1, &mut offsets, dim / 2);
             j = first + m;
-            propagate(&dense.lanes, dense.count, &offsets[..m], &mut dense.groups, &mut out[first * dim..j * dim]);
+            propagate::<true>(
+                &dense.lanes,
+                dense.count,
+                &offsets[..m],
+                dim,
+                &mut dense.groups,
+                &mut out[first * dim..j * dim],
+            );
             dense.count += m as f64;
             dense.last = times[j - 1];
         }
@@ -772,6 +862,12 @@ impl ExpStages {
         if !(dense.generation == self.generation && cached_fits) {
             self.refresh_dense_phis(dense, (t - dense.s) - dense.lag, n);
         }
+        Self::start_grid(dense);
+    }
+
+    /// Sets the grid terms of the anchor's forcing for the spacing whose φ-functions
+    /// `dense.lanes` holds.
+    fn start_grid(dense: &mut Dense) {
         for (g, m) in dense.groups.iter_mut().zip(&dense.lanes) {
             g.set_grid(m, dense.delta);
         }

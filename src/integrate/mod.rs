@@ -245,12 +245,30 @@ pub trait Integrator {
     /// `times.len()` rows of the state's length (an implementation may panic otherwise, as
     /// `interpolate` does for a wrong `out`), with the same bits. A method whose successive
     /// output times share work overrides it to do them in one pass (the exponential
-    /// method's propagation); the simulation asks for a step's output times this way.
+    /// method's propagation).
     fn interpolate_many(&self, times: &[f64], out: &mut [f64]) {
         let dim = self.y().len();
         for (&t, o) in times.iter().zip(out.chunks_exact_mut(dim)) {
             self.interpolate(t, o);
         }
+    }
+
+    /// The dense output at `times`, consecutive times of an arithmetic grid of spacing
+    /// `spacing` (`times[j] = times[0] + j·spacing` up to the rounding of each time, as a
+    /// grid `t0 + kΔ` computed in floating point gives them; increasing, all in the last
+    /// step), the states one after another in `out` as for
+    /// [`interpolate_many`](Integrator::interpolate_many).
+    ///
+    /// A method may evaluate at the grid's exact times `times[0] + j·spacing` instead of at
+    /// each rounded `times[j]`: the rows then differ from `interpolate`'s by the state's
+    /// change over a few ulps of `t`, far below any tolerance. The exponential method does,
+    /// so that moving from one output time to the next is one exact propagation with no
+    /// per-time check or correction; it falls back to `interpolate_many` when the last time
+    /// is more than `10⁻⁸·spacing` off the grid. The default is `interpolate_many`. The
+    /// simulation asks for a step's output times this way.
+    fn interpolate_grid(&self, times: &[f64], spacing: f64, out: &mut [f64]) {
+        let _ = spacing;
+        self.interpolate_many(times, out);
     }
 
     /// `false` for integrators without dense output: the simulation then makes every
@@ -284,6 +302,9 @@ impl<I: Integrator + ?Sized> Integrator for Box<I> {
     }
     fn interpolate_many(&self, times: &[f64], out: &mut [f64]) {
         (**self).interpolate_many(times, out)
+    }
+    fn interpolate_grid(&self, times: &[f64], spacing: f64, out: &mut [f64]) {
+        (**self).interpolate_grid(times, spacing, out)
     }
     fn has_dense_output(&self) -> bool {
         (**self).has_dense_output()

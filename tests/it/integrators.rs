@@ -853,6 +853,101 @@ fn interpolate_many_gives_the_bits_of_interpolate_at_each_time_in_turn() {
 }
 
 #[test]
+fn interpolate_grid_gives_interpolate_to_rounding_and_the_same_bits_however_batched() {
+    // The simulation asks for a step's output times as a grid. A method may give the
+    // states at the grid's exact times `times[0] + j·dt` rather than at each rounded time:
+    // the rows must then agree with `interpolate` at the rounded times to rounding (the
+    // state's change over a few ulps of t), and depend only on the times, not on how
+    // they are split into calls. The other methods give `interpolate`'s bits. fig5-bench
+    // with 3 segments has 6 pairs: a whole group of 4 and a tail of 2.
+    let bench = Fig5Bench::new(3).unwrap();
+    let (arm, h, pd) = (bench.arm(), bench.h_model(), bench.controller());
+    let y0: Vec<f64> = (0..arm.state_dim()).map(|i| 0.05 * (i as f64 - 2.0)).collect();
+    let methods = || -> Vec<Box<dyn Integrator>> {
+        vec![
+            Box::new(ExplicitRk::dopri5(1e-6, 1e-9).unwrap()),
+            Box::new(ExplicitRk::rk4(0.05).unwrap()),
+            Box::new(Exponential::new(1e-6, 1e-9).unwrap()),
+            Box::new(Exponential::new(1e-6, 1e-9).unwrap().with_linearisation(Linearisation::Fixed)),
+        ]
+    };
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    for (mut split, mut whole) in methods().into_iter().zip(methods()) {
+        let name = split.name().to_string();
+        let mut sys = ClosedLoop::new(arm, h, pd).unwrap();
+        split.init(&mut sys, 0.0, &y0).unwrap();
+        whole.init(&mut sys, 0.0, &y0).unwrap();
+        let (dt, dim, mut k, mut compared, mut worst) = (0.01, y0.len(), 1usize, 0, 0.0f64);
+        while split.t() < 3.0 {
+            split.step(&mut sys, 3.0).unwrap();
+            whole.step(&mut sys, 3.0).unwrap();
+            let times: Vec<f64> = (k..).map(|j| j as f64 * dt).take_while(|&t| t < split.t()).collect();
+            k += times.len();
+            if times.is_empty() {
+                continue;
+            }
+            let mut batched = vec![0.0; times.len() * dim];
+            let mut rest = &mut batched[..];
+            for part in times.chunks(7) {
+                let (rows, tail) = rest.split_at_mut(part.len() * dim);
+                split.interpolate_grid(part, dt, rows);
+                rest = tail;
+            }
+            let mut together = vec![0.0; times.len() * dim];
+            whole.interpolate_grid(&times, dt, &mut together);
+            assert_eq!(bits(&batched), bits(&together), "{name}: batching changed the rows");
+            let mut one = vec![0.0; dim];
+            for (&t, row) in times.iter().zip(together.chunks_exact(dim)) {
+                whole.interpolate(t, &mut one);
+                if name.starts_with("exponential") {
+                    let scale = one.iter().fold(1.0f64, |m, v| m.max(v.abs()));
+                    worst = worst.max(max_diff(row, &one) / scale);
+                } else {
+                    assert_eq!(bits(row), bits(&one), "{name}: t = {t}");
+                }
+                compared += 1;
+            }
+        }
+        assert!(worst <= 1e-14, "{name}: {worst:e} from interpolate at the rounded times");
+        assert!(compared > 200, "{name}: only {compared} output times compared");
+    }
+}
+
+#[test]
+fn exponential_grid_output_matches_the_closed_form_and_restarts_where_the_grid_breaks() {
+    // One 2.5 s step of the linear loop: its 249 output times k·0.01 in chunks of 64, as
+    // the simulation asks for them, against the closed form at each rounded time. Then a
+    // second call that skips times (its first is not one spacing after the last) must
+    // start afresh from the step's start: the bits of a fresh integrator's call.
+    let (arm, target, y0) = (smooth_arm(), targets(), initial());
+    let dim = y0.len();
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    for lin in [Linearisation::Fixed, Linearisation::EveryStep] {
+        let integ = one_linear_loop_step(lin);
+        let times: Vec<f64> = (1..250).map(|k| k as f64 * 0.01).collect();
+        let mut rows = vec![0.0; times.len() * dim];
+        for (part, out) in times.chunks(64).zip(rows.chunks_mut(64 * dim)) {
+            integ.interpolate_grid(part, 0.01, out);
+        }
+        for (&t, row) in times.iter().zip(rows.chunks_exact(dim)) {
+            let exact = linear_closed_loop_exact(&arm, K1, K2, &target, &y0, t);
+            let scale = exact.iter().fold(1.0f64, |m, v| m.max(v.abs()));
+            let err = max_diff(row, &exact);
+            assert!(err <= 1e-13 * scale, "{lin:?}, t = {t}: error {err:e}");
+        }
+        let (early, late) = (&times[10..20], &times[40..60]);
+        let mut skipped = vec![0.0; late.len() * dim];
+        let mut junk = vec![0.0; early.len() * dim];
+        let integ = one_linear_loop_step(lin);
+        integ.interpolate_grid(early, 0.01, &mut junk);
+        integ.interpolate_grid(late, 0.01, &mut skipped);
+        let mut fresh = vec![0.0; late.len() * dim];
+        one_linear_loop_step(lin).interpolate_grid(late, 0.01, &mut fresh);
+        assert_eq!(bits(&skipped), bits(&fresh), "{lin:?}: a broken grid did not restart");
+    }
+}
+
+#[test]
 fn one_step_map_is_rk4_stability_polynomial_and_semi_implicit_eulers_closed_form() {
     // rk4 on ẏ = M y takes y ← (I + hM + (hM)²/2 + (hM)³/6 + (hM)⁴/24) y; semi-implicit
     // Euler on [[0, 1], [m10, m11]] takes v ← v + h(m10 x + m11 v), x ← x + h v.
