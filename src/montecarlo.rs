@@ -336,7 +336,7 @@ impl MonteCarlo {
         designed.controller.k1 = draw.k1.into();
         designed.controller.k2 = draw.k2.into();
         let plant = perturbed.prepare().map_err(|e| item(e.to_string()))?;
-        let controller = designed.prepare().map_err(|e| item(e.to_string()))?.controller;
+        let controller = designed.prepare_controller().map_err(|e| item(e.to_string()))?;
         Ok((draw, plant, controller))
     }
 

@@ -277,14 +277,9 @@ impl Scenario {
                 ArmState::new(&kappa, &dkappa).map_err(|e| ScenarioError::in_table("initial", e))?
             }
         };
-        let h: Box<dyn HModel> = match self.h {
-            HSpec::None => Box::new(NoH),
-            HSpec::SineViscous { a, mu } => {
-                Box::new(SineViscous::new(a, mu).map_err(|e| ScenarioError::in_table("h", e))?)
-            }
-            HSpec::Gravity { g } => Box::new(Gravity::new(g).map_err(|e| ScenarioError::in_table("h", e))?),
-        };
-        let controller = self.build_controller(&arm, &target, &*h)?;
+        let h = self.build_h()?;
+        let gains = self.gains()?;
+        let controller = self.build_controller(&arm, &target, &*h, gains.clone())?;
         let u = self.uncertainty.unwrap_or_default();
         let explicit = match (u.class, u.eta1, u.eta2) {
             (None, None, None) => None,
@@ -319,7 +314,7 @@ impl Scenario {
             arm,
             h,
             controller,
-            gains: self.gains()?,
+            gains,
             integrator,
             integrator_spec: self.integrator,
             initial,
@@ -329,6 +324,25 @@ impl Scenario {
             parameter_box: (!parameter_box.is_exact()).then_some(parameter_box),
             t_end: self.t_end,
             output_dt: self.output_dt,
+        })
+    }
+
+    /// The controller [`prepare`](Scenario::prepare) builds, alone: what a Monte Carlo run
+    /// designs on the nominal plant, without the rest of a second preparation.
+    pub(crate) fn prepare_controller(&self) -> Result<Box<dyn Controller>, ScenarioError> {
+        let arm = self.build_arm()?;
+        let target = per_segment("target.kappa", self.segments, &self.target.kappa)?;
+        self.build_controller(&arm, &target, &*self.build_h()?, self.gains()?)
+    }
+
+    /// The `[h]` table's model.
+    fn build_h(&self) -> Result<Box<dyn HModel>, ScenarioError> {
+        Ok(match self.h {
+            HSpec::None => Box::new(NoH),
+            HSpec::SineViscous { a, mu } => {
+                Box::new(SineViscous::new(a, mu).map_err(|e| ScenarioError::in_table("h", e))?)
+            }
+            HSpec::Gravity { g } => Box::new(Gravity::new(g).map_err(|e| ScenarioError::in_table("h", e))?),
         })
     }
 
@@ -390,9 +404,9 @@ impl Scenario {
         arm: &Arm,
         target: &[Vector2<f64>],
         h: &dyn HModel,
+        gains: Gains,
     ) -> Result<Box<dyn Controller>, ScenarioError> {
         let c = &self.controller;
-        let gains = self.gains()?;
         let core = |e| ScenarioError::in_table("controller", e);
         let law: Box<dyn Controller> = match (c.law, c.feedforward) {
             (Law::Pd, Some(_)) => {
@@ -401,12 +415,12 @@ impl Scenario {
                     "is not used by law = \"pd\"; remove it or use law = \"pd-feedforward\"",
                 ));
             }
-            (Law::Pd, None) => Box::new(Pd::with_gains(gains.clone(), target).map_err(core)?),
+            (Law::Pd, None) => Box::new(Pd::with_gains(gains, target).map_err(core)?),
             (Law::PdFeedforward, None | Some(Feedforward::Model)) => {
-                Box::new(PdFeedforward::with_gains(arm, gains.clone(), target, h).map_err(core)?)
+                Box::new(PdFeedforward::with_gains(arm, gains, target, h).map_err(core)?)
             }
             (Law::PdFeedforward, Some(Feedforward::Linear)) => {
-                Box::new(PdFeedforward::with_gains(arm, gains.clone(), target, &NoH).map_err(core)?)
+                Box::new(PdFeedforward::with_gains(arm, gains, target, &NoH).map_err(core)?)
             }
         };
         // The test torque is the digital controller's output too: added before the torque
