@@ -470,7 +470,9 @@ pub struct Simulation<'a> {
     arm: &'a Arm,
     h: &'a dyn HModel,
     controller: &'a mut dyn Controller,
-    integrator: Box<dyn Integrator + 'a>,
+    /// `None`: the default, built only when the run starts (a Monte Carlo run that sets its
+    /// own would otherwise build and drop one for nothing).
+    integrator: Option<Box<dyn Integrator + 'a>>,
     t0: f64,
     t_end: f64,
     output_interval: f64,
@@ -487,8 +489,7 @@ impl<'a> Simulation<'a> {
             arm,
             h,
             controller,
-            // Valid tolerances: this cannot fail.
-            integrator: Box::new(ExplicitRk::default()),
+            integrator: None,
             t0: 0.0,
             t_end: 10.0,
             output_interval: 0.01,
@@ -500,13 +501,13 @@ impl<'a> Simulation<'a> {
 
     /// The integrator to use.
     pub fn integrator(mut self, integrator: impl Integrator + 'a) -> Self {
-        self.integrator = Box::new(integrator);
+        self.integrator = Some(Box::new(integrator));
         self
     }
 
     /// The integrator to use, already boxed (e.g. chosen at run time).
     pub fn boxed_integrator(mut self, integrator: Box<dyn Integrator + 'a>) -> Self {
-        self.integrator = integrator;
+        self.integrator = Some(integrator);
         self
     }
 
@@ -555,18 +556,8 @@ impl<'a> Simulation<'a> {
     /// A run that fails part-way or is stopped by an observer is not an error: see
     /// [`Run::outcome`].
     pub fn run(self) -> Result<Run> {
-        let Simulation {
-            arm,
-            h,
-            controller,
-            mut integrator,
-            t0,
-            t_end,
-            output_interval,
-            initial,
-            mut observers,
-            record,
-        } = self;
+        let Simulation { arm, h, controller, integrator, t0, t_end, output_interval, initial, mut observers, record } =
+            self;
         require_finite("t0", t0)?;
         if !(t_end.is_finite() && t_end > t0) {
             return Err(Error::invalid("t_end", t_end, format!("must be finite and > t0 = {t0}")));
@@ -609,6 +600,8 @@ impl<'a> Simulation<'a> {
             None => None,
         };
 
+        // Valid tolerances: the default cannot fail.
+        let mut integrator = integrator.unwrap_or_else(|| Box::new(ExplicitRk::default()));
         let mut recorder = TrajectoryRecorder::new();
         recorder.on_start(arm, t0);
         for o in observers.iter_mut() {
