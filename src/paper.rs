@@ -391,21 +391,36 @@ pub(crate) fn larger(a: f64, b: f64) -> f64 {
 
 /// The largest of `start` and every `|v|` of `values` (NaNs skipped): the fold
 /// `values.iter().map(|v| v.abs()).fold(start, larger)`, for a `start` that is a number
-/// and not −0, four values side by side. The result is the maximum of a set of numbers
-/// none of which is −0 or NaN, whatever order it is taken in, so the lanes give the bits
-/// of the sequential fold.
-#[inline]
+/// and not −0, four values side by side under the widest instruction set the CPU has (a
+/// Monte Carlo row folds a step's torques at once). The result is the maximum of a set of
+/// numbers none of which is −0 or NaN, whatever order it is taken in, so the lanes give
+/// the bits of the sequential fold.
 pub(crate) fn largest_abs(start: f64, values: &[f64]) -> f64 {
-    const WIDTH: usize = 4;
-    let mut lanes = [start; WIDTH];
-    let mut chunks = values.chunks_exact(WIDTH);
-    for c in &mut chunks {
-        for (lane, v) in lanes.iter_mut().zip(c) {
-            *lane = larger(*lane, v.abs());
+    pulp::Arch::new().dispatch(LargestAbs { start, values })
+}
+
+/// The arguments of [`largest_abs`].
+struct LargestAbs<'a> {
+    start: f64,
+    values: &'a [f64],
+}
+
+impl pulp::WithSimd for LargestAbs<'_> {
+    type Output = f64;
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _: S) -> f64 {
+        const WIDTH: usize = 4;
+        let LargestAbs { start, values } = self;
+        let mut lanes = [start; WIDTH];
+        let mut chunks = values.chunks_exact(WIDTH);
+        for c in &mut chunks {
+            for (lane, v) in lanes.iter_mut().zip(c) {
+                *lane = larger(*lane, v.abs());
+            }
         }
+        let tail = chunks.remainder().iter().map(|v| v.abs()).fold(start, larger);
+        lanes.into_iter().fold(tail, larger)
     }
-    let tail = chunks.remainder().iter().map(|v| v.abs()).fold(start, larger);
-    lanes.into_iter().fold(tail, larger)
 }
 
 /// [`StepMetrics`] of one component, built sample by sample in time order (the one
