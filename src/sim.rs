@@ -665,6 +665,36 @@ impl Grid {
         (k < self.count).then(|| self.time_within(k))
     }
 
+    /// Writes to `times` the output times from index `first` (below `end`) that lie before
+    /// `t_now` and not after `t_limit`, and returns how many. The times increase with the
+    /// index, so they are the ones before the first that fails, found from an estimate
+    /// and moved to the exact boundary; then they are filled in without a test each (a
+    /// float counter gives the bits of `k as f64`: it counts exact integers).
+    fn times_inside(&self, first: usize, end: usize, t_limit: f64, t_now: f64, times: &mut [f64]) -> usize {
+        let inside = |k: usize| {
+            let t = self.time_within(k);
+            !(t > t_limit || t >= t_now)
+        };
+        let estimate = ((t_limit.min(t_now) - self.t0) / self.dt).floor();
+        let mut k = if estimate > first as f64 { (estimate as usize).min(end) } else { first };
+        while k < end && inside(k) {
+            k += 1;
+        }
+        while k > first && !inside(k - 1) {
+            k -= 1;
+        }
+        let m = k - first;
+        let mut index = first as f64;
+        for t in &mut times[..m] {
+            *t = self.t0 + index * self.dt;
+            index += 1.0;
+        }
+        if k == self.count && m > 0 {
+            times[m - 1] = self.t_end;
+        }
+        m
+    }
+
     /// Output time `k < count`.
     #[inline(always)]
     fn time_within(&self, k: usize) -> f64 {
@@ -785,18 +815,9 @@ impl Driver<'_, '_> {
         let chunk = self.states.len() / dim;
         debug_assert!(chunk > 0, "no room for an output state of {dim} values");
         loop {
-            // The next output times before the step's end and within the limit, at most a
-            // chunk of them (the grid's times, with its bounds checked once).
-            let (first, grid) = (self.next_out, &self.grid);
-            let mut m = 0;
-            for (k, slot) in (first..grid.count.min(first + chunk)).zip(&mut self.times) {
-                let t = grid.time_within(k);
-                if t > t_limit || t >= t_now {
-                    break;
-                }
-                *slot = t;
-                m += 1;
-            }
+            let first = self.next_out;
+            let end = self.grid.count.min(first + chunk);
+            let m = self.grid.times_inside(first, end, t_limit, t_now, &mut self.times);
             if m == 0 {
                 break;
             }
@@ -883,6 +904,42 @@ mod tests {
     use nalgebra::Vector2;
     use pulp::WithSimd;
     use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn times_inside_are_the_grid_times_before_the_first_that_fails_the_limits() {
+        // The reference scans the grid time by time, as the driver once did.
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        for _ in 0..2000 {
+            let t0 = rng.random_range(-5.0..5.0);
+            let dt = 10f64.powf(rng.random_range(-3.0..0.0));
+            let grid = Grid::new(t0, t0 + rng.random_range(0.01..3.0), dt);
+            let first = rng.random_range(0..grid.count);
+            let end = grid.count.min(first + rng.random_range(1..=OUTPUT_CHUNK));
+            // Limits on, near and between grid times, and beyond the grid.
+            let near = |rng: &mut rand_chacha::ChaCha8Rng| {
+                let k = rng.random_range(0..grid.count + 3);
+                let t = grid.time(k).unwrap_or_else(|| grid.t_end + dt * (k - grid.count) as f64);
+                match rng.random_range(0..3) {
+                    0 => t,
+                    1 => t + rng.random_range(-1.0..1.0) * dt,
+                    _ => f64::from_bits(t.to_bits().wrapping_add(rng.random_range(0..3)).wrapping_sub(1)),
+                }
+            };
+            let (t_limit, t_now) = (near(&mut rng), near(&mut rng));
+            let mut expected = Vec::new();
+            for k in first..end {
+                let t = grid.time(k).unwrap();
+                if t > t_limit || t >= t_now {
+                    break;
+                }
+                expected.push(t);
+            }
+            let mut times = [0.0; OUTPUT_CHUNK];
+            let m = grid.times_inside(first, end, t_limit, t_now, &mut times);
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&times[..m]), bits(&expected), "t0 {t0}, dt {dt}, first {first}, end {end}");
+        }
+    }
 
     #[test]
     fn torques_of_a_linear_law_give_the_bits_of_the_controllers_own_torque() {
