@@ -678,23 +678,49 @@ impl Integrator for Exponential {
 
     /// The extension at the exact grid times `times[0] + j·spacing`: the first from the
     /// step's start, unless the running state of an earlier call in this step sits one
-    /// spacing before it (within `10⁻⁸·spacing`, the spacing and the linear part being the
+    /// spacing before it (the linear part and, once a grid is set, the spacing being the
     /// same); each later one by one propagation of [`interpolate`](Exponential::interpolate)'s
     /// grid recurrence, with no per-time check and no offset correction. The rows depend
-    /// on the times in order, not on how they are batched. Falls back to
-    /// [`interpolate_many`](Integrator::interpolate_many) when the last time is off the
-    /// grid, reaches the step's end, or the spacing is not positive.
+    /// on the times in order, not on how they are batched.
+    ///
+    /// A time `t` of a grid computed in floating point lies within a few ulps of `t` of the
+    /// exact grid time, so its row is off the extension at `t` by the state's change over
+    /// those ulps. That is kept below `2⁻³⁸` of the state's change over one spacing: the
+    /// grid path is taken only for times within `4096` spacings of zero (an ulp of such a
+    /// time is at most `2⁻⁴⁰` of a spacing) whose last one, and the first one when a call
+    /// continues the last, lie within `2⁻³⁸` spacings of the grid; otherwise, and when the
+    /// last time reaches the step's end or the spacing is not a positive number, this is
+    /// [`interpolate_many`](Integrator::interpolate_many) (each time on its own, with its
+    /// offset corrected). The times in between must be on the grid (checked in debug
+    /// builds). `out` must hold exactly `times.len()` rows.
     fn interpolate_grid(&self, times: &[f64], spacing: f64, out: &mut [f64]) {
         let d = &self.core.state.dense;
         let Some(&last) = times.last() else { return };
+        assert_eq!(out.len(), times.len() * d.y1.len(), "interpolate_grid: one row of out per time");
         let span = (times.len() - 1) as f64 * spacing;
-        let fits = spacing > 0.0 && (last - (times[0] + span)).abs() <= 1e-8 * spacing;
+        let near = times[0].abs().max(last.abs()) <= GRID_REACH * spacing;
+        let fits = spacing.is_finite() && spacing > 0.0 && near && on_exact_grid(last - (times[0] + span), spacing);
         if !(fits && d.t1 > d.t0 && last < d.t1) {
             return self.interpolate_many(times, out);
         }
+        debug_assert!(
+            times.iter().enumerate().all(|(j, &t)| on_exact_grid(t - (times[0] + j as f64 * spacing), spacing)),
+            "interpolate_grid: times off the grid of spacing {spacing}: {times:?}"
+        );
         let mut dense = self.exp.dense.borrow_mut();
         self.exp.simd.dispatch(GridOutputs { stepper: self, dense: &mut dense, times, spacing, out });
     }
+}
+
+/// How far from zero, in spacings, [`Exponential::interpolate_grid`] takes times on its
+/// exact grid: an ulp of a time within `2¹²` spacings is at most `2⁻⁴⁰` of a spacing.
+const GRID_REACH: f64 = 4096.0;
+
+/// Whether a time `r` off its exact grid time is within the rounding of a grid computed in
+/// floating point within [`GRID_REACH`]: `2⁻³⁸` spacings (a few ulps of the time).
+#[inline(always)]
+fn on_exact_grid(r: f64, spacing: f64) -> bool {
+    r.abs() <= spacing * (1.0 / (1u64 << 38) as f64)
 }
 
 /// The arguments of [`Exponential::interpolate_grid`], to run it under the widest
@@ -716,27 +742,31 @@ impl pulp::WithSimd for GridOutputs<'_> {
         let x = &stepper.exp;
         let dim = d.y1.len();
         let (first, last) = (times[0], times[times.len() - 1]);
-        let continues = dense.step == x.step
+        // The running state is one spacing before `first`: fresh from the step's start (no
+        // grid yet: `count` and `lag` are 0), or on a grid of this spacing and linear part.
+        let one_on = (first - dense.s) - (dense.lag + (dense.count + 1.0) * spacing);
+        let resumes = dense.step == x.step
             && first > dense.last
-            && dense.on_grid
-            && dense.delta == spacing
-            && dense.generation == x.generation
-            && ExpStages::on_grid(dense, ExpStages::offset(dense, first, dense.count + 1.0));
-        let mut from = 0;
-        if !continues {
+            && (!dense.on_grid || (dense.delta == spacing && dense.generation == x.generation))
+            && on_exact_grid(one_on, spacing);
+        let from = if resumes {
+            0
+        } else {
             x.dense_from_step_start(dense, d.t0, &d.y0, d.t1 - d.t0, first, &mut out[..dim]);
-            if times.len() == 1 {
-                return;
-            }
+            1
+        };
+        dense.last = last;
+        if from == times.len() {
+            return;
+        }
+        if !dense.on_grid {
             if !(dense.generation == x.generation && dense.delta == spacing) {
                 x.refresh_dense_phis(dense, spacing, dim / 2);
             }
             ExpStages::start_grid(dense);
-            from = 1;
         }
         propagate::<false>(&dense.lanes, dense.count, &[], dim, &mut dense.groups, &mut out[from * dim..]);
         dense.count += (times.len() - from) as f64;
-        dense.last = last;
     }
 }
 

@@ -261,11 +261,11 @@ pub trait Integrator {
     ///
     /// A method may evaluate at the grid's exact times `times[0] + j·spacing` instead of at
     /// each rounded `times[j]`: the rows then differ from `interpolate`'s by the state's
-    /// change over a few ulps of `t`, far below any tolerance. The exponential method does,
-    /// so that moving from one output time to the next is one exact propagation with no
-    /// per-time check or correction; it falls back to `interpolate_many` when the last time
-    /// is more than `10⁻⁸·spacing` off the grid. The default is `interpolate_many`. The
-    /// simulation asks for a step's output times this way.
+    /// change over a few ulps of `t`. The exponential method does where that is below
+    /// `2⁻³⁸` of the state's change over one spacing (times within 4096 spacings of zero),
+    /// so that moving from one output time to the next is one propagation with no per-time
+    /// check or correction ([`Exponential::interpolate_grid`]). The default is
+    /// `interpolate_many`. The simulation asks for a step's output times this way.
     fn interpolate_grid(&self, times: &[f64], spacing: f64, out: &mut [f64]) {
         let _ = spacing;
         self.interpolate_many(times, out);

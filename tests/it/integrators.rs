@@ -947,6 +947,93 @@ fn exponential_grid_output_matches_the_closed_form_and_restarts_where_the_grid_b
     }
 }
 
+/// The largest error of `rows` (one per time of `since`, the time since the loop's start)
+/// against the linear loop's closed form, relative to the state's size.
+fn linear_loop_error(rows: &[f64], since: &[f64]) -> f64 {
+    let (arm, target, y0) = (smooth_arm(), targets(), initial());
+    rows.chunks_exact(y0.len())
+        .zip(since)
+        .map(|(row, &t)| {
+            let exact = linear_closed_loop_exact(&arm, K1, K2, &target, &y0, t);
+            max_diff(row, &exact) / exact.iter().fold(0.0f64, |m, v| m.max(v.abs()))
+        })
+        .fold(0.0, f64::max)
+}
+
+/// Found by review: grids where the exact grid times are too far from the asked ones for
+/// the rows to be taken there. Each must give `interpolate_many`'s rows, which correct
+/// every time for its offset (the closed form to rounding): an infinite spacing (NaN rows
+/// before); a last time `0.9·10⁻⁸` spacings off the grid (`10⁻⁸` relative error before);
+/// a grid at `t0 = 10⁵` with spacing `10⁻³`, where an ulp of `t` is `10⁻¹¹` of a spacing
+/// (`4.6·10⁻¹¹` relative error before).
+#[test]
+fn exponential_grid_output_falls_back_where_the_exact_grid_is_off_the_times() {
+    let dim = initial().len();
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    for (times, spacing) in [(vec![0.5, 0.6], f64::INFINITY), (vec![0.5, 1.0 + 0.9e-8 * 0.5], 0.5)] {
+        let mut grid = vec![0.0; times.len() * dim];
+        one_linear_loop_step(Linearisation::EveryStep).interpolate_grid(&times, spacing, &mut grid);
+        let mut many = vec![0.0; times.len() * dim];
+        one_linear_loop_step(Linearisation::EveryStep).interpolate_many(&times, &mut many);
+        assert_eq!(bits(&grid), bits(&many), "spacing {spacing}");
+        let err = linear_loop_error(&grid, &times);
+        assert!(err <= 1e-13, "spacing {spacing}: error {err:e}");
+    }
+    let arm = smooth_arm();
+    let pd = PdFeedforward::linear(&arm, K1, K2, &targets()).unwrap();
+    let mut sys = ClosedLoop::new(&arm, &NoH, &pd).unwrap();
+    let t0 = 1e5;
+    let mut integ = Exponential::fixed(0.05).unwrap();
+    integ.init(&mut sys, t0, &initial()).unwrap();
+    integ.step(&mut sys, t0 + 0.05).unwrap();
+    let times: Vec<f64> = (1..50).map(|k| t0 + k as f64 * 1e-3).collect();
+    let mut rows = vec![0.0; times.len() * dim];
+    integ.interpolate_grid(&times, 1e-3, &mut rows);
+    let since: Vec<f64> = times.iter().map(|t| t - t0).collect();
+    let err = linear_loop_error(&rows, &since);
+    assert!(err <= 1e-13, "t0 = {t0}: error {err:e}");
+}
+
+/// Found by review: a first call with one time left no grid, so the next call restarted
+/// from the step's start, and the bits depended on the batching (the simulation asks one
+/// time at a time for a state of more than 2048 values).
+#[test]
+fn exponential_grid_output_after_a_one_time_call_has_the_bits_of_one_call() {
+    let dim = initial().len();
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    let times: Vec<f64> = (1..40).map(|k| k as f64 * 0.01).collect();
+    for lin in [Linearisation::Fixed, Linearisation::EveryStep] {
+        let mut whole = vec![0.0; times.len() * dim];
+        one_linear_loop_step(lin).interpolate_grid(&times, 0.01, &mut whole);
+        let split = one_linear_loop_step(lin);
+        let mut rows = vec![0.0; times.len() * dim];
+        let (one, rest) = rows.split_at_mut(dim);
+        split.interpolate_grid(&times[..1], 0.01, one);
+        split.interpolate_grid(&times[1..], 0.01, rest);
+        assert_eq!(bits(&rows), bits(&whole), "{lin:?}");
+    }
+}
+
+/// Found by review: an `out` with room for more rows than times was propagated through in
+/// full, which moved the running state past the times asked for.
+#[test]
+#[should_panic(expected = "one row of out per time")]
+fn exponential_grid_output_refuses_an_out_with_more_rows_than_times() {
+    let mut big = vec![0.0; 10 * initial().len()];
+    one_linear_loop_step(Linearisation::EveryStep).interpolate_grid(&[0.01, 0.02, 0.03], 0.01, &mut big);
+}
+
+/// Only the last time is checked against the grid in a release build; a debug build checks
+/// every one (found by review: a middle time 0.2 off a grid of 0.4 gave 0.43 relative
+/// error).
+#[cfg(debug_assertions)]
+#[test]
+#[should_panic(expected = "times off the grid")]
+fn exponential_grid_output_checks_every_time_in_a_debug_build() {
+    let mut out = vec![0.0; 3 * initial().len()];
+    one_linear_loop_step(Linearisation::EveryStep).interpolate_grid(&[0.1, 0.3, 0.9], 0.4, &mut out);
+}
+
 #[test]
 fn one_step_map_is_rk4_stability_polynomial_and_semi_implicit_eulers_closed_form() {
     // rk4 on ẏ = M y takes y ← (I + hM + (hM)²/2 + (hM)³/6 + (hM)⁴/24) y; semi-implicit
