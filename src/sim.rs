@@ -826,6 +826,10 @@ impl Driver<'_, '_> {
             sys.torques(times, states, torques);
             self.sinks.emit_many(&Samples::from_parts(times, states, torques, n2));
             self.next_out += m;
+            // Fewer than the chunk held: the next time is past the limits.
+            if first + m < end || end == self.grid.count {
+                break;
+            }
         }
         while let Some(t) = self.grid.time(self.next_out) {
             if t > t_limit {
