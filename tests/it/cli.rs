@@ -22,9 +22,7 @@ pub(crate) fn flexarm(args: &[&str], stdin: Option<&str>) -> Output {
 }
 
 pub(crate) fn scratch(name: &str, contents: &str) -> PathBuf {
-    let path = crate::common::scratch_dir("cli").join(name);
-    std::fs::write(&path, contents).unwrap();
-    path
+    crate::common::scratch_file("cli", name, contents)
 }
 
 pub(crate) fn stderr(o: &Output) -> String {

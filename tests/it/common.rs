@@ -21,6 +21,14 @@ pub fn scratch_dir(name: &str) -> PathBuf {
     dir
 }
 
+/// Writes `contents` to the file `name` of the scratch directory `dir` ([`scratch_dir`])
+/// and returns its path.
+pub fn scratch_file(dir: &str, name: &str, contents: &str) -> PathBuf {
+    let path = scratch_dir(dir).join(name);
+    std::fs::write(&path, contents).unwrap();
+    path
+}
+
 /// The slowest decay `−max Re λ` of one segment's own PD loop with `h = 0`, the roots of
 /// `s² + a1 s + a0` with `a0 = (EI* + c*k1)/I_p`, `a1 = (b + c*k2)/I_p` (eqs. 2, 15): half the
 /// V-rate a quadratic certificate of that loop can reach.

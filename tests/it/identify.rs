@@ -319,9 +319,7 @@ fn run_csv(arm: &Arm, t_end: f64) -> String {
 }
 
 fn scratch(name: &str, contents: &str) -> std::path::PathBuf {
-    let path = crate::common::scratch_dir("identify").join(name);
-    std::fs::write(&path, contents).unwrap();
-    path
+    crate::common::scratch_file("identify", name, contents)
 }
 
 fn cli(args: &[&str]) -> std::process::Output {
