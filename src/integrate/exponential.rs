@@ -305,12 +305,18 @@ fn corrected([.., block]: &PairLanes, g: &GroupState, y: [Lanes; 2], i: Lanes, r
 }
 
 impl Exponential {
-    /// Adaptive steps with tolerances `rtol`, `atol`, the linear part refreshed every step.
+    /// Adaptive steps with tolerances `rtol`, `atol`, the linear part refreshed every step,
+    /// and [`StepControl::first_max_factor`] `10⁴`: Hairer's first step is sized by the
+    /// derivatives of the whole right-hand side, which the stiff linear part dominates and
+    /// this method takes exactly, so it is orders of magnitude short (fig5-bench from rest:
+    /// 1.6e-5 s, with an error estimate of exactly 0), and growing tenfold per step from it
+    /// cost four steps of eighteen. Growth stays bounded by the error estimate.
     ///
     /// # Errors
     /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) for non-positive tolerances.
     pub fn new(rtol: f64, atol: f64) -> Result<Self> {
-        Self::adaptive(StepControl::new(Tolerance::new(rtol, atol)?))
+        let control = StepControl { first_max_factor: 1e4, ..StepControl::new(Tolerance::new(rtol, atol)?) };
+        Self::adaptive(control)
     }
 
     /// Adaptive steps under `control`.

@@ -748,6 +748,22 @@ fn exponential_reaches_the_fig5_bench_reference_trajectory_to_1e_6_with_fewer_st
     assert!(stats.accepted_steps + stats.rejected_steps < dp.accepted_steps + dp.rejected_steps);
 }
 
+/// `Exponential::new` lets its first step grow up to 10⁴-fold (Hairer's guess is sized by
+/// the stiff linear part the method takes exactly): on fig5-bench it reaches the same
+/// reference trajectory in fewer attempts than with the tenfold growth of
+/// `StepControl::new`.
+#[test]
+fn exponential_new_reaches_the_fig5_bench_reference_in_fewer_attempts_than_with_tenfold_first_growth() {
+    let tolerance = Tolerance::new(1e-6, 1e-9).unwrap();
+    let (worst, _, fast) = fig5_bench_against_reference(Box::new(Exponential::new(1e-6, 1e-9).unwrap()));
+    let tenfold = Exponential::adaptive(StepControl::new(tolerance)).unwrap();
+    let (tenfold_worst, _, slow) = fig5_bench_against_reference(Box::new(tenfold));
+    eprintln!("first growth 1e4: worst {worst:e}, {fast:?}; tenfold: worst {tenfold_worst:e}, {slow:?}");
+    assert!(worst < 1e-6 && tenfold_worst < 1e-6, "{worst:e}, {tenfold_worst:e}");
+    let attempts = |s: Stats| s.accepted_steps + s.rejected_steps;
+    assert!(attempts(fast) + 2 <= attempts(slow), "{fast:?} against {slow:?}");
+}
+
 /// The settings the benches and `benches/compare_scipy.py` count as reaching the 1e-6
 /// answer (`fig5/dopri5/rtol1e-6`, `fig5/exponential/rtol1e-6`,
 /// `fig5/exponential/answer1e-6` at rtol 1e-5) do reach it, and rtol 1e-5 is the loosest
