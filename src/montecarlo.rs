@@ -318,9 +318,21 @@ impl MonteCarlo {
     fn set_up(&self, i: usize) -> Result<(Draw, Prepared, Box<dyn Controller>), StudyError> {
         let item = |message: String| StudyError::Item { index: i, message };
         let draw = self.draw(i);
+        let perturbed = self.perturbed(&self.factors(i).1);
+        // The controller is designed on the nominal plant with the drawn gains.
+        let mut designed = self.scenario.clone();
+        designed.controller.k1 = perturbed.controller.k1.clone();
+        designed.controller.k2 = perturbed.controller.k2.clone();
+        let plant = perturbed.prepare().map_err(|e| item(e.to_string()))?;
+        let controller = designed.prepare_controller().map_err(|e| item(e.to_string()))?;
+        Ok((draw, plant, controller))
+    }
+
+    /// The nominal scenario with `I_p`, `b`, `c`, `EI`, `l` (in the `[plant]` table and
+    /// every `[[segment]]` override) and both gains times `factors`, in that order.
+    fn perturbed(&self, factors: &[f64; 7]) -> Scenario {
         let mut perturbed = self.scenario.clone();
-        perturbed.plant = draw.plant;
-        let (_, factors) = self.factors(i);
+        perturbed.plant = scaled(self.scenario.plant, [factors[0], factors[1], factors[2], factors[3], factors[4]]);
         for seg in &mut perturbed.segment {
             for (v, f) in [&mut seg.inertia, &mut seg.damping, &mut seg.elastic, &mut seg.stiffness, &mut seg.length]
                 .into_iter()
@@ -329,15 +341,43 @@ impl MonteCarlo {
                 *v = v.map(|x| x * f);
             }
         }
-        perturbed.controller.k1 = draw.k1.into();
-        perturbed.controller.k2 = draw.k2.into();
-        // The controller is designed on the nominal plant with the drawn gains.
-        let mut designed = self.scenario.clone();
-        designed.controller.k1 = draw.k1.into();
-        designed.controller.k2 = draw.k2.into();
-        let plant = perturbed.prepare().map_err(|e| item(e.to_string()))?;
-        let controller = designed.prepare_controller().map_err(|e| item(e.to_string()))?;
-        Ok((draw, plant, controller))
+        let c = &self.scenario.controller;
+        // `new` admits only scalar gains.
+        let (k1, k2) = (c.k1.uniform().unwrap_or(f64::NAN), c.k2.uniform().unwrap_or(f64::NAN));
+        perturbed.controller.k1 = (k1 * factors[5]).into();
+        perturbed.controller.k2 = (k2 * factors[6]).into();
+        perturbed
+    }
+
+    /// Why the configured fixed step cannot follow the flow of some run of the study, or
+    /// `None`: the loop certificate's check of a fixed step
+    /// ([`LoopCertifier::fixed_step_leaves_the_flow`](crate::stability::LoopCertifier::fixed_step_leaves_the_flow))
+    /// on the nominal loop, then at every corner of the spread box (each of `I_p`, `b`,
+    /// `c`, `EI`, `l`, `k1`, `k2` times `1 ± spread`), naming the first loop that fails.
+    /// `None` also for an adaptive method, whose error control keeps it on the flow. Such
+    /// a run's row can be finite and `diverged = false` while it shows the method's
+    /// growth, not the loop's response. Like the certificate's, the check is necessary, not
+    /// sufficient; and the corners are where it looks, not a proof that the box's worst
+    /// point is one of them.
+    pub fn fixed_step_leaves_the_flow(&self) -> Option<String> {
+        if !self.scenario.integrator.method.is_fixed_step() {
+            return None;
+        }
+        let s = self.spread;
+        let corners =
+            (0..1u32 << 7).map(|bits| std::array::from_fn(|k| if bits >> k & 1 == 1 { 1.0 + s } else { 1.0 - s }));
+        std::iter::once([1.0; 7]).chain(corners).find_map(|factors| {
+            // A corner on a validation edge has no loop to check (no run is drawn there).
+            let prepared = self.perturbed(&factors).prepare().ok()?;
+            let reason = prepared.loop_certifier().ok()?.fixed_step_leaves_the_flow()?;
+            Some(if factors == [1.0; 7] {
+                format!("{reason} (the nominal loop)")
+            } else {
+                let named = ["I_p", "b", "c", "EI", "l", "k1", "k2"].iter().zip(factors);
+                let at: Vec<String> = named.map(|(name, f)| format!("{name} × {f}")).collect();
+                format!("{reason} (at the study's corner {})", at.join(", "))
+            })
+        })
     }
 
     /// Every run, one after the other on the calling thread.

@@ -511,6 +511,40 @@ fn simulate_warns_when_the_fixed_step_is_unstable_and_reports_the_blown_up_error
 }
 
 #[test]
+fn montecarlo_warns_once_when_the_fixed_step_leaves_the_flow_of_its_box() {
+    // The loop of the test above at dt = 4 ms: the nominal loop is inside rk4's stability
+    // interval, a corner of the ±20 % box is not (tests/it/sweeps.rs simulates it).
+    let text = String::from_utf8(flexarm(&["scenario", "fig5-bench"], None).stdout)
+        .unwrap()
+        .replace("k2 = 8.0", "k2 = 64.0")
+        .replace("mu = -0.1", "mu = -0.6")
+        .replace("method = \"dopri5\"", "method = \"rk4\"\ndt = 0.004")
+        .replace("rtol = 1e-8\n", "")
+        .replace("atol = 1e-10\n", "");
+    for (name, text, warned) in
+        [("edge-rk4.toml", text.clone(), true), ("small-rk4.toml", text.replace("0.004", "1e-3"), false)]
+    {
+        let path = scratch(name, &text);
+        let o = flexarm(&["montecarlo", path.to_str().unwrap(), "--runs", "3", "--seed", "1"], None);
+        let err = stderr(&o);
+        assert!(o.status.success(), "{err}");
+        let warnings: Vec<&str> = err.lines().filter(|l| l.contains("warning")).collect();
+        if warned {
+            assert_eq!(warnings.len(), 1, "{err}");
+            assert!(
+                warnings[0].contains("the configured fixed step (rk4 at dt = 0.004 s) does not follow the loop's flow")
+                    && warnings[0].contains("(at the study's corner I_p × ")
+                    && warnings[0]
+                        .ends_with("such a run's row shows the method's instability, not the loop's response"),
+                "{err}"
+            );
+        } else {
+            assert!(warnings.is_empty(), "{err}");
+        }
+    }
+}
+
+#[test]
 fn a_closed_standard_output_ends_quietly_with_status_0() {
     use std::io::Read;
     for args in [

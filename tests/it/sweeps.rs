@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use flexarm::model::Arm;
 use flexarm::montecarlo::{MonteCarlo, Row, Summary};
-use flexarm::scenario::Scenario;
+use flexarm::scenario::{HSpec, IntegratorKind, Scenario};
 use flexarm::stability::GainMap;
 use flexarm::study::{self, Manifest, Resume, Shard, StudyKind};
 
@@ -274,6 +274,57 @@ fn a_diverging_run_is_a_row_with_diverged_true() {
     assert_eq!(summary.metric("final_error").unwrap().count, 0);
     let line = rows[0].to_csv();
     assert!(line.trim_end().ends_with(&format!(",true,{}", rows[0].steps)), "{line}");
+}
+
+/// fig5-bench at k2 = 64, μ = −0.6 under rk4 (its fast PD pole near rk4's stability edge).
+fn near_rk4_edge(dt: f64) -> Scenario {
+    let mut s = Scenario::built_in("fig5-bench").unwrap();
+    s.controller.k2 = 64.0.into();
+    s.h = HSpec::SineViscous { a: -0.3, mu: -0.6 };
+    s.integrator.method = IntegratorKind::Rk4;
+    s.integrator.dt = dt;
+    s
+}
+
+/// The largest final distance of a segment's `κ` from its target.
+fn final_error(s: &Scenario) -> f64 {
+    let run = s.prepare().unwrap().run().unwrap();
+    let t = &run.trajectory;
+    let target = &s.target.kappa;
+    (0..s.segments)
+        .map(|i| {
+            let k = t.kappa(t.len() - 1, i);
+            (k.x - target[i][0]).hypot(k.y - target[i][1])
+        })
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn the_fixed_step_check_names_the_nominal_loop_or_a_corner_whose_run_the_steps_carry_off() {
+    let check = |s: Scenario| MonteCarlo::new(s, 10, 1).unwrap().fixed_step_leaves_the_flow();
+    let nominal = check(near_rk4_edge(0.01)).expect("rk4 at 0.01 s leaves the nominal flow");
+    assert!(nominal.ends_with("(the nominal loop)"), "{nominal}");
+    // At 4 ms the nominal loop passes, so the check must find a corner of the ±20 % box.
+    let corner = check(near_rk4_edge(0.004)).expect("a corner leaves the flow at 4 ms");
+    let at = corner.split("(at the study's corner ").nth(1).expect(&corner).trim_end_matches(')');
+    let f: Vec<f64> = at.split(", ").map(|p| p.split(" × ").nth(1).unwrap().parse().unwrap()).collect();
+    assert_eq!(f.len(), 7, "{corner}");
+    // The claim, simulated: the nominal run at 4 ms settles; the named corner's blows up.
+    let mut s = near_rk4_edge(0.004);
+    assert!(final_error(&s) < 0.1);
+    let p = &mut s.plant;
+    (p.inertia_density, p.damping, p.elastic, p.stiffness, p.length) =
+        (p.inertia_density * f[0], p.damping * f[1], p.elastic * f[2], p.stiffness * f[3], p.length * f[4]);
+    s.controller.k1 = (20.0 * f[5]).into();
+    s.controller.k2 = (64.0 * f[6]).into();
+    let grown = final_error(&s);
+    // Overflowed (NaN) or far off: not `grown < 1e6`.
+    assert!(grown.is_nan() || grown > 1e6, "the corner's run ends {grown:e} from its target");
+    // Small enough a step, or an adaptive method: nothing to say.
+    assert_eq!(check(near_rk4_edge(0.001)), None);
+    let mut adaptive = near_rk4_edge(0.01);
+    adaptive.integrator.method = IntegratorKind::Dopri5;
+    assert_eq!(check(adaptive), None);
 }
 
 // ---- The same through the command-line tool.

@@ -32,6 +32,14 @@ pub(crate) fn montecarlo(a: MonteCarloArgs) -> Result<(), Failure> {
     if a.sharding.already_done(sharded, manifest.as_ref())? {
         return Ok(());
     }
+    // The loop certificate's check of a fixed step, over the study's box: a run the steps
+    // carry off its decaying flow gives a finite row that says nothing of the loop.
+    if let Some(reason) = study.fixed_step_leaves_the_flow() {
+        eprintln!(
+            "flexarm: {}: warning: {reason}; such a run's row shows the method's instability, not the loop's response",
+            loaded.origin
+        );
+    }
     let mut sink = CsvSink::open(a.out.as_deref())?;
     let (name, progress) = (sink.name(), Progress::new(shard.len(a.runs)));
     let written = study.write_csv(shard, a.sharding.threads(), &mut sink, &name, || progress.tick());
