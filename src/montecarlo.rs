@@ -352,32 +352,41 @@ impl MonteCarlo {
     /// Why the configured fixed step cannot follow the flow of some run of the study, or
     /// `None`: the loop certificate's check of a fixed step
     /// ([`LoopCertifier::fixed_step_leaves_the_flow`](crate::stability::LoopCertifier::fixed_step_leaves_the_flow))
-    /// on the nominal loop, then at every corner of the spread box (each of `I_p`, `b`,
-    /// `c`, `EI`, `l`, `k1`, `k2` times `1 ± spread`), naming the first loop that fails.
-    /// `None` also for an adaptive method, whose error control keeps it on the flow. Such
-    /// a run's row can be finite and `diverged = false` while it shows the method's
-    /// growth, not the loop's response. Like the certificate's, the check is necessary, not
-    /// sufficient; and the corners are where it looks, not a proof that the box's worst
-    /// point is one of them.
+    /// on the nominal loop and at the 128 corners of the spread box (each of `I_p`, `b`,
+    /// `c`, `EI`, `l`, `k1`, `k2` times `1 ± spread`). The reason is the nominal loop's, or
+    /// the first failing corner's, with how many corners fail. `None` also for an adaptive
+    /// method, whose error control keeps it on the flow. Such a run's row can be finite and
+    /// `diverged = false` while it shows the method's growth, not the loop's response.
+    ///
+    /// What it does not see, as the certificate's check: a non-componentwise h's coupling
+    /// (gravity), which can carry runs off where it passes; and points of the box between
+    /// the corners, which can fail where every corner passes. The `[uncertainty]` table's
+    /// parameter box does not enter (runs are drawn arbitrarily close to a corner outside
+    /// it); a corner that fails validation otherwise is not checked.
     pub fn fixed_step_leaves_the_flow(&self) -> Option<String> {
         if !self.scenario.integrator.method.is_fixed_step() {
             return None;
         }
+        let check = |factors: &[f64; 7]| {
+            let mut loop_at = self.perturbed(factors);
+            loop_at.uncertainty = None;
+            let prepared = loop_at.prepare().ok()?;
+            prepared.loop_certifier().ok()?.fixed_step_leaves_the_flow()
+        };
         let s = self.spread;
-        let corners =
-            (0..1u32 << 7).map(|bits| std::array::from_fn(|k| if bits >> k & 1 == 1 { 1.0 + s } else { 1.0 - s }));
-        std::iter::once([1.0; 7]).chain(corners).find_map(|factors| {
-            // A corner on a validation edge has no loop to check (no run is drawn there).
-            let prepared = self.perturbed(&factors).prepare().ok()?;
-            let reason = prepared.loop_certifier().ok()?.fixed_step_leaves_the_flow()?;
-            Some(if factors == [1.0; 7] {
-                format!("{reason} (the nominal loop)")
-            } else {
+        let corner = |bits: u32| std::array::from_fn(|k| if bits >> k & 1 == 1 { 1.0 + s } else { 1.0 - s });
+        let failing: Vec<([f64; 7], String)> =
+            (0..1u32 << 7).map(corner).filter_map(|f| check(&f).map(|reason| (f, reason))).collect();
+        let count = failing.len();
+        match (check(&[1.0; 7]), failing.first()) {
+            (Some(reason), _) => Some(format!("{reason} (the nominal loop, and {count} of the study's 128 corners)")),
+            (None, Some((factors, reason))) => {
                 let named = ["I_p", "b", "c", "EI", "l", "k1", "k2"].iter().zip(factors);
                 let at: Vec<String> = named.map(|(name, f)| format!("{name} × {f}")).collect();
-                format!("{reason} (at the study's corner {})", at.join(", "))
-            })
-        })
+                Some(format!("{reason} (at {count} of the study's 128 corners, the first {})", at.join(", ")))
+            }
+            (None, None) => None,
+        }
     }
 
     /// Every run, one after the other on the calling thread.

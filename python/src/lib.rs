@@ -407,6 +407,8 @@ fn gain_map<'py>(
 /// (`index`, `seed`, `inertia`, `damping`, `elastic`, `stiffness`, `length`, `k1`, `k2`,
 /// `final_error`, `settling_time` (NaN where a run never settles), `overshoot`,
 /// `peak_torque`, `diverged`, `steps`) and `summary`, the document of `--summary FILE`.
+/// With a fixed-step method whose step leaves the flow of the nominal loop or of a corner
+/// of the spread box, it first warns (`RuntimeWarning`) as the command does.
 #[pyfunction]
 #[pyo3(signature = (scenario, *, runs, seed, spread = 0.2, threads = None))]
 fn montecarlo<'py>(
@@ -424,6 +426,13 @@ fn montecarlo<'py>(
         .map_err(|_| {
             PyValueError::new_err(format!("`spread` = {spread}: must be in [0, 1) (a factor must stay positive)"))
         })?;
+    // As `flexarm montecarlo`: one warning when the fixed step leaves the flow of a loop
+    // in the study's box (a run's row can then be finite and not diverged).
+    if let Some(reason) = study.fixed_step_leaves_the_flow() {
+        let message = format!("{reason}; such a run's row shows the method's instability, not the loop's response");
+        let message = std::ffi::CString::new(message).unwrap_or_default();
+        PyErr::warn(py, py.get_type::<pyo3::exceptions::PyRuntimeWarning>().as_any(), &message, 1)?;
+    }
     let rows = interruptible(py, true, move |stop| {
         let mut rows = Vec::with_capacity(runs);
         let run = |i: usize| {

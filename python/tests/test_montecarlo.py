@@ -3,6 +3,7 @@
 import csv
 import math
 import subprocess
+import warnings
 
 import numpy as np
 import pytest
@@ -89,3 +90,18 @@ def test_montecarlo_bad_options_raise_value_error_naming_the_option():
 )
 def test_sigint_interrupts_a_long_study_within_a_second(call):
     assert_sigint_interrupts('long = flexarm.scenario("fig5-bench")\nlong["t_end"] = 100.0', call)
+
+
+def test_montecarlo_warns_when_the_fixed_step_leaves_the_flow_of_a_loop_in_its_box():
+    # fig5-bench with k2 = 64, mu = -0.6 under rk4 at dt = 4 ms: the nominal loop passes
+    # rk4's stability check, a corner of the +-20 % box does not (as `flexarm montecarlo`).
+    s = flexarm.scenario("fig5-bench")
+    s["controller"]["k2"] = 64.0
+    s["h"]["mu"] = -0.6
+    s["integrator"] = {"method": "rk4", "dt": 0.004}
+    with pytest.warns(RuntimeWarning, match="does not follow the loop's flow.* of the study's 128 corners, the first"):
+        flexarm.montecarlo(s, runs=3, seed=1)
+    s["integrator"]["dt"] = 1e-3
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        flexarm.montecarlo(s, runs=3, seed=1)

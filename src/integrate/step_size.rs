@@ -70,9 +70,11 @@ pub struct StepControl {
     pub max_factor: f64,
     /// Largest step-size ratio from the first attempt of a run, when it is accepted, to the
     /// second, `10` (as `max_factor`). The first step is a cautious guess (Hairer's, or
-    /// `first_step`); a method whose error estimate after it sits at rounding level may be
-    /// let grow faster, as CVODE lets its first step grow `10⁴`-fold.
-    /// [`Exponential::new`](crate::integrate::Exponential::new) sets `10⁴`.
+    /// `first_step`); a method for which that guess is known to be far too short may let
+    /// it grow faster (CVODE lets its first step grow `10⁴`-fold).
+    /// [`Exponential::new`](crate::integrate::Exponential::new) sets `10³`. Settings saved
+    /// without this field read as `10`.
+    #[serde(default = "StepControl::tenfold")]
     pub first_max_factor: f64,
     /// Largest step size, `∞`.
     pub max_step: f64,
@@ -91,12 +93,17 @@ impl StepControl {
             tolerance,
             safety: 0.9,
             min_factor: 0.2,
-            max_factor: 10.0,
-            first_max_factor: 10.0,
+            max_factor: Self::tenfold(),
+            first_max_factor: Self::tenfold(),
             max_step: f64::INFINITY,
             first_step: None,
             max_steps: 100_000_000,
         }
+    }
+
+    /// `10`, the default growth cap (and `first_max_factor` of settings saved without it).
+    fn tenfold() -> f64 {
+        10.0
     }
 
     /// Checks the safeguards (the tolerance is valid by construction).

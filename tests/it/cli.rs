@@ -533,15 +533,28 @@ fn montecarlo_warns_once_when_the_fixed_step_leaves_the_flow_of_its_box() {
             assert_eq!(warnings.len(), 1, "{err}");
             assert!(
                 warnings[0].contains("the configured fixed step (rk4 at dt = 0.004 s) does not follow the loop's flow")
-                    && warnings[0].contains("(at the study's corner I_p × ")
+                    && warnings[0].contains(" of the study's 128 corners, the first I_p × ")
                     && warnings[0]
                         .ends_with("such a run's row shows the method's instability, not the loop's response"),
                 "{err}"
             );
         } else {
-            assert!(warnings.is_empty(), "{err}");
+            assert!(warnings.is_empty() && !err.contains("note:"), "{err}");
         }
     }
+    // Gravity couples the segments, which the check does not see (found by review: rk4 at
+    // dt = 0.02 s with g = −1000 carried every run off, with no word): a note.
+    let gravity = text
+        .replace("model = \"sine-viscous\"\na = -0.3\nmu = -0.6", "model = \"gravity\"\ng = -1000.0")
+        .replace("0.004", "1e-3");
+    assert!(gravity.contains("gravity"), "{gravity}");
+    let path = scratch("gravity-rk4.toml", &gravity);
+    let o = flexarm(&["montecarlo", path.to_str().unwrap(), "--runs", "3", "--seed", "1"], None);
+    let err = stderr(&o);
+    assert!(
+        o.status.success() && err.contains("note: the fixed-step check passed") && !err.contains("warning"),
+        "{err}"
+    );
 }
 
 #[test]

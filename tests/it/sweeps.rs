@@ -303,10 +303,13 @@ fn final_error(s: &Scenario) -> f64 {
 fn the_fixed_step_check_names_the_nominal_loop_or_a_corner_whose_run_the_steps_carry_off() {
     let check = |s: Scenario| MonteCarlo::new(s, 10, 1).unwrap().fixed_step_leaves_the_flow();
     let nominal = check(near_rk4_edge(0.01)).expect("rk4 at 0.01 s leaves the nominal flow");
-    assert!(nominal.ends_with("(the nominal loop)"), "{nominal}");
+    assert!(
+        nominal.contains("(the nominal loop, and ") && nominal.ends_with(" of the study's 128 corners)"),
+        "{nominal}"
+    );
     // At 4 ms the nominal loop passes, so the check must find a corner of the ±20 % box.
     let corner = check(near_rk4_edge(0.004)).expect("a corner leaves the flow at 4 ms");
-    let at = corner.split("(at the study's corner ").nth(1).expect(&corner).trim_end_matches(')');
+    let at = corner.split(" of the study's 128 corners, the first ").nth(1).expect(&corner).trim_end_matches(')');
     let f: Vec<f64> = at.split(", ").map(|p| p.split(" × ").nth(1).unwrap().parse().unwrap()).collect();
     assert_eq!(f.len(), 7, "{corner}");
     // The claim, simulated: the nominal run at 4 ms settles; the named corner's blows up.
@@ -320,6 +323,12 @@ fn the_fixed_step_check_names_the_nominal_loop_or_a_corner_whose_run_the_steps_c
     let grown = final_error(&s);
     // Overflowed (NaN) or far off: not `grown < 1e6`.
     assert!(grown.is_nan() || grown > 1e6, "the corner's run ends {grown:e} from its target");
+    // The parameter box of `[uncertainty]` is the robust certificate's: a corner outside
+    // it (runs are drawn arbitrarily close to it) is still checked (found by review).
+    let mut boxed = near_rk4_edge(0.004);
+    boxed.uncertainty =
+        Some(flexarm::scenario::UncertaintySpec { inertia: Some([0.04000001, 0.05999999]), ..Default::default() });
+    assert_eq!(check(boxed), Some(corner.clone()));
     // Small enough a step, or an adaptive method: nothing to say.
     assert_eq!(check(near_rk4_edge(0.001)), None);
     let mut adaptive = near_rk4_edge(0.01);
