@@ -710,17 +710,16 @@ fn exponential_refuses_a_system_without_linear_part() {
     assert!(err.to_string().contains("linear part"), "{err}");
 }
 
-/// Every 0.01 s output of fig5-bench by `integ`, against DOP853 at rtol 1e-13 (the
-/// reference is a second method): the largest deviation of any state component, the
-/// final κ₁, and the work counters.
-fn fig5_bench_against_reference(integ: Box<dyn Integrator>) -> (f64, Vector2<f64>, Stats) {
-    let p = Fig5Bench::new(2).unwrap();
+/// Every output of `scenario` (prepared, its own controller) by `integ`, against DOP853 at
+/// rtol 1e-13 (the reference is a second method): the largest deviation of any state
+/// component, the final κ₁, and the work counters.
+fn against_reference(scenario: &flexarm::scenario::Scenario, integ: Box<dyn Integrator>) -> (f64, Vector2<f64>, Stats) {
     let run = |integ: Box<dyn Integrator>| {
-        let mut c = p.controller().clone();
-        Simulation::new(p.arm(), p.h_model(), &mut c)
+        let mut p = scenario.prepare().unwrap();
+        Simulation::new(&p.arm, &*p.h, &mut *p.controller)
             .boxed_integrator(integ)
-            .time_span(0.0, Fig5Bench::T_END)
-            .output_interval(0.01)
+            .time_span(0.0, p.t_end)
+            .output_interval(p.output_dt)
             .run()
             .unwrap()
             .completed()
@@ -729,11 +728,15 @@ fn fig5_bench_against_reference(integ: Box<dyn Integrator>) -> (f64, Vector2<f64
     let reference = run(Box::new(ExplicitRk::dop853(1e-13, 1e-15).unwrap()));
     let traj = run(integ);
     assert_eq!(traj.times(), reference.times());
-    let mut worst: f64 = 0.0;
-    for k in 0..traj.len() {
-        worst = worst.max(max_diff(traj.state(k), reference.state(k)));
-    }
+    let worst = (0..traj.len()).map(|k| max_diff(traj.state(k), reference.state(k))).fold(0.0, f64::max);
     (worst, traj.kappa(traj.len() - 1, 0), traj.stats())
+}
+
+/// [`against_reference`] on fig5-bench (0.01 s outputs to `Fig5Bench::T_END`).
+fn fig5_bench_against_reference(integ: Box<dyn Integrator>) -> (f64, Vector2<f64>, Stats) {
+    let scenario = flexarm::scenario::Scenario::built_in("fig5-bench").unwrap();
+    assert_eq!((scenario.t_end, scenario.output_dt), (Fig5Bench::T_END, 0.01));
+    against_reference(&scenario, integ)
 }
 
 #[test]
@@ -748,26 +751,12 @@ fn exponential_reaches_the_fig5_bench_reference_trajectory_to_1e_6_with_fewer_st
     assert!(stats.accepted_steps + stats.rejected_steps < dp.accepted_steps + dp.rejected_steps);
 }
 
-/// fig5-bench with `h = a sin(lκ) − 0.1 κ̇` integrated by `integ`: the largest deviation of
-/// any 0.01 s output's state from DOP853 at rtol 1e-13, and the work counters.
+/// fig5-bench with `h = a sin(lκ) − 0.1 κ̇` by `integ`, as [`against_reference`].
 fn sine_bench_against_reference(a: f64, integ: Box<dyn Integrator>) -> (f64, Stats) {
     let mut s = flexarm::scenario::Scenario::built_in("fig5-bench").unwrap();
     s.h = flexarm::scenario::HSpec::SineViscous { a, mu: -0.1 };
-    let run = |integ: Box<dyn Integrator>| {
-        let mut p = s.prepare().unwrap();
-        Simulation::new(&p.arm, &*p.h, &mut *p.controller)
-            .boxed_integrator(integ)
-            .time_span(0.0, p.t_end)
-            .output_interval(p.output_dt)
-            .run()
-            .unwrap()
-            .completed()
-            .unwrap()
-    };
-    let reference = run(Box::new(ExplicitRk::dop853(1e-13, 1e-15).unwrap()));
-    let traj = run(integ);
-    let worst = (0..traj.len()).map(|k| max_diff(traj.state(k), reference.state(k))).fold(0.0, f64::max);
-    (worst, traj.stats())
+    let (worst, _, stats) = against_reference(&s, integ);
+    (worst, stats)
 }
 
 /// `Exponential::new` lets its first step grow up to 10³-fold (Hairer's guess is sized by
