@@ -389,6 +389,15 @@ impl MonteCarlo {
         }
     }
 
+    /// Whether the study integrates with a fixed step under an h-model whose coupling
+    /// between segments (gravity) [`MonteCarlo::fixed_step_leaves_the_flow`] does not see:
+    /// its passing then says nothing of that coupling, and the command and the bindings
+    /// say so.
+    pub fn fixed_step_check_misses_the_coupling(&self) -> bool {
+        self.scenario.integrator.method.is_fixed_step()
+            && self.scenario.prepare().is_ok_and(|p| p.h.componentwise().is_none())
+    }
+
     /// Every run, one after the other on the calling thread.
     ///
     /// # Errors

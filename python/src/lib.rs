@@ -408,7 +408,8 @@ fn gain_map<'py>(
 /// `final_error`, `settling_time` (NaN where a run never settles), `overshoot`,
 /// `peak_torque`, `diverged`, `steps`) and `summary`, the document of `--summary FILE`.
 /// With a fixed-step method whose step leaves the flow of the nominal loop or of a corner
-/// of the spread box, it first warns (`RuntimeWarning`) as the command does.
+/// of the spread box, it first warns (`RuntimeWarning`) as the command does, and notes
+/// (also a `RuntimeWarning`) a fixed step under an h whose coupling the check does not see.
 #[pyfunction]
 #[pyo3(signature = (scenario, *, runs, seed, spread = 0.2, threads = None))]
 fn montecarlo<'py>(
@@ -432,6 +433,10 @@ fn montecarlo<'py>(
         let message = format!("{reason}; such a run's row shows the method's instability, not the loop's response");
         let message = std::ffi::CString::new(message).unwrap_or_default();
         PyErr::warn(py, py.get_type::<pyo3::exceptions::PyRuntimeWarning>().as_any(), &message, 1)?;
+    } else if study.fixed_step_check_misses_the_coupling() {
+        let message = c"the fixed-step check passed on the loop's linear part without the h-model's coupling \
+            between segments, which it does not see; a run can still leave the flow";
+        PyErr::warn(py, py.get_type::<pyo3::exceptions::PyRuntimeWarning>().as_any(), message, 1)?;
     }
     let rows = interruptible(py, true, move |stop| {
         let mut rows = Vec::with_capacity(runs);

@@ -105,3 +105,7 @@ def test_montecarlo_warns_when_the_fixed_step_leaves_the_flow_of_a_loop_in_its_b
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         flexarm.montecarlo(s, runs=3, seed=1)
+    # Gravity couples the segments, which the check does not see: said, not passed over.
+    s["h"] = {"model": "gravity", "g": -1000.0}
+    with pytest.warns(RuntimeWarning, match="does not see"):
+        flexarm.montecarlo(s, runs=3, seed=1)

@@ -39,10 +39,8 @@ pub(crate) fn montecarlo(a: MonteCarloArgs) -> Result<(), Failure> {
             "flexarm: {}: warning: {reason}; such a run's row shows the method's instability, not the loop's response",
             loaded.origin
         );
-    } else if loaded.scenario.integrator.method.is_fixed_step()
-        && loaded.scenario.prepare().is_ok_and(|p| p.h.componentwise().is_none())
-    {
-        // The check cannot see this h's coupling: say so rather than pass in silence.
+    } else if study.fixed_step_check_misses_the_coupling() {
+        // Say so rather than pass in silence.
         eprintln!(
             "flexarm: {}: note: the fixed-step check passed on the loop's linear part without the h-model's \
              coupling between segments, which it does not see; a run can still leave the flow",
