@@ -60,6 +60,16 @@ pub struct Draw {
     pub k2: f64,
 }
 
+impl Draw {
+    /// Run `seed`'s draw as `perturbed` (its scenario) holds it.
+    fn of(seed: u64, perturbed: &Scenario) -> Draw {
+        let c = &perturbed.controller;
+        // `MonteCarlo::new` admits only scalar gains.
+        let (k1, k2) = (c.k1.uniform().unwrap_or(f64::NAN), c.k2.uniform().unwrap_or(f64::NAN));
+        Draw { seed, plant: perturbed.plant, k1, k2 }
+    }
+}
+
 /// One run's CSV row: its draw and its step-response figures ([`StepMetrics`](crate::paper::StepMetrics) of every
 /// component of every segment, the worst one), over the scenario's output samples.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -272,12 +282,8 @@ impl MonteCarlo {
     /// The parameters of run `i`, from the ChaCha8 stream seeded with
     /// [`item_seed`]`(seed, i)`.
     pub fn draw(&self, i: usize) -> Draw {
-        let (seed, f) = self.factors(i);
-        let c = &self.scenario.controller;
-        let plant = scaled(self.scenario.plant, [f[0], f[1], f[2], f[3], f[4]]);
-        // `new` admits only scalar gains.
-        let (k1, k2) = (c.k1.uniform().unwrap_or(f64::NAN), c.k2.uniform().unwrap_or(f64::NAN));
-        Draw { seed, plant, k1: k1 * f[5], k2: k2 * f[6] }
+        let (seed, factors) = self.factors(i);
+        Draw::of(seed, &self.perturbed(&factors))
     }
 
     /// Run `i`'s seed and its factors for `I_p`, `b`, `c`, `EI`, `l`, `k1`, `k2`.
@@ -317,8 +323,9 @@ impl MonteCarlo {
     /// plant with the drawn gains).
     fn set_up(&self, i: usize) -> Result<(Draw, Prepared, Box<dyn Controller>), StudyError> {
         let item = |message: String| StudyError::Item { index: i, message };
-        let draw = self.draw(i);
-        let perturbed = self.perturbed(&self.factors(i).1);
+        let (seed, factors) = self.factors(i);
+        let perturbed = self.perturbed(&factors);
+        let draw = Draw::of(seed, &perturbed);
         // The controller is designed on the nominal plant with the drawn gains.
         let mut designed = self.scenario.clone();
         designed.controller.k1 = perturbed.controller.k1.clone();
@@ -329,9 +336,13 @@ impl MonteCarlo {
     }
 
     /// The nominal scenario with `I_p`, `b`, `c`, `EI`, `l` (in the `[plant]` table and
-    /// every `[[segment]]` override) and both gains times `factors`, in that order.
+    /// every `[[segment]]` override) and both gains times `factors`, in that order, and
+    /// without its `[uncertainty]` table: that table states what the certificates assume
+    /// of the nominal plant, and a run whose draw leaves its parameter box is still a run
+    /// of the study (the spread, not the box, sets the draws).
     fn perturbed(&self, factors: &[f64; 7]) -> Scenario {
         let mut perturbed = self.scenario.clone();
+        perturbed.uncertainty = None;
         perturbed.plant = scaled(self.scenario.plant, [factors[0], factors[1], factors[2], factors[3], factors[4]]);
         for seg in &mut perturbed.segment {
             for (v, f) in [&mut seg.inertia, &mut seg.damping, &mut seg.elastic, &mut seg.stiffness, &mut seg.length]
@@ -368,9 +379,7 @@ impl MonteCarlo {
             return None;
         }
         let check = |factors: &[f64; 7]| {
-            let mut loop_at = self.perturbed(factors);
-            loop_at.uncertainty = None;
-            let prepared = loop_at.prepare().ok()?;
+            let prepared = self.perturbed(factors).prepare().ok()?;
             prepared.loop_certifier().ok()?.fixed_step_leaves_the_flow()
         };
         let s = self.spread;

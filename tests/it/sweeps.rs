@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use flexarm::model::Arm;
 use flexarm::montecarlo::{MonteCarlo, Row, Summary};
-use flexarm::scenario::{HSpec, IntegratorKind, Scenario};
+use flexarm::scenario::{HSpec, IntegratorKind, Scenario, UncertaintySpec};
 use flexarm::stability::GainMap;
 use flexarm::study::{self, Manifest, Resume, Shard, StudyKind};
 
@@ -274,6 +274,21 @@ fn a_diverging_run_is_a_row_with_diverged_true() {
     assert_eq!(summary.metric("final_error").unwrap().count, 0);
     let line = rows[0].to_csv();
     assert!(line.trim_end().ends_with(&format!(",true,{}", rows[0].steps)), "{line}");
+}
+
+#[test]
+fn a_parameter_box_narrower_than_the_spread_leaves_every_run_as_the_study_without_it() {
+    // `[uncertainty]` bounds what the certificates assume of the nominal plant; the runs
+    // are drawn by the spread (±20 %), most of them outside I_p ∈ [0.045, 0.055]. The
+    // reference is the same study without the table.
+    let without = MonteCarlo::new(short_bench(), 40, 9).unwrap();
+    let mut boxed = short_bench();
+    boxed.uncertainty = Some(UncertaintySpec { inertia: Some([0.045, 0.055]), ..Default::default() });
+    let with = MonteCarlo::new(boxed, 40, 9).unwrap();
+    let rows = with.run_serial().expect("a draw outside the box is still a run of the study");
+    let outside = rows.iter().filter(|r| !(0.045..=0.055).contains(&r.draw.plant.inertia_density)).count();
+    assert!(outside > 10, "only {outside} of 40 draws leave the box");
+    assert_eq!(rows, without.run_serial().unwrap());
 }
 
 /// fig5-bench at k2 = 64, μ = −0.6 under rk4 (its fast PD pole near rk4's stability edge).
