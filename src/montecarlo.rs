@@ -39,6 +39,10 @@ use crate::study::{self, Shard, StudyError, item_seed};
 /// `[[segment]]` override alike), so the row's parameters are the perturbed `[plant]` table. The controller's
 /// feedforward `τ_d` is designed on the *nominal* plant, as a real controller would be, so a
 /// perturbed plant settles with a small residual offset: the study measures it.
+///
+/// The spread alone sets the draws. The scenario's `[uncertainty]` table (what its
+/// certificates assume of the nominal plant, its parameter box included) does not enter a
+/// run: a draw outside the box is run like any other.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MonteCarlo {
     scenario: Scenario,
