@@ -13,7 +13,7 @@
 //!   RK4 (`dt = 1e-2`, `t ∈ [0, 1]`, the same 100 steps for every `N`);
 //! - `fig5/exponential/rtol1e-6`, `fig5/exponential/rtol1e-10`, `scaling/exponential/N`:
 //!   the same for the exponential method; `fig5/exponential/answer1e-6`: at the loosest
-//!   tolerance that still reaches the 1e-6 answer (rtol 3e-6, atol 3e-9);
+//!   tolerance that still reaches the 1e-6 answer (rtol 1e-5, atol 1e-8);
 //! - `floor/dopri5-plain/rtol1e-6`, `floor/dopri5-plain/rtol1e-10`,
 //!   `floor/dopri5-plain/10000`: the floor for `fig5/dopri5/*` and `scaling/dopri5/10000`, a
 //!   plain hand-written Dormand–Prince on the same plant with the same controller
@@ -65,7 +65,7 @@ const T_END: f64 = Fig5Bench::T_END;
 /// The loosest tolerance (on a grid of 1 and 3 per decade, atol = rtol·1e-3) at which the
 /// exponential method still reaches the 1e-6 answer of fig5-bench: final κ₁ and the whole
 /// trajectory at 0.01 s outputs within 1e-6 (`tests/it/integrators.rs` checks it).
-const ANSWER_RTOL: f64 = 3e-6;
+const ANSWER_RTOL: f64 = 1e-5;
 
 /// Gravity strength of the coupled scaling case (upright arm, destabilising).
 const GRAVITY: f64 = 0.2;

@@ -305,22 +305,12 @@ fn corrected([.., block]: &PairLanes, g: &GroupState, y: [Lanes; 2], i: Lanes, r
 }
 
 impl Exponential {
-    /// Adaptive steps with tolerances `rtol`, `atol`, the linear part refreshed every step,
-    /// and [`StepControl::first_max_factor`] `10³`. Hairer's first step is sized by the
-    /// derivatives of the whole right-hand side, which the stiff linear part dominates and
-    /// this method takes exactly, so it is orders of magnitude short (fig5-bench from rest:
-    /// 1.6e-5 s, with an error estimate of exactly 0), and tenfold growth from it cost two
-    /// attempts of fifteen there. An estimate at rounding level says little about a step
-    /// thousands of times longer: `10⁴` (CVODE's first-step bound) saved one more attempt
-    /// on fig5-bench but, under a strong nonlinearity (`a = −300`), took a first step whose
-    /// outputs were off by twice the tolerance, and spent rejections elsewhere; `10³` stays
-    /// within the tenfold growth's accuracy in each case tried.
+    /// Adaptive steps with tolerances `rtol`, `atol`, the linear part refreshed every step.
     ///
     /// # Errors
     /// [`Error::InvalidParameter`](crate::Error::InvalidParameter) for non-positive tolerances.
     pub fn new(rtol: f64, atol: f64) -> Result<Self> {
-        let control = StepControl { first_max_factor: 1e3, ..StepControl::new(Tolerance::new(rtol, atol)?) };
-        Self::adaptive(control)
+        Self::adaptive(StepControl::new(Tolerance::new(rtol, atol)?))
     }
 
     /// Adaptive steps under `control`.

@@ -68,14 +68,6 @@ pub struct StepControl {
     pub min_factor: f64,
     /// Largest step-size ratio between consecutive attempts, `10`.
     pub max_factor: f64,
-    /// Largest step-size ratio from the first attempt of a run, when it is accepted, to the
-    /// second, `10` (as `max_factor`). The first step is a cautious guess (Hairer's, or
-    /// `first_step`); a method for which that guess is known to be far too short may let
-    /// it grow faster (CVODE lets its first step grow `10⁴`-fold).
-    /// [`Exponential::new`](crate::integrate::Exponential::new) sets `10³`. Settings saved
-    /// without this field read as `10`.
-    #[serde(default = "StepControl::tenfold")]
-    pub first_max_factor: f64,
     /// Largest step size, `∞`.
     pub max_step: f64,
     /// First step size; `None` selects it automatically (Hairer's algorithm, one extra
@@ -93,17 +85,11 @@ impl StepControl {
             tolerance,
             safety: 0.9,
             min_factor: 0.2,
-            max_factor: Self::tenfold(),
-            first_max_factor: Self::tenfold(),
+            max_factor: 10.0,
             max_step: f64::INFINITY,
             first_step: None,
             max_steps: 100_000_000,
         }
-    }
-
-    /// `10`, the default growth cap (and `first_max_factor` of settings saved without it).
-    fn tenfold() -> f64 {
-        10.0
     }
 
     /// Checks the safeguards (the tolerance is valid by construction).
@@ -121,9 +107,6 @@ impl StepControl {
         if !(self.max_factor > 1.0 && self.max_factor.is_finite()) {
             return bad("max_factor", self.max_factor, "must be finite and > 1");
         }
-        if !(self.first_max_factor > 1.0 && self.first_max_factor.is_finite()) {
-            return bad("first_max_factor", self.first_max_factor, "must be finite and > 1");
-        }
         if self.max_step.is_nan() || self.max_step <= 0.0 {
             return bad("max_step", self.max_step, "must be > 0");
         }
@@ -137,14 +120,9 @@ impl StepControl {
     /// whose error estimate has order `q` (exponent `1/(q+1)`). `after_reject` forbids
     /// growth right after a rejection.
     pub(crate) fn factor(&self, err: f64, q: u32, after_reject: bool) -> f64 {
-        self.factor_capped(err, q, after_reject, self.max_factor)
-    }
-
-    /// [`StepControl::factor`] with growth capped at `max_factor`.
-    fn factor_capped(&self, err: f64, q: u32, after_reject: bool, max_factor: f64) -> f64 {
-        let raw = if err == 0.0 { max_factor } else { self.safety * err.powf(-1.0 / (q as f64 + 1.0)) };
+        let raw = if err == 0.0 { self.max_factor } else { self.safety * err.powf(-1.0 / (q as f64 + 1.0)) };
         if err <= 1.0 {
-            let f = raw.min(max_factor);
+            let f = raw.min(self.max_factor);
             if after_reject { f.min(1.0) } else { f }
         } else {
             raw.clamp(self.min_factor, 1.0)
@@ -216,9 +194,6 @@ pub(crate) struct StepSizer {
     after_reject: bool,
     /// The last attempt was shortened to end on `t_stop`.
     clipped: bool,
-    /// The next attempt is the run's first (growth after it is capped by
-    /// [`StepControl::first_max_factor`]).
-    first: bool,
     attempts: u64,
 }
 
@@ -232,12 +207,6 @@ impl StepSizer {
     /// Whether a first step still has to be chosen.
     pub fn needs_initial_step(&self) -> bool {
         self.h.is_nan() || self.h <= 0.0
-    }
-
-    /// Sets the run's first step size `h`.
-    pub fn start(&mut self, h: f64) {
-        self.h = h;
-        self.first = true;
     }
 
     /// The next attempt from `t` toward `t_stop`: its size and end time, or the failure
@@ -262,10 +231,8 @@ impl StepSizer {
     /// After an accepted attempt of size `h` with scaled error `norm ≤ 1` from an estimate
     /// of order `q`.
     pub fn accepted(&mut self, control: &StepControl, h: f64, norm: f64, q: u32) {
-        let cap = if self.first { control.first_max_factor } else { control.max_factor };
-        let factor = control.factor_capped(norm, q, self.after_reject, cap);
+        let factor = control.factor(norm, q, self.after_reject);
         self.after_reject = false;
-        self.first = false;
         // A step cut short by t_stop says nothing about the step size to try next.
         self.h = if self.clipped { self.h.max(h * factor) } else { h * factor };
     }
@@ -274,7 +241,6 @@ impl StepSizer {
     /// norm (the attempt overflowed) cuts the step tenfold.
     pub fn rejected(&mut self, control: &StepControl, h: f64, norm: f64, q: u32) {
         self.after_reject = true;
-        self.first = false;
         self.h = h * if norm.is_finite() { control.factor(norm, q, false) } else { 0.1 };
     }
 
@@ -282,67 +248,6 @@ impl StepSizer {
     /// Newton iteration did not converge): halve the step.
     pub fn failed(&mut self, h: f64) {
         self.after_reject = true;
-        self.first = false;
         self.h = 0.5 * h;
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn control(first_max_factor: f64) -> StepControl {
-        StepControl { first_max_factor, ..StepControl::new(Tolerance::DEFAULT) }
-    }
-
-    /// One attempt of size `sizer.h` from `t`, accepted with scaled error `norm` by a
-    /// method of error order 3 (exponent 1/4); returns the next step size.
-    fn accept(sizer: &mut StepSizer, c: &StepControl, t: f64, norm: f64) -> f64 {
-        let (h, _) = sizer.propose(c, t, 100.0).unwrap();
-        sizer.accepted(c, h, norm, 3);
-        sizer.h
-    }
-
-    #[test]
-    fn growth_after_the_first_attempt_is_capped_by_first_max_factor_and_after_later_ones_by_max_factor() {
-        let c = control(1e4);
-        let mut s = StepSizer::default();
-        s.start(1e-6);
-        // A zero error estimate: growth by the cap alone.
-        assert_eq!(accept(&mut s, &c, 0.0, 0.0), 1e-6 * 1e4);
-        assert_eq!(accept(&mut s, &c, 1e-6, 0.0), 1e-6 * 1e4 * 10.0);
-        // Below the cap the error estimate decides: 0.9 · (1e-8)^(−1/4) = 90.
-        let mut s = StepSizer::default();
-        s.start(1e-6);
-        let grown = accept(&mut s, &c, 0.0, 1e-8);
-        assert!((grown / 1e-6 - 90.0).abs() < 1e-9, "{grown}");
-        assert_eq!(accept(&mut s, &c, 1e-6, 1e-8), grown * 10.0);
-        // The default caps the first growth as every other: tenfold.
-        let mut s = StepSizer::default();
-        s.start(1e-6);
-        assert_eq!(accept(&mut s, &StepControl::new(Tolerance::DEFAULT), 0.0, 0.0), 1e-6 * 10.0);
-    }
-
-    #[test]
-    fn a_rejected_first_attempt_ends_the_first_step_allowance() {
-        let c = control(1e4);
-        let mut s = StepSizer::default();
-        s.start(1.0);
-        let (h, _) = s.propose(&c, 0.0, 100.0).unwrap();
-        s.rejected(&c, h, 2.0, 3);
-        let shrunk = s.h;
-        assert!(shrunk < 1.0);
-        // No growth right after a rejection, then tenfold at most.
-        assert_eq!(accept(&mut s, &c, 0.0, 0.0), shrunk);
-        assert_eq!(accept(&mut s, &c, shrunk, 0.0), shrunk * 10.0);
-    }
-
-    #[test]
-    fn validation_names_first_max_factor_and_its_bad_value() {
-        for bad in [1.0, 0.5, f64::INFINITY, f64::NAN] {
-            let message = control(bad).validate().unwrap_err().to_string();
-            assert!(message.contains("first_max_factor") && message.contains(&format!("{bad}")), "{message}");
-        }
-        assert!(control(1e4).validate().is_ok());
     }
 }

@@ -102,16 +102,8 @@ impl Stepper {
             if self.sizer.needs_initial_step() {
                 let d = &state.dense;
                 let q = method.error_order();
-                self.sizer.start(control.initial_step(
-                    sys,
-                    t0,
-                    &d.y1,
-                    &d.f1,
-                    q,
-                    f64::INFINITY,
-                    &mut state.y_new,
-                    &mut self.work,
-                ));
+                self.sizer.h =
+                    control.initial_step(sys, t0, &d.y1, &d.f1, q, f64::INFINITY, &mut state.y_new, &mut self.work);
                 state.stats.rhs_evals += u64::from(control.first_step.is_none());
             }
         }

@@ -710,9 +710,9 @@ fn exponential_refuses_a_system_without_linear_part() {
     assert!(err.to_string().contains("linear part"), "{err}");
 }
 
-/// Every output of `scenario` (prepared, its own controller) by `integ`, against DOP853 at
-/// rtol 1e-13 (the reference is a second method): the largest deviation of any state
-/// component, the final κ₁, and the work counters.
+/// Every output of `scenario` (prepared: its own controller and initial state) by
+/// `integ`, against DOP853 at rtol 1e-13 (the reference is a second method): the largest
+/// deviation of any state component, the final κ₁, and the work counters.
 fn against_reference(scenario: &flexarm::scenario::Scenario, integ: Box<dyn Integrator>) -> (f64, Vector2<f64>, Stats) {
     let run = |integ: Box<dyn Integrator>| {
         let mut p = scenario.prepare().unwrap();
@@ -720,6 +720,7 @@ fn against_reference(scenario: &flexarm::scenario::Scenario, integ: Box<dyn Inte
             .boxed_integrator(integ)
             .time_span(0.0, p.t_end)
             .output_interval(p.output_dt)
+            .initial_state(p.initial)
             .run()
             .unwrap()
             .completed()
@@ -751,55 +752,34 @@ fn exponential_reaches_the_fig5_bench_reference_trajectory_to_1e_6_with_fewer_st
     assert!(stats.accepted_steps + stats.rejected_steps < dp.accepted_steps + dp.rejected_steps);
 }
 
-/// fig5-bench with `h = a sin(lκ) − 0.1 κ̇` by `integ`, as [`against_reference`].
-fn sine_bench_against_reference(a: f64, integ: Box<dyn Integrator>) -> (f64, Stats) {
+/// A strongly nonlinear transient from a moving start (one fig5-bench segment,
+/// `h = −300 sin(lκ) − 0.1 κ̇`, κ(0) = (0.5, −0.3), κ̇(0) = (2, −1), over 1 s) at a loose
+/// tolerance: the exponential method's outputs stay within ten tolerances of DOP853 at
+/// rtol 1e-13. Here the error estimate of the first, cautious step is small but not zero,
+/// and a step grown from it far beyond the usual tenfold (72-fold under a 10³ cap) lands
+/// on the fastest part of the transient and is accepted 309 tolerances off: the first
+/// step's estimate does not speak for a step that much longer.
+#[test]
+fn exponential_stays_within_ten_tolerances_of_a_fast_nonlinear_transient_from_a_moving_start() {
     let mut s = flexarm::scenario::Scenario::built_in("fig5-bench").unwrap();
-    s.h = flexarm::scenario::HSpec::SineViscous { a, mu: -0.1 };
-    let (worst, _, stats) = against_reference(&s, integ);
-    (worst, stats)
-}
-
-/// `Exponential::new` lets its first step grow up to 10³-fold (Hairer's guess is sized by
-/// the stiff linear part the method takes exactly). Against the tenfold growth of
-/// `StepControl::new`, on fig5-bench and on the review's strongly nonlinear variants: no
-/// more attempts (fewer on fig5-bench) and no worse accuracy than tenfold's, to within a
-/// quarter of the tolerance. A 10⁴-fold first growth fails it: at `a = −100` it takes
-/// 7 + 4 attempts against tenfold's 9 + 0 (and at `a = −300` its outputs are off by about
-/// twice the tolerance, tenfold's by 0.15 of it).
-#[test]
-fn exponential_new_takes_no_more_attempts_than_tenfold_first_growth_and_keeps_its_accuracy() {
-    for (a, rtol) in [(-0.3, 1e-6), (-300.0, 1e-6), (-200.0, 2e-6), (-100.0, 1e-5), (-10.0, 1e-3)] {
-        let atol = rtol * 1e-3;
-        let (worst, fast) = sine_bench_against_reference(a, Box::new(Exponential::new(rtol, atol).unwrap()));
-        let tenfold = Exponential::adaptive(StepControl::new(Tolerance::new(rtol, atol).unwrap())).unwrap();
-        let (tenfold_worst, slow) = sine_bench_against_reference(a, Box::new(tenfold));
-        eprintln!("a = {a}, rtol {rtol:e}: {worst:.2e} in {fast:?}; tenfold {tenfold_worst:.2e} in {slow:?}");
-        let attempts = |s: Stats| s.accepted_steps + s.rejected_steps;
-        assert!(attempts(fast) <= attempts(slow), "a = {a}: {fast:?} against {slow:?}");
-        assert!(worst <= tenfold_worst + 0.25 * rtol, "a = {a}: {worst:e} against tenfold's {tenfold_worst:e}");
-        if a == -0.3 {
-            assert!(attempts(fast) + 2 <= attempts(slow), "fig5-bench: {fast:?} against {slow:?}");
-        }
-    }
-}
-
-#[test]
-fn step_control_saved_without_first_max_factor_reads_with_tenfold_growth() {
-    // JSON has no infinity: a finite largest step.
-    let control = StepControl { max_step: 0.5, ..StepControl::new(Tolerance::new(1e-6, 1e-9).unwrap()) };
-    let mut saved: serde_json::Value = serde_json::to_value(control).unwrap();
-    saved.as_object_mut().unwrap().remove("first_max_factor");
-    let read: StepControl = serde_json::from_value(saved).unwrap();
-    assert_eq!(read.first_max_factor, 10.0);
-    assert_eq!(read, control);
+    s.segments = 1;
+    s.target.kappa.truncate(1);
+    s.t_end = 1.0;
+    s.h = flexarm::scenario::HSpec::SineViscous { a: -300.0, mu: -0.1 };
+    s.initial =
+        Some(flexarm::scenario::InitialSpec { kappa: Some(vec![[0.5, -0.3]]), dkappa: Some(vec![[2.0, -1.0]]) });
+    let rtol = 1e-3;
+    let (worst, _, stats) = against_reference(&s, Box::new(Exponential::new(rtol, rtol * 1e-3).unwrap()));
+    eprintln!("worst {worst:e} ({:.2} tolerances), {stats:?}", worst / rtol);
+    assert!(worst < 10.0 * rtol, "{worst:e}");
 }
 
 /// The settings the benches and `benches/compare_scipy.py` count as reaching the 1e-6
 /// answer (`fig5/dopri5/rtol1e-6`, `fig5/exponential/rtol1e-6`,
-/// `fig5/exponential/answer1e-6` at rtol 3e-6) do reach it, and rtol 3e-6 is the loosest
-/// on the 1-and-3-per-decade grid for the exponential method (1e-5 misses: 1.08e-6).
+/// `fig5/exponential/answer1e-6` at rtol 1e-5) do reach it, and rtol 1e-5 is the loosest
+/// on the 1-and-3-per-decade grid for the exponential method (3e-5 misses).
 #[test]
-fn benchmarked_answer_settings_reach_the_fig5_bench_answer_and_3e_6_is_the_loosest_for_exponential() {
+fn benchmarked_answer_settings_reach_the_fig5_bench_answer_and_1e_5_is_the_loosest_for_exponential() {
     let [r0, r1] = Fig5Bench::REFERENCE_FINAL_KAPPA;
     let reaches = |integ: Box<dyn Integrator>| {
         let (worst, k, stats) = fig5_bench_against_reference(integ);
@@ -808,8 +788,8 @@ fn benchmarked_answer_settings_reach_the_fig5_bench_answer_and_3e_6_is_the_loose
     };
     assert!(reaches(Box::new(ExplicitRk::dopri5(1e-6, 1e-9).unwrap())));
     assert!(reaches(Box::new(Exponential::new(1e-6, 1e-9).unwrap())));
-    assert!(reaches(Box::new(Exponential::new(3e-6, 3e-9).unwrap())));
-    assert!(!reaches(Box::new(Exponential::new(1e-5, 1e-8).unwrap())));
+    assert!(reaches(Box::new(Exponential::new(1e-5, 1e-8).unwrap())));
+    assert!(!reaches(Box::new(Exponential::new(3e-5, 3e-8).unwrap())));
 }
 
 /// A decoupled arm (h = 0) integrated as a whole equals, bit for bit, each of its segments
