@@ -38,7 +38,8 @@ pub struct ClosedLoop<'a> {
 }
 
 /// The controller as the closed loop holds it: shared for a continuous law, exclusive for
-/// a sampled one, which the simulation updates at every sample instant.
+/// a sampled one, which the simulation updates at every sample instant, or a switched one
+/// ([`Controller::switch_period`]), which it switches at every switch instant.
 enum Law<'a> {
     Shared(&'a dyn Controller),
     Exclusive(&'a mut dyn Controller),
@@ -93,11 +94,13 @@ impl<'a> ClosedLoop<'a> {
         };
         let fused = law.zip(h.componentwise()).map(|(law, h)| Fused { h, law, uniform: law.gains.as_uniform() });
         // The linear part: the law's gains for a linear law; none (a torque held between
-        // samples) for a sampled law; unknown with controller states.
+        // samples) for a sampled law; unknown with controller states, or for a law
+        // switched in time (its feedback is not a known linear law).
         let gains = match &controller {
             _ if n_states > 0 => None,
             Law::Shared(c) => c.linear_law().filter(fits).map(|law| (law.gains.k1(), law.gains.k2())),
-            Law::Exclusive(_) => Some((&[][..], &[][..])),
+            Law::Exclusive(c) if c.sample_period().is_some() => Some((&[][..], &[][..])),
+            Law::Exclusive(_) => None,
         };
         let linear = gains.map(|(k1, k2)| {
             let gain = |g: &[f64], k: usize| g.get(k).copied().unwrap_or(0.0);
@@ -149,13 +152,18 @@ impl<'a> ClosedLoop<'a> {
         }
     }
 
-    /// A sample instant of a discrete-time law: the controller updates what it holds and
-    /// may reset its states in `y`.
-    fn sample(&mut self, t: f64, y: &mut [f64]) {
+    /// An instant of the clock: a discrete-time law's sample (the controller updates what
+    /// it holds and may reset its states in `y`), or a continuous law's switch (it latches
+    /// what holds until the next; see [`Controller::switch_period`]).
+    fn instant(&mut self, t: f64, y: &mut [f64]) {
         let n2 = self.tau.len();
         if let Law::Exclusive(c) = &mut self.controller {
-            let (x, z) = y.split_at_mut(2 * n2);
-            c.sample(t, &x[..n2], &x[n2..], z);
+            if c.sample_period().is_some() {
+                let (x, z) = y.split_at_mut(2 * n2);
+                c.sample(t, &x[..n2], &x[n2..], z);
+            } else {
+                c.switch(t);
+            }
         }
     }
 }
@@ -585,14 +593,21 @@ impl<'a> Simulation<'a> {
         }
         h.check(arm)?;
         controller.check(arm)?;
-        let period = match controller.sample_period() {
-            Some(p) => {
-                require_positive("sample_period", p)?;
+        // The instants where the right-hand side jumps: a sampled law's samples, else a
+        // continuous law's switches.
+        let instants = match (controller.sample_period(), controller.switch_period()) {
+            (Some(p), _) => Some(("sample_period", "controller samples", p)),
+            (None, Some(p)) => Some(("switch_period", "torque switches", p)),
+            (None, None) => None,
+        };
+        let period = match instants {
+            Some((field, what, p)) => {
+                require_positive(field, p)?;
                 if span / p > MAX_SAMPLES {
                     return Err(Error::invalid(
-                        "sample_period",
+                        field,
                         p,
-                        format!("gives more than {MAX_SAMPLES:e} controller samples over {span} s"),
+                        format!("gives more than {MAX_SAMPLES:e} {what} over {span} s"),
                     ));
                 }
                 Some(p)
@@ -619,7 +634,7 @@ impl<'a> Simulation<'a> {
             torques: Vec::new(),
         };
         // A continuous law is shared for the whole run (and may take the fused path); a
-        // sampled one is updated at every sample instant.
+        // sampled one is updated at every sample instant, a switched one at every switch.
         let (law, clock) = match period {
             None => (Law::Shared(&*controller), None),
             Some(p) => (Law::Exclusive(controller), Some(SampleClock::new(t0, p, t_end))),
@@ -711,8 +726,8 @@ impl Grid {
     }
 }
 
-/// The sample instants `t0 + kT` of a discrete-time law on `[t0, t_end]` (shared with the
-/// platform emulation's loop). Sample instants and output times are both computed as
+/// The sample instants `t0 + kT` of a discrete-time law on `[t0, t_end]`, or the switch
+/// instants `t0 + kP` of a switched one (shared with the platform emulation's loop). Sample instants and output times are both computed as
 /// `t0 + k·Δ` and may differ in the last bit where they are meant to be equal; `eps`
 /// reconciles them.
 struct SampleClock {
@@ -858,8 +873,8 @@ impl Driver<'_, '_> {
     }
 
     /// The one time loop. Without a sample clock: one interval `[t0, t_end]`. With one:
-    /// at each sample instant the controller samples the state, and the integrator
-    /// restarts there because the right-hand side jumps. Output times within the clock's
+    /// at each sample instant the controller samples the state (or, at a switch instant,
+    /// switches), and the integrator restarts there because the right-hand side jumps. Output times within the clock's
     /// tolerance of a sample instant (`t0 + kΔ` and `t0 + jT` meant to be equal but a few
     /// ulps apart, on either side) are emitted at that instant, after its update, with the
     /// state there: never a step of a few ulps to reach them.
@@ -876,7 +891,7 @@ impl Driver<'_, '_> {
         loop {
             let t_sample = clock.map_or(t0, |c| c.instant(k));
             if clock.is_some() {
-                sys.sample(t_sample, &mut y);
+                sys.instant(t_sample, &mut y);
             }
             self.integrator.init(sys, t_sample, &y)?;
             self.emit_until(sys, t_sample + eps, &mut y, &mut tau);

@@ -47,6 +47,15 @@ use crate::model::Arm;
 /// [`Controller::torque`] (which returns the held command, or a function of it and `z`),
 /// restarting the integrator at each sample instant because the right-hand side jumps
 /// there.
+///
+/// # Torques that jump in time
+///
+/// A continuous-time law whose torque jumps at known instants (a PRBS test signal, see
+/// [`Excited`](crate::identify::Excited)) returns a [`Controller::switch_period`] `P`:
+/// the simulation then restarts its integrator at `t0, t0 + P, …` and calls
+/// [`Controller::switch`] there, so that no step straddles a jump and every evaluation
+/// inside an interval, its end included, sees the value that holds on it. The law stays
+/// continuous in the state: unlike a sample, a switch sees no state.
 pub trait Controller: Send + Sync {
     /// Writes the torques `τ` (length `2N`, layout `[τ_θ1, τ_q1, …]`) for curvatures
     /// `kappa` and rates `dkappa` (same layout) and the law's states `state` (length
@@ -85,6 +94,20 @@ pub trait Controller: Send + Sync {
     /// does nothing.
     fn sample(&mut self, t: f64, kappa: &[f64], dkappa: &[f64], state: &mut [f64]) {
         let _ = (t, kappa, dkappa, state);
+    }
+
+    /// The period `P` of the instants at which a continuous-time law's torque jumps in
+    /// time, `None` (the default) for a torque continuous in time. Only asked of a law
+    /// whose [`Controller::sample_period`] is `None` (a sampled law's own instants govern).
+    fn switch_period(&self) -> Option<f64> {
+        None
+    }
+
+    /// Called at each switch instant `t` (see [`Controller::switch_period`]) before the
+    /// interval that starts there: the law fixes what holds until the next one. Only
+    /// called when [`Controller::switch_period`] is `Some`; the default does nothing.
+    fn switch(&mut self, t: f64) {
+        let _ = t;
     }
 
     /// Checks that the law fits `arm` (one target per segment, …).

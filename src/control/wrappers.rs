@@ -63,6 +63,12 @@ impl<C: Controller> Controller for Saturated<C> {
     fn sample(&mut self, t: f64, kappa: &[f64], dkappa: &[f64], state: &mut [f64]) {
         self.inner.sample(t, kappa, dkappa, state);
     }
+    fn switch_period(&self) -> Option<f64> {
+        self.inner.switch_period()
+    }
+    fn switch(&mut self, t: f64) {
+        self.inner.switch(t);
+    }
     fn check(&self, arm: &Arm) -> Result<()> {
         self.inner.check(arm)
     }
@@ -134,6 +140,12 @@ impl<C: Controller + ?Sized> Controller for Box<C> {
     }
     fn sample(&mut self, t: f64, kappa: &[f64], dkappa: &[f64], state: &mut [f64]) {
         (**self).sample(t, kappa, dkappa, state);
+    }
+    fn switch_period(&self) -> Option<f64> {
+        (**self).switch_period()
+    }
+    fn switch(&mut self, t: f64) {
+        (**self).switch(t);
     }
     fn check(&self, arm: &Arm) -> Result<()> {
         (**self).check(arm)

@@ -38,6 +38,74 @@ fn exact_run(arm: &Arm, t_end: f64, dt: f64) -> Record {
     Record::from_trajectory(&run)
 }
 
+/// `law` plus a constant torque per component: one PRBS bit of an experiment, held.
+struct Held<'a> {
+    law: &'a PdFeedforward,
+    tau: Vec<f64>,
+}
+
+impl Controller for Held<'_> {
+    fn torque(&self, t: f64, kappa: &[f64], dkappa: &[f64], state: &[f64], tau: &mut [f64]) {
+        self.law.torque(t, kappa, dkappa, state, tau);
+        tau.iter_mut().zip(&self.tau).for_each(|(t, held)| *t += held);
+    }
+}
+
+#[test]
+fn a_prbs_experiment_equals_its_bits_integrated_one_by_one_and_dop853_at_1e_13_completes_it() {
+    // The reference integrates each bit interval [kT, (k+1)T] on its own, with that bit's
+    // torques held, from the previous interval's end: no jump inside any run.
+    let arm = Arm::paper(2).unwrap();
+    let h = SineViscous::new(-0.3, -0.1).unwrap();
+    let prbs = Excitation::Prbs { amplitude: 1.0, band: [0.0, 20.0], seed: 3 };
+    let bit = prbs.bit_period().unwrap();
+    let bits = 40;
+    let mut experiment = Excited::new(law(&arm), prbs).unwrap();
+    let run = Simulation::new(&arm, &h, &mut experiment)
+        .integrator(ExplicitRk::dop853(1e-13, 1e-15).unwrap())
+        .time_span(0.0, bits as f64 * bit)
+        .output_interval(bit)
+        .run()
+        .unwrap()
+        .completed()
+        .unwrap();
+    let pd = law(&arm);
+    let mut state = ArmState::at_rest(2);
+    let mut worst: f64 = 0.0;
+    for k in 0..bits {
+        let tau = (0..4).map(|j| prbs.value(j, (k as f64 + 0.5) * bit)).collect();
+        let mut held = Held { law: &pd, tau };
+        let piece = Simulation::new(&arm, &h, &mut held)
+            .integrator(ExplicitRk::dop853(1e-13, 1e-15).unwrap())
+            .time_span(k as f64 * bit, (k + 1) as f64 * bit)
+            .output_interval(bit)
+            .initial_state(state)
+            .run()
+            .unwrap()
+            .completed()
+            .unwrap();
+        state = piece.final_state().unwrap();
+        let deviation = state.as_slice().iter().zip(run.state(k + 1)).map(|(a, b)| (a - b).abs());
+        worst = deviation.fold(worst, f64::max);
+    }
+    eprintln!("worst {worst:e}, {:?}", run.stats());
+    assert!(worst < 1e-11, "{worst:e}");
+    // fig5-bench with a PRBS over 10 s: dop853 at rtol 1e-13 cut its steps down to the
+    // 90th bit's jump until they underflowed.
+    let mut s = flexarm::scenario::Scenario::built_in("fig5-bench").unwrap();
+    s.integrator.method = flexarm::scenario::IntegratorKind::Dop853;
+    (s.integrator.rtol, s.integrator.atol) = (1e-13, 1e-15);
+    s.excitation = Some(flexarm::scenario::ExcitationSpec {
+        signal: flexarm::scenario::Signal::Prbs,
+        amplitude: 1.0,
+        band: [0.0, 20.0],
+        seed: 0,
+        sweep: None,
+    });
+    let outcome = s.run().unwrap().outcome;
+    assert!(outcome.is_completed(), "{outcome:?}");
+}
+
 /// One experiment on the emulated rig (noise, quantisation, ZOH, motor lag, saturation):
 /// what its logs hold.
 fn rig_run(arm: &Arm, config: PlatformConfig, excitation: Excitation, t_end: f64) -> Record {
