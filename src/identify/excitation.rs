@@ -60,6 +60,9 @@ impl Excitation {
         if !(band[1].is_finite() && band[1] > band[0]) {
             return Err(Error::invalid("band", band[1], "the upper band edge must be finite and above the lower one"));
         }
+        if self.bit_period().is_some_and(|t| t <= 0.0) {
+            return Err(Error::invalid("band", band[1], "gives a PRBS bit period of 0 s (2 band[1] overflows)"));
+        }
         Ok(())
     }
 
@@ -129,23 +132,26 @@ fn unit(bits: u64) -> f64 {
 ///
 /// A PRBS on a continuous-time law jumps every bit period `T`: that is the wrapper's
 /// [`switch_period`](Controller::switch_period), so a simulation restarts its integrator
-/// at each bit and [`switch`](Controller::switch) latches the bit that starts there for
-/// every evaluation up to the next (a function of `t` alone cannot give the stage at the
-/// end of one bit and the first stage of the next each its own bit). Integrated through
+/// at each bit and [`switch`](Controller::switch) latches the bit that holds just after
+/// the instant (at `t + 10⁻⁶ T`) for every evaluation up to the next instant (a function
+/// of `t` alone cannot give the stage at the end of one bit and the first stage of the
+/// next each its own bit). Integrated through
 /// the jumps instead, an adaptive method cuts its steps down to every one of them: on
 /// fig5-bench with a ±1 N·m PRBS at 40 bits/s over 10 s, dopri5 at rtol 1e-8 takes
 /// 11 277 + 7 423 steps against 5 417 + 334 with the restarts, and dop853 at rtol 1e-13
-/// underflows its step at the 90th bit. The latched bit is
-/// the one whose start is nearest the instant, so from `t0 = 0` the applied signal is
-/// [`Excitation::value`]; a run from another `t0` switches at `t0 + kT` instead. Called
-/// outside a simulation (the emulated rig samples the law itself), the wrapper adds
-/// [`Excitation::value`] at the time asked. On a sampled law the law's own instants
-/// govern and the PRBS is added as a function of `t`.
+/// underflows its step at the 90th bit. From `t0 = 0` the instants are the bits' starts
+/// and the applied signal is [`Excitation::value`]; a run from another `t0` switches at
+/// `t0 + kT`, each interval taking the bit that holds at its start. The latch covers its
+/// own interval only (to within `10⁻⁹ T`): at any other time, as when the emulated rig
+/// samples the law itself after a simulation, the wrapper adds [`Excitation::value`]. On
+/// a sampled law, or a law with switches of its own, that law's instants govern and the
+/// PRBS is added as a function of `t`.
 pub struct Excited<C> {
     law: C,
     excitation: Excitation,
-    /// The PRBS bit latched at the last switch instant, if a simulation switches it.
-    held: Option<u64>,
+    /// The PRBS bit latched at the last switch instant and that instant, if a simulation
+    /// switches the wrapper.
+    held: Option<(u64, f64)>,
 }
 
 impl<C: Controller> Excited<C> {
@@ -158,6 +164,21 @@ impl<C: Controller> Excited<C> {
         Ok(Excited { law, excitation, held: None })
     }
 
+    /// The latched bit if `t` lies in its interval (to within `10⁻⁹ T` at either end).
+    fn latched(&self, t: f64) -> Option<u64> {
+        let (bit, start) = self.held?;
+        let period = self.excitation.bit_period()?;
+        let slack = 1e-9 * period;
+        (t >= start - slack && t <= start + period + slack).then_some(bit)
+    }
+
+    /// Whether this wrapper switches its PRBS itself: the law has no instants of its own.
+    fn switches_itself(&self) -> bool {
+        self.excitation.bit_period().is_some()
+            && self.law.sample_period().is_none()
+            && self.law.switch_period().is_none()
+    }
+
     /// The test signal.
     pub fn excitation(&self) -> &Excitation {
         &self.excitation
@@ -168,7 +189,7 @@ impl<C: Controller> Controller for Excited<C> {
     fn torque(&self, t: f64, kappa: &[f64], dkappa: &[f64], state: &[f64], tau: &mut [f64]) {
         self.law.torque(t, kappa, dkappa, state, tau);
         for (j, tj) in tau.iter_mut().enumerate() {
-            *tj += match self.held {
+            *tj += match self.latched(t) {
                 Some(bit) => self.excitation.prbs_bit(j, bit),
                 None => self.excitation.value(j, t),
             };
@@ -196,13 +217,15 @@ impl<C: Controller> Controller for Excited<C> {
     }
 
     fn switch_period(&self) -> Option<f64> {
-        self.excitation.bit_period().or(self.law.switch_period())
+        if self.switches_itself() { self.excitation.bit_period() } else { self.law.switch_period() }
     }
 
     fn switch(&mut self, t: f64) {
-        match self.excitation.bit_period() {
-            // `t` is a few ulps off `kT`: the nearest bit start's.
-            Some(period) => self.held = Some((t / period).round().max(0.0) as u64),
+        match self.excitation.bit_period().filter(|_| self.switches_itself()) {
+            // The bit that holds just after `t`: from t0 = 0, `t` is a few ulps off `kT`,
+            // on either side, and this is bit `k`; from another t0 an instant half a bit
+            // off every start is no tie.
+            Some(period) => self.held = Some(((t / period + 1e-6).floor().max(0.0) as u64, t)),
             None => self.law.switch(t),
         }
     }

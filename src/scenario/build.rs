@@ -434,7 +434,20 @@ impl Scenario {
                     ));
                 }
                 let excitation = spec.excitation(self.t_end);
-                Box::new(Excited::new(law, excitation).map_err(|e| ScenarioError::in_table("excitation", e))?)
+                let excited = Excited::new(law, excitation).map_err(|e| ScenarioError::in_table("excitation", e))?;
+                if let Some(bit) = excitation.bit_period().filter(|_| c.sample_period.is_none()) {
+                    // The simulation restarts at every bit of a continuous law's PRBS.
+                    if self.t_end / bit > MAX_SAMPLES {
+                        return Err(ScenarioError::new(
+                            "excitation.band",
+                            format!(
+                                "gives more than {MAX_SAMPLES:e} PRBS bits over t_end = {} (got {} Hz)",
+                                self.t_end, spec.band[1]
+                            ),
+                        ));
+                    }
+                }
+                Box::new(excited)
             }
             None => law,
         };

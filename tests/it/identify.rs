@@ -106,6 +106,80 @@ fn a_prbs_experiment_equals_its_bits_integrated_one_by_one_and_dop853_at_1e_13_c
     assert!(outcome.is_completed(), "{outcome:?}");
 }
 
+#[test]
+fn from_any_start_each_prbs_interval_applies_the_bit_holding_at_its_start_and_the_latch_ends_with_it() {
+    // The recorded torque minus the PD law's at each interval's midpoint is the PRBS bit
+    // that `value` gives just after the interval's start, from t0 = 0 and from t0 half a
+    // bit off every bit's start (every instant then sits halfway between two starts).
+    let arm = Arm::paper(2).unwrap();
+    let prbs = Excitation::Prbs { amplitude: 1.0, band: [0.0, 20.0], seed: 3 };
+    let bit = prbs.bit_period().unwrap();
+    let pd = law(&arm);
+    for t0 in [0.0, 0.5 * bit, 0.3 * bit] {
+        let mut experiment = Excited::new(law(&arm), prbs).unwrap();
+        let run = Simulation::new(&arm, &NoH, &mut experiment)
+            .integrator(ExplicitRk::dopri5(1e-8, 1e-10).unwrap())
+            .time_span(t0, t0 + 400.0 * bit)
+            .output_interval(0.5 * bit)
+            .run()
+            .unwrap()
+            .completed()
+            .unwrap();
+        let mut wrong = 0;
+        for k in 0..400 {
+            let (start, mid) = (t0 + k as f64 * bit, 2 * k + 1);
+            let y = run.state(mid);
+            let mut tau = [0.0; 4];
+            pd.torque(run.times()[mid], &y[..4], &y[4..8], &[], &mut tau);
+            for (j, &t) in tau.iter().enumerate() {
+                let applied = run.torque(mid, j / 2)[j % 2] - t;
+                wrong += usize::from((applied - prbs.value(j, start + 1e-6 * bit)).abs() > 1e-12);
+            }
+        }
+        assert_eq!(wrong, 0, "t0 = {t0}");
+        // After the run, outside the last interval, the wrapper is the signal of `value`.
+        let fresh = Excited::new(law(&arm), prbs).unwrap();
+        for k in 0..399 {
+            let t = (k as f64 + 0.5) * bit;
+            let (mut used, mut new) = ([0.0; 4], [0.0; 4]);
+            experiment.torque(t, &[0.1; 4], &[0.0; 4], &[], &mut used);
+            fresh.torque(t, &[0.1; 4], &[0.0; 4], &[], &mut new);
+            assert_eq!(used, new, "t0 = {t0}, t = {t}");
+        }
+    }
+}
+
+/// A law that switches a constant torque `0.05·round(t / 0.1)` every 0.1 s itself.
+struct Stairs {
+    level: f64,
+}
+
+impl Controller for Stairs {
+    fn torque(&self, _: f64, _: &[f64], _: &[f64], _: &[f64], tau: &mut [f64]) {
+        tau.fill(self.level);
+    }
+    fn switch_period(&self) -> Option<f64> {
+        Some(0.1)
+    }
+    fn switch(&mut self, t: f64) {
+        self.level = 0.05 * (t / 0.1).round();
+    }
+}
+
+#[test]
+fn a_prbs_around_a_law_with_switches_of_its_own_leaves_them_to_it() {
+    let arm = Arm::paper(1).unwrap();
+    let final_kappa = |law: &mut dyn Controller| {
+        let run = Simulation::new(&arm, &NoH, law).time_span(0.0, 1.0).run().unwrap().completed().unwrap();
+        run.kappa(run.len() - 1, 0)
+    };
+    let alone = final_kappa(&mut Stairs { level: 0.0 });
+    let prbs = Excitation::Prbs { amplitude: 1e-9, band: [0.0, 20.0], seed: 3 };
+    let wrapped = final_kappa(&mut Excited::new(Stairs { level: 0.0 }, prbs).unwrap());
+    assert!(alone.x > 0.01, "the stairs move the arm: {alone:?}");
+    assert!((wrapped - alone).abs().max() < 1e-6, "{wrapped:?} against {alone:?}");
+}
+
 /// One experiment on the emulated rig (noise, quantisation, ZOH, motor lag, saturation):
 /// what its logs hold.
 fn rig_run(arm: &Arm, config: PlatformConfig, excitation: Excitation, t_end: f64) -> Record {
@@ -520,6 +594,9 @@ fn excitation_keys_are_refused_with_one_line_naming_the_key() {
         ("signal = \"prbs\"\namplitude = 3.0\nband = [0.2, 6.0]\nsweep = 2.0\n", "excitation.sweep"),
         ("signal = \"prbs\"\namplitude = 3.0\nband = [0.2, 6.0]\nrate = 2.0\n", "excitation.rate"),
         ("signal = \"prbs\"\nband = [0.2, 6.0]\n", "amplitude"),
+        // More PRBS bits, each a restart of the integrator, than a run may take.
+        ("signal = \"prbs\"\namplitude = 1.0\nband = [0.0, 1e9]\n", "excitation.band"),
+        ("signal = \"prbs\"\namplitude = 1.0\nband = [0.0, 1.7e308]\n", "excitation.band"),
     ] {
         let path = scratch("bad-excitation.toml", &experiment_scenario(table));
         assert_refused(&["simulate", path.to_str().unwrap(), "--quiet"], &[key]);
