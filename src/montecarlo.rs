@@ -411,6 +411,22 @@ impl MonteCarlo {
             && self.scenario.prepare().is_ok_and(|p| p.h.componentwise().is_none())
     }
 
+    /// What the command and the bindings say of the study's fixed step before its runs:
+    /// [`MonteCarlo::fixed_step_leaves_the_flow`]'s reason as a warning, else, when
+    /// [`MonteCarlo::fixed_step_check_misses_the_coupling`], a note; `None` otherwise.
+    pub fn fixed_step_notice(&self) -> Option<FixedStepNotice> {
+        if let Some(reason) = self.fixed_step_leaves_the_flow() {
+            let message = format!("{reason}; such a run's row shows the method's instability, not the loop's response");
+            return Some(FixedStepNotice { warning: true, message });
+        }
+        self.fixed_step_check_misses_the_coupling().then(|| FixedStepNotice {
+            warning: false,
+            message: "the fixed-step check passed on the loop's linear part without the h-model's coupling between \
+                      segments, which it does not see; a run can still leave the flow"
+                .into(),
+        })
+    }
+
     /// Every run, one after the other on the calling thread.
     ///
     /// # Errors
@@ -463,6 +479,16 @@ impl MonteCarlo {
         )?;
         Ok(summary)
     }
+}
+
+/// What a study says of its fixed step ([`MonteCarlo::fixed_step_notice`]).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct FixedStepNotice {
+    /// A warning (the step leaves the flow somewhere in the box), not a note (the check
+    /// cannot see the h-model's coupling).
+    pub warning: bool,
+    /// One line, without a prefix.
+    pub message: String,
 }
 
 /// `p` with each parameter (`I_p`, `b`, `c`, `EI`, `l`) times its factor.

@@ -727,9 +727,9 @@ impl Grid {
 }
 
 /// The sample instants `t0 + kT` of a discrete-time law on `[t0, t_end]`, or the switch
-/// instants `t0 + kP` of a switched one (shared with the platform emulation's loop). Sample instants and output times are both computed as
-/// `t0 + k·Δ` and may differ in the last bit where they are meant to be equal; `eps`
-/// reconciles them.
+/// instants `t0 + kP` of a switched one (shared with the platform emulation's loop).
+/// Instants and output times are both computed as `t0 + k·Δ` and may differ in the last
+/// bit where they are meant to be equal; `eps` reconciles them.
 struct SampleClock {
     t0: f64,
     period: f64,
@@ -874,10 +874,11 @@ impl Driver<'_, '_> {
 
     /// The one time loop. Without a sample clock: one interval `[t0, t_end]`. With one:
     /// at each sample instant the controller samples the state (or, at a switch instant,
-    /// switches), and the integrator restarts there because the right-hand side jumps. Output times within the clock's
-    /// tolerance of a sample instant (`t0 + kΔ` and `t0 + jT` meant to be equal but a few
-    /// ulps apart, on either side) are emitted at that instant, after its update, with the
-    /// state there: never a step of a few ulps to reach them.
+    /// switches), and the integrator restarts there because the right-hand side jumps.
+    /// Output times within the clock's tolerance of an instant (`t0 + kΔ` and `t0 + jT`
+    /// meant to be equal but a few ulps apart, on either side) are emitted at that
+    /// instant, after its update, with the state there: never a step of a few ulps to
+    /// reach them.
     fn drive(&mut self, sys: &mut ClosedLoop<'_>, mut y: Vec<f64>, clock: Option<&SampleClock>) -> Flow {
         let (t0, t_end) = (self.grid.t0, self.grid.t_end);
         let eps = clock.map_or(0.0, |c| c.eps);

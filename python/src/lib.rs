@@ -429,14 +429,9 @@ fn montecarlo<'py>(
         })?;
     // As `flexarm montecarlo`: one warning when the fixed step leaves the flow of a loop
     // in the study's box (a run's row can then be finite and not diverged).
-    if let Some(reason) = study.fixed_step_leaves_the_flow() {
-        let message = format!("{reason}; such a run's row shows the method's instability, not the loop's response");
-        let message = std::ffi::CString::new(message).unwrap_or_default();
+    if let Some(notice) = study.fixed_step_notice() {
+        let message = std::ffi::CString::new(notice.message).unwrap_or_default();
         PyErr::warn(py, py.get_type::<pyo3::exceptions::PyRuntimeWarning>().as_any(), &message, 1)?;
-    } else if study.fixed_step_check_misses_the_coupling() {
-        let message = c"the fixed-step check passed on the loop's linear part without the h-model's coupling \
-            between segments, which it does not see; a run can still leave the flow";
-        PyErr::warn(py, py.get_type::<pyo3::exceptions::PyRuntimeWarning>().as_any(), message, 1)?;
     }
     let rows = interruptible(py, true, move |stop| {
         let mut rows = Vec::with_capacity(runs);

@@ -135,11 +135,10 @@ fn unit(bits: u64) -> f64 {
 /// at each bit and [`switch`](Controller::switch) latches the bit that holds just after
 /// the instant (at `t + 10⁻⁶ T`) for every evaluation up to the next instant (a function
 /// of `t` alone cannot give the stage at the end of one bit and the first stage of the
-/// next each its own bit). Integrated through
-/// the jumps instead, an adaptive method cuts its steps down to every one of them: on
-/// fig5-bench with a ±1 N·m PRBS at 40 bits/s over 10 s, dopri5 at rtol 1e-8 takes
-/// 11 277 + 7 423 steps against 5 417 + 334 with the restarts, and dop853 at rtol 1e-13
-/// underflows its step at the 90th bit. From `t0 = 0` the instants are the bits' starts
+/// next each its own bit). Integrated through the jumps instead, an adaptive method cuts
+/// its steps down to every one of them: on fig5-bench with a ±1 N·m PRBS at 40 bits/s
+/// over 10 s, dopri5 at rtol 1e-8 takes 11 277 + 7 423 steps against 5 417 + 334 with the
+/// restarts, and dop853 at rtol 1e-13 underflows its step at the 90th bit. From `t0 = 0` the instants are the bits' starts
 /// and the applied signal is [`Excitation::value`]; a run from another `t0` switches at
 /// `t0 + kT`, each interval taking the bit that holds at its start. The latch covers its
 /// own interval only (to within `10⁻⁹ T`): at any other time, as when the emulated rig

@@ -34,18 +34,9 @@ pub(crate) fn montecarlo(a: MonteCarloArgs) -> Result<(), Failure> {
     }
     // The loop certificate's check of a fixed step, over the study's box: a run the steps
     // carry off its decaying flow gives a finite row that says nothing of the loop.
-    if let Some(reason) = study.fixed_step_leaves_the_flow() {
-        eprintln!(
-            "flexarm: {}: warning: {reason}; such a run's row shows the method's instability, not the loop's response",
-            loaded.origin
-        );
-    } else if study.fixed_step_check_misses_the_coupling() {
-        // Say so rather than pass in silence.
-        eprintln!(
-            "flexarm: {}: note: the fixed-step check passed on the loop's linear part without the h-model's \
-             coupling between segments, which it does not see; a run can still leave the flow",
-            loaded.origin
-        );
+    if let Some(notice) = study.fixed_step_notice() {
+        let kind = if notice.warning { "warning" } else { "note" };
+        eprintln!("flexarm: {}: {kind}: {}", loaded.origin, notice.message);
     }
     let mut sink = CsvSink::open(a.out.as_deref())?;
     let (name, progress) = (sink.name(), Progress::new(shard.len(a.runs)));
